@@ -18,3 +18,5 @@ pub mod scene;
 pub mod sick;
 /// The Lawicel serial-line CAN (slcan) ASCII framing, host and adapter sides, with a stream decoder.
 pub mod slcan;
+/// Ground truth of simulated captures (`truth/NNNNNN.json`): the object every value hit.
+pub mod truth;
