@@ -18,6 +18,9 @@ pub mod io;
 pub mod lda;
 /// Bags of words in the LDA-C text format.
 pub mod ldac;
+/// The whole method over a corpus: prepare (background, segments, normals) once, then bags
+/// of words, LDA, the baseline and scores per feature setting.
+pub mod method;
 /// The LDA model file: magic, version, checksummed postcard payload.
 pub mod model;
 /// Surface normals by PCA over a radius, oriented toward the sensor.

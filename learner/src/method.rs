@@ -1,0 +1,552 @@
+//! The whole method over a corpus, in the two halves a parameter sweep needs.
+//!
+//! [`prepare`] does everything that does not depend on the spin-image parameters, once: read
+//! every scene (and its truth, when the simulator wrote one), remove the background planes
+//! scene by scene, segment, and estimate the normals of every segment's points from that
+//! segment alone. [`bags`] then turns the prepared segments into bags of words for one
+//! spin-image setting (one document per segment, segments in scene order), and [`evaluate`]
+//! trains LDA and the hierarchical baseline on them and scores both against the truth.
+//!
+//! A segment's true class is the class of the object most of its points hit; segments whose
+//! majority is the room (floor, walls: what background removal should have taken) are kept as
+//! documents — an unsupervised learner cannot tell them apart — but left out of the scores and
+//! counted in [`Prepared::background_segments`].
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+use tiltscan_protocol::corpus::TRUTH_DIR;
+use tiltscan_protocol::truth::{SceneTruth, TruthError};
+
+use crate::background::{BackgroundError, Crop, Plane, PlaneParams, remove_planes};
+use crate::cloud::{Cloud, centroid};
+use crate::evaluate::{self, Score, ScoreError};
+use crate::hclust::{self, HclustError, Linkage};
+use crate::io::ReadError;
+use crate::io::scene::{corpus_scene_files, read as read_scene_cloud};
+use crate::lda::{self, LdaError, LdaFit, LdaParams};
+use crate::ldac::Document;
+use crate::normals::{self, NormalError, NormalParams};
+use crate::segment::{SegmentError, SegmentParams, euclidean};
+use crate::similarity::{self, ClassSimilarity, SimilarityError};
+use crate::spin::{self, SpinError, SpinParams};
+use crate::vocab::{self, VocabError, Vocabulary};
+
+/// Everything the method can fail on, naming the file where there is one.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MethodError {
+    /// A scene file could not be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// A truth file could not be read.
+    #[error(transparent)]
+    Truth(#[from] TruthError),
+    /// The corpus has no scene files.
+    #[error("{}: no scene files in scenes/", .0.display())]
+    Empty(PathBuf),
+    /// A scene's truth does not fit its scene file.
+    #[error("{}: {reason}", path.display())]
+    TruthMismatch {
+        /// The truth file.
+        path: PathBuf,
+        /// What does not fit.
+        reason: String,
+    },
+    /// Background removal failed.
+    #[error("{}: background: {source}", path.display())]
+    Background {
+        /// The scene file.
+        path: PathBuf,
+        /// Why.
+        source: BackgroundError,
+    },
+    /// Segmentation failed.
+    #[error("{}: segmentation: {source}", path.display())]
+    Segment {
+        /// The scene file.
+        path: PathBuf,
+        /// Why.
+        source: SegmentError,
+    },
+    /// Normal estimation failed.
+    #[error("{}: normals: {source}", path.display())]
+    Normals {
+        /// The scene file.
+        path: PathBuf,
+        /// Why.
+        source: NormalError,
+    },
+    /// No segment survived segmentation.
+    #[error("no segments in the corpus: check the background and segmentation settings")]
+    NoSegments,
+    /// Spin images failed.
+    #[error("spin images: {0}")]
+    Spin(#[from] SpinError),
+    /// The vocabulary failed.
+    #[error("vocabulary: {0}")]
+    Vocab(#[from] VocabError),
+    /// LDA failed.
+    #[error("LDA: {0}")]
+    Lda(#[from] LdaError),
+    /// Hierarchical clustering failed.
+    #[error("hierarchical clustering: {0}")]
+    Hclust(#[from] HclustError),
+    /// Scoring failed.
+    #[error("scoring: {0}")]
+    Score(#[from] ScoreError),
+    /// The similarity summary failed.
+    #[error("similarity: {0}")]
+    Similarity(#[from] SimilarityError),
+}
+
+/// What [`prepare`] needs: background, segmentation and normals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrepareParams {
+    /// Planes removed per scene (floor and walls).
+    pub planes: PlaneParams,
+    /// Points kept before plane removal.
+    pub crop: Crop,
+    /// Euclidean segmentation; its gap is the horizontal one.
+    pub segment: SegmentParams,
+    /// The gap that separates segments vertically (metres, at least the horizontal gap).
+    /// Points join when they are within an ellipsoid of the horizontal gap across and this
+    /// tall: from a sensor above seat height, a chair's seat hides the top of its own column or
+    /// legs, which leaves a vertical hole between the seat and the base that a round
+    /// neighbourhood small enough to keep neighbouring objects apart cannot bridge.
+    pub vertical_gap: f64,
+    /// Normal estimation within each segment.
+    pub normals: NormalParams,
+    /// Seeds RANSAC; scene `i` uses `seed + i`, so scenes do not depend on each other.
+    pub seed: u64,
+}
+
+impl PrepareParams {
+    /// Settings for rooms like the thesis's (and the simulated corpora): up to four planes
+    /// (floor, back wall, side walls) at 3 cm with 1000 RANSAC samples and at least 2000
+    /// inliers (a box's face has fewer), points 0.3–8 m from the sensor, segments separated by
+    /// 8 cm (the scan spacing at 5 m is about 3 cm) of 150 to 60,000 points, normals over
+    /// 0.15 m.
+    pub fn for_rooms() -> Result<Self, MethodError> {
+        let bg = |source| MethodError::Background {
+            path: PathBuf::new(),
+            source,
+        };
+        Ok(Self {
+            planes: PlaneParams::new(4, 0.03, 1000)
+                .map_err(bg)?
+                .with_min_inliers(2000),
+            crop: Crop::none().with_range(0.3, 8.0).map_err(bg)?,
+            segment: SegmentParams::new(0.08, 150, 60_000).map_err(|source| {
+                MethodError::Segment {
+                    path: PathBuf::new(),
+                    source,
+                }
+            })?,
+            vertical_gap: 0.3,
+            normals: NormalParams::default(),
+            seed: 0,
+        })
+    }
+}
+
+/// One scene after background removal and segmentation.
+#[derive(Debug, Clone)]
+pub struct PreparedScene {
+    /// The scene file.
+    pub path: PathBuf,
+    /// Its file name (`000012.scan`).
+    pub name: String,
+    /// Every point of the scene.
+    pub cloud: Cloud,
+    /// Whether the scene file was whole.
+    pub complete: bool,
+    /// The planes removed.
+    pub planes: Vec<Plane>,
+    /// Segments larger than the maximum, reported rather than used (their sizes).
+    pub oversized: Vec<usize>,
+    /// Per point, the index of the truth object it hit (with truth).
+    pub point_objects: Option<Vec<Option<u32>>>,
+    /// The scene's truth, if the corpus has one.
+    pub truth: Option<SceneTruth>,
+}
+
+/// One segment: a document.
+#[derive(Debug, Clone)]
+pub struct PreparedSegment {
+    /// Index into [`Prepared::scenes`].
+    pub scene: usize,
+    /// Its index among its scene's segments (largest first).
+    pub index: usize,
+    /// Its points, as indices into the scene's cloud.
+    pub members: Vec<usize>,
+    /// Their positions.
+    pub positions: Vec<[f64; 3]>,
+    /// Their normals, estimated within the segment.
+    pub normals: Vec<Option<[f64; 3]>>,
+    /// Mean position.
+    pub centroid: [f64; 3],
+    /// The class of the object most of its points hit (with truth).
+    pub truth: Option<String>,
+    /// Whether that object is background (floor, wall).
+    pub background: bool,
+    /// The fraction of its points that hit that object.
+    pub purity: Option<f64>,
+}
+
+/// A corpus prepared for features.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The corpus directory.
+    pub corpus: PathBuf,
+    /// The scenes, in file order.
+    pub scenes: Vec<PreparedScene>,
+    /// The segments, scene by scene.
+    pub segments: Vec<PreparedSegment>,
+    /// Segments whose majority truth is background.
+    pub background_segments: usize,
+    /// Segment points without a normal (fewer than 3 neighbours or degenerate).
+    pub without_normal: usize,
+}
+
+impl Prepared {
+    /// Whether every segment has a true class.
+    pub fn has_truth(&self) -> bool {
+        !self.segments.is_empty() && self.segments.iter().all(|s| s.truth.is_some())
+    }
+
+    /// The indices of the segments that are scored: with an object class as truth.
+    pub fn scored(&self) -> Vec<usize> {
+        self.segments
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.truth.is_some() && !s.background)
+            .map(|(i, _)| i)
+            .collect()
+    }
+}
+
+/// Per point of a scene cloud, the truth object it hit.
+fn point_objects(
+    cloud: &Cloud,
+    truth: &SceneTruth,
+    path: &Path,
+) -> Result<Vec<Option<u32>>, MethodError> {
+    let index = cloud
+        .scan_beam()
+        .ok_or_else(|| MethodError::TruthMismatch {
+            path: path.to_path_buf(),
+            reason: "the scene cloud has no scan/beam indices".into(),
+        })?;
+    index
+        .iter()
+        .map(|&[sequence, beam]| {
+            let scan = truth
+                .scan(sequence)
+                .ok_or_else(|| MethodError::TruthMismatch {
+                    path: path.to_path_buf(),
+                    reason: format!("no labels for scan {sequence}"),
+                })?;
+            scan.objects
+                .get(beam as usize)
+                .copied()
+                .ok_or_else(|| MethodError::TruthMismatch {
+                    path: path.to_path_buf(),
+                    reason: format!(
+                        "scan {sequence} has {} labels, the scene file has value {beam}",
+                        scan.objects.len()
+                    ),
+                })
+        })
+        .collect()
+}
+
+/// Reads one scene and its truth, removes the background and segments it.
+fn prepare_scene(
+    corpus: &Path,
+    path: &Path,
+    params: &PrepareParams,
+    seed: u64,
+) -> Result<(PreparedScene, Vec<Vec<usize>>), MethodError> {
+    let scene = read_scene_cloud(path)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.split('.').next().unwrap_or_default();
+    let truth_path = corpus.join(TRUTH_DIR).join(format!("{stem}.json"));
+    let truth = if truth_path.is_file() {
+        Some(SceneTruth::read(&truth_path)?)
+    } else {
+        None
+    };
+    let point_objects = match &truth {
+        Some(t) => Some(point_objects(&scene.cloud, t, &truth_path)?),
+        None => None,
+    };
+
+    let kept = params.crop.apply(&scene.cloud);
+    let kept_positions: Vec<[f64; 3]> = kept.iter().map(|&i| scene.cloud.positions()[i]).collect();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let removal = remove_planes(&kept_positions, &params.planes, &mut rng);
+    let remaining: Vec<usize> = removal.remaining.iter().map(|&i| kept[i]).collect();
+    // Squeezing z by gap / vertical_gap turns the round neighbourhood into the ellipsoid.
+    let squeeze = params.segment.gap() / params.vertical_gap.max(params.segment.gap());
+    let remaining_positions: Vec<[f64; 3]> = remaining
+        .iter()
+        .map(|&i| {
+            let p = scene.cloud.positions()[i];
+            [p[0], p[1], p[2] * squeeze]
+        })
+        .collect();
+    let segmentation = euclidean(&remaining_positions, &params.segment).map_err(|source| {
+        MethodError::Segment {
+            path: path.to_path_buf(),
+            source,
+        }
+    })?;
+    let to_scene = |seg: &Vec<usize>| seg.iter().map(|&i| remaining[i]).collect::<Vec<_>>();
+    let segments: Vec<Vec<usize>> = segmentation.segments.iter().map(to_scene).collect();
+    Ok((
+        PreparedScene {
+            path: path.to_path_buf(),
+            name,
+            cloud: scene.cloud,
+            complete: scene.complete,
+            planes: removal.planes,
+            oversized: segmentation.oversized.iter().map(Vec::len).collect(),
+            point_objects,
+            truth,
+        },
+        segments,
+    ))
+}
+
+/// The majority truth object of a segment: `(class, background, purity)`.
+fn segment_truth(scene: &PreparedScene, members: &[usize]) -> Option<(String, bool, f64)> {
+    let (objects, truth) = (scene.point_objects.as_ref()?, scene.truth.as_ref()?);
+    let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
+    for &i in members {
+        if let Some(Some(o)) = objects.get(i) {
+            *counts.entry(*o).or_default() += 1;
+        }
+    }
+    // Ties go to the lower object id, so the label is deterministic.
+    let (&object, &count) = counts
+        .iter()
+        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))?;
+    let o = truth.objects.get(object as usize)?;
+    Some((
+        o.class.clone(),
+        o.background,
+        count as f64 / members.len() as f64,
+    ))
+}
+
+/// Reads every scene of `corpus`, removes its background, segments it and estimates the
+/// normals of every segment. Scenes are processed in parallel; the result does not depend on
+/// the number of threads.
+pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, MethodError> {
+    let files = corpus_scene_files(corpus)?;
+    if files.is_empty() {
+        return Err(MethodError::Empty(corpus.to_path_buf()));
+    }
+    let per_scene: Vec<(PreparedScene, Vec<Vec<usize>>)> = files
+        .par_iter()
+        .enumerate()
+        .map(|(i, path)| prepare_scene(corpus, path, params, params.seed.wrapping_add(i as u64)))
+        .collect::<Result<_, _>>()?;
+
+    let mut scenes = Vec::with_capacity(per_scene.len());
+    let mut jobs = Vec::new();
+    for (s, (scene, segments)) in per_scene.into_iter().enumerate() {
+        for (index, members) in segments.into_iter().enumerate() {
+            jobs.push((s, index, members));
+        }
+        scenes.push(scene);
+    }
+    let segments: Vec<(PreparedSegment, usize)> = jobs
+        .into_par_iter()
+        .map(|(s, index, members)| {
+            let scene = &scenes[s];
+            let sub = scene.cloud.select(&members);
+            let n = normals::estimate(&sub, &params.normals).map_err(|source| {
+                MethodError::Normals {
+                    path: scene.path.clone(),
+                    source,
+                }
+            })?;
+            let positions = sub.positions().to_vec();
+            let truth = segment_truth(scene, &members);
+            Ok((
+                PreparedSegment {
+                    scene: s,
+                    index,
+                    centroid: centroid(&positions).unwrap_or_default(),
+                    members,
+                    positions,
+                    normals: n.normals,
+                    truth: truth.as_ref().map(|t| t.0.clone()),
+                    background: truth.as_ref().is_some_and(|t| t.1),
+                    purity: truth.map(|t| t.2),
+                },
+                n.too_few + n.degenerate,
+            ))
+        })
+        .collect::<Result<_, MethodError>>()?;
+    if segments.is_empty() {
+        return Err(MethodError::NoSegments);
+    }
+    let without_normal = segments.iter().map(|s| s.1).sum();
+    let segments: Vec<PreparedSegment> = segments.into_iter().map(|s| s.0).collect();
+    let background_segments = segments.iter().filter(|s| s.background).count();
+    Ok(Prepared {
+        corpus: corpus.to_path_buf(),
+        scenes,
+        segments,
+        background_segments,
+        without_normal,
+    })
+}
+
+/// Bags of words for one spin-image setting.
+#[derive(Debug, Clone)]
+pub struct Bags {
+    /// The words seen, in order of first appearance.
+    pub vocabulary: Vocabulary,
+    /// One document per prepared segment, in the same order.
+    pub documents: Vec<Document>,
+    /// Per segment, `(index into the segment's members, word id)` of every point with a word.
+    pub point_words: Vec<Vec<(usize, u32)>>,
+}
+
+/// The words of every prepared segment for `spin` (segments in parallel).
+pub fn bags(prepared: &Prepared, spin: &SpinParams) -> Result<Bags, MethodError> {
+    let words: Vec<Vec<(usize, spin::Word)>> = prepared
+        .segments
+        .par_iter()
+        .map(|s| {
+            let w = spin::words(&s.positions, &s.normals, spin)?;
+            Ok(w.into_iter()
+                .enumerate()
+                .filter_map(|(i, w)| w.map(|w| (i, w)))
+                .collect())
+        })
+        .collect::<Result<_, SpinError>>()?;
+    let corpus = vocab::build_corpus(spin.raster() * spin.raster(), &words)?;
+    let mut point_words = vec![Vec::new(); prepared.segments.len()];
+    for (segment, point, id) in corpus.point_words {
+        if let Some(list) = point_words.get_mut(segment as usize) {
+            list.push((point, id));
+        }
+    }
+    Ok(Bags {
+        vocabulary: corpus.vocabulary,
+        documents: corpus.documents,
+        point_words,
+    })
+}
+
+/// The three linkages of the baseline, by name.
+pub const LINKAGES: [(&str, Linkage); 3] = [
+    ("single", Linkage::Single),
+    ("average", Linkage::Average),
+    ("complete", Linkage::Complete),
+];
+
+/// LDA and the baseline on one set of bags, scored when there is truth.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The LDA fit.
+    pub lda: LdaFit,
+    /// Per linkage name, each document's cluster.
+    pub hclust: BTreeMap<String, Vec<usize>>,
+    /// LDA's score over the scored segments.
+    pub lda_score: Option<Score<String>>,
+    /// Each linkage's score over the scored segments.
+    pub hclust_scores: BTreeMap<String, Score<String>>,
+}
+
+/// Trains LDA (seeded) and, when `linkages` is true, clusters hierarchically into `clusters`,
+/// then scores both against the prepared truth.
+pub fn evaluate(
+    prepared: &Prepared,
+    bags: &Bags,
+    lda_params: &LdaParams,
+    clusters: usize,
+    linkages: bool,
+    seed: u64,
+) -> Result<Evaluation, MethodError> {
+    let fit = lda::train(&bags.documents, lda_params, seed)?;
+    let mut hclust_labels = BTreeMap::new();
+    if linkages {
+        let k = clusters.min(bags.documents.len());
+        for (name, linkage) in LINKAGES {
+            hclust_labels.insert(
+                name.to_owned(),
+                hclust::cluster(&bags.documents, linkage, k)?,
+            );
+        }
+    }
+    let scored = prepared.scored();
+    let truth: Vec<String> = scored
+        .iter()
+        .filter_map(|&i| prepared.segments[i].truth.clone())
+        .collect();
+    let score_of = |labels: &[usize]| -> Result<Option<Score<String>>, MethodError> {
+        if scored.is_empty() {
+            return Ok(None);
+        }
+        let pred: Vec<String> = scored
+            .iter()
+            .map(|&i| format!("topic {}", labels[i]))
+            .collect();
+        Ok(Some(evaluate::score(&pred, &truth)?))
+    };
+    let lda_score = score_of(&fit.doc_topic())?;
+    let mut hclust_scores = BTreeMap::new();
+    for (name, labels) in &hclust_labels {
+        if let Some(s) = score_of(labels)? {
+            hclust_scores.insert(name.clone(), s);
+        }
+    }
+    Ok(Evaluation {
+        lda: fit,
+        hclust: hclust_labels,
+        lda_score,
+        hclust_scores,
+    })
+}
+
+/// The intra- and inter-class histogram intersection of the scored segments.
+pub fn class_similarity(
+    prepared: &Prepared,
+    bags: &Bags,
+) -> Result<Option<ClassSimilarity>, MethodError> {
+    let scored = prepared.scored();
+    if scored.len() < 2 {
+        return Ok(None);
+    }
+    let docs: Vec<Document> = scored.iter().map(|&i| bags.documents[i].clone()).collect();
+    let mut names: Vec<&str> = scored
+        .iter()
+        .filter_map(|&i| prepared.segments[i].truth.as_deref())
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    let classes: Vec<u32> = scored
+        .iter()
+        .map(|&i| {
+            let t = prepared.segments[i].truth.as_deref().unwrap_or_default();
+            names.iter().position(|n| *n == t).unwrap_or_default() as u32
+        })
+        .collect();
+    if names.len() < 2 {
+        return Ok(None);
+    }
+    let matrix = similarity::intersection_matrix(&docs)?;
+    Ok(Some(similarity::class_similarity(&matrix, &classes)?))
+}
