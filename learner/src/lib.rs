@@ -22,6 +22,8 @@ pub mod ldac;
 pub mod model;
 /// Surface normals by PCA over a radius, oriented toward the sensor.
 pub mod normals;
+/// Reports: similarity matrices, sweep statistics, topic plots and scene images (HTML, SVG, PNG).
+pub mod report;
 /// Euclidean single-linkage segmentation with a minimum gap.
 pub mod segment;
 /// Histogram-intersection similarity between segments and its class summary.

@@ -1,0 +1,171 @@
+//! The report's input contract: what `tiltscan-learn run` writes as `DIR/run.json` and what
+//! `tiltscan-learn sweep` appends to `DIR/sweep/results.jsonl`, and the `summary.json` the
+//! report writes.
+//!
+//! Fractions (accuracies) are in 0..1; similarities are histogram intersections in 0..1.
+//! Maps are `BTreeMap`s so that the JSON, and everything rendered from it, is deterministic.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// One run of the whole method on one corpus with one parameter set (`DIR/run.json`).
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct RunData {
+    /// The corpus's name (its folder name, or what `corpus.toml` calls it).
+    pub corpus: String,
+    /// The number of classes asked for (`--classes K`).
+    pub classes: usize,
+    /// The feature and LDA parameters of the run.
+    pub settings: RunSettings,
+    /// Every segment (document), in corpus order; `similarity` and `theta` follow this order.
+    pub segments: Vec<SegmentRow>,
+    /// Segments × segments histogram intersection, row-major in `segments` order.
+    pub similarity: Vec<Vec<f64>>,
+    /// Intra/inter-class similarity of the run; `None` without ground truth.
+    pub class_similarity: Option<ClassSimilarityRow>,
+    /// Accuracy of LDA and of each linkage; `None` without ground truth.
+    pub accuracy: Option<Accuracy>,
+    /// Each scene's points with their topic, for the per-scene images.
+    pub scenes: Vec<ScenePoints>,
+}
+
+/// The parameters of one run.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct RunSettings {
+    /// Spin-image type: 1 (Johnson's point counts) or 2 (mean normal angles).
+    pub kind: u8,
+    /// Support distance in metres.
+    pub support: f64,
+    /// Raster resolution k (k × k bins).
+    pub raster: usize,
+    /// Discretisation levels v.
+    pub levels: usize,
+    /// LDA's document-topic Dirichlet prior.
+    pub alpha: f64,
+    /// LDA's topic-word Dirichlet prior.
+    pub beta: f64,
+    /// The number of LDA topics T.
+    pub topics: usize,
+    /// Gibbs sampling iterations.
+    pub iterations: usize,
+    /// The seed of the run's RNG.
+    pub seed: u64,
+}
+
+/// One segment (document) of a run.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct SegmentRow {
+    /// The file name of the scene the segment came from.
+    pub scene: String,
+    /// The segment's index within its scene.
+    pub index: usize,
+    /// The number of points in the segment.
+    pub points: usize,
+    /// The segment's true class label, when the corpus has ground truth.
+    pub truth: Option<String>,
+    /// LDA's class for the segment: its most probable topic.
+    pub lda: usize,
+    /// The segment's topic distribution (length `settings.topics`, sums to 1).
+    pub theta: Vec<f64>,
+    /// The baseline's cluster per linkage name ("single", "average", "complete").
+    pub hclust: BTreeMap<String, usize>,
+}
+
+/// The thesis's class summary of the similarity matrix.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct ClassSimilarityRow {
+    /// Mean intra-class histogram intersection (higher is better).
+    pub intra: f64,
+    /// Mean inter-class intersection of the most similar pair of classes (lower is better).
+    pub inter: f64,
+    /// `inter / intra` (lower is better separated).
+    pub ratio: f64,
+}
+
+/// Accuracy after the best one-to-one matching of clusters to classes.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Accuracy {
+    /// LDA's accuracy, a fraction in 0..1.
+    pub lda: f64,
+    /// The baseline's accuracy per linkage name, fractions in 0..1.
+    pub hclust: BTreeMap<String, f64>,
+}
+
+/// One scene's points and the topic of each, for the per-scene image.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct ScenePoints {
+    /// The scene's file name (as in [`SegmentRow::scene`]).
+    pub scene: String,
+    /// Points in the robot frame (x forward, y left, z up, metres); possibly subsampled.
+    pub points: Vec<[f32; 3]>,
+    /// Each point's sampled topic; `None` for background or unsegmented points.
+    pub topic: Vec<Option<u16>>,
+}
+
+/// One run of a sweep: one line of `DIR/sweep/results.jsonl`.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    /// Spin-image type, 1 or 2.
+    pub kind: u8,
+    /// Support distance in metres.
+    pub support: f64,
+    /// Raster resolution k.
+    pub raster: usize,
+    /// Discretisation levels v.
+    pub levels: usize,
+    /// "lda", or the linkage "single", "average" or "complete".
+    pub method: String,
+    /// LDA's alpha; `None` for the baseline.
+    pub alpha: Option<f64>,
+    /// LDA's beta; `None` for the baseline.
+    pub beta: Option<f64>,
+    /// Accuracy, a fraction in 0..1.
+    pub accuracy: f64,
+    /// Mean intra-class intersection of this feature set (the same for every method on it).
+    pub intra: Option<f64>,
+    /// Inter-class intersection of the most similar pair of classes of this feature set.
+    pub inter: Option<f64>,
+    /// `inter / intra`.
+    pub ratio: Option<f64>,
+    /// Wall-clock seconds the run took.
+    pub seconds: f64,
+}
+
+/// The headline numbers, written as `summary.json` beside `report.html`.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// The corpus's name.
+    pub corpus: String,
+    /// The number of segments (documents).
+    pub segments: usize,
+    /// The number of classes asked for.
+    pub classes: usize,
+    /// LDA's accuracy (0..1); `None` without ground truth.
+    pub lda_accuracy: Option<f64>,
+    /// The baseline's accuracy per linkage (0..1); each `None` without ground truth.
+    pub hclust_accuracy: BTreeMap<String, Option<f64>>,
+    /// Mean intra-class intersection; `None` without ground truth.
+    pub intra: Option<f64>,
+    /// Inter-class intersection of the most similar pair of classes; `None` without truth.
+    pub inter: Option<f64>,
+    /// `inter / intra`; `None` without ground truth.
+    pub ratio: Option<f64>,
+    /// The run's parameters.
+    pub settings: RunSettings,
+    /// The sweep's statistics per method; `None` when there is no sweep.
+    pub sweep: Option<BTreeMap<String, SweepStats>>,
+}
+
+/// Accuracy statistics of one method over a sweep.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct SweepStats {
+    /// The number of runs.
+    pub runs: usize,
+    /// Mean accuracy (0..1).
+    pub mean: f64,
+    /// Best accuracy (0..1).
+    pub best: f64,
+    /// The first row (in file order) that reached the best accuracy.
+    pub best_row: SweepRow,
+}
