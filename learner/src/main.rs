@@ -11,6 +11,7 @@ mod cli {
     pub mod infer;
     pub mod inspect;
     pub mod lda;
+    pub mod report;
     pub mod score;
     pub mod segment;
 }
@@ -45,6 +46,8 @@ enum Command {
     Hclust(cli::hclust::Args),
     /// Scores predicted labels against true labels.
     Score(cli::score::Args),
+    /// Writes report.html, summary.json and SVG/PNG figures for a run folder.
+    Report(cli::report::Args),
 }
 
 fn run() -> anyhow::Result<ExitCode> {
@@ -56,6 +59,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Infer(args) => cli::infer::run(&args),
         Command::Hclust(args) => cli::hclust::run(&args),
         Command::Score(args) => cli::score::run(&args),
+        Command::Report(args) => cli::report::run(&args),
     }
 }
 

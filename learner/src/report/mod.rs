@@ -1,5 +1,413 @@
 //! Reports: the figures and tables of a run (and of a sweep, when there is one), as a
 //! self-contained `report.html` with SVG figures, PNG copies and a `summary.json`.
+//!
+//! Three steps, each usable alone: [`load`] reads and checks `DIR/run.json` and, when present,
+//! `DIR/sweep/results.jsonl`; [`render`] draws everything in memory; [`Rendered::save`] writes
+//! it. [`write`] does all three. The same input gives the same bytes: maps are ordered, floats
+//! are grouped by their bits, and the PNGs are rasterised from the SVGs with an embedded font
+//! (no system fonts), so SVG and PNG show the same thing.
+
+use std::collections::BTreeMap;
+use std::io;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use resvg::{tiny_skia, usvg};
 
 /// The data contract between `run`/`sweep` and the report (serde types).
 pub mod data;
+/// The report's figures, each an SVG drawing.
+pub mod figures;
+/// The HTML page.
+mod html;
+/// The numbers behind the figures: class order, confusion, sweep aggregates.
+pub mod stats;
+/// A small SVG writer, colour maps and axis ticks.
+pub mod svg;
+
+use data::{RunData, Summary, SweepRow};
+use figures::Figure;
+
+/// DejaVu Sans (Bitstream Vera licence, see `learner/assets/fonts/LICENSE`).
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+/// PNG copies are rendered at twice the SVG's size, for sharp text.
+pub const PNG_SCALE: u32 = 2;
+
+/// Errors of reading a run or a sweep and writing a report.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReportError {
+    /// A file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: io::Error,
+    },
+    /// `run.json` is not valid JSON of a [`RunData`].
+    #[error("{path} is not a run: {source}")]
+    RunJson {
+        /// The file.
+        path: PathBuf,
+        /// The cause, with line and column.
+        source: serde_json::Error,
+    },
+    /// `run.json` parses but its parts disagree.
+    #[error("{path}: {field}: {problem}")]
+    RunInvalid {
+        /// The file.
+        path: PathBuf,
+        /// The field, e.g. `segments[3].theta`.
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A line of `results.jsonl` is not a [`SweepRow`].
+    #[error("{path} line {line}: {problem}")]
+    SweepLine {
+        /// The file.
+        path: PathBuf,
+        /// The line number, from 1.
+        line: usize,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A file or folder could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file or folder.
+        path: PathBuf,
+        /// The cause.
+        source: io::Error,
+    },
+    /// The summary could not be encoded as JSON.
+    #[error("cannot encode summary.json: {0}")]
+    Summary(serde_json::Error),
+    /// A figure could not be rasterised (a bug in the figure, not in the input).
+    #[error("cannot rasterise figure {name}: {problem}")]
+    Raster {
+        /// The figure's name.
+        name: String,
+        /// What went wrong.
+        problem: String,
+    },
+}
+
+/// A run and, when there is one, its sweep, read from a run folder.
+#[derive(Debug, Clone)]
+pub struct Inputs {
+    /// The run.
+    pub run: RunData,
+    /// Where the run came from.
+    pub run_path: PathBuf,
+    /// The sweep's rows, in file order; `None` when the file is absent.
+    pub sweep: Option<Vec<SweepRow>>,
+    /// Where the sweep was (or would have been).
+    pub sweep_path: PathBuf,
+}
+
+/// Reads `dir/run.json` and, when it exists, `dir/sweep/results.jsonl`, and checks that the
+/// run's parts agree (matrix size, distributions, point/topic lengths).
+pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
+    let run_path = dir.join("run.json");
+    let text = std::fs::read_to_string(&run_path).map_err(|source| ReportError::Read {
+        path: run_path.clone(),
+        source,
+    })?;
+    let run: RunData = serde_json::from_str(&text).map_err(|source| ReportError::RunJson {
+        path: run_path.clone(),
+        source,
+    })?;
+    check_run(&run, &run_path)?;
+    let sweep_path = dir.join("sweep").join("results.jsonl");
+    let sweep = match std::fs::read_to_string(&sweep_path) {
+        Ok(text) => Some(parse_sweep(&text, &sweep_path)?),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => None,
+        Err(source) => {
+            return Err(ReportError::Read {
+                path: sweep_path,
+                source,
+            });
+        }
+    };
+    Ok(Inputs {
+        run,
+        run_path,
+        sweep,
+        sweep_path,
+    })
+}
+
+fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
+    let bad = |field: String, problem: String| ReportError::RunInvalid {
+        path: path.to_path_buf(),
+        field,
+        problem,
+    };
+    let n = run.segments.len();
+    if run.similarity.len() != n {
+        return Err(bad(
+            "similarity".into(),
+            format!("{} rows for {n} segments", run.similarity.len()),
+        ));
+    }
+    for (i, row) in run.similarity.iter().enumerate() {
+        if row.len() != n {
+            return Err(bad(
+                format!("similarity[{i}]"),
+                format!("{} values for {n} segments", row.len()),
+            ));
+        }
+        if let Some(v) = row.iter().find(|v| !(0.0..=1.0 + 1e-9).contains(*v)) {
+            return Err(bad(
+                format!("similarity[{i}]"),
+                format!("{v} is not an intersection in 0..1"),
+            ));
+        }
+    }
+    for (i, s) in run.segments.iter().enumerate() {
+        if s.theta.len() != run.settings.topics {
+            return Err(bad(
+                format!("segments[{i}].theta"),
+                format!(
+                    "{} shares for {} topics",
+                    s.theta.len(),
+                    run.settings.topics
+                ),
+            ));
+        }
+        if let Some(v) = s.theta.iter().find(|v| !(**v >= 0.0 && v.is_finite())) {
+            return Err(bad(
+                format!("segments[{i}].theta"),
+                format!("{v} is not a probability"),
+            ));
+        }
+    }
+    for (i, sc) in run.scenes.iter().enumerate() {
+        if sc.points.len() != sc.topic.len() {
+            return Err(bad(
+                format!("scenes[{i}].topic"),
+                format!("{} topics for {} points", sc.topic.len(), sc.points.len()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Parses the sweep's JSON lines. Lines of only whitespace carry nothing and are passed over;
+/// every other line must be a [`SweepRow`] with an accuracy in 0..1.
+pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError> {
+    let mut rows = Vec::new();
+    for (k, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |problem: String| ReportError::SweepLine {
+            path: path.to_path_buf(),
+            line: k + 1,
+            problem,
+        };
+        let row: SweepRow = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+        if !(0.0..=1.0).contains(&row.accuracy) {
+            return Err(bad(format!(
+                "accuracy {} is not a fraction in 0..1",
+                row.accuracy
+            )));
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// The headline numbers of a run (and its sweep).
+pub fn summary(inputs: &Inputs) -> Summary {
+    let run = &inputs.run;
+    let mut hclust: BTreeMap<String, Option<f64>> = ["single", "average", "complete"]
+        .iter()
+        .map(|l| ((*l).to_string(), None))
+        .collect();
+    for s in &run.segments {
+        for l in s.hclust.keys() {
+            hclust.entry(l.clone()).or_insert(None);
+        }
+    }
+    if let Some(acc) = &run.accuracy {
+        for (l, a) in &acc.hclust {
+            hclust.insert(l.clone(), Some(*a));
+        }
+    }
+    Summary {
+        corpus: run.corpus.clone(),
+        segments: run.segments.len(),
+        classes: run.classes,
+        lda_accuracy: run.accuracy.as_ref().map(|a| a.lda),
+        hclust_accuracy: hclust,
+        intra: run.class_similarity.map(|c| c.intra),
+        inter: run.class_similarity.map(|c| c.inter),
+        ratio: run.class_similarity.map(|c| c.ratio),
+        settings: run.settings.clone(),
+        sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
+    }
+}
+
+/// A figure drawn and rasterised.
+#[derive(Debug, Clone)]
+pub struct RenderedFigure {
+    /// The file stem.
+    pub name: String,
+    /// The caption.
+    pub caption: String,
+    /// The SVG document.
+    pub svg: String,
+    /// The PNG copy.
+    pub png: Vec<u8>,
+    /// The PNG's size in pixels (width, height).
+    pub png_size: (u32, u32),
+}
+
+/// A whole report in memory.
+#[derive(Debug, Clone)]
+pub struct Rendered {
+    /// `report.html`.
+    pub html: String,
+    /// `summary.json`.
+    pub summary_json: String,
+    /// Every figure, in the order the HTML shows them.
+    pub figures: Vec<RenderedFigure>,
+}
+
+/// The sweep's figures (2–4), in order; each one only when the sweep has data for it.
+fn sweep_figures(rows: &[SweepRow]) -> Vec<Figure> {
+    [
+        figures::class_similarity(rows),
+        figures::accuracy_histograms(rows),
+        figures::alpha_beta(rows),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// Draws every figure, rasterises it and builds the HTML page and the summary.
+pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
+    let run = &inputs.run;
+    let main = vec![figures::similarity(run), figures::topics(run)];
+    let sweep = inputs.sweep.as_deref().map(sweep_figures);
+    let mut taken = Vec::new();
+    let scenes: Vec<Figure> = run
+        .scenes
+        .iter()
+        .map(|sc| figures::scene(run, sc, figures::scene_name(&sc.scene, &mut taken)))
+        .collect();
+    let summary = summary(inputs);
+    let summary_json = serde_json::to_string_pretty(&summary).map_err(ReportError::Summary)? + "\n";
+    let mut fontdb = usvg::fontdb::Database::new();
+    fontdb.load_font_data(FONT.to_vec());
+    let options = usvg::Options {
+        font_family: svg::FONT_FAMILY.into(),
+        fontdb: Arc::new(fontdb),
+        ..usvg::Options::default()
+    };
+    let all: Vec<&Figure> = main
+        .iter()
+        .chain(sweep.iter().flatten())
+        .chain(scenes.iter())
+        .collect();
+    let rendered: Vec<RenderedFigure> = all
+        .par_iter()
+        .map(|f| rasterise(f, &options))
+        .collect::<Result<_, _>>()?;
+    let html = html::page(inputs, &summary, &main, sweep.as_deref(), &scenes);
+    Ok(Rendered {
+        html,
+        summary_json,
+        figures: rendered,
+    })
+}
+
+fn rasterise(figure: &Figure, options: &usvg::Options<'_>) -> Result<RenderedFigure, ReportError> {
+    let svg = figure.svg.finish();
+    let fail = |problem: String| ReportError::Raster {
+        name: figure.name.clone(),
+        problem,
+    };
+    let tree = usvg::Tree::from_str(&svg, options).map_err(|e| fail(e.to_string()))?;
+    let (w, h) = (
+        figure.svg.width() * PNG_SCALE,
+        figure.svg.height() * PNG_SCALE,
+    );
+    let mut pixmap =
+        tiny_skia::Pixmap::new(w, h).ok_or_else(|| fail(format!("no {w}×{h} canvas")))?;
+    let scale = PNG_SCALE as f32;
+    resvg::render(
+        &tree,
+        tiny_skia::Transform::from_scale(scale, scale),
+        &mut pixmap.as_mut(),
+    );
+    let png = pixmap.encode_png().map_err(|e| fail(e.to_string()))?;
+    Ok(RenderedFigure {
+        name: figure.name.clone(),
+        caption: figure.caption.clone(),
+        svg,
+        png,
+        png_size: (w, h),
+    })
+}
+
+/// What a report wrote, and where.
+#[derive(Debug, Clone)]
+pub struct Written {
+    /// The report folder.
+    pub dir: PathBuf,
+    /// `report.html`.
+    pub html: PathBuf,
+    /// `summary.json`.
+    pub summary: PathBuf,
+    /// Every figure's `NAME.svg` and `NAME.png`.
+    pub figures: Vec<(PathBuf, PathBuf)>,
+    /// The number of sweep rows read; `None` when there was no sweep.
+    pub sweep_rows: Option<usize>,
+}
+
+impl Rendered {
+    /// Writes the report into `out` (created if needed).
+    pub fn save(&self, out: &Path) -> Result<Written, ReportError> {
+        let write = |path: PathBuf, bytes: &[u8]| -> Result<PathBuf, ReportError> {
+            std::fs::write(&path, bytes).map_err(|source| ReportError::Write {
+                path: path.clone(),
+                source,
+            })?;
+            Ok(path)
+        };
+        std::fs::create_dir_all(out).map_err(|source| ReportError::Write {
+            path: out.to_path_buf(),
+            source,
+        })?;
+        let mut figures = Vec::with_capacity(self.figures.len());
+        for f in &self.figures {
+            let svg = write(out.join(format!("{}.svg", f.name)), f.svg.as_bytes())?;
+            let png = write(out.join(format!("{}.png", f.name)), &f.png)?;
+            figures.push((svg, png));
+        }
+        let summary = write(out.join("summary.json"), self.summary_json.as_bytes())?;
+        let html = write(out.join("report.html"), self.html.as_bytes())?;
+        Ok(Written {
+            dir: out.to_path_buf(),
+            html,
+            summary,
+            figures,
+            sweep_rows: None,
+        })
+    }
+}
+
+/// Reads the run in `dir_in` (and its sweep), renders the report and writes it into `out`.
+pub fn write(dir_in: &Path, out: &Path) -> Result<Written, ReportError> {
+    let inputs = load(dir_in)?;
+    let mut written = render(&inputs)?.save(out)?;
+    written.sweep_rows = inputs.sweep.as_ref().map(Vec::len);
+    Ok(written)
+}

@@ -1,0 +1,761 @@
+//! The report's figures, each drawn as an [`Svg`] from the run and the sweep.
+
+use std::collections::BTreeMap;
+
+use super::data::{RunData, ScenePoints, SweepRow};
+use super::stats::{self, Group};
+use super::svg::{
+    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, num, tick_label, ticks,
+    viridis, viridis_dark,
+};
+
+/// One figure: its file name (without extension), caption and drawing.
+#[derive(Debug, Clone)]
+pub struct Figure {
+    /// The file stem: `NAME.svg` and `NAME.png`.
+    pub name: String,
+    /// The caption in the HTML.
+    pub caption: String,
+    /// The drawing.
+    pub svg: Svg,
+}
+
+/// A rough width of `text` at `size` px in DejaVu Sans, for layout only.
+fn text_width(text: &str, size: f64) -> f64 {
+    text.chars().count() as f64 * size * 0.6
+}
+
+fn settings_line(run: &RunData) -> String {
+    let s = &run.settings;
+    format!(
+        "type {}, support {} m, raster {}×{}, {} levels, α {}, β {}, T {}",
+        s.kind, s.support, s.raster, s.raster, s.levels, s.alpha, s.beta, s.topics
+    )
+}
+
+/// Class names under (or beside) a run of groups: horizontal when they fit, slanted otherwise.
+fn group_labels(svg: &mut Svg, groups: &[Group], span: impl Fn(&Group) -> (f64, f64), y: f64) {
+    for g in groups {
+        let (a, b) = span(g);
+        let label = format!("{} ({})", g.label, g.end - g.start);
+        if text_width(&label, 11.0) < (b - a) {
+            svg.text((a + b) / 2.0, y + 12.0, 11.0, Anchor::Middle, &label);
+        } else {
+            svg.text_styled(
+                (a + b) / 2.0 + 4.0,
+                y + 8.0,
+                11.0,
+                Anchor::End,
+                &label,
+                "#000000",
+                false,
+                -35.0,
+            );
+        }
+    }
+}
+
+/// Figure 1 (thesis 5.8/5.10): the segments × segments histogram intersection, segments in
+/// class order, class boundaries as white lines, viridis over 0..1 with its colour bar.
+pub fn similarity(run: &RunData) -> Figure {
+    let (order, groups) = stats::class_order(run);
+    let n = order.len().max(1);
+    let cell = (640.0 / n as f64).clamp(3.0, 24.0);
+    let size = cell * order.len() as f64;
+    let longest = groups
+        .iter()
+        .map(|g| text_width(&format!("{} ({})", g.label, g.end - g.start), 11.0))
+        .fold(0.0, f64::max);
+    let (left, top) = ((longest + 16.0).clamp(60.0, 200.0), 56.0);
+    let width = (left + size + 110.0).ceil() as u32;
+    let height = (top + size + 100.0).ceil() as u32;
+    let mut svg = Svg::new(width, height);
+    svg.text_styled(
+        f64::from(width) / 2.0,
+        22.0,
+        14.0,
+        Anchor::Middle,
+        &format!("Document similarity — {}", run.corpus),
+        "#000000",
+        true,
+        0.0,
+    );
+    svg.text(
+        f64::from(width) / 2.0,
+        40.0,
+        11.0,
+        Anchor::Middle,
+        &settings_line(run),
+    );
+    // One path per colour step keeps the file small: cells of equal colour share a path.
+    const LEVELS: usize = 64;
+    let mut paths: BTreeMap<usize, String> = BTreeMap::new();
+    for (r, &i) in order.iter().enumerate() {
+        for (c, &j) in order.iter().enumerate() {
+            let v = run
+                .similarity
+                .get(i)
+                .and_then(|row| row.get(j))
+                .copied()
+                .unwrap_or(0.0);
+            let level = ((v.clamp(0.0, 1.0) * LEVELS as f64).floor() as usize).min(LEVELS - 1);
+            let d = paths.entry(level).or_default();
+            d.push_str(&format!(
+                "M{} {}h{}v{}h-{}z",
+                num(left + c as f64 * cell),
+                num(top + r as f64 * cell),
+                num(cell),
+                num(cell),
+                num(cell)
+            ));
+        }
+    }
+    for (level, d) in &paths {
+        svg.path(d, &viridis((*level as f64 + 0.5) / LEVELS as f64));
+    }
+    for g in groups.iter().skip(1) {
+        let p = g.start as f64 * cell;
+        svg.line(left + p, top, left + p, top + size, "#ffffff", 1.5);
+        svg.line(left, top + p, left + size, top + p, "#ffffff", 1.5);
+    }
+    svg.frame(left, top, size, size, "#333333");
+    for g in &groups {
+        let mid = (g.start + g.end) as f64 / 2.0 * cell;
+        svg.text(
+            left - 6.0,
+            top + mid + 4.0,
+            11.0,
+            Anchor::End,
+            &format!("{} ({})", g.label, g.end - g.start),
+        );
+    }
+    group_labels(
+        &mut svg,
+        &groups,
+        |g| (left + g.start as f64 * cell, left + g.end as f64 * cell),
+        top + size + 4.0,
+    );
+    svg.text(
+        left + size / 2.0,
+        top + size + 70.0,
+        12.0,
+        Anchor::Middle,
+        "segments, by true class, then scene",
+    );
+    colour_bar(
+        &mut svg,
+        left + size + 20.0,
+        top,
+        16.0,
+        size.min(300.0),
+        0.0,
+        1.0,
+        "histogram intersection",
+    );
+    Figure {
+        name: "similarity".into(),
+        caption: format!(
+            "Histogram intersection between every pair of segments, ordered by true class \
+             (white lines: class boundaries). Bright blocks on the diagonal and dark blocks \
+             off it mean the features separate the classes (thesis figures 5.8 and 5.10). {}.",
+            settings_line(run)
+        ),
+        svg,
+    }
+}
+
+/// Figure 5 (thesis A.1): each segment's topic distribution as a stacked bar, by class.
+pub fn topics(run: &RunData) -> Figure {
+    let (order, groups) = stats::class_order(run);
+    let topics = stats::topic_count(run);
+    let n = order.len().max(1);
+    let bar = (720.0 / n as f64).clamp(3.0, 20.0);
+    let gap = bar.max(6.0);
+    let plot_w = bar * order.len() as f64 + gap * groups.len().saturating_sub(1) as f64;
+    let (left, top, plot_h): (f64, f64, f64) = (60.0, 50.0, 240.0);
+    let legend_rows = topics.min(30);
+    let width = (left + plot_w.max(200.0) + 120.0).ceil() as u32;
+    let height = (top + plot_h.max(legend_rows as f64 * 16.0) + 100.0).ceil() as u32;
+    let mut svg = Svg::new(width, height);
+    let axes = Axes {
+        x: left,
+        y: top,
+        w: plot_w.max(200.0),
+        h: plot_h,
+        y_range: (0.0, 1.0),
+        y_label: "θ (share of the segment's words)".into(),
+        x_label: String::new(),
+        title: format!("Topic distribution per segment — {}", run.corpus),
+    };
+    let ys = axes.y_scale();
+    // The grid lines go under the bars.
+    axes.draw(&mut svg);
+    let x_of = |pos: usize| -> f64 {
+        let group = groups.iter().take_while(|g| g.end <= pos).count();
+        left + pos as f64 * bar + group.min(groups.len().saturating_sub(1)) as f64 * gap
+    };
+    for (pos, &i) in order.iter().enumerate() {
+        let x = x_of(pos);
+        let mut acc = 0.0;
+        for (t, &share) in run.segments[i].theta.iter().enumerate() {
+            let share = share.max(0.0);
+            let (y0, y1) = (ys.at(acc), ys.at((acc + share).min(1.0)));
+            svg.rect(x, y1, (bar - 0.5).max(1.0), y0 - y1, category(t));
+            acc = (acc + share).min(1.0);
+        }
+    }
+    group_labels(
+        &mut svg,
+        &groups,
+        |g| (x_of(g.start), x_of(g.end.saturating_sub(1)) + bar),
+        top + plot_h + 4.0,
+    );
+    svg.text(
+        left + plot_w / 2.0,
+        top + plot_h + 76.0,
+        12.0,
+        Anchor::Middle,
+        "segments, grouped by true class",
+    );
+    let entries: Vec<(String, String)> = (0..legend_rows)
+        .map(|t| (category(t).to_string(), format!("topic {t}")))
+        .collect();
+    legend(&mut svg, left + plot_w.max(200.0) + 16.0, top, &entries);
+    Figure {
+        name: "topics".into(),
+        caption: format!(
+            "The topic distribution θ of every segment, one stacked bar each, grouped by true \
+             class; one colour per topic (thesis figure A.1). A class learned well is one \
+             colour across its group. {}.",
+            settings_line(run)
+        ),
+        svg,
+    }
+}
+
+/// The cells of a scene image (columns × rows) and their size on screen.
+const SCENE_COLS: usize = 128;
+const SCENE_ROWS: usize = 96;
+const SCENE_CELL: f64 = 2.0;
+
+/// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
+/// right, z up), each point coloured by its topic, background grey; the nearest point (smallest
+/// x) wins each cell.
+pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
+    let (left, top) = (10.0, 34.0);
+    let (plot_w, plot_h) = (
+        SCENE_COLS as f64 * SCENE_CELL,
+        SCENE_ROWS as f64 * SCENE_CELL,
+    );
+    let width = (left + plot_w + 110.0) as u32;
+    let height = (top + plot_h + 30.0) as u32;
+    let mut svg = Svg::new(width, height);
+    svg.text_styled(
+        left,
+        20.0,
+        13.0,
+        Anchor::Start,
+        &scene.scene,
+        "#000000",
+        true,
+        0.0,
+    );
+    svg.frame(left, top, plot_w, plot_h, "#999999");
+    let finite: Vec<(usize, [f32; 3])> = scene
+        .points
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, p)| p.iter().all(|c| c.is_finite()))
+        .collect();
+    let bounds = finite.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(u0, u1, v0, v1), (_, p)| {
+            let (u, v) = (-f64::from(p[1]), f64::from(p[2]));
+            (u0.min(u), u1.max(u), v0.min(v), v1.max(v))
+        },
+    );
+    let mut used: Vec<Option<u16>> = Vec::new();
+    if finite.is_empty() {
+        svg.text(
+            left + plot_w / 2.0,
+            top + plot_h / 2.0,
+            12.0,
+            Anchor::Middle,
+            "no points",
+        );
+    } else {
+        let (u0, u1, v0, v1) = bounds;
+        // Metres per cell: the same on both axes, so shapes keep their proportions.
+        let m = ((u1 - u0) / SCENE_COLS as f64)
+            .max((v1 - v0) / SCENE_ROWS as f64)
+            .max(1e-6);
+        let pad_u = (SCENE_COLS as f64 - (u1 - u0) / m) / 2.0;
+        let pad_v = (SCENE_ROWS as f64 - (v1 - v0) / m) / 2.0;
+        let mut depth = vec![f32::INFINITY; SCENE_COLS * SCENE_ROWS];
+        let mut colour: Vec<Option<Option<u16>>> = vec![None; SCENE_COLS * SCENE_ROWS];
+        for (i, p) in &finite {
+            let c = (((-f64::from(p[1]) - u0) / m + pad_u).floor() as usize).min(SCENE_COLS - 1);
+            let r = (((v1 - f64::from(p[2])) / m + pad_v).floor() as usize).min(SCENE_ROWS - 1);
+            let k = r * SCENE_COLS + c;
+            if p[0] < depth[k] {
+                depth[k] = p[0];
+                colour[k] = Some(scene.topic.get(*i).copied().flatten());
+            }
+        }
+        let mut paths: BTreeMap<Option<u16>, String> = BTreeMap::new();
+        for r in 0..SCENE_ROWS {
+            let mut c = 0;
+            while c < SCENE_COLS {
+                let Some(t) = colour[r * SCENE_COLS + c] else {
+                    c += 1;
+                    continue;
+                };
+                let start = c;
+                while c < SCENE_COLS && colour[r * SCENE_COLS + c] == Some(t) {
+                    c += 1;
+                }
+                paths.entry(t).or_default().push_str(&format!(
+                    "M{} {}h{}v{}h-{}z",
+                    num(left + start as f64 * SCENE_CELL),
+                    num(top + r as f64 * SCENE_CELL),
+                    num((c - start) as f64 * SCENE_CELL),
+                    num(SCENE_CELL),
+                    num((c - start) as f64 * SCENE_CELL)
+                ));
+            }
+        }
+        for (t, d) in &paths {
+            let fill = t.map_or(BACKGROUND, |t| category(usize::from(t)));
+            svg.path(d, fill);
+        }
+        used = paths.keys().copied().collect();
+        // A one-metre scale bar, when a metre fits in the image.
+        let metre = SCENE_CELL / m;
+        if metre <= plot_w * 0.9 {
+            let y = top + plot_h + 14.0;
+            svg.line(left, y, left + metre, y, "#333333", 2.0);
+            svg.text(left + metre + 6.0, y + 4.0, 11.0, Anchor::Start, "1 m");
+        }
+    }
+    svg.text(
+        left + plot_w,
+        top + plot_h + 18.0,
+        10.0,
+        Anchor::End,
+        "front view: y (left) – z (up)",
+    );
+    // Background last in the legend, the topics in order before it.
+    used.sort_by_key(|t| (t.is_none(), *t));
+    let entries: Vec<(String, String)> = used
+        .iter()
+        .map(|t| match t {
+            Some(t) => (category(usize::from(*t)).to_string(), format!("topic {t}")),
+            None => (BACKGROUND.to_string(), "background".to_string()),
+        })
+        .collect();
+    legend(&mut svg, left + plot_w + 12.0, top, &entries);
+    let segments = run
+        .segments
+        .iter()
+        .filter(|s| s.scene == scene.scene)
+        .count();
+    Figure {
+        name,
+        caption: format!(
+            "{}: {} points, {} segments, coloured by their sampled topic (thesis figures 5.25 \
+             and 5.30).",
+            scene.scene,
+            scene.points.len(),
+            segments
+        ),
+        svg,
+    }
+}
+
+/// The file stem of a scene's figure: `scene_` and the scene's name up to its extension, with
+/// anything but letters, digits, `-` and `_` replaced; `taken` makes it unique.
+pub fn scene_name(scene: &str, taken: &mut Vec<String>) -> String {
+    let stem = scene.rsplit_once('.').map_or(scene, |(s, _)| s);
+    let clean: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let base = format!("scene_{clean}");
+    let mut name = base.clone();
+    let mut k = 2;
+    while taken.contains(&name) {
+        name = format!("{base}_{k}");
+        k += 1;
+    }
+    taken.push(name.clone());
+    name
+}
+
+/// Figure 2 (thesis 5.9–5.13): intra-class and inter-class similarity and their ratio for each
+/// feature setting of the sweep, one line per feature type. `None` without such values.
+pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
+    let (sets, per_kind) = stats::class_separation(rows);
+    if per_kind.is_empty() {
+        return None;
+    }
+    let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 60.0);
+    let plot_w = (sets.len() as f64 * 6.0).clamp(480.0, 1000.0);
+    let width = (left + plot_w + 120.0) as u32;
+    let height = (top + 3.0 * panel_h + 2.0 * gap + 80.0) as u32;
+    let mut svg = Svg::new(width, height);
+    let xs = Scale::new(-0.5, sets.len() as f64 - 0.5, left, left + plot_w);
+    let ratio_max = per_kind
+        .values()
+        .flatten()
+        .flatten()
+        .map(|c| c.ratio)
+        .fold(0.0, f64::max);
+    let ratio_top = ticks(0.0, ratio_max.max(0.1) * 1.05, 4)
+        .last()
+        .copied()
+        .filter(|t| *t >= ratio_max)
+        .unwrap_or(ratio_max.max(0.1) * 1.1);
+    type Pick = fn(&stats::ClassSeparation) -> f64;
+    let panels: [(&str, &str, (f64, f64), Pick); 3] = [
+        (
+            "intra-class similarity (higher is better)",
+            "intra",
+            (0.0, 1.0),
+            |c| c.intra,
+        ),
+        (
+            "inter-class similarity, most similar pair (lower is better)",
+            "inter",
+            (0.0, 1.0),
+            |c| c.inter,
+        ),
+        (
+            "ratio inter / intra (lower is better)",
+            "ratio",
+            (0.0, ratio_top),
+            |c| c.ratio,
+        ),
+    ];
+    for (k, (title, ylabel, range, pick)) in panels.iter().enumerate() {
+        let y = top + k as f64 * (panel_h + gap);
+        let axes = Axes {
+            x: left,
+            y,
+            w: plot_w,
+            h: panel_h,
+            y_range: *range,
+            y_label: (*ylabel).into(),
+            x_label: String::new(),
+            title: (*title).into(),
+        };
+        axes.draw(&mut svg);
+        let ys = axes.y_scale();
+        // Support boundaries: the thesis's main grouping of the feature settings.
+        let mut start = 0;
+        for i in 1..=sets.len() {
+            if i == sets.len() || sets[i].support.total_cmp(&sets[start].support).is_ne() {
+                if i < sets.len() {
+                    let x = xs.at(i as f64 - 0.5);
+                    svg.line(x, y, x, y + panel_h, "#b0b0b0", 1.0);
+                }
+                svg.text(
+                    (xs.at(start as f64 - 0.5) + xs.at(i as f64 - 0.5)) / 2.0,
+                    y + panel_h + 14.0,
+                    11.0,
+                    Anchor::Middle,
+                    &format!("s = {} m", sets[start].support),
+                );
+                start = i;
+            }
+        }
+        for (kind, values) in &per_kind {
+            let colour = category(usize::from(kind.saturating_sub(1)));
+            // Lines break where a type has no value for a setting.
+            let mut run: Vec<(f64, f64)> = Vec::new();
+            for (i, v) in values.iter().enumerate() {
+                match v {
+                    Some(c) => run.push((xs.at(i as f64), ys.at(pick(c).clamp(range.0, range.1)))),
+                    None => {
+                        svg.polyline(&run, colour, 1.5);
+                        run.clear();
+                    }
+                }
+            }
+            svg.polyline(&run, colour, 1.5);
+            if sets.len() <= 120 {
+                for (i, v) in values.iter().enumerate() {
+                    if let Some(c) = v {
+                        svg.circle(
+                            xs.at(i as f64),
+                            ys.at(pick(c).clamp(range.0, range.1)),
+                            2.2,
+                            colour,
+                        );
+                    }
+                }
+            }
+        }
+    }
+    svg.text(
+        left + plot_w / 2.0,
+        f64::from(height) - 16.0,
+        12.0,
+        Anchor::Middle,
+        &format!(
+            "feature setting ({} in all): by support s, then raster k, then levels v, ascending",
+            sets.len()
+        ),
+    );
+    let entries: Vec<(String, String)> = per_kind
+        .keys()
+        .map(|k| {
+            (
+                category(usize::from(k.saturating_sub(1))).to_string(),
+                format!("type {k}"),
+            )
+        })
+        .collect();
+    legend(&mut svg, left + plot_w + 16.0, top, &entries);
+    Some(Figure {
+        name: "class_similarity".into(),
+        caption: "Intra-class and inter-class histogram intersection and their ratio for every \
+                  feature setting of the sweep, per spin-image type (thesis figures 5.9–5.13)."
+            .into(),
+        svg,
+    })
+}
+
+fn method_title(method: &str) -> String {
+    match method {
+        "lda" => "LDA".into(),
+        m => format!("{m} linkage"),
+    }
+}
+
+/// Figure 3 (thesis 5.14, 5.18, 5.23, 5.26): histograms of accuracy over the sweep, one panel
+/// per method (rows) and feature type (columns). `None` for an empty sweep.
+pub fn accuracy_histograms(rows: &[SweepRow]) -> Option<Figure> {
+    let methods = stats::methods(rows);
+    let kinds = stats::kinds(rows);
+    if methods.is_empty() {
+        return None;
+    }
+    let (left, top, pw, ph, gx, gy) = (70.0, 40.0, 280.0, 140.0, 80.0, 80.0);
+    let width = (left + kinds.len() as f64 * (pw + gx)) as u32;
+    let height = (top + methods.len() as f64 * (ph + gy) + 10.0) as u32;
+    let mut svg = Svg::new(width, height);
+    for (mi, method) in methods.iter().enumerate() {
+        for (ki, kind) in kinds.iter().enumerate() {
+            let mine: Vec<f64> = rows
+                .iter()
+                .filter(|r| &r.method == method && r.kind == *kind)
+                .map(|r| r.accuracy)
+                .collect();
+            let bins = stats::histogram(mine.iter().copied());
+            let most = bins.iter().copied().max().unwrap_or(0).max(1) as f64;
+            let y_top = ticks(0.0, most, 4)
+                .last()
+                .copied()
+                .filter(|t| *t >= most)
+                .unwrap_or(most * 1.25);
+            let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
+            let axes = Axes {
+                x,
+                y,
+                w: pw,
+                h: ph,
+                y_range: (0.0, y_top),
+                y_label: "runs".into(),
+                x_label: "% of segments correctly classified".into(),
+                title: format!(
+                    "{} · type {} · {} runs",
+                    method_title(method),
+                    kind,
+                    mine.len()
+                ),
+            };
+            axes.draw(&mut svg);
+            let ys = axes.y_scale();
+            let xs = Scale::new(0.0, 100.0, x, x + pw);
+            let bw = pw / stats::HISTOGRAM_BINS as f64;
+            for (b, &count) in bins.iter().enumerate() {
+                if count > 0 {
+                    let top_y = ys.at(count as f64);
+                    svg.rect(
+                        x + b as f64 * bw + 0.5,
+                        top_y,
+                        bw - 1.0,
+                        y + ph - top_y,
+                        category(mi),
+                    );
+                }
+            }
+            for t in ticks(0.0, 100.0, 5) {
+                let px = xs.at(t);
+                svg.line(px, y + ph, px, y + ph + 4.0, "#333333", 1.0);
+                svg.text(
+                    px,
+                    y + ph + 16.0,
+                    11.0,
+                    Anchor::Middle,
+                    &tick_label(t, 20.0),
+                );
+            }
+        }
+    }
+    Some(Figure {
+        name: "accuracy_histograms".into(),
+        caption: "How many runs of the sweep reached each accuracy, per method and spin-image \
+                  type (thesis figures 5.14, 5.18, 5.23 and 5.26); bins of 5 points, the last \
+                  one holding the perfect runs."
+            .into(),
+        svg,
+    })
+}
+
+/// Figure 4 (thesis 5.29): mean LDA accuracy for each (alpha, beta) over all other parameters,
+/// one heatmap per feature type on a shared colour scale. `None` without LDA rows.
+pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
+    let kinds: Vec<u8> = stats::kinds(rows)
+        .into_iter()
+        .filter(|k| {
+            rows.iter()
+                .any(|r| r.kind == *k && r.method == "lda" && r.alpha.is_some() && r.beta.is_some())
+        })
+        .collect();
+    if kinds.is_empty() {
+        return None;
+    }
+    let grids: Vec<(u8, stats::AlphaBeta)> = kinds
+        .iter()
+        .map(|&k| (k, stats::alpha_beta(rows, k)))
+        .collect();
+    let (alphas, betas) = (&grids[0].1.alphas, &grids[0].1.betas);
+    let all: Vec<f64> = grids
+        .iter()
+        .flat_map(|(_, g)| g.means.iter().flatten().flatten().copied())
+        .collect();
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min) * 100.0;
+    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max) * 100.0;
+    let (lo, hi) = if hi - lo < 1.0 {
+        (lo - 0.5, lo + 0.5)
+    } else {
+        (lo, hi)
+    };
+    let (cw, ch) = (52.0, 30.0);
+    let (left, top, gx) = (70.0, 44.0, 60.0);
+    let pw = cw * alphas.len() as f64;
+    let ph = ch * betas.len() as f64;
+    let width = (left + grids.len() as f64 * (pw + gx) + 90.0) as u32;
+    let height = (top + ph + 60.0) as u32;
+    let mut svg = Svg::new(width, height);
+    for (gi, (kind, grid)) in grids.iter().enumerate() {
+        let x0 = left + gi as f64 * (pw + gx);
+        let runs = grid.runs;
+        svg.text_styled(
+            x0 + pw / 2.0,
+            top - 10.0,
+            13.0,
+            Anchor::Middle,
+            &format!("LDA · type {kind} · {runs} runs"),
+            "#000000",
+            true,
+            0.0,
+        );
+        for (bi, row) in grid.means.iter().enumerate() {
+            // Beta grows upwards, as on a y axis.
+            let y = top + ph - (bi + 1) as f64 * ch;
+            for (ai, mean) in row.iter().enumerate() {
+                let x = x0 + ai as f64 * cw;
+                match mean {
+                    Some(m) => {
+                        let t = (m * 100.0 - lo) / (hi - lo);
+                        svg.rect(x, y, cw, ch, &viridis(t));
+                        let ink = if viridis_dark(t) {
+                            "#ffffff"
+                        } else {
+                            "#000000"
+                        };
+                        svg.text_styled(
+                            x + cw / 2.0,
+                            y + ch / 2.0 + 4.0,
+                            11.0,
+                            Anchor::Middle,
+                            &format!("{:.1}", m * 100.0),
+                            ink,
+                            false,
+                            0.0,
+                        );
+                    }
+                    None => svg.rect(x, y, cw, ch, "#eeeeee"),
+                }
+            }
+        }
+        svg.frame(x0, top, pw, ph, "#333333");
+        for (ai, a) in alphas.iter().enumerate() {
+            svg.text(
+                x0 + (ai as f64 + 0.5) * cw,
+                top + ph + 16.0,
+                11.0,
+                Anchor::Middle,
+                &format!("{a}"),
+            );
+        }
+        svg.text(x0 + pw / 2.0, top + ph + 36.0, 12.0, Anchor::Middle, "α");
+        if gi == 0 {
+            for (bi, b) in betas.iter().enumerate() {
+                svg.text(
+                    x0 - 6.0,
+                    top + ph - (bi as f64 + 0.5) * ch + 4.0,
+                    11.0,
+                    Anchor::End,
+                    &format!("{b}"),
+                );
+            }
+            svg.text(x0 - 50.0, top + ph / 2.0, 12.0, Anchor::Middle, "β");
+        }
+    }
+    colour_bar(
+        &mut svg,
+        left + grids.len() as f64 * (pw + gx) - gx + 20.0,
+        top,
+        14.0,
+        ph.max(120.0),
+        lo,
+        hi,
+        "mean accuracy (%)",
+    );
+    Some(Figure {
+        name: "alpha_beta".into(),
+        caption: "Mean LDA accuracy (%) for each pair of Dirichlet priors α and β, over all the \
+                  sweep's feature settings, per spin-image type (thesis figure 5.29)."
+            .into(),
+        svg,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scene_names_are_clean_and_unique() {
+        let mut taken = Vec::new();
+        assert_eq!(scene_name("000001.scan", &mut taken), "scene_000001");
+        assert_eq!(scene_name("a b/c.scan", &mut taken), "scene_a_b_c");
+        assert_eq!(scene_name("000001.ply", &mut taken), "scene_000001_2");
+        assert_eq!(scene_name("noext", &mut taken), "scene_noext");
+    }
+}

@@ -1,0 +1,214 @@
+//! `report.html`: one page, the SVGs inlined, a little CSS, no scripts, no external files.
+
+use std::fmt::Write as _;
+
+use super::Inputs;
+use super::data::{Summary, SweepRow};
+use super::figures::Figure;
+use super::stats;
+use super::svg::escape;
+
+const STYLE: &str = "body{font-family:'DejaVu Sans',sans-serif;margin:2em auto;max-width:1200px;\
+color:#111;padding:0 1em}h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;\
+border-bottom:1px solid #ccc}table{border-collapse:collapse;margin:0.5em 0}\
+td,th{border:1px solid #ccc;padding:0.2em 0.6em;text-align:right}th{background:#f2f2f2}\
+td.l,th.l{text-align:left}figure{margin:1em 0}figcaption{font-size:0.9em;color:#333;\
+max-width:900px}.scenes{display:flex;flex-wrap:wrap;gap:0.5em}.scenes figure{margin:0}\
+.scenes figcaption{max-width:380px}svg{max-width:100%;height:auto}.note{color:#555}";
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{:.1} %", v * 100.0))
+}
+
+fn value(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"))
+}
+
+fn figure(out: &mut String, f: &Figure) {
+    let _ = write!(
+        out,
+        "<figure id=\"{name}\">\n{svg}<figcaption>{caption} <span class=\"note\">({name}.svg, \
+         {name}.png)</span></figcaption>\n</figure>\n",
+        name = escape(&f.name),
+        svg = f.svg.finish(),
+        caption = escape(&f.caption)
+    );
+}
+
+fn headline(out: &mut String, s: &Summary) {
+    let st = &s.settings;
+    out.push_str("<h2>Headline numbers</h2>\n<table>\n");
+    let rows: Vec<(String, String)> = vec![
+        ("corpus".into(), escape(&s.corpus)),
+        ("segments".into(), s.segments.to_string()),
+        ("classes asked for".into(), s.classes.to_string()),
+        ("spin-image type".into(), st.kind.to_string()),
+        ("support distance".into(), format!("{} m", st.support)),
+        ("raster".into(), format!("{0}×{0}", st.raster)),
+        ("discretisation levels".into(), st.levels.to_string()),
+        ("LDA α, β".into(), format!("{}, {}", st.alpha, st.beta)),
+        ("topics T".into(), st.topics.to_string()),
+        ("Gibbs iterations".into(), st.iterations.to_string()),
+        ("seed".into(), st.seed.to_string()),
+        ("LDA accuracy".into(), pct(s.lda_accuracy)),
+    ];
+    let mut rows = rows;
+    for (l, a) in &s.hclust_accuracy {
+        rows.push((format!("{} linkage accuracy", escape(l)), pct(*a)));
+    }
+    rows.push(("intra-class similarity".into(), value(s.intra)));
+    rows.push(("inter-class similarity".into(), value(s.inter)));
+    rows.push(("ratio inter / intra".into(), value(s.ratio)));
+    for (k, v) in rows {
+        let _ = writeln!(out, "<tr><th class=\"l\">{k}</th><td>{v}</td></tr>");
+    }
+    out.push_str("</table>\n");
+    if s.lda_accuracy.is_none() {
+        out.push_str(
+            "<p class=\"note\">The corpus has no ground truth: no accuracy and no class \
+             similarity.</p>\n",
+        );
+    }
+}
+
+fn confusion(out: &mut String, inputs: &Inputs) {
+    let (labels, table) = stats::confusion(&inputs.run);
+    out.push_str("<h2>LDA topics against true classes</h2>\n");
+    if labels.is_empty() {
+        out.push_str("<p class=\"note\">No segment has a true class.</p>\n");
+        return;
+    }
+    let topics = table.first().map_or(0, Vec::len);
+    out.push_str("<table>\n<tr><th class=\"l\">class \\ topic</th>");
+    for t in 0..topics {
+        let _ = write!(out, "<th>{t}</th>");
+    }
+    out.push_str("<th>segments</th></tr>\n");
+    for (label, row) in labels.iter().zip(&table) {
+        let _ = write!(out, "<tr><th class=\"l\">{}</th>", escape(label));
+        let most = row.iter().copied().max().unwrap_or(0);
+        for &c in row {
+            if c > 0 && c == most {
+                let _ = write!(out, "<td><b>{c}</b></td>");
+            } else {
+                let _ = write!(out, "<td>{c}</td>");
+            }
+        }
+        let _ = writeln!(out, "<td>{}</td></tr>", row.iter().sum::<usize>());
+    }
+    out.push_str("</table>\n");
+}
+
+fn sweep_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
+    let Some(stats) = &s.sweep else { return };
+    let _ = writeln!(
+        out,
+        "<p>{} runs. Accuracy per method, over the whole sweep:</p>",
+        rows.len()
+    );
+    out.push_str(
+        "<table>\n<tr><th class=\"l\">method</th><th>runs</th><th>mean</th><th>best</th>\
+         <th class=\"l\">best parameters</th></tr>\n",
+    );
+    for method in stats::methods(rows) {
+        let Some(st) = stats.get(&method) else {
+            continue;
+        };
+        let b = &st.best_row;
+        let mut params = format!(
+            "type {}, s {} m, raster {}, {} levels",
+            b.kind, b.support, b.raster, b.levels
+        );
+        if let (Some(a), Some(be)) = (b.alpha, b.beta) {
+            let _ = write!(params, ", α {a}, β {be}");
+        }
+        let _ = writeln!(
+            out,
+            "<tr><th class=\"l\">{}</th><td>{}</td><td>{}</td><td>{}</td><td class=\"l\">{}\
+             </td></tr>",
+            escape(&method),
+            st.runs,
+            pct(Some(st.mean)),
+            pct(Some(st.best)),
+            escape(&params)
+        );
+    }
+    out.push_str("</table>\n");
+}
+
+/// The whole page.
+pub fn page(
+    inputs: &Inputs,
+    summary: &Summary,
+    main: &[Figure],
+    sweep: Option<&[Figure]>,
+    scenes: &[Figure],
+) -> String {
+    let mut out = String::new();
+    let title = format!("tiltscan report — {}", escape(&inputs.run.corpus));
+    let _ = write!(
+        out,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <title>{title}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>{title}</h1>\n"
+    );
+    headline(&mut out, summary);
+    confusion(&mut out, inputs);
+    out.push_str("<h2>Similarity and topics</h2>\n");
+    for f in main {
+        figure(&mut out, f);
+    }
+    out.push_str("<h2>Parameter sweep</h2>\n");
+    match (sweep, inputs.sweep.as_deref()) {
+        (Some(figs), Some(rows)) => {
+            sweep_table(&mut out, summary, rows);
+            for f in figs {
+                figure(&mut out, f);
+            }
+            let names: Vec<&str> = figs.iter().map(|f| f.name.as_str()).collect();
+            for (name, what) in [
+                (
+                    "class_similarity",
+                    "intra/inter-class similarity (no row has intra, inter and ratio)",
+                ),
+                ("accuracy_histograms", "accuracy histograms (no rows)"),
+                (
+                    "alpha_beta",
+                    "accuracy against α and β (no LDA row with α and β)",
+                ),
+            ] {
+                if !names.contains(&name) {
+                    let _ = writeln!(out, "<p class=\"note\">No figure of {what}.</p>");
+                }
+            }
+        }
+        _ => {
+            let _ = writeln!(
+                out,
+                "<p class=\"note\">No sweep: the run folder has no sweep/results.jsonl, so there are no figures of \
+                 class similarity per parameter set, accuracy histograms or accuracy against α \
+                 and β. <code>tiltscan-learn sweep</code> writes it.</p>"
+            );
+        }
+    }
+    out.push_str("<h2>Scenes by topic</h2>\n");
+    if scenes.is_empty() {
+        out.push_str("<p class=\"note\">The run has no scene points.</p>\n");
+    } else {
+        out.push_str("<div class=\"scenes\">\n");
+        for f in scenes {
+            figure(&mut out, f);
+        }
+        out.push_str("</div>\n");
+    }
+    let _ = write!(
+        out,
+        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a file of its own beside this \
+         page: NAME.svg and NAME.png; the numbers are in summary.json.</p>\n</body>\n</html>\n",
+        if inputs.sweep.is_some() {
+            " and sweep/results.jsonl"
+        } else {
+            ""
+        }
+    );
+    out
+}

@@ -1,0 +1,460 @@
+//! The numbers behind the figures and tables: segment order by class, the confusion of topics
+//! and classes, and the sweep's aggregates. Pure functions, deterministic (floats are grouped
+//! by their bits and sorted with `total_cmp`).
+
+use std::collections::BTreeMap;
+
+use super::data::{RunData, SweepRow, SweepStats};
+
+/// The label of segments without ground truth.
+pub const NO_TRUTH: &str = "(no truth)";
+
+/// A run of consecutive segments (in display order) with one true class.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Group {
+    /// The class label ([`NO_TRUTH`] for segments without one).
+    pub label: String,
+    /// The first position in display order.
+    pub start: usize,
+    /// One past the last position.
+    pub end: usize,
+}
+
+/// Segment indices ordered by true class (alphabetically, segments without truth last), then
+/// scene, then index within the scene; and the class groups of that order.
+pub fn class_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
+    let mut order: Vec<usize> = (0..run.segments.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (sa, sb) = (&run.segments[a], &run.segments[b]);
+        // `None` sorts first in Option's order; the report wants it last.
+        (sa.truth.is_none(), &sa.truth, &sa.scene, sa.index, a).cmp(&(
+            sb.truth.is_none(),
+            &sb.truth,
+            &sb.scene,
+            sb.index,
+            b,
+        ))
+    });
+    let mut groups: Vec<Group> = Vec::new();
+    for (pos, &i) in order.iter().enumerate() {
+        let label = run.segments[i]
+            .truth
+            .clone()
+            .unwrap_or_else(|| NO_TRUTH.to_string());
+        match groups.last_mut() {
+            Some(g) if g.label == label => g.end = pos + 1,
+            _ => groups.push(Group {
+                label,
+                start: pos,
+                end: pos + 1,
+            }),
+        }
+    }
+    (order, groups)
+}
+
+/// The number of topics to show: the settings' count, widened to every topic a segment uses.
+pub fn topic_count(run: &RunData) -> usize {
+    run.segments
+        .iter()
+        .map(|s| s.theta.len().max(s.lda + 1))
+        .chain(
+            run.scenes
+                .iter()
+                .flat_map(|sc| sc.topic.iter().flatten().map(|&t| usize::from(t) + 1)),
+        )
+        .fold(run.settings.topics, usize::max)
+}
+
+/// Counts of segments per (true class, LDA topic): the classes in alphabetical order and one
+/// row of `topics` counts each. Segments without truth are left out.
+pub fn confusion(run: &RunData) -> (Vec<String>, Vec<Vec<usize>>) {
+    let topics = topic_count(run);
+    let mut table: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    for s in &run.segments {
+        if let Some(label) = &s.truth {
+            table.entry(label).or_insert_with(|| vec![0; topics])[s.lda] += 1;
+        }
+    }
+    let labels = table.keys().map(|k| (*k).to_string()).collect();
+    (labels, table.into_values().collect())
+}
+
+/// The methods of a sweep in display order: "lda", the three linkages, then any other name.
+pub fn methods(rows: &[SweepRow]) -> Vec<String> {
+    const KNOWN: [&str; 4] = ["lda", "single", "average", "complete"];
+    let mut others: Vec<&str> = rows
+        .iter()
+        .map(|r| r.method.as_str())
+        .filter(|m| !KNOWN.contains(m))
+        .collect();
+    others.sort_unstable();
+    others.dedup();
+    KNOWN
+        .iter()
+        .copied()
+        .filter(|k| rows.iter().any(|r| r.method == *k))
+        .chain(others)
+        .map(str::to_string)
+        .collect()
+}
+
+/// The feature types present in a sweep, ascending.
+pub fn kinds(rows: &[SweepRow]) -> Vec<u8> {
+    let mut k: Vec<u8> = rows.iter().map(|r| r.kind).collect();
+    k.sort_unstable();
+    k.dedup();
+    k
+}
+
+/// Runs, mean and best accuracy per method (the first row in file order wins ties).
+pub fn sweep_stats(rows: &[SweepRow]) -> BTreeMap<String, SweepStats> {
+    let mut out = BTreeMap::new();
+    for method in methods(rows) {
+        let mine: Vec<&SweepRow> = rows.iter().filter(|r| r.method == method).collect();
+        let Some(first) = mine.first() else { continue };
+        let mut best = *first;
+        for r in &mine {
+            if r.accuracy > best.accuracy {
+                best = r;
+            }
+        }
+        let mean = mine.iter().map(|r| r.accuracy).sum::<f64>() / mine.len() as f64;
+        out.insert(
+            method,
+            SweepStats {
+                runs: mine.len(),
+                mean,
+                best: best.accuracy,
+                best_row: best.clone(),
+            },
+        );
+    }
+    out
+}
+
+/// A feature setting: support distance, raster, levels. Ordered by support (numerically),
+/// then raster, then levels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeatureSet {
+    /// Support distance in metres.
+    pub support: f64,
+    /// Raster resolution.
+    pub raster: usize,
+    /// Discretisation levels.
+    pub levels: usize,
+}
+
+impl FeatureSet {
+    fn cmp_key(&self, other: &Self) -> std::cmp::Ordering {
+        self.support
+            .total_cmp(&other.support)
+            .then(self.raster.cmp(&other.raster))
+            .then(self.levels.cmp(&other.levels))
+    }
+}
+
+/// Intra, inter and ratio of one feature setting of one type.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClassSeparation {
+    /// Mean intra-class intersection.
+    pub intra: f64,
+    /// Inter-class intersection of the most similar pair of classes.
+    pub inter: f64,
+    /// inter / intra.
+    pub ratio: f64,
+}
+
+/// The feature settings that have class-similarity values (sorted), and per type the value of
+/// each (the mean over the rows of that setting, which should all agree), `None` where that
+/// type has no row for it.
+pub fn class_separation(
+    rows: &[SweepRow],
+) -> (Vec<FeatureSet>, BTreeMap<u8, Vec<Option<ClassSeparation>>>) {
+    let with: Vec<(&SweepRow, FeatureSet, ClassSeparation)> = rows
+        .iter()
+        .filter_map(|r| {
+            Some((
+                r,
+                FeatureSet {
+                    support: r.support,
+                    raster: r.raster,
+                    levels: r.levels,
+                },
+                ClassSeparation {
+                    intra: r.intra?,
+                    inter: r.inter?,
+                    ratio: r.ratio?,
+                },
+            ))
+        })
+        .collect();
+    let mut sets: Vec<FeatureSet> = with.iter().map(|(_, f, _)| *f).collect();
+    sets.sort_by(FeatureSet::cmp_key);
+    sets.dedup_by(|a, b| a.cmp_key(b).is_eq());
+    let mut out = BTreeMap::new();
+    for kind in kinds(rows) {
+        let values = sets
+            .iter()
+            .map(|set| {
+                let mine: Vec<&ClassSeparation> = with
+                    .iter()
+                    .filter(|(r, f, _)| r.kind == kind && f.cmp_key(set).is_eq())
+                    .map(|(_, _, c)| c)
+                    .collect();
+                (!mine.is_empty()).then(|| {
+                    let n = mine.len() as f64;
+                    ClassSeparation {
+                        intra: mine.iter().map(|c| c.intra).sum::<f64>() / n,
+                        inter: mine.iter().map(|c| c.inter).sum::<f64>() / n,
+                        ratio: mine.iter().map(|c| c.ratio).sum::<f64>() / n,
+                    }
+                })
+            })
+            .collect::<Vec<_>>();
+        if values.iter().any(Option::is_some) {
+            out.insert(kind, values);
+        }
+    }
+    (sets, out)
+}
+
+/// The number of bins of the accuracy histograms (5 percentage points each).
+pub const HISTOGRAM_BINS: usize = 20;
+
+/// Counts of accuracies in 20 bins of 5 points: [0, 5), [5, 10), …, [95, 100] (the last one
+/// closed, so a perfect run counts in it).
+pub fn histogram(accuracies: impl IntoIterator<Item = f64>) -> [usize; HISTOGRAM_BINS] {
+    let mut bins = [0; HISTOGRAM_BINS];
+    for a in accuracies {
+        let b =
+            ((a.clamp(0.0, 1.0) * HISTOGRAM_BINS as f64).floor() as usize).min(HISTOGRAM_BINS - 1);
+        bins[b] += 1;
+    }
+    bins
+}
+
+/// Sorted distinct values (by `total_cmp`).
+pub fn distinct(values: impl IntoIterator<Item = f64>) -> Vec<f64> {
+    let mut v: Vec<f64> = values.into_iter().collect();
+    v.sort_by(f64::total_cmp);
+    v.dedup_by(|a, b| a.total_cmp(b).is_eq());
+    v
+}
+
+/// Mean LDA accuracy over a grid of (alpha, beta).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlphaBeta {
+    /// The alphas of all LDA rows, sorted (shared by every type).
+    pub alphas: Vec<f64>,
+    /// The betas of all LDA rows, sorted (shared by every type).
+    pub betas: Vec<f64>,
+    /// `means[beta][alpha]`: the mean accuracy, `None` where there was no run.
+    pub means: Vec<Vec<Option<f64>>>,
+    /// The number of runs that went into the grid.
+    pub runs: usize,
+}
+
+/// Mean LDA accuracy per (alpha, beta) for one feature type, over all its other parameters.
+pub fn alpha_beta(rows: &[SweepRow], kind: u8) -> AlphaBeta {
+    let lda: Vec<(f64, f64, &SweepRow)> = rows
+        .iter()
+        .filter(|r| r.method == "lda")
+        .filter_map(|r| Some((r.alpha?, r.beta?, r)))
+        .collect();
+    let alphas = distinct(lda.iter().map(|(a, _, _)| *a));
+    let betas = distinct(lda.iter().map(|(_, b, _)| *b));
+    let mut sums = vec![vec![(0.0, 0usize); alphas.len()]; betas.len()];
+    let mut runs = 0;
+    for (a, b, r) in &lda {
+        if r.kind != kind {
+            continue;
+        }
+        runs += 1;
+        let ia = alphas.iter().position(|x| x.total_cmp(a).is_eq());
+        let ib = betas.iter().position(|x| x.total_cmp(b).is_eq());
+        if let (Some(ia), Some(ib)) = (ia, ib) {
+            sums[ib][ia].0 += r.accuracy;
+            sums[ib][ia].1 += 1;
+        }
+    }
+    let means = sums
+        .into_iter()
+        .map(|row| {
+            row.into_iter()
+                .map(|(s, n)| (n > 0).then(|| s / n as f64))
+                .collect()
+        })
+        .collect();
+    AlphaBeta {
+        alphas,
+        betas,
+        means,
+        runs,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::data::{RunSettings, SegmentRow};
+
+    fn row(kind: u8, method: &str, alpha: Option<f64>, accuracy: f64) -> SweepRow {
+        SweepRow {
+            kind,
+            support: 0.2,
+            raster: 3,
+            levels: 13,
+            method: method.into(),
+            alpha,
+            beta: alpha.map(|_| 0.05),
+            accuracy,
+            intra: Some(0.6),
+            inter: Some(0.3),
+            ratio: Some(0.5),
+            seconds: 1.0,
+        }
+    }
+
+    fn segment(scene: &str, index: usize, truth: Option<&str>, lda: usize) -> SegmentRow {
+        SegmentRow {
+            scene: scene.into(),
+            index,
+            points: 10,
+            truth: truth.map(str::to_string),
+            lda,
+            theta: vec![0.5, 0.5],
+            hclust: BTreeMap::new(),
+        }
+    }
+
+    fn run(segments: Vec<SegmentRow>) -> RunData {
+        RunData {
+            corpus: "c".into(),
+            classes: 2,
+            settings: RunSettings {
+                kind: 2,
+                support: 0.2,
+                raster: 3,
+                levels: 13,
+                alpha: 0.025,
+                beta: 0.05,
+                topics: 2,
+                iterations: 10,
+                seed: 1,
+            },
+            segments,
+            similarity: vec![],
+            class_similarity: None,
+            accuracy: None,
+            scenes: vec![],
+        }
+    }
+
+    #[test]
+    fn class_order_groups_by_truth_then_scene_with_unlabelled_last() {
+        let r = run(vec![
+            segment("b", 0, Some("box"), 0),
+            segment("a", 1, None, 1),
+            segment("a", 0, Some("ball"), 1),
+            segment("a", 2, Some("box"), 0),
+            segment("a", 0, Some("box"), 0),
+        ]);
+        let (order, groups) = class_order(&r);
+        assert_eq!(order, vec![2, 4, 3, 0, 1]);
+        let g: Vec<(&str, usize, usize)> = groups
+            .iter()
+            .map(|g| (g.label.as_str(), g.start, g.end))
+            .collect();
+        assert_eq!(g, vec![("ball", 0, 1), ("box", 1, 4), (NO_TRUTH, 4, 5)]);
+    }
+
+    #[test]
+    fn confusion_counts_by_hand() {
+        let r = run(vec![
+            segment("s", 0, Some("box"), 0),
+            segment("s", 1, Some("box"), 0),
+            segment("s", 2, Some("ball"), 1),
+            segment("s", 3, Some("box"), 1),
+            segment("s", 4, None, 1),
+            // A topic past the settings' count widens the table instead of panicking.
+            segment("s", 5, Some("ball"), 3),
+        ]);
+        let (labels, table) = confusion(&r);
+        assert_eq!(labels, vec!["ball", "box"]);
+        assert_eq!(table, vec![vec![0, 1, 0, 1], vec![2, 1, 0, 0]]);
+    }
+
+    #[test]
+    fn histogram_bins_by_hand() {
+        let h = histogram([0.0, 0.049, 0.05, 0.5, 0.999, 1.0, 1.3, -0.2]);
+        let mut want = [0; HISTOGRAM_BINS];
+        want[0] = 3;
+        want[1] = 1;
+        want[10] = 1;
+        want[19] = 3;
+        assert_eq!(h, want);
+    }
+
+    #[test]
+    fn stats_mean_best_and_method_order() {
+        let rows = vec![
+            row(1, "complete", None, 0.5),
+            row(2, "lda", Some(0.1), 0.75),
+            row(2, "lda", Some(0.2), 1.0),
+            row(1, "lda", Some(0.1), 1.0),
+            row(2, "single", None, 0.25),
+        ];
+        assert_eq!(methods(&rows), vec!["lda", "single", "complete"]);
+        let s = sweep_stats(&rows);
+        let lda = &s["lda"];
+        assert_eq!(lda.runs, 3);
+        assert!((lda.mean - 0.916_666_666_666_666_6).abs() < 1e-12);
+        assert_eq!(lda.best, 1.0);
+        // Ties go to the first row in file order.
+        assert_eq!(lda.best_row.alpha, Some(0.2));
+        assert_eq!(s["single"].runs, 1);
+    }
+
+    #[test]
+    fn alpha_beta_means_by_hand() {
+        let mut rows = vec![
+            row(2, "lda", Some(0.1), 0.5),
+            row(2, "lda", Some(0.1), 1.0),
+            row(2, "lda", Some(0.2), 0.25),
+            row(1, "lda", Some(0.4), 0.0),
+            row(2, "single", None, 0.0),
+        ];
+        rows[2].beta = Some(0.8);
+        let g = alpha_beta(&rows, 2);
+        assert_eq!(g.alphas, vec![0.1, 0.2, 0.4]);
+        assert_eq!(g.betas, vec![0.05, 0.8]);
+        assert_eq!(g.means[0], vec![Some(0.75), None, None]);
+        assert_eq!(g.means[1], vec![None, Some(0.25), None]);
+        assert_eq!(g.runs, 3);
+    }
+
+    #[test]
+    fn separation_sorted_per_kind() {
+        let mut a = row(2, "lda", Some(0.1), 0.5);
+        a.support = 0.3;
+        let mut b = row(1, "single", None, 0.5);
+        b.support = 0.1;
+        b.intra = Some(0.8);
+        let mut c = row(1, "average", None, 0.5);
+        c.support = 0.1;
+        c.intra = Some(0.6);
+        let mut none = row(2, "lda", Some(0.1), 0.5);
+        none.intra = None;
+        let (sets, per_kind) = class_separation(&[a, b, c, none]);
+        assert_eq!(
+            sets.iter().map(|s| s.support).collect::<Vec<_>>(),
+            vec![0.1, 0.3]
+        );
+        let one = &per_kind[&1];
+        assert!((one[0].map(|c| c.intra).unwrap_or(0.0) - 0.7).abs() < 1e-12);
+        assert_eq!(one[1], None);
+        assert_eq!(per_kind[&2][0], None);
+        assert!(per_kind[&2][1].is_some());
+    }
+}

@@ -1,0 +1,481 @@
+//! Integration tests of `report`: a synthetic run and sweep (seeded) rendered to HTML, SVG, PNG
+//! and summary.json; self-containment, parseable figures, PNG sizes, determinism, and clear
+//! errors for bad input, through the library and the command.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use tiltscan_learner::report::data::{
+    Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow, SweepRow,
+};
+use tiltscan_learner::report::{self, PNG_SCALE, ReportError};
+
+const CLASSES: [&str; 3] = ["balloon", "box", "chair"];
+const LINKAGES: [&str; 3] = ["single", "average", "complete"];
+
+/// A corpus of `scenes` scenes with 2–4 objects each; LDA gets most segments right.
+fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let topics = CLASSES.len();
+    let mut segments = Vec::new();
+    let mut points_of = Vec::new();
+    for s in 0..scenes {
+        let scene = format!("{s:06}.scan");
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        let mut tps: Vec<Option<u16>> = Vec::new();
+        // Floor and a back wall: background.
+        for _ in 0..800 {
+            let (x, y) = (
+                rng.random_range(0.5..5.0f32),
+                rng.random_range(-2.5..2.5f32),
+            );
+            pts.push([x, y, 0.0]);
+            tps.push(None);
+            pts.push([5.0, y, rng.random_range(0.0..2.0f32)]);
+            tps.push(None);
+        }
+        let objects = rng.random_range(2..5usize);
+        for index in 0..objects {
+            let class = rng.random_range(0..CLASSES.len());
+            let lda = if rng.random::<f64>() < 0.85 {
+                class
+            } else {
+                rng.random_range(0..topics)
+            };
+            let mut theta: Vec<f64> = (0..topics).map(|_| rng.random::<f64>() * 0.1).collect();
+            theta[lda] += 1.0;
+            let sum: f64 = theta.iter().sum();
+            theta.iter_mut().for_each(|t| *t /= sum);
+            let (cx, cy) = (rng.random_range(1.0..4.5f32), -2.0 + index as f32 * 1.2);
+            let n = rng.random_range(150..400usize);
+            for _ in 0..n {
+                let (dy, dz) = (
+                    rng.random_range(-0.3..0.3f32),
+                    rng.random_range(0.0..0.6f32),
+                );
+                let size = match class {
+                    0 => 0.3,
+                    1 => 0.6,
+                    _ => 0.9,
+                };
+                pts.push([cx - 0.2, cy + dy, dz * size / 0.6]);
+                tps.push(Some(lda as u16));
+            }
+            let hclust = LINKAGES
+                .iter()
+                .map(|l| (l.to_string(), rng.random_range(0..topics)))
+                .collect();
+            segments.push((
+                class,
+                SegmentRow {
+                    scene: scene.clone(),
+                    index,
+                    points: n,
+                    truth: truth.then(|| CLASSES[class].to_string()),
+                    lda,
+                    theta,
+                    hclust,
+                },
+            ));
+        }
+        points_of.push(ScenePoints {
+            scene,
+            points: pts,
+            topic: tps,
+        });
+    }
+    let n = segments.len();
+    let mut similarity = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        similarity[i][i] = 1.0;
+        for j in 0..i {
+            let same = segments[i].0 == segments[j].0;
+            let v = if same {
+                rng.random_range(0.55..0.9)
+            } else {
+                rng.random_range(0.05..0.35)
+            };
+            similarity[i][j] = v;
+            similarity[j][i] = v;
+        }
+    }
+    RunData {
+        corpus: "synthetic".into(),
+        classes: CLASSES.len(),
+        settings: RunSettings {
+            kind: 2,
+            support: 0.2,
+            raster: 3,
+            levels: 13,
+            alpha: 0.025,
+            beta: 0.05,
+            topics,
+            iterations: 200,
+            seed,
+        },
+        segments: segments.into_iter().map(|(_, s)| s).collect(),
+        similarity,
+        class_similarity: truth.then_some(ClassSimilarityRow {
+            intra: 0.72,
+            inter: 0.21,
+            ratio: 0.21 / 0.72,
+        }),
+        accuracy: truth.then(|| Accuracy {
+            lda: 0.875,
+            hclust: LINKAGES
+                .iter()
+                .zip([0.5, 0.625, 0.75])
+                .map(|(l, a)| (l.to_string(), a))
+                .collect(),
+        }),
+        scenes: points_of,
+    }
+}
+
+/// The thesis's grid in small: 2 types × 3 supports × 2 rasters × 2 levels, three linkages and
+/// 4 × 3 (alpha, beta) per feature setting.
+fn synthetic_sweep(seed: u64) -> Vec<SweepRow> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut rows = Vec::new();
+    for kind in [1u8, 2] {
+        for support in [0.1, 0.2, 0.3] {
+            for raster in [3usize, 5] {
+                for levels in [5usize, 13] {
+                    let intra: f64 = rng.random_range(0.4..0.9);
+                    let inter: f64 = rng.random_range(0.1..0.4);
+                    let base = if kind == 2 { 0.8 } else { 0.6 };
+                    let row = |method: &str, alpha, beta, accuracy: f64| SweepRow {
+                        kind,
+                        support,
+                        raster,
+                        levels,
+                        method: method.into(),
+                        alpha,
+                        beta,
+                        accuracy: accuracy.clamp(0.0, 1.0),
+                        intra: Some(intra),
+                        inter: Some(inter),
+                        ratio: Some(inter / intra),
+                        seconds: 0.5,
+                    };
+                    for l in LINKAGES {
+                        rows.push(row(l, None, None, rng.random_range(0.3..0.9)));
+                    }
+                    for alpha in [0.012, 0.025, 0.05, 0.1] {
+                        for beta in [0.05, 0.1, 0.2] {
+                            let acc = base + rng.random_range(-0.2..0.25) - alpha;
+                            rows.push(row("lda", Some(alpha), Some(beta), acc));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    rows
+}
+
+fn write_inputs(dir: &Path, run: &RunData, sweep: Option<&[SweepRow]>) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("run.json"), serde_json::to_string(run).unwrap()).unwrap();
+    if let Some(rows) = sweep {
+        std::fs::create_dir_all(dir.join("sweep")).unwrap();
+        let text: String = rows
+            .iter()
+            .map(|r| serde_json::to_string(r).unwrap() + "\n")
+            .collect();
+        std::fs::write(dir.join("sweep/results.jsonl"), text).unwrap();
+    }
+}
+
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect()
+}
+
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    // Not a blank canvas: some pixel differs from the first.
+    let px = info.line_size / info.width as usize;
+    let first = &buf[..px];
+    assert!(buf[..info.buffer_size()].chunks(px).any(|p| p != first));
+    (info.width, info.height)
+}
+
+const SWEEP_FIGURES: [&str; 3] = ["class_similarity", "accuracy_histograms", "alpha_beta"];
+
+#[test]
+fn a_full_report_is_self_contained_and_every_figure_parses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(6, 7, true);
+    let sweep = synthetic_sweep(8);
+    write_inputs(tmp.path(), &run, Some(&sweep));
+    let out = tmp.path().join("report");
+    let written = report::write(tmp.path(), &out).unwrap();
+    assert_eq!(written.sweep_rows, Some(sweep.len()));
+    assert_eq!(written.html, out.join("report.html"));
+
+    let mut names: Vec<String> = ["similarity", "topics"]
+        .iter()
+        .chain(SWEEP_FIGURES.iter())
+        .map(|s| s.to_string())
+        .collect();
+    names.extend((0..6).map(|s| format!("scene_{s:06}")));
+    let got: Vec<String> = written
+        .figures
+        .iter()
+        .map(|(svg, _)| svg.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(got, names);
+
+    let html = std::fs::read_to_string(&written.html).unwrap();
+    assert!(html.starts_with("<!DOCTYPE html>"));
+    for bad in [
+        "src=\"http",
+        "href=\"http",
+        "<script",
+        "<img",
+        "<link",
+        "url(",
+    ] {
+        assert!(!html.contains(bad), "report.html contains {bad}");
+    }
+    assert_eq!(html.matches("<svg ").count(), names.len());
+    for name in &names {
+        assert!(html.contains(&format!("<figure id=\"{name}\">")), "{name}");
+    }
+    // The headline table and the confusion of topics and classes.
+    assert!(html.contains("87.5 %"));
+    assert!(html.contains("LDA topics against true classes"));
+    for class in CLASSES {
+        assert!(html.contains(&format!("<th class=\"l\">{class}</th>")));
+    }
+
+    let options = resvg::usvg::Options::default();
+    for (svg_path, png_path) in &written.figures {
+        let text = std::fs::read_to_string(svg_path).unwrap();
+        let tree = resvg::usvg::Tree::from_str(&text, &options)
+            .unwrap_or_else(|e| panic!("{}: {e}", svg_path.display()));
+        let size = tree.size();
+        let (w, h) = png_size(&std::fs::read(png_path).unwrap());
+        assert_eq!(w, size.width() as u32 * PNG_SCALE, "{}", png_path.display());
+        assert_eq!(
+            h,
+            size.height() as u32 * PNG_SCALE,
+            "{}",
+            png_path.display()
+        );
+        // The HTML inlines exactly the file's SVG.
+        assert!(html.contains(&text), "{}", svg_path.display());
+    }
+}
+
+#[test]
+fn summary_has_the_contract_fields() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(3, 1, true);
+    let sweep = synthetic_sweep(2);
+    write_inputs(tmp.path(), &run, Some(&sweep));
+    let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&written.summary).unwrap()).unwrap();
+    assert_eq!(v["corpus"], "synthetic");
+    assert_eq!(v["segments"], run.segments.len());
+    assert_eq!(v["classes"], 3);
+    assert_eq!(v["lda_accuracy"], 0.875);
+    assert_eq!(v["hclust_accuracy"]["single"], 0.5);
+    assert_eq!(v["hclust_accuracy"]["average"], 0.625);
+    assert_eq!(v["hclust_accuracy"]["complete"], 0.75);
+    assert_eq!(v["intra"], 0.72);
+    let lda = &v["sweep"]["lda"];
+    let lda_rows: Vec<&SweepRow> = sweep.iter().filter(|r| r.method == "lda").collect();
+    assert_eq!(lda["runs"], lda_rows.len());
+    let best = lda_rows.iter().map(|r| r.accuracy).fold(0.0, f64::max);
+    assert_eq!(lda["best"], best);
+    let mean = lda_rows.iter().map(|r| r.accuracy).sum::<f64>() / lda_rows.len() as f64;
+    assert!((lda["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+    for m in ["single", "average", "complete"] {
+        assert_eq!(v["sweep"][m]["runs"], 24);
+    }
+}
+
+#[test]
+fn same_input_gives_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_inputs(
+        tmp.path(),
+        &synthetic_run(4, 3, true),
+        Some(&synthetic_sweep(4)),
+    );
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    report::write(tmp.path(), &a).unwrap();
+    report::write(tmp.path(), &b).unwrap();
+    let (fa, fb) = (files(&a), files(&b));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (name, bytes) in &fa {
+        assert!(bytes == &fb[name], "{name} differs between two runs");
+    }
+    // Different data gives a different picture: the comparison can fail.
+    let other = tempfile::tempdir().unwrap();
+    write_inputs(other.path(), &synthetic_run(4, 4, true), None);
+    let c = other.path().join("c");
+    report::write(other.path(), &c).unwrap();
+    assert_ne!(fa["similarity.png"], files(&c)["similarity.png"]);
+}
+
+#[test]
+fn without_a_sweep_or_truth_the_report_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_inputs(tmp.path(), &synthetic_run(2, 5, false), None);
+    let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    assert_eq!(written.sweep_rows, None);
+    assert_eq!(written.figures.len(), 2 + 2);
+    let html = std::fs::read_to_string(&written.html).unwrap();
+    assert!(html.contains("No sweep"));
+    assert!(html.contains("no ground truth"));
+    for f in SWEEP_FIGURES {
+        assert!(!tmp.path().join("r").join(format!("{f}.svg")).exists());
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&written.summary).unwrap()).unwrap();
+    assert!(v["lda_accuracy"].is_null());
+    for l in LINKAGES {
+        assert!(v["hclust_accuracy"][l].is_null(), "{l}");
+    }
+    assert!(v["sweep"].is_null());
+}
+
+#[test]
+fn an_empty_run_still_renders() {
+    let mut run = synthetic_run(1, 9, true);
+    run.segments.clear();
+    run.similarity.clear();
+    run.scenes[0].points.clear();
+    run.scenes[0].topic.clear();
+    let tmp = tempfile::tempdir().unwrap();
+    write_inputs(tmp.path(), &run, Some(&[]));
+    let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    assert_eq!(written.sweep_rows, Some(0));
+    assert!(
+        std::fs::read_to_string(&written.html)
+            .unwrap()
+            .contains("No figure of")
+    );
+}
+
+fn error_of(dir: &Path) -> ReportError {
+    report::write(dir, &dir.join("r")).unwrap_err()
+}
+
+#[test]
+fn bad_input_is_named_with_file_field_and_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    // No run.json at all.
+    let e = error_of(tmp.path());
+    assert!(matches!(e, ReportError::Read { .. }), "{e:?}");
+    assert!(e.to_string().contains("run.json"), "{e}");
+
+    // Not JSON.
+    std::fs::write(tmp.path().join("run.json"), "{\"corpus\": ").unwrap();
+    let e = error_of(tmp.path());
+    assert!(matches!(e, ReportError::RunJson { .. }), "{e:?}");
+    assert!(e.to_string().contains("run.json"), "{e}");
+
+    // Parts that disagree.
+    let mut run = synthetic_run(2, 1, true);
+    run.similarity.pop();
+    write_inputs(tmp.path(), &run, None);
+    let e = error_of(tmp.path());
+    assert!(e.to_string().contains("similarity"), "{e}");
+    let mut run = synthetic_run(2, 1, true);
+    run.segments[1].theta.push(0.0);
+    write_inputs(tmp.path(), &run, None);
+    assert!(
+        error_of(tmp.path())
+            .to_string()
+            .contains("segments[1].theta")
+    );
+    let mut run = synthetic_run(2, 1, true);
+    run.scenes[1].topic.pop();
+    write_inputs(tmp.path(), &run, None);
+    assert!(error_of(tmp.path()).to_string().contains("scenes[1].topic"));
+
+    // A sweep with a bad third line (a blank line in between is no data and not counted).
+    let run = synthetic_run(2, 1, true);
+    let rows = synthetic_sweep(1);
+    write_inputs(tmp.path(), &run, Some(&rows[..2]));
+    let sweep = tmp.path().join("sweep/results.jsonl");
+    let mut text = std::fs::read_to_string(&sweep).unwrap();
+    text.push_str("\n{\"kind\": 2, \"support\": 0.2}\n");
+    std::fs::write(&sweep, &text).unwrap();
+    let e = error_of(tmp.path());
+    match &e {
+        ReportError::SweepLine { path, line, .. } => {
+            assert_eq!(path, &sweep);
+            assert_eq!(*line, 4);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(e.to_string().contains("results.jsonl line 4"), "{e}");
+
+    // An accuracy that is not a fraction (a percentage, say).
+    let mut bad = rows[0].clone();
+    bad.accuracy = 87.5;
+    write_inputs(tmp.path(), &run, Some(&[rows[0].clone(), bad]));
+    let e = error_of(tmp.path());
+    assert!(e.to_string().contains("line 2"), "{e}");
+    assert!(e.to_string().contains("87.5"), "{e}");
+}
+
+fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn the_command_writes_the_report_and_names_what_is_wrong() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_inputs(tmp.path(), &synthetic_run(2, 11, true), None);
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let html: PathBuf = tmp.path().join("report").join("report.html");
+    assert!(stdout.contains(&html.display().to_string()), "{stdout}");
+    assert!(stdout.contains("summary.json"), "{stdout}");
+    assert!(html.exists());
+
+    let other = tmp.path().join("elsewhere");
+    let out = learn(&[
+        "report".as_ref(),
+        tmp.path().as_os_str(),
+        "--out".as_ref(),
+        other.as_os_str(),
+    ]);
+    assert!(out.status.success());
+    assert!(other.join("similarity.png").exists());
+
+    let empty = tempfile::tempdir().unwrap();
+    let out = learn(&["report".as_ref(), empty.path().as_os_str()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(stderr.contains("run.json"), "{stderr}");
+}
