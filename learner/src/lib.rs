@@ -27,6 +27,8 @@ pub mod model;
 pub mod normals;
 /// Reports: similarity matrices, sweep statistics, topic plots and scene images (HTML, SVG, PNG).
 pub mod report;
+/// `run`: the whole method on one corpus, written to a folder with its model and report.
+pub mod run;
 /// Euclidean single-linkage segmentation with a minimum gap.
 pub mod segment;
 /// Histogram-intersection similarity between segments and its class summary.

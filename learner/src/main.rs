@@ -12,6 +12,7 @@ mod cli {
     pub mod inspect;
     pub mod lda;
     pub mod report;
+    pub mod run;
     pub mod score;
     pub mod segment;
 }
@@ -32,6 +33,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The whole method on a corpus: segments, features, LDA, the baseline, scores, report.
+    Run(cli::run::Args),
     /// Show what a corpus, scene file or point-cloud file holds.
     Inspect(cli::inspect::Args),
     /// Remove background planes and print the segments.
@@ -52,6 +55,7 @@ enum Command {
 
 fn run() -> anyhow::Result<ExitCode> {
     match Cli::parse().command {
+        Command::Run(args) => cli::run::run(&args),
         Command::Inspect(args) => cli::inspect::run(&args),
         Command::Segment(args) => cli::segment::run(&args),
         Command::Features(args) => cli::features::run(&args),

@@ -12,7 +12,7 @@
 //! documents — an unsupervised learner cannot tell them apart — but left out of the scores and
 //! counted in [`Prepared::background_segments`].
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
@@ -424,8 +424,18 @@ pub struct Bags {
 }
 
 /// The words of every prepared segment for `spin` (segments in parallel).
-pub fn bags(prepared: &Prepared, spin: &SpinParams) -> Result<Bags, MethodError> {
-    let words: Vec<Vec<(usize, spin::Word)>> = prepared
+///
+/// With `max_document_frequency` = `Some(f)`, words found in more than the fraction `f` of
+/// the segments are dropped as stop words before the vocabulary is built: in scenes of
+/// man-made objects the word of a flat patch (every bin at angle 0, or every bin equally full)
+/// is in nearly every segment and tells them apart no more than "the" tells texts apart (thesis
+/// §1.2 on stop words). A segment made only of stop words keeps them.
+pub fn bags(
+    prepared: &Prepared,
+    spin: &SpinParams,
+    max_document_frequency: Option<f64>,
+) -> Result<Bags, MethodError> {
+    let mut words: Vec<Vec<(usize, spin::Word)>> = prepared
         .segments
         .par_iter()
         .map(|s| {
@@ -436,6 +446,9 @@ pub fn bags(prepared: &Prepared, spin: &SpinParams) -> Result<Bags, MethodError>
                 .collect())
         })
         .collect::<Result<_, SpinError>>()?;
+    if let Some(f) = max_document_frequency {
+        drop_stop_words(&mut words, f);
+    }
     let corpus = vocab::build_corpus(spin.raster() * spin.raster(), &words)?;
     let mut point_words = vec![Vec::new(); prepared.segments.len()];
     for (segment, point, id) in corpus.point_words {
@@ -448,6 +461,32 @@ pub fn bags(prepared: &Prepared, spin: &SpinParams) -> Result<Bags, MethodError>
         documents: corpus.documents,
         point_words,
     })
+}
+
+/// Drops the words found in more than the fraction `f` of the segments.
+fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) {
+    let mut segments_with: HashMap<&spin::Word, usize> = HashMap::new();
+    for segment in words.iter() {
+        let mut seen: Vec<&spin::Word> = segment.iter().map(|(_, w)| w).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        for w in seen {
+            *segments_with.entry(w).or_default() += 1;
+        }
+    }
+    let limit = f * words.len() as f64;
+    let stop: HashSet<spin::Word> = segments_with
+        .into_iter()
+        .filter(|&(_, n)| n as f64 > limit)
+        .map(|(w, _)| w.clone())
+        .collect();
+    for segment in words.iter_mut() {
+        // A segment of nothing but stop words (a box seen face-on) keeps them: without any
+        // word it would have no histogram to compare and no topic.
+        if segment.iter().any(|(_, w)| !stop.contains(w)) {
+            segment.retain(|(_, w)| !stop.contains(w));
+        }
+    }
 }
 
 /// The three linkages of the baseline, by name.

@@ -1,24 +1,174 @@
-//! `tiltscan-demo`: the end-to-end demonstration.
+//! `tiltscan-demo`: the whole system on one machine, without a robot.
+//!
+//! 1. Captures one of the thesis's corpora from its world files with the daemon's own drivers,
+//!    capture engine and crash-safe store, talking to the simulated LMS291 (at 500000 Bd after
+//!    baud detection) and PowerCube (over an in-process CAN bus), in virtual time — a 12 s
+//!    sweep costs only the CPU time of simulating it. The simulator writes the truth.
+//! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings.
+//! 3. Prints the accuracy of LDA and of each linkage, and writes `demo-out/` with the corpus,
+//!    the run and `report/report.html` + `report/summary.json`.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
 
-use clap::Parser;
+use anyhow::{Context, bail};
+use clap::{Parser, ValueEnum};
+use tiltscan_learner::{report, run};
+use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
 
-/// Captures a simulated corpus with the daemon, learns its classes and prints the accuracy.
+/// Which of the thesis's corpora to capture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Corpus {
+    /// 12 scenes, 31 objects: boxes and balloons (two classes).
+    One,
+    /// 39 scenes, 82 objects: balloons, boxes, humans, chairs, swivel chairs (five classes).
+    Two,
+}
+
+impl Corpus {
+    fn folder(self) -> &'static str {
+        match self {
+            Corpus::One => "corpus_one",
+            Corpus::Two => "corpus_two",
+        }
+    }
+
+    fn classes(self) -> usize {
+        match self {
+            Corpus::One => 2,
+            Corpus::Two => 5,
+        }
+    }
+}
+
+/// Captures a simulated corpus with the daemon's code, learns its object classes without
+/// labels and prints the accuracy of LDA and of the hierarchical baseline.
 #[derive(Parser, Debug)]
-#[command(
-    name = "tiltscan-demo",
-    version,
-    about,
-    after_help = "Not built yet: the demo arrives with the end-to-end issue, once the simulator, \
-                  the daemon and the learner exist. Running it now does nothing but say so."
-)]
-struct Cli {}
+#[command(name = "tiltscan-demo", version, about)]
+struct Cli {
+    /// The corpus to capture.
+    #[arg(long, value_enum, default_value = "two")]
+    corpus: Corpus,
+    /// The output folder: corpus/, run/ with run/report/.
+    #[arg(long, default_value = "demo-out")]
+    out: PathBuf,
+    /// The world files [default: fixtures/worlds/corpus_one or corpus_two of this checkout].
+    #[arg(long)]
+    worlds: Option<PathBuf>,
+    /// Capture again even if OUT/corpus already holds a capture.
+    #[arg(long)]
+    recapture: bool,
+    /// Seeds the scanner noise and LDA.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn world_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for entry in
+        std::fs::read_dir(dir).with_context(|| format!("cannot read worlds {}", dir.display()))?
+    {
+        let path = entry
+            .with_context(|| format!("cannot read worlds {}", dir.display()))?
+            .path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            files.push(path);
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no world files (*.toml)", dir.display());
+    }
+    Ok(files)
+}
+
+fn capture(cli: &Cli, corpus: &Path) -> anyhow::Result<()> {
+    let dir = cli.worlds.clone().unwrap_or_else(|| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/worlds")
+            .join(cli.corpus.folder())
+    });
+    let worlds = world_files(&dir)?;
+    if corpus.exists() {
+        std::fs::remove_dir_all(corpus)
+            .with_context(|| format!("cannot remove the old capture {}", corpus.display()))?;
+    }
+    println!(
+        "capturing {} scenes from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
+        worlds.len(),
+        dir.display()
+    );
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .context("cannot start the simulation runtime")?;
+    let options = SimCaptureOptions {
+        seed: cli.seed,
+        description: format!("the thesis's {} in simulation", cli.corpus.folder()),
+        ..SimCaptureOptions::default()
+    };
+    let start = Instant::now();
+    let scenes = runtime.block_on(capture_worlds(&worlds, corpus, &options, &mut |_, _| {}))?;
+    let scans: u32 = scenes.iter().map(|s| s.report.scans).sum();
+    let robot: f64 = scenes.iter().map(|s| s.report.duration.as_secs_f64()).sum();
+    println!(
+        "captured {} scenes, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
+        scenes.len(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn has_capture(corpus: &Path) -> bool {
+    std::fs::read_dir(corpus.join(SCENES_DIR))
+        .map(|mut d| d.next().is_some())
+        .unwrap_or(false)
+}
+
+fn main_inner() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    let start = Instant::now();
+    let corpus = cli.out.join("corpus");
+    if cli.recapture || !has_capture(&corpus) {
+        capture(&cli, &corpus)?;
+    } else {
+        println!(
+            "using the capture in {} (--recapture to capture again)",
+            corpus.display()
+        );
+    }
+
+    let mut config = run::RunConfig::thesis(cli.corpus.classes())?;
+    config.seed = cli.seed;
+    let learn = Instant::now();
+    let outcome = run::run(&corpus, &config)?;
+    let out = cli.out.join("run");
+    run::write(&out, &outcome)?;
+    let written = report::write(&out, &out.join("report"))?;
+    println!(
+        "learned {} classes from {} segments in {:.1} s",
+        cli.corpus.classes(),
+        outcome.prepared.segments.len(),
+        learn.elapsed().as_secs_f64()
+    );
+    println!();
+    print!("{}", run::accuracy_table(&outcome));
+    println!();
+    println!("report:  {}", written.html.display());
+    println!("summary: {}", written.summary.display());
+    println!("total {:.1} s", start.elapsed().as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
 
 fn main() -> ExitCode {
-    let _cli = Cli::parse();
-    eprintln!(
-        "tiltscan-demo: the demo is not built yet (it needs the simulator, daemon and learner)"
-    );
-    ExitCode::from(2)
+    match main_inner() {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("tiltscan-demo: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -1,0 +1,60 @@
+//! `tiltscan-learn run`: the whole method on a corpus in one command.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use tiltscan_learner::report;
+use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+
+/// Arguments of `run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A corpus folder (corpus.toml, scenes/, optional truth/).
+    pub corpus: PathBuf,
+    /// The number of object classes K (LDA topics and baseline clusters).
+    #[arg(long)]
+    pub classes: usize,
+    /// A TOML file changing the defaults ([background], [segment], [normals], [features],
+    /// [lda]); see learner/examples/run.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The output folder (run.json, model, labelled PLY, report/).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `run`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let mut config = RunConfig::thesis(args.classes)?;
+    if let Some(path) = &args.config {
+        config.apply(&RunConfigFile::read(path)?)?;
+    }
+    let start = Instant::now();
+    let outcome = run::run(&args.corpus, &config)
+        .with_context(|| format!("run on {}", args.corpus.display()))?;
+    let files = run::write(&args.out, &outcome)?;
+    let written = report::write(&args.out, &args.out.join("report"))?;
+    if args.json {
+        let summary = std::fs::read_to_string(&written.summary)
+            .with_context(|| format!("cannot read {}", written.summary.display()))?;
+        println!("{}", summary.trim_end());
+    } else {
+        print!("{}", run::accuracy_table(&outcome));
+        println!(
+            "{} scenes, {} segments in {:.1} s; wrote {}, {}, {} PLY files and {}",
+            outcome.prepared.scenes.len(),
+            outcome.prepared.segments.len(),
+            start.elapsed().as_secs_f64(),
+            files.run_json.display(),
+            files.model.display(),
+            files.ply.len(),
+            written.html.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

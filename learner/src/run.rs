@@ -1,0 +1,667 @@
+//! `tiltscan-learn run`: the whole method on one corpus with one parameter set, written to a
+//! folder with its report.
+//!
+//! ```text
+//! OUT/
+//!   run.json          the report's input (segments, topics, similarity, scores, scene points)
+//!   model.tslda       the trained LDA model (for `classify`), vocabulary.txt beside it
+//!   bags.ldac         one LDA-C document per segment, segments.csv saying which is which
+//!   ply/NNNNNN.ply    each scene's points with segment, topic label and topic colour
+//!   report/           report.html, summary.json, figures (see `report`)
+//! ```
+//!
+//! The settings default to the thesis's recommendation (type 2 spin images, support 0.2 m,
+//! raster 3 × 3, 13 levels, alpha 0.025, beta 0.05, T = K) and can be changed by a TOML file
+//! (see [`RunConfigFile`]); an unknown key is an error naming it.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::background::{Crop, PlaneParams};
+use crate::cloud::Cloud;
+use crate::io::{self, ply::PlyEncoding};
+use crate::lda::LdaParams;
+use crate::method::{self, Bags, Evaluation, MethodError, PrepareParams, Prepared};
+use crate::model::{ModelFile, TrainingRecord, VocabularyRef};
+use crate::normals::NormalParams;
+use crate::report::data::{
+    Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow,
+};
+use crate::segment::SegmentParams;
+use crate::similarity;
+use crate::spin::{SpinKind, SpinParams};
+
+/// An error of `run` other than the method's own.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The method failed.
+    #[error(transparent)]
+    Method(#[from] MethodError),
+    /// The configuration file is unreadable, has an unknown key or a bad value.
+    #[error("{}: {message}", path.display())]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with line and key where known.
+        message: String,
+    },
+    /// A parameter is out of range.
+    #[error("{0}")]
+    Parameter(String),
+    /// An output could not be written.
+    #[error("{}: {message}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// Everything a run needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Background, segmentation and normals.
+    pub prepare: PrepareParams,
+    /// Spin images.
+    pub spin: SpinParams,
+    /// LDA; `topics` is the number of classes unless the file says otherwise.
+    pub lda: LdaParams,
+    /// The number of classes K (LDA topics and baseline clusters).
+    pub classes: usize,
+    /// Words in more than this fraction of the segments are dropped as stop words
+    /// ([`method::bags`]); `None` keeps every word, as the thesis did.
+    pub max_document_frequency: Option<f64>,
+    /// Seeds LDA.
+    pub seed: u64,
+    /// At most this many points per scene go into `run.json` for the scene images.
+    pub scene_points: usize,
+}
+
+impl RunConfig {
+    /// The thesis's recommended settings for `classes` classes.
+    pub fn thesis(classes: usize) -> Result<Self, RunError> {
+        if classes == 0 {
+            return Err(RunError::Parameter("--classes must be at least 1".into()));
+        }
+        let spin = SpinParams::new(SpinKind::Angles, 0.2, 3, 13)
+            .map_err(|e| RunError::Parameter(e.to_string()))?;
+        let mut lda = LdaParams::new(classes);
+        lda.alpha = 0.025;
+        lda.beta = 0.05;
+        lda.iterations = 500;
+        lda.burn_in = 300;
+        Ok(Self {
+            prepare: PrepareParams::for_rooms()?,
+            spin,
+            lda,
+            classes,
+            max_document_frequency: Some(0.7),
+            seed: 1,
+            scene_points: 20_000,
+        })
+    }
+
+    /// Applies a configuration file over these settings.
+    pub fn apply(&mut self, file: &RunConfigFile) -> Result<(), RunError> {
+        let bad = |e: &dyn std::fmt::Display| RunError::Parameter(e.to_string());
+        if let Some(b) = &file.background {
+            let mut planes = PlaneParams::new(
+                b.planes.unwrap_or(self.prepare.planes.planes()),
+                b.threshold.unwrap_or(self.prepare.planes.threshold()),
+                b.iterations.unwrap_or(self.prepare.planes.iterations()),
+            )
+            .map_err(|e| bad(&e))?;
+            if let Some(m) = b.min_inliers {
+                planes = planes.with_min_inliers(m);
+            }
+            self.prepare.planes = planes;
+            if b.min_range.is_some() || b.max_range.is_some() {
+                self.prepare.crop = Crop::none()
+                    .with_range(b.min_range.unwrap_or(0.0), b.max_range.unwrap_or(f64::MAX))
+                    .map_err(|e| bad(&e))?;
+            }
+            if let Some(seed) = b.seed {
+                self.prepare.seed = seed;
+            }
+        }
+        if let Some(s) = &file.segment {
+            let cur = &self.prepare.segment;
+            self.prepare.segment = SegmentParams::new(
+                s.gap.unwrap_or(cur.gap()),
+                s.min_points.unwrap_or(cur.min_points()),
+                s.max_points.unwrap_or(cur.max_points()),
+            )
+            .map_err(|e| bad(&e))?;
+            if let Some(v) = s.vertical_gap {
+                self.prepare.vertical_gap = v;
+            }
+        }
+        if let Some(n) = &file.normals
+            && let Some(r) = n.radius
+        {
+            self.prepare.normals = NormalParams::new(r).map_err(|e| bad(&e))?;
+        }
+        if let Some(f) = &file.features {
+            let kind = match f.kind {
+                Some(k) => SpinKind::from_number(k)
+                    .ok_or_else(|| RunError::Parameter(format!("features.type {k}: 1 or 2")))?,
+                None => self.spin.kind(),
+            };
+            self.spin = SpinParams::new(
+                kind,
+                f.support.unwrap_or(self.spin.support()),
+                f.raster.unwrap_or(self.spin.raster()),
+                f.levels.unwrap_or(self.spin.levels()),
+            )
+            .map_err(|e| bad(&e))?;
+            if let Some(f) = f.max_document_frequency {
+                self.max_document_frequency = (f < 1.0).then_some(f);
+            }
+        }
+        if let Some(l) = &file.lda {
+            self.lda.alpha = l.alpha.unwrap_or(self.lda.alpha);
+            self.lda.beta = l.beta.unwrap_or(self.lda.beta);
+            self.lda.topics = l.topics.unwrap_or(self.lda.topics);
+            self.lda.iterations = l.iterations.unwrap_or(self.lda.iterations);
+            self.lda.burn_in = l.burn_in.unwrap_or(self.lda.burn_in);
+            self.seed = l.seed.unwrap_or(self.seed);
+        }
+        self.validate()
+    }
+
+    /// Checks what the parameter constructors cannot.
+    pub fn validate(&self) -> Result<(), RunError> {
+        if let Some(f) = self.max_document_frequency
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return Err(RunError::Parameter(format!(
+                "features.max_document_frequency {f}: must be in (0, 1]"
+            )));
+        }
+        let v = self.prepare.vertical_gap;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(RunError::Parameter(format!(
+                "segment.vertical_gap {v}: must be a positive number of metres"
+            )));
+        }
+        self.lda
+            .validate()
+            .map_err(|e| RunError::Parameter(e.to_string()))
+    }
+
+    /// The feature parameters as the model file records them.
+    pub fn feature_record(&self) -> BTreeMap<String, String> {
+        let mut record = feature_record(&self.spin, &self.prepare);
+        record.insert(
+            "stop.max_document_frequency".to_owned(),
+            self.max_document_frequency
+                .map_or_else(|| "none".to_owned(), |f| f.to_string()),
+        );
+        record
+    }
+}
+
+/// The feature parameters that make words comparable, as a model file records them.
+pub fn feature_record(spin: &SpinParams, prepare: &PrepareParams) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("spin.type".to_owned(), spin.kind().number().to_string()),
+        ("spin.support".to_owned(), spin.support().to_string()),
+        ("spin.raster".to_owned(), spin.raster().to_string()),
+        ("spin.levels".to_owned(), spin.levels().to_string()),
+        (
+            "normals.radius".to_owned(),
+            prepare.normals.radius().to_string(),
+        ),
+    ])
+}
+
+/// The `--config` file: every key optional, unknown keys refused.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfigFile {
+    /// `[background]`.
+    pub background: Option<BackgroundSection>,
+    /// `[segment]`.
+    pub segment: Option<SegmentSection>,
+    /// `[normals]`.
+    pub normals: Option<NormalsSection>,
+    /// `[features]`.
+    pub features: Option<FeaturesSection>,
+    /// `[lda]`.
+    pub lda: Option<LdaSection>,
+}
+
+/// `[background]`: RANSAC planes and the range crop.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackgroundSection {
+    /// Planes removed per scene.
+    pub planes: Option<usize>,
+    /// Inlier distance, metres.
+    pub threshold: Option<f64>,
+    /// RANSAC samples per plane.
+    pub iterations: Option<usize>,
+    /// A plane with fewer inliers is not removed.
+    pub min_inliers: Option<usize>,
+    /// Points nearer to the sensor are dropped, metres.
+    pub min_range: Option<f64>,
+    /// Points farther from the sensor are dropped, metres.
+    pub max_range: Option<f64>,
+    /// RANSAC seed.
+    pub seed: Option<u64>,
+}
+
+/// `[segment]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentSection {
+    /// Horizontal gap, metres.
+    pub gap: Option<f64>,
+    /// Vertical gap, metres.
+    pub vertical_gap: Option<f64>,
+    /// Smallest segment.
+    pub min_points: Option<usize>,
+    /// Largest segment.
+    pub max_points: Option<usize>,
+}
+
+/// `[normals]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NormalsSection {
+    /// PCA radius, metres.
+    pub radius: Option<f64>,
+}
+
+/// `[features]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeaturesSection {
+    /// Spin-image type, 1 or 2.
+    #[serde(rename = "type")]
+    pub kind: Option<u8>,
+    /// Support distance, metres.
+    pub support: Option<f64>,
+    /// Raster k.
+    pub raster: Option<usize>,
+    /// Levels v.
+    pub levels: Option<usize>,
+    /// Stop words: words in more than this fraction of the segments are dropped (1 keeps all).
+    pub max_document_frequency: Option<f64>,
+}
+
+/// `[lda]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LdaSection {
+    /// Document-topic prior.
+    pub alpha: Option<f64>,
+    /// Topic-word prior.
+    pub beta: Option<f64>,
+    /// Topics T (default: the number of classes).
+    pub topics: Option<usize>,
+    /// Gibbs sweeps.
+    pub iterations: Option<usize>,
+    /// Burn-in sweeps.
+    pub burn_in: Option<usize>,
+    /// Seed.
+    pub seed: Option<u64>,
+}
+
+impl RunConfigFile {
+    /// Reads and parses a configuration file.
+    pub fn read(path: &Path) -> Result<Self, RunError> {
+        let text = std::fs::read_to_string(path).map_err(|e| RunError::Config {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        toml::from_str(&text).map_err(|e| RunError::Config {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })
+    }
+}
+
+/// A finished run in memory.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The configuration it ran with.
+    pub config: RunConfig,
+    /// The prepared corpus.
+    pub prepared: Prepared,
+    /// Its bags of words.
+    pub bags: Bags,
+    /// LDA, the baseline and their scores.
+    pub evaluation: Evaluation,
+    /// The report's input.
+    pub data: RunData,
+}
+
+/// Runs the whole method on `corpus`.
+pub fn run(corpus: &Path, config: &RunConfig) -> Result<RunOutcome, RunError> {
+    config.validate()?;
+    let prepared = method::prepare(corpus, &config.prepare)?;
+    run_prepared(prepared, config)
+}
+
+/// Runs features, LDA and the baseline on an already prepared corpus.
+pub fn run_prepared(prepared: Prepared, config: &RunConfig) -> Result<RunOutcome, RunError> {
+    let bags = method::bags(&prepared, &config.spin, config.max_document_frequency)?;
+    let evaluation = method::evaluate(
+        &prepared,
+        &bags,
+        &config.lda,
+        config.classes,
+        true,
+        config.seed,
+    )?;
+    let data = run_data(&prepared, &bags, &evaluation, config)?;
+    Ok(RunOutcome {
+        config: config.clone(),
+        prepared,
+        bags,
+        evaluation,
+        data,
+    })
+}
+
+/// Every point's topic: its token's sampled topic, or its segment's topic where the point has
+/// no word (no normal); `None` outside segments.
+fn point_topics(
+    prepared: &Prepared,
+    bags: &Bags,
+    evaluation: &Evaluation,
+) -> Vec<Vec<Option<u16>>> {
+    let mut topics: Vec<Vec<Option<u16>>> = prepared
+        .scenes
+        .iter()
+        .map(|s| vec![None; s.cloud.len()])
+        .collect();
+    let doc_topic = evaluation.lda.doc_topic();
+    for (d, segment) in prepared.segments.iter().enumerate() {
+        let labels = &mut topics[segment.scene];
+        let fallback = u16::try_from(doc_topic[d]).ok();
+        for &i in &segment.members {
+            labels[i] = fallback;
+        }
+        // Assignments follow the document's tokens, which are the point words in order.
+        let z = evaluation.lda.assignments(d);
+        for (&(member, _), &topic) in bags.point_words[d].iter().zip(z) {
+            labels[segment.members[member]] = Some(topic);
+        }
+    }
+    topics
+}
+
+fn run_data(
+    prepared: &Prepared,
+    bags: &Bags,
+    evaluation: &Evaluation,
+    config: &RunConfig,
+) -> Result<RunData, RunError> {
+    let doc_topic = evaluation.lda.doc_topic();
+    let segments = prepared
+        .segments
+        .iter()
+        .enumerate()
+        .map(|(d, s)| SegmentRow {
+            scene: prepared.scenes[s.scene].name.clone(),
+            index: s.index,
+            points: s.members.len(),
+            truth: s.truth.clone(),
+            lda: doc_topic[d],
+            theta: evaluation.lda.theta_row(d).to_vec(),
+            hclust: evaluation
+                .hclust
+                .iter()
+                .map(|(k, v)| (k.clone(), v[d]))
+                .collect(),
+        })
+        .collect();
+    let matrix = similarity::intersection_matrix(&bags.documents).map_err(MethodError::from)?;
+    let similarity = (0..matrix.len()).map(|i| matrix.row(i).to_vec()).collect();
+    let class_similarity = method::class_similarity(prepared, bags)?.and_then(|c| {
+        Some(ClassSimilarityRow {
+            intra: c.intra?,
+            inter: c.inter.2,
+            ratio: c.ratio?,
+        })
+    });
+    let accuracy = evaluation.lda_score.as_ref().map(|s| Accuracy {
+        lda: s.percent_correct / 100.0,
+        hclust: evaluation
+            .hclust_scores
+            .iter()
+            .map(|(k, v)| (k.clone(), v.percent_correct / 100.0))
+            .collect(),
+    });
+    let topics = point_topics(prepared, bags, evaluation);
+    let scenes = prepared
+        .scenes
+        .iter()
+        .zip(&topics)
+        .map(|(scene, topic)| {
+            let n = scene.cloud.len();
+            let step = n.div_ceil(config.scene_points.max(1)).max(1);
+            let idx: Vec<usize> = (0..n).step_by(step).collect();
+            ScenePoints {
+                scene: scene.name.clone(),
+                points: idx
+                    .iter()
+                    .map(|&i| scene.cloud.positions()[i].map(|c| c as f32))
+                    .collect(),
+                topic: idx.iter().map(|&i| topic[i]).collect(),
+            }
+        })
+        .collect();
+    let corpus = prepared
+        .corpus
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| prepared.corpus.display().to_string());
+    Ok(RunData {
+        corpus,
+        classes: config.classes,
+        settings: RunSettings {
+            kind: config.spin.kind().number(),
+            support: config.spin.support(),
+            raster: config.spin.raster(),
+            levels: config.spin.levels(),
+            alpha: config.lda.alpha,
+            beta: config.lda.beta,
+            topics: config.lda.topics,
+            iterations: config.lda.iterations,
+            seed: config.seed,
+        },
+        segments,
+        similarity,
+        class_similarity,
+        accuracy,
+        scenes,
+    })
+}
+
+/// The colour of topic `t` in the labelled PLY files (the report's palette).
+pub fn topic_colour(t: u16) -> [u8; 3] {
+    io::segment_colour(u32::from(t))
+}
+
+/// What [`write`] wrote.
+#[derive(Debug, Clone)]
+pub struct RunFiles {
+    /// `run.json`.
+    pub run_json: PathBuf,
+    /// `model.tslda`.
+    pub model: PathBuf,
+    /// The labelled PLY files, one per scene.
+    pub ply: Vec<PathBuf>,
+}
+
+fn write_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> RunError + '_ {
+    move |e| RunError::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes the run's files into `out` (created if missing); the report is written separately
+/// by [`crate::report::write`].
+pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
+    std::fs::create_dir_all(out.join("ply")).map_err(|e| write_err(out)(&e))?;
+
+    let run_json = out.join("run.json");
+    let text = serde_json::to_string(&outcome.data).map_err(|e| write_err(&run_json)(&e))?;
+    std::fs::write(&run_json, text).map_err(|e| write_err(&run_json)(&e))?;
+
+    let vocab_path = out.join("vocabulary.txt");
+    let mut vocab_bytes = Vec::new();
+    outcome
+        .bags
+        .vocabulary
+        .write(&mut vocab_bytes, &outcome.config.spin)
+        .map_err(|e| write_err(&vocab_path)(&e))?;
+    std::fs::write(&vocab_path, &vocab_bytes).map_err(|e| write_err(&vocab_path)(&e))?;
+
+    let bags_path = out.join("bags.ldac");
+    let mut bags_text = String::new();
+    for d in &outcome.bags.documents {
+        let _ = write!(bags_text, "{}", d.entries().len());
+        for (w, c) in d.entries() {
+            let _ = write!(bags_text, " {w}:{c}");
+        }
+        bags_text.push('\n');
+    }
+    std::fs::write(&bags_path, bags_text).map_err(|e| write_err(&bags_path)(&e))?;
+
+    let segments_path = out.join("segments.csv");
+    let mut csv = String::from("doc,scene,segment,points,truth,purity,lda_topic\n");
+    let doc_topic = outcome.evaluation.lda.doc_topic();
+    for (d, s) in outcome.prepared.segments.iter().enumerate() {
+        let _ = writeln!(
+            csv,
+            "{d},{},{},{},{},{},{}",
+            outcome.prepared.scenes[s.scene].name,
+            s.index,
+            s.members.len(),
+            s.truth.as_deref().unwrap_or(""),
+            s.purity.map(|p| format!("{p:.3}")).unwrap_or_default(),
+            doc_topic[d]
+        );
+    }
+    std::fs::write(&segments_path, csv).map_err(|e| write_err(&segments_path)(&e))?;
+
+    let model_path = out.join("model.tslda");
+    let fit = &outcome.evaluation.lda;
+    let model = ModelFile {
+        model: fit.model().clone(),
+        vocabulary: VocabularyRef {
+            size: fit.model().vocabulary(),
+            fingerprint: Some(vocabulary_fingerprint(&vocab_bytes)),
+        },
+        features: outcome.config.feature_record(),
+        training: TrainingRecord {
+            iterations: outcome.config.lda.iterations,
+            burn_in: outcome.config.lda.burn_in,
+            sample_lag: outcome.config.lda.sample_lag,
+            chunks: fit.chunks(),
+            seed: outcome.config.seed,
+            documents: fit.documents(),
+            tokens: fit.tokens(),
+            log_likelihood_per_token: fit.log_likelihood_per_token(),
+        },
+    };
+    model
+        .save(&model_path)
+        .map_err(|e| write_err(&model_path)(&e))?;
+
+    let topics = point_topics(&outcome.prepared, &outcome.bags, &outcome.evaluation);
+    let mut ply = Vec::new();
+    for (scene, topic) in outcome.prepared.scenes.iter().zip(&topics) {
+        let path = out
+            .join("ply")
+            .join(Path::new(&scene.name).with_extension("ply"));
+        let cloud = labelled_cloud(&scene.cloud, &outcome.prepared, scene, topic)
+            .map_err(|e| write_err(&path)(&e))?;
+        io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
+            .map_err(|e| write_err(&path)(&e))?;
+        ply.push(path);
+    }
+    Ok(RunFiles {
+        run_json,
+        model: model_path,
+        ply,
+    })
+}
+
+/// A fingerprint of a vocabulary file's bytes (CRC-32, hex), recorded in the model.
+pub fn vocabulary_fingerprint(bytes: &[u8]) -> String {
+    format!("crc32:{:08x}", crc32fast::hash(bytes))
+}
+
+/// A scene's cloud with segment ids, topic labels and topic colours (background grey).
+fn labelled_cloud(
+    cloud: &Cloud,
+    prepared: &Prepared,
+    scene: &method::PreparedScene,
+    topic: &[Option<u16>],
+) -> Result<Cloud, crate::cloud::CloudError> {
+    let mut out = cloud.clone();
+    let mut segment = vec![None; cloud.len()];
+    let s_index = prepared
+        .scenes
+        .iter()
+        .position(|s| std::ptr::eq(s, scene))
+        .unwrap_or_default();
+    for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
+        for &i in &s.members {
+            segment[i] = u32::try_from(s.index).ok();
+        }
+    }
+    out.set_segments(segment)?;
+    out.set_labels(topic.iter().map(|t| t.map(u32::from)).collect())?;
+    out.set_colours(
+        topic
+            .iter()
+            .map(|t| t.map_or([150, 150, 150], topic_colour))
+            .collect(),
+    )?;
+    Ok(out)
+}
+
+/// The accuracy table: LDA and each linkage.
+pub fn accuracy_table(outcome: &RunOutcome) -> String {
+    let mut out = String::new();
+    let ev = &outcome.evaluation;
+    let Some(lda) = &ev.lda_score else {
+        let _ = writeln!(out, "no ground truth in the corpus: nothing to score");
+        return out;
+    };
+    let scored = outcome.prepared.scored().len();
+    let _ = writeln!(
+        out,
+        "{:<22} {:>9} {:>7} {:>7}",
+        "method", "accuracy", "ARI", "NMI"
+    );
+    let mut row = |name: &str, s: &crate::evaluate::Score<String>| {
+        let _ = writeln!(
+            out,
+            "{name:<22} {:>8.1}% {:>7.3} {:>7.3}",
+            s.percent_correct, s.adjusted_rand_index, s.normalized_mutual_information
+        );
+    };
+    row("LDA", lda);
+    for (name, s) in &ev.hclust_scores {
+        row(&format!("hierarchical, {name}"), s);
+    }
+    let _ = writeln!(
+        out,
+        "scored {scored} segments with an object class ({} more were mostly background)",
+        outcome.prepared.background_segments
+    );
+    out
+}
