@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 use super::data::{RunData, ScenePoints, SweepRow};
 use super::stats::{self, Group};
 use super::svg::{
-    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, num, tick_label, ticks,
-    viridis, viridis_dark,
+    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, num, tick_label,
+    ticks, viridis, viridis_dark,
 };
 
 /// One figure: its file name (without extension), caption and drawing.
@@ -33,12 +33,21 @@ fn settings_line(run: &RunData) -> String {
     )
 }
 
-/// Class names under (or beside) a run of groups: horizontal when they fit, slanted otherwise.
+/// Whether every group's label fits horizontally under its span.
+fn labels_fit(groups: &[Group], span: impl Fn(&Group) -> (f64, f64)) -> bool {
+    groups.iter().all(|g| {
+        let (a, b) = span(g);
+        text_width(&format!("{} ({})", g.label, g.end - g.start), 11.0) < b - a
+    })
+}
+
+/// Class names under a run of groups: horizontal when all fit, all slanted otherwise.
 fn group_labels(svg: &mut Svg, groups: &[Group], span: impl Fn(&Group) -> (f64, f64), y: f64) {
+    let flat = labels_fit(groups, &span);
     for g in groups {
         let (a, b) = span(g);
         let label = format!("{} ({})", g.label, g.end - g.start);
-        if text_width(&label, 11.0) < (b - a) {
+        if flat {
             svg.text((a + b) / 2.0, y + 12.0, 11.0, Anchor::Middle, &label);
         } else {
             svg.text_styled(
@@ -67,8 +76,15 @@ pub fn similarity(run: &RunData) -> Figure {
         .map(|g| text_width(&format!("{} ({})", g.label, g.end - g.start), 11.0))
         .fold(0.0, f64::max);
     let (left, top) = ((longest + 16.0).clamp(60.0, 200.0), 56.0);
+    let span = |g: &Group| (left + g.start as f64 * cell, left + g.end as f64 * cell);
+    // Slanted class names need more room below the matrix.
+    let below = if labels_fit(&groups, span) {
+        40.0
+    } else {
+        (longest * 0.6 + 30.0).min(140.0)
+    };
     let width = (left + size + 110.0).ceil() as u32;
-    let height = (top + size + 100.0).ceil() as u32;
+    let height = (top + size + below + 16.0).ceil() as u32;
     let mut svg = Svg::new(width, height);
     svg.text_styled(
         f64::from(width) / 2.0,
@@ -129,15 +145,10 @@ pub fn similarity(run: &RunData) -> Figure {
             &format!("{} ({})", g.label, g.end - g.start),
         );
     }
-    group_labels(
-        &mut svg,
-        &groups,
-        |g| (left + g.start as f64 * cell, left + g.end as f64 * cell),
-        top + size + 4.0,
-    );
+    group_labels(&mut svg, &groups, span, top + size + 4.0);
     svg.text(
         left + size / 2.0,
-        top + size + 70.0,
+        top + size + below,
         12.0,
         Anchor::Middle,
         "segments, by true class, then scene",
@@ -169,18 +180,32 @@ pub fn topics(run: &RunData) -> Figure {
     let (order, groups) = stats::class_order(run);
     let topics = stats::topic_count(run);
     let n = order.len().max(1);
-    let bar = (720.0 / n as f64).clamp(3.0, 20.0);
+    let bar = (720.0 / n as f64).clamp(3.0, 28.0);
     let gap = bar.max(6.0);
     let plot_w = bar * order.len() as f64 + gap * groups.len().saturating_sub(1) as f64;
     let (left, top, plot_h): (f64, f64, f64) = (60.0, 50.0, 240.0);
     let legend_rows = topics.min(30);
-    let width = (left + plot_w.max(200.0) + 120.0).ceil() as u32;
-    let height = (top + plot_h.max(legend_rows as f64 * 16.0) + 100.0).ceil() as u32;
+    let width = (left + plot_w.max(360.0) + 120.0).ceil() as u32;
+    let x_of = |pos: usize| -> f64 {
+        let group = groups.iter().take_while(|g| g.end <= pos).count();
+        left + pos as f64 * bar + group.min(groups.len().saturating_sub(1)) as f64 * gap
+    };
+    let span = |g: &Group| (x_of(g.start), x_of(g.end.saturating_sub(1)) + bar);
+    let longest = groups
+        .iter()
+        .map(|g| text_width(&format!("{} ({})", g.label, g.end - g.start), 11.0))
+        .fold(0.0, f64::max);
+    let below = if labels_fit(&groups, span) {
+        40.0
+    } else {
+        (longest * 0.6 + 30.0).min(140.0)
+    };
+    let height = (top + plot_h.max(legend_rows as f64 * 16.0) + below + 16.0).ceil() as u32;
     let mut svg = Svg::new(width, height);
     let axes = Axes {
         x: left,
         y: top,
-        w: plot_w.max(200.0),
+        w: plot_w.max(360.0),
         h: plot_h,
         y_range: (0.0, 1.0),
         y_label: "θ (share of the segment's words)".into(),
@@ -190,10 +215,6 @@ pub fn topics(run: &RunData) -> Figure {
     let ys = axes.y_scale();
     // The grid lines go under the bars.
     axes.draw(&mut svg);
-    let x_of = |pos: usize| -> f64 {
-        let group = groups.iter().take_while(|g| g.end <= pos).count();
-        left + pos as f64 * bar + group.min(groups.len().saturating_sub(1)) as f64 * gap
-    };
     for (pos, &i) in order.iter().enumerate() {
         let x = x_of(pos);
         let mut acc = 0.0;
@@ -204,15 +225,10 @@ pub fn topics(run: &RunData) -> Figure {
             acc = (acc + share).min(1.0);
         }
     }
-    group_labels(
-        &mut svg,
-        &groups,
-        |g| (x_of(g.start), x_of(g.end.saturating_sub(1)) + bar),
-        top + plot_h + 4.0,
-    );
+    group_labels(&mut svg, &groups, span, top + plot_h + 4.0);
     svg.text(
-        left + plot_w / 2.0,
-        top + plot_h + 76.0,
+        left + axes.w / 2.0,
+        top + plot_h + below,
         12.0,
         Anchor::Middle,
         "segments, grouped by true class",
@@ -220,7 +236,7 @@ pub fn topics(run: &RunData) -> Figure {
     let entries: Vec<(String, String)> = (0..legend_rows)
         .map(|t| (category(t).to_string(), format!("topic {t}")))
         .collect();
-    legend(&mut svg, left + plot_w.max(200.0) + 16.0, top, &entries);
+    legend(&mut svg, left + plot_w.max(360.0) + 16.0, top, &entries);
     Figure {
         name: "topics".into(),
         caption: format!(
@@ -413,7 +429,7 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
     let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 60.0);
     let plot_w = (sets.len() as f64 * 6.0).clamp(480.0, 1000.0);
     let width = (left + plot_w + 120.0) as u32;
-    let height = (top + 3.0 * panel_h + 2.0 * gap + 80.0) as u32;
+    let height = (top + 3.0 * panel_h + 2.0 * gap + 56.0) as u32;
     let mut svg = Svg::new(width, height);
     let xs = Scale::new(-0.5, sets.len() as f64 - 0.5, left, left + plot_w);
     let ratio_max = per_kind
@@ -422,11 +438,7 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         .flatten()
         .map(|c| c.ratio)
         .fold(0.0, f64::max);
-    let ratio_top = ticks(0.0, ratio_max.max(0.1) * 1.05, 4)
-        .last()
-        .copied()
-        .filter(|t| *t >= ratio_max)
-        .unwrap_or(ratio_max.max(0.1) * 1.1);
+    let ratio_top = nice_top(ratio_max.max(0.1));
     type Pick = fn(&stats::ClassSeparation) -> f64;
     let panels: [(&str, &str, (f64, f64), Pick); 3] = [
         (
@@ -479,6 +491,36 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
                 );
                 start = i;
             }
+        }
+        // Raster changes inside a support group: faint lines, and the raster named in the
+        // top panel where there is room.
+        let mut start = 0;
+        for i in 1..=sets.len() {
+            let changed = i == sets.len()
+                || sets[i].raster != sets[start].raster
+                || sets[i].support.total_cmp(&sets[start].support).is_ne();
+            if !changed {
+                continue;
+            }
+            if i < sets.len() && sets[i].support.total_cmp(&sets[i - 1].support).is_eq() {
+                let x = xs.at(i as f64 - 0.5);
+                svg.line(x, y, x, y + panel_h, "#e8e8e8", 1.0);
+            }
+            let (a, b) = (xs.at(start as f64 - 0.5), xs.at(i as f64 - 0.5));
+            let label = format!("k={}", sets[start].raster);
+            if k == 0 && text_width(&label, 9.0) < b - a - 2.0 {
+                svg.text_styled(
+                    (a + b) / 2.0,
+                    y + 11.0,
+                    9.0,
+                    Anchor::Middle,
+                    &label,
+                    "#666666",
+                    false,
+                    0.0,
+                );
+            }
+            start = i;
         }
         for (kind, values) in &per_kind {
             let colour = category(usize::from(kind.saturating_sub(1)));
@@ -565,11 +607,7 @@ pub fn accuracy_histograms(rows: &[SweepRow]) -> Option<Figure> {
                 .collect();
             let bins = stats::histogram(mine.iter().copied());
             let most = bins.iter().copied().max().unwrap_or(0).max(1) as f64;
-            let y_top = ticks(0.0, most, 4)
-                .last()
-                .copied()
-                .filter(|t| *t >= most)
-                .unwrap_or(most * 1.25);
+            let y_top = nice_top(most);
             let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
             let axes = Axes {
                 x,

@@ -149,7 +149,11 @@ impl Svg {
     /// A filled path from raw path data (already formatted by the caller).
     pub fn path(&mut self, d: &str, fill: &str) {
         if !d.is_empty() {
-            let _ = writeln!(self.body, r#"<path d="{d}" fill="{fill}"/>"#);
+            // Crisp edges: cells that touch must not leave anti-aliased seams between them.
+            let _ = writeln!(
+                self.body,
+                r#"<path d="{d}" fill="{fill}" shape-rendering="crispEdges"/>"#
+            );
         }
     }
 
@@ -237,7 +241,7 @@ pub fn viridis(t: f64) -> String {
 
 /// Whether text on the viridis colour of `t` should be white rather than black.
 pub fn viridis_dark(t: f64) -> bool {
-    t < 0.55
+    t < 0.6
 }
 
 /// A qualitative palette without greys (grey means background): tab20's colours, strong ones
@@ -278,6 +282,16 @@ pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
         k += 1.0;
     }
     out
+}
+
+/// The smallest round tick value (as [`ticks`] picks them) at or above `max` (> 0).
+pub fn nice_top(max: f64) -> f64 {
+    let ts = ticks(0.0, max, 4);
+    let step = if ts.len() > 1 { ts[1] - ts[0] } else { max };
+    if step <= 0.0 || !step.is_finite() {
+        return max;
+    }
+    (max / step - 1e-9).ceil() * step
 }
 
 /// A tick label: as few decimals as the step needs.
@@ -482,6 +496,10 @@ mod tests {
         assert_eq!(ticks(1.0, 1.0, 5), vec![1.0]);
         assert_eq!(tick_label(0.6000000000000001, 0.2), "0.6");
         assert_eq!(tick_label(40.0, 20.0), "40");
+        assert_eq!(nice_top(0.7), 0.8);
+        assert_eq!(nice_top(763.0), 800.0);
+        assert_eq!(nice_top(14.0), 15.0);
+        assert_eq!(nice_top(1.0), 1.0);
     }
 
     #[test]
