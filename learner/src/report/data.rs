@@ -155,6 +155,9 @@ pub struct Summary {
     pub settings: RunSettings,
     /// The sweep's statistics per method; `None` when there is no sweep.
     pub sweep: Option<BTreeMap<String, SweepStats>>,
+    /// The sweep's statistics per method and spin-image type (method → type → stats); `None`
+    /// when there is no sweep.
+    pub sweep_by_type: Option<BTreeMap<String, BTreeMap<u8, SweepStats>>>,
 }
 
 /// Accuracy statistics of one method over a sweep.

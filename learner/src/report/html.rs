@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use super::Inputs;
-use super::data::{Summary, SweepRow};
+use super::data::{Summary, SweepRow, SweepStats};
 use super::figures::Figure;
 use super::stats;
 use super::svg::escape;
@@ -53,7 +53,18 @@ fn headline(out: &mut String, s: &Summary) {
         ("LDA accuracy".into(), pct(s.lda_accuracy)),
     ];
     let mut rows = rows;
-    for (l, a) in &s.hclust_accuracy {
+    // The three linkages in the thesis's order, then any other.
+    let mut linkages: Vec<(&String, &Option<f64>)> = s.hclust_accuracy.iter().collect();
+    linkages.sort_by_key(|(l, _)| {
+        (
+            ["single", "average", "complete"]
+                .iter()
+                .position(|k| k == l)
+                .unwrap_or(usize::MAX),
+            l.as_str(),
+        )
+    });
+    for (l, a) in linkages {
         rows.push((format!("{} linkage accuracy", escape(l)), pct(*a)));
     }
     rows.push(("intra-class similarity".into(), value(s.intra)));
@@ -100,40 +111,53 @@ fn confusion(out: &mut String, inputs: &Inputs) {
 }
 
 fn sweep_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
-    let Some(stats) = &s.sweep else { return };
+    let (Some(stats), Some(by_type)) = (&s.sweep, &s.sweep_by_type) else {
+        return;
+    };
     let _ = writeln!(
         out,
-        "<p>{} runs. Accuracy per method, over the whole sweep:</p>",
+        "<p>{} runs. Accuracy per method, over the whole sweep and per spin-image type:</p>",
         rows.len()
     );
     out.push_str(
-        "<table>\n<tr><th class=\"l\">method</th><th>runs</th><th>mean</th><th>best</th>\
-         <th class=\"l\">best parameters</th></tr>\n",
+        "<table>\n<tr><th class=\"l\">method</th><th>type</th><th>runs</th><th>mean</th>\
+         <th>best</th><th class=\"l\">best parameters</th></tr>\n",
     );
+    let kinds = stats::kinds(rows);
     for method in stats::methods(rows) {
-        let Some(st) = stats.get(&method) else {
-            continue;
-        };
-        let b = &st.best_row;
-        let mut params = format!(
-            "type {}, s {} m, raster {}, {} levels",
-            b.kind, b.support, b.raster, b.levels
-        );
-        if let (Some(a), Some(be)) = (b.alpha, b.beta) {
-            let _ = write!(params, ", α {a}, β {be}");
+        let all = stats.get(&method).map(|st| ("all".to_string(), st));
+        let per = kinds.iter().filter_map(|k| {
+            by_type
+                .get(&method)
+                .and_then(|m| m.get(k))
+                .map(|st| (k.to_string(), st))
+        });
+        for (kind, st) in all.into_iter().chain(per) {
+            stats_row(out, &method, &kind, st);
         }
-        let _ = writeln!(
-            out,
-            "<tr><th class=\"l\">{}</th><td>{}</td><td>{}</td><td>{}</td><td class=\"l\">{}\
-             </td></tr>",
-            escape(&method),
-            st.runs,
-            pct(Some(st.mean)),
-            pct(Some(st.best)),
-            escape(&params)
-        );
     }
     out.push_str("</table>\n");
+}
+
+fn stats_row(out: &mut String, method: &str, kind: &str, st: &SweepStats) {
+    let b = &st.best_row;
+    let mut params = format!(
+        "type {}, s {} m, raster {}, {} levels",
+        b.kind, b.support, b.raster, b.levels
+    );
+    if let (Some(a), Some(be)) = (b.alpha, b.beta) {
+        let _ = write!(params, ", α {a}, β {be}");
+    }
+    let _ = writeln!(
+        out,
+        "<tr><th class=\"l\">{}</th><td>{kind}</td><td>{}</td><td>{}</td><td>{}</td>\
+             <td class=\"l\">{}</td></tr>",
+        escape(method),
+        st.runs,
+        pct(Some(st.mean)),
+        pct(Some(st.best)),
+        escape(&params)
+    );
 }
 
 /// The whole page.

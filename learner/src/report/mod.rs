@@ -250,6 +250,7 @@ pub fn summary(inputs: &Inputs) -> Summary {
         ratio: run.class_similarity.map(|c| c.ratio),
         settings: run.settings.clone(),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
+        sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
     }
 }
 

@@ -133,6 +133,18 @@ pub fn sweep_stats(rows: &[SweepRow]) -> BTreeMap<String, SweepStats> {
     out
 }
 
+/// [`sweep_stats`] for each spin-image type: method → type → statistics.
+pub fn sweep_stats_by_type(rows: &[SweepRow]) -> BTreeMap<String, BTreeMap<u8, SweepStats>> {
+    let mut out: BTreeMap<String, BTreeMap<u8, SweepStats>> = BTreeMap::new();
+    for kind in kinds(rows) {
+        let mine: Vec<SweepRow> = rows.iter().filter(|r| r.kind == kind).cloned().collect();
+        for (method, st) in sweep_stats(&mine) {
+            out.entry(method).or_default().insert(kind, st);
+        }
+    }
+    out
+}
+
 /// A feature setting: support distance, raster, levels. Ordered by support (numerically),
 /// then raster, then levels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -414,6 +426,11 @@ mod tests {
         // Ties go to the first row in file order.
         assert_eq!(lda.best_row.alpha, Some(0.2));
         assert_eq!(s["single"].runs, 1);
+        let by = sweep_stats_by_type(&rows);
+        assert_eq!(by["lda"][&2].runs, 2);
+        assert_eq!(by["lda"][&2].mean, 0.875);
+        assert_eq!(by["lda"][&1].best, 1.0);
+        assert_eq!(by["complete"].keys().collect::<Vec<_>>(), vec![&1]);
     }
 
     #[test]

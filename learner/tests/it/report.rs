@@ -309,7 +309,16 @@ fn summary_has_the_contract_fields() {
     assert!((lda["mean"].as_f64().unwrap() - mean).abs() < 1e-12);
     for m in ["single", "average", "complete"] {
         assert_eq!(v["sweep"][m]["runs"], 24);
+        assert_eq!(v["sweep_by_type"][m]["1"]["runs"], 12);
+        assert_eq!(v["sweep_by_type"][m]["2"]["runs"], 12);
     }
+    let type2: Vec<f64> = lda_rows
+        .iter()
+        .filter(|r| r.kind == 2)
+        .map(|r| r.accuracy)
+        .collect();
+    let mean2 = type2.iter().sum::<f64>() / type2.len() as f64;
+    assert!((v["sweep_by_type"]["lda"]["2"]["mean"].as_f64().unwrap() - mean2).abs() < 1e-12);
 }
 
 #[test]
