@@ -37,5 +37,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         written.figures.len(),
         written.dir.display()
     );
+    if !written.clouds.is_empty() {
+        println!(
+            "wrote {} labelled point clouds (scene_*.ply, label = topic) in {}",
+            written.clouds.len(),
+            written.dir.display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -24,11 +24,17 @@ fn value(v: Option<f64>) -> String {
     v.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"))
 }
 
-fn figure(out: &mut String, f: &Figure) {
+/// A figure with its caption and the names of its files (`cloud`: it has a `.ply` too).
+fn figure(out: &mut String, f: &Figure, cloud: bool) {
+    let ply = if cloud {
+        format!(", {}.ply", escape(&f.name))
+    } else {
+        String::new()
+    };
     let _ = write!(
         out,
         "<figure id=\"{name}\">\n{svg}<figcaption>{caption} <span class=\"note\">({name}.svg, \
-         {name}.png)</span></figcaption>\n</figure>\n",
+         {name}.png{ply})</span></figcaption>\n</figure>\n",
         name = escape(&f.name),
         svg = f.svg.finish(),
         caption = escape(&f.caption)
@@ -179,14 +185,14 @@ pub fn page(
     confusion(&mut out, inputs);
     out.push_str("<h2>Similarity and topics</h2>\n");
     for f in main {
-        figure(&mut out, f);
+        figure(&mut out, f, false);
     }
     out.push_str("<h2>Parameter sweep</h2>\n");
     match (sweep, inputs.sweep.as_deref()) {
         (Some(figs), Some(rows)) => {
             sweep_table(&mut out, summary, rows);
             for f in figs {
-                figure(&mut out, f);
+                figure(&mut out, f, false);
             }
             let names: Vec<&str> = figs.iter().map(|f| f.name.as_str()).collect();
             for (name, what) in [
@@ -218,9 +224,14 @@ pub fn page(
     if scenes.is_empty() {
         out.push_str("<p class=\"note\">The run has no scene points.</p>\n");
     } else {
+        out.push_str(
+            "<p>Each scene is also a labelled point cloud, scene_NAME.ply (binary PLY with \
+             <code>label</code> = topic, -1 for background, and these colours), which \
+             CloudCompare, MeshLab and Open3D open.</p>\n",
+        );
         out.push_str("<div class=\"scenes\">\n");
         for f in scenes {
-            figure(&mut out, f);
+            figure(&mut out, f, true);
         }
         out.push_str("</div>\n");
     }

@@ -86,6 +86,14 @@ pub enum ReportError {
     /// The summary could not be encoded as JSON.
     #[error("cannot encode summary.json: {0}")]
     Summary(serde_json::Error),
+    /// A scene's labelled point cloud could not be built or encoded.
+    #[error("cannot write the point cloud of scene {scene}: {problem}")]
+    Cloud {
+        /// The scene's name.
+        scene: String,
+        /// What went wrong.
+        problem: String,
+    },
     /// A figure could not be rasterised (a bug in the figure, not in the input).
     #[error("cannot rasterise figure {name}: {problem}")]
     Raster {
@@ -193,6 +201,16 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
                 format!("{} topics for {} points", sc.topic.len(), sc.points.len()),
             ));
         }
+        if let Some(k) = sc
+            .points
+            .iter()
+            .position(|p| p.iter().any(|c| !c.is_finite()))
+        {
+            return Err(bad(
+                format!("scenes[{i}].points[{k}]"),
+                "a coordinate is not finite".into(),
+            ));
+        }
     }
     Ok(())
 }
@@ -278,6 +296,40 @@ pub struct Rendered {
     pub summary_json: String,
     /// Every figure, in the order the HTML shows them.
     pub figures: Vec<RenderedFigure>,
+    /// Each scene's points as binary PLY (`NAME.ply`, named like its figure), with `label` the
+    /// topic (-1 for background) and the figure's colours.
+    pub clouds: Vec<(String, Vec<u8>)>,
+}
+
+/// A scene's points as a labelled, coloured binary PLY.
+fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
+    let fail = |problem: String| ReportError::Cloud {
+        scene: scene.scene.clone(),
+        problem,
+    };
+    let positions = scene.points.iter().map(|p| p.map(f64::from)).collect();
+    let mut cloud =
+        crate::cloud::Cloud::new(positions, [0.0; 3]).map_err(|e| fail(e.to_string()))?;
+    cloud
+        .set_labels(scene.topic.iter().map(|t| t.map(u32::from)).collect())
+        .map_err(|e| fail(e.to_string()))?;
+    cloud
+        .set_colours(
+            scene
+                .topic
+                .iter()
+                .map(|t| t.map_or(svg::BACKGROUND_RGB, |t| svg::category_rgb(usize::from(t))))
+                .collect(),
+        )
+        .map_err(|e| fail(e.to_string()))?;
+    let mut bytes = Vec::new();
+    crate::io::ply::write_to(
+        &mut bytes,
+        &cloud,
+        crate::io::ply::PlyEncoding::BinaryLittleEndian,
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    Ok(bytes)
 }
 
 /// The sweep's figures (2–4), in order; each one only when the sweep has data for it.
@@ -321,11 +373,18 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .par_iter()
         .map(|f| rasterise(f, &options))
         .collect::<Result<_, _>>()?;
+    let clouds = run
+        .scenes
+        .par_iter()
+        .zip(scenes.par_iter())
+        .map(|(sc, fig)| Ok((fig.name.clone(), scene_ply(sc)?)))
+        .collect::<Result<_, ReportError>>()?;
     let html = html::page(inputs, &summary, &main, sweep.as_deref(), &scenes);
     Ok(Rendered {
         html,
         summary_json,
         figures: rendered,
+        clouds,
     })
 }
 
@@ -369,6 +428,8 @@ pub struct Written {
     pub summary: PathBuf,
     /// Every figure's `NAME.svg` and `NAME.png`.
     pub figures: Vec<(PathBuf, PathBuf)>,
+    /// Each scene's labelled point cloud, `scene_NAME.ply`.
+    pub clouds: Vec<PathBuf>,
     /// The number of sweep rows read; `None` when there was no sweep.
     pub sweep_rows: Option<usize>,
 }
@@ -393,6 +454,10 @@ impl Rendered {
             let png = write(out.join(format!("{}.png", f.name)), &f.png)?;
             figures.push((svg, png));
         }
+        let mut clouds = Vec::with_capacity(self.clouds.len());
+        for (name, bytes) in &self.clouds {
+            clouds.push(write(out.join(format!("{name}.ply")), bytes)?);
+        }
         let summary = write(out.join("summary.json"), self.summary_json.as_bytes())?;
         let html = write(out.join("report.html"), self.html.as_bytes())?;
         Ok(Written {
@@ -400,6 +465,7 @@ impl Rendered {
             html,
             summary,
             figures,
+            clouds,
             sweep_rows: None,
         })
     }

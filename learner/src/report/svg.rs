@@ -257,6 +257,19 @@ pub fn category(i: usize) -> &'static str {
     QUALITATIVE[i % QUALITATIVE.len()]
 }
 
+/// The colour of topic `i` as RGB bytes (for point clouds).
+pub fn category_rgb(i: usize) -> [u8; 3] {
+    let hex = category(i);
+    let byte = |k: usize| {
+        hex.get(k..k + 2)
+            .and_then(|h| u8::from_str_radix(h, 16).ok())
+    };
+    [byte(1), byte(3), byte(5)].map(|b| b.unwrap_or(0))
+}
+
+/// The background grey as RGB bytes.
+pub const BACKGROUND_RGB: [u8; 3] = [0xc8, 0xc8, 0xc8];
+
 /// The colour of background and unsegmented points.
 pub const BACKGROUND: &str = "#c8c8c8";
 
@@ -517,5 +530,11 @@ mod tests {
             assert_ne!(category(i), BACKGROUND);
         }
         assert_eq!(category(0), category(18));
+        assert_eq!(category_rgb(0), [0x1f, 0x77, 0xb4]);
+        for i in 0..18 {
+            let [r, g, b] = category_rgb(i);
+            assert_eq!(format!("#{r:02x}{g:02x}{b:02x}"), category(i));
+        }
+        assert_eq!(BACKGROUND, "#c8c8c8");
     }
 }

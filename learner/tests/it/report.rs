@@ -284,6 +284,36 @@ fn a_full_report_is_self_contained_and_every_figure_parses() {
 }
 
 #[test]
+fn each_scene_is_a_labelled_point_cloud() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(3, 21, true);
+    write_inputs(tmp.path(), &run, None);
+    let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    assert_eq!(written.clouds.len(), 3);
+    for (path, scene) in written.clouds.iter().zip(&run.scenes) {
+        assert_eq!(
+            path.file_name().unwrap().to_string_lossy(),
+            format!("scene_{}.ply", scene.scene.trim_end_matches(".scan"))
+        );
+        let import = tiltscan_learner::io::read(path).unwrap();
+        assert_eq!(import.dropped, 0);
+        let cloud = import.cloud;
+        assert_eq!(cloud.len(), scene.points.len());
+        let labels = cloud.labels().unwrap();
+        let colours = cloud.colours().unwrap();
+        for (i, (p, t)) in scene.points.iter().zip(&scene.topic).enumerate() {
+            let got = cloud.positions()[i];
+            for k in 0..3 {
+                assert!((got[k] - f64::from(p[k])).abs() < 1e-6);
+            }
+            assert_eq!(labels[i], t.map(u32::from));
+            // Background grey, topics in colour: the same as the scene's figure.
+            assert_eq!(colours[i] == [0xc8, 0xc8, 0xc8], t.is_none());
+        }
+    }
+}
+
+#[test]
 fn summary_has_the_contract_fields() {
     let tmp = tempfile::tempdir().unwrap();
     let run = synthetic_run(3, 1, true);
@@ -421,6 +451,15 @@ fn bad_input_is_named_with_file_field_and_line() {
     run.scenes[1].topic.pop();
     write_inputs(tmp.path(), &run, None);
     assert!(error_of(tmp.path()).to_string().contains("scenes[1].topic"));
+    // JSON has no NaN, but a coordinate can overflow f32.
+    let mut run = synthetic_run(2, 1, true);
+    run.scenes[0].points[5] = [1.0, 0.0, 0.0];
+    let text = serde_json::to_string(&run)
+        .unwrap()
+        .replacen("[1.0,0.0,0.0]", "[1e60,0.0,0.0]", 1);
+    std::fs::write(tmp.path().join("run.json"), text).unwrap();
+    let e = error_of(tmp.path()).to_string();
+    assert!(e.contains("scenes[0].points["), "{e}");
 
     // A sweep with a bad third line (a blank line in between is no data and not counted).
     let run = synthetic_run(2, 1, true);
