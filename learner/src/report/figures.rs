@@ -787,6 +787,118 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::report::data::{RunSettings, SegmentRow};
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    fn parses(f: &Figure) {
+        let text = f.svg.finish();
+        if let Err(e) = resvg::usvg::Tree::from_str(&text, &resvg::usvg::Options::default()) {
+            panic!("{}: {e}", f.name);
+        }
+    }
+
+    /// Figures take any data, not only what `load` accepts: seeded random runs and sweeps with
+    /// odd values (NaN and huge coordinates, topics past T, empty parts) draw without panicking
+    /// and give SVG that parses.
+    #[test]
+    fn odd_data_draws_and_parses() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let odd = [f64::NAN, -1.0, 0.0, 0.5, 1.0, 7.0, f64::INFINITY];
+        for round in 0..60 {
+            let topics = rng.random_range(0..6usize);
+            let n = rng.random_range(0..12usize);
+            let segments: Vec<SegmentRow> = (0..n)
+                .map(|i| SegmentRow {
+                    scene: format!("s{}", rng.random_range(0..3)),
+                    index: i,
+                    points: 1,
+                    truth: (rng.random::<f64>() < 0.7)
+                        .then(|| ["a", "b & <c>", ""][rng.random_range(0..3)].to_string()),
+                    lda: rng.random_range(0..topics + 3),
+                    theta: (0..rng.random_range(0..topics + 2))
+                        .map(|_| odd[rng.random_range(0..odd.len())])
+                        .collect(),
+                    hclust: BTreeMap::new(),
+                })
+                .collect();
+            let similarity = (0..rng.random_range(0..n + 2))
+                .map(|_| {
+                    (0..rng.random_range(0..n + 2))
+                        .map(|_| odd[rng.random_range(0..odd.len())])
+                        .collect()
+                })
+                .collect();
+            let points = rng.random_range(0..50usize);
+            let coords = [f32::NAN, 0.0, 1.0, -3.0, 1e30, f32::MAX];
+            let scene = ScenePoints {
+                scene: "x.scan".into(),
+                points: (0..points)
+                    .map(|_| {
+                        if round % 3 == 0 {
+                            [1.0, 2.0, 3.0]
+                        } else {
+                            [0; 3].map(|_| coords[rng.random_range(0..coords.len())])
+                        }
+                    })
+                    .collect(),
+                topic: (0..rng.random_range(0..points + 2))
+                    .map(|_| (rng.random::<f64>() < 0.5).then(|| rng.random_range(0..40u16)))
+                    .collect(),
+            };
+            let run = RunData {
+                corpus: "odd <corpus>".into(),
+                classes: 2,
+                settings: RunSettings {
+                    kind: 2,
+                    support: 0.2,
+                    raster: 3,
+                    levels: 13,
+                    alpha: 0.1,
+                    beta: 0.1,
+                    topics,
+                    iterations: 1,
+                    seed: 0,
+                },
+                segments,
+                similarity,
+                class_similarity: None,
+                accuracy: None,
+                scenes: vec![scene.clone()],
+            };
+            parses(&similarity_figure(&run));
+            parses(&topics_figure(&run));
+            parses(&super::scene(&run, &scene, "scene_x".into()));
+            let rows: Vec<SweepRow> = (0..rng.random_range(0..30))
+                .map(|_| SweepRow {
+                    kind: rng.random_range(0..4),
+                    support: odd[rng.random_range(0..odd.len())],
+                    raster: rng.random_range(0..8),
+                    levels: 13,
+                    method: ["lda", "single", "x"][rng.random_range(0..3)].into(),
+                    alpha: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
+                    beta: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
+                    accuracy: rng.random::<f64>(),
+                    intra: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
+                    inter: Some(rng.random::<f64>()),
+                    ratio: Some(odd[rng.random_range(0..odd.len())]),
+                    seconds: 0.0,
+                })
+                .collect();
+            for f in [
+                class_similarity(&rows),
+                accuracy_histograms(&rows),
+                alpha_beta(&rows),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                parses(&f);
+            }
+        }
+    }
+
+    use super::{similarity as similarity_figure, topics as topics_figure};
 
     #[test]
     fn scene_names_are_clean_and_unique() {

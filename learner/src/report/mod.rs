@@ -187,6 +187,12 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
                 ),
             ));
         }
+        if s.lda >= run.settings.topics {
+            return Err(bad(
+                format!("segments[{i}].lda"),
+                format!("topic {} of {} topics", s.lda, run.settings.topics),
+            ));
+        }
         if let Some(v) = s.theta.iter().find(|v| !(**v >= 0.0 && v.is_finite())) {
             return Err(bad(
                 format!("segments[{i}].theta"),
@@ -199,6 +205,17 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
             return Err(bad(
                 format!("scenes[{i}].topic"),
                 format!("{} topics for {} points", sc.topic.len(), sc.points.len()),
+            ));
+        }
+        if let Some(t) = sc
+            .topic
+            .iter()
+            .flatten()
+            .find(|t| usize::from(**t) >= run.settings.topics)
+        {
+            return Err(bad(
+                format!("scenes[{i}].topic"),
+                format!("topic {t} of {} topics", run.settings.topics),
             ));
         }
         if let Some(k) = sc

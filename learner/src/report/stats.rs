@@ -53,11 +53,12 @@ pub fn class_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
     (order, groups)
 }
 
-/// The number of topics to show: the settings' count, widened to every topic a segment uses.
+/// The number of topics to show: the settings' count, widened to every topic a segment or a
+/// point uses ([`super::load`] refuses those, but the figures take any data).
 pub fn topic_count(run: &RunData) -> usize {
     run.segments
         .iter()
-        .map(|s| s.theta.len().max(s.lda + 1))
+        .map(|s| s.theta.len().max(s.lda.saturating_add(1)))
         .chain(
             run.scenes
                 .iter()
@@ -473,5 +474,167 @@ mod tests {
         assert_eq!(one[1], None);
         assert_eq!(per_kind[&2][0], None);
         assert!(per_kind[&2][1].is_some());
+    }
+}
+
+#[cfg(test)]
+mod props {
+    use super::*;
+    use crate::report::data::{RunSettings, SegmentRow};
+    use proptest::prelude::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    fn arb_row() -> impl Strategy<Value = SweepRow> {
+        (
+            1u8..3,
+            prop::sample::select(vec![0.1, 0.2, 0.3]),
+            prop::sample::select(vec![3usize, 5]),
+            prop::sample::select(vec![
+                "lda".to_string(),
+                "single".to_string(),
+                "other".to_string(),
+            ]),
+            prop::option::of(prop::sample::select(vec![0.012, 0.05, 0.8])),
+            0.0f64..=1.0,
+        )
+            .prop_map(
+                |(kind, support, raster, method, alpha, accuracy)| SweepRow {
+                    kind,
+                    support,
+                    raster,
+                    levels: 13,
+                    method,
+                    alpha,
+                    beta: alpha.map(|a| a * 2.0),
+                    accuracy,
+                    intra: alpha.map(|_| 0.5),
+                    inter: Some(0.2),
+                    ratio: Some(0.4),
+                    seconds: 1.0,
+                },
+            )
+    }
+
+    proptest! {
+        #[test]
+        fn histogram_counts_every_value_in_its_bin(values in prop::collection::vec(-0.5f64..1.5, 0..200)) {
+            let h = histogram(values.iter().copied());
+            prop_assert_eq!(h.iter().sum::<usize>(), values.len());
+            for v in values.iter().filter(|v| (0.0..1.0).contains(*v)) {
+                let b = (v * 20.0).floor() as usize;
+                prop_assert!(h[b] > 0);
+            }
+        }
+
+        #[test]
+        fn class_order_is_a_permutation_cut_into_groups(
+            truths in prop::collection::vec(prop::option::of(0u8..4), 0..40),
+        ) {
+            let run = RunData {
+                corpus: "p".into(),
+                classes: 4,
+                settings: RunSettings { kind: 2, support: 0.2, raster: 3, levels: 13, alpha: 0.1,
+                    beta: 0.1, topics: 1, iterations: 1, seed: 0 },
+                segments: truths.iter().enumerate().map(|(i, t)| SegmentRow {
+                    scene: format!("{}", i % 3), index: i, points: 1,
+                    truth: t.map(|c| format!("c{c}")), lda: 0, theta: vec![1.0],
+                    hclust: BTreeMap::new(),
+                }).collect(),
+                similarity: vec![], class_similarity: None, accuracy: None, scenes: vec![],
+            };
+            let (order, groups) = class_order(&run);
+            let mut sorted = order.clone();
+            sorted.sort_unstable();
+            prop_assert_eq!(sorted, (0..truths.len()).collect::<Vec<_>>());
+            let mut next = 0;
+            for (k, g) in groups.iter().enumerate() {
+                prop_assert_eq!(g.start, next);
+                prop_assert!(g.end > g.start);
+                next = g.end;
+                for &i in &order[g.start..g.end] {
+                    let label = run.segments[i].truth.clone().unwrap_or_else(|| NO_TRUTH.into());
+                    prop_assert_eq!(&label, &g.label);
+                }
+                // Unlabelled segments come last, once.
+                if g.label == NO_TRUTH {
+                    prop_assert_eq!(k, groups.len() - 1);
+                }
+            }
+            prop_assert_eq!(next, truths.len());
+        }
+
+        #[test]
+        fn stats_lie_within_the_rows(rows in prop::collection::vec(arb_row(), 0..60)) {
+            let s = sweep_stats(&rows);
+            for (method, st) in &s {
+                let mine: Vec<f64> = rows.iter().filter(|r| &r.method == method).map(|r| r.accuracy).collect();
+                prop_assert_eq!(st.runs, mine.len());
+                prop_assert!(mine.iter().all(|a| *a <= st.best));
+                prop_assert!(st.mean <= st.best + 1e-12);
+                prop_assert_eq!(st.best_row.accuracy, st.best);
+            }
+            let by = sweep_stats_by_type(&rows);
+            for (method, per) in &by {
+                prop_assert_eq!(per.values().map(|st| st.runs).sum::<usize>(), s[method].runs);
+            }
+        }
+    }
+
+    /// The alpha-beta grid against a plain count over the rows, on seeded random sweeps.
+    #[test]
+    fn alpha_beta_matches_brute_force() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(17);
+        let values = [0.012, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        for _ in 0..20 {
+            let rows: Vec<SweepRow> = (0..rng.random_range(0..300))
+                .map(|_| {
+                    let lda = rng.random::<f64>() < 0.8;
+                    SweepRow {
+                        kind: rng.random_range(1..3),
+                        support: 0.2,
+                        raster: 3,
+                        levels: 13,
+                        method: if lda { "lda" } else { "complete" }.into(),
+                        alpha: lda.then(|| values[rng.random_range(0..7)]),
+                        beta: lda.then(|| values[rng.random_range(0..7)]),
+                        accuracy: rng.random::<f64>(),
+                        intra: None,
+                        inter: None,
+                        ratio: None,
+                        seconds: 0.0,
+                    }
+                })
+                .collect();
+            for kind in [1, 2] {
+                let g = alpha_beta(&rows, kind);
+                for (bi, b) in g.betas.iter().enumerate() {
+                    for (ai, a) in g.alphas.iter().enumerate() {
+                        let mine: Vec<f64> = rows
+                            .iter()
+                            .filter(|r| {
+                                r.kind == kind
+                                    && r.method == "lda"
+                                    && r.alpha == Some(*a)
+                                    && r.beta == Some(*b)
+                            })
+                            .map(|r| r.accuracy)
+                            .collect();
+                        let want = (!mine.is_empty())
+                            .then(|| mine.iter().sum::<f64>() / mine.len() as f64);
+                        match (g.means[bi][ai], want) {
+                            (Some(x), Some(y)) => assert!((x - y).abs() < 1e-12),
+                            (x, y) => assert_eq!(x, y),
+                        }
+                    }
+                }
+                assert_eq!(
+                    g.runs,
+                    rows.iter()
+                        .filter(|r| r.kind == kind && r.method == "lda")
+                        .count()
+                );
+            }
+        }
     }
 }

@@ -273,18 +273,28 @@ pub const BACKGROUND_RGB: [u8; 3] = [0xc8, 0xc8, 0xc8];
 /// The colour of background and unsegmented points.
 pub const BACKGROUND: &str = "#c8c8c8";
 
-/// Up to about `target` round tick values (1, 2 or 5 × 10^k steps) covering `lo..=hi`.
+/// Up to about `target` round tick values (1, 2 or 5 × 10^k steps) covering `lo..=hi`; at
+/// least two when the range is valid (the step shrinks until two fit).
 pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<f64> {
     if !(lo.is_finite() && hi.is_finite()) || hi <= lo || target == 0 {
         return vec![if lo.is_finite() { lo } else { 0.0 }];
     }
     let raw = (hi - lo) / target as f64;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag);
+    // Steps from coarse to fine: the first one at least `raw` that gives two ticks wins.
+    let steps = [10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1].map(|m| m * mag);
+    let first_fit = steps.iter().rposition(|s| *s >= raw).unwrap_or(0);
+    let mut out = Vec::new();
+    for &step in &steps[first_fit..] {
+        out = ticks_with(lo, hi, step);
+        if out.len() >= 2 {
+            break;
+        }
+    }
+    out
+}
+
+fn ticks_with(lo: f64, hi: f64, step: f64) -> Vec<f64> {
     let first = (lo / step).ceil();
     let last = (hi / step).floor();
     let mut out = Vec::new();
@@ -536,5 +546,51 @@ mod tests {
             assert_eq!(format!("#{r:02x}{g:02x}{b:02x}"), category(i));
         }
         assert_eq!(BACKGROUND, "#c8c8c8");
+    }
+}
+
+#[cfg(test)]
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn ticks_are_sorted_round_and_inside(lo in -1e4f64..1e4, width in 1e-3f64..1e4, target in 1usize..10) {
+            let hi = lo + width;
+            let ts = ticks(lo, hi, target);
+            prop_assert!(ts.len() >= 2);
+            // The first step gives at most target + 1; a finer one is only taken when that gave
+            // one tick, and is at least 1/2.5 of it: fewer than 6.
+            prop_assert!(ts.len() <= (target + 1).max(6));
+            let eps = width * 1e-9;
+            for w in ts.windows(2) {
+                prop_assert!(w[0] < w[1]);
+            }
+            for t in &ts {
+                prop_assert!(*t >= lo - eps && *t <= hi + eps, "{} outside {}..{}", t, lo, hi);
+            }
+        }
+
+        #[test]
+        fn nice_top_covers_the_maximum(max in 1e-3f64..1e6) {
+            let top = nice_top(max);
+            prop_assert!(top >= max * (1.0 - 1e-12));
+            prop_assert!(top <= max * 2.5 + 1e-9);
+        }
+
+        #[test]
+        fn viridis_is_always_a_colour(t in proptest::num::f64::ANY) {
+            let c = viridis(t);
+            prop_assert_eq!(c.len(), 7);
+            prop_assert!(c.starts_with('#'));
+            prop_assert!(c[1..].chars().all(|ch| ch.is_ascii_hexdigit()));
+        }
+
+        #[test]
+        fn escaped_text_has_no_markup(text in ".{0,40}") {
+            let e = escape(&text);
+            prop_assert!(!e.contains('<') && !e.contains('>') && !e.contains('"'));
+        }
     }
 }

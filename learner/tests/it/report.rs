@@ -451,6 +451,17 @@ fn bad_input_is_named_with_file_field_and_line() {
     run.scenes[1].topic.pop();
     write_inputs(tmp.path(), &run, None);
     assert!(error_of(tmp.path()).to_string().contains("scenes[1].topic"));
+    let mut run = synthetic_run(2, 1, true);
+    run.segments[0].lda = 3;
+    write_inputs(tmp.path(), &run, None);
+    let e = error_of(tmp.path()).to_string();
+    assert!(e.contains("segments[0].lda: topic 3 of 3 topics"), "{e}");
+    let mut run = synthetic_run(2, 1, true);
+    let last = run.scenes[1].topic.len() - 1;
+    run.scenes[1].topic[last] = Some(3);
+    write_inputs(tmp.path(), &run, None);
+    let e = error_of(tmp.path()).to_string();
+    assert!(e.contains("scenes[1].topic: topic 3 of 3 topics"), "{e}");
     // JSON has no NaN, but a coordinate can overflow f32.
     let mut run = synthetic_run(2, 1, true);
     run.scenes[0].points[5] = [1.0, 0.0, 0.0];
