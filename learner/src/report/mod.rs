@@ -316,6 +316,8 @@ pub struct Rendered {
     /// Each scene's points as binary PLY (`NAME.ply`, named like its figure), with `label` the
     /// topic (-1 for background) and the figure's colours.
     pub clouds: Vec<(String, Vec<u8>)>,
+    /// The number of sweep rows drawn; `None` when there was no sweep.
+    pub sweep_rows: Option<usize>,
 }
 
 /// A scene's points as a labelled, coloured binary PLY.
@@ -402,6 +404,7 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         summary_json,
         figures: rendered,
         clouds,
+        sweep_rows: inputs.sweep.as_ref().map(Vec::len),
     })
 }
 
@@ -483,15 +486,12 @@ impl Rendered {
             summary,
             figures,
             clouds,
-            sweep_rows: None,
+            sweep_rows: self.sweep_rows,
         })
     }
 }
 
 /// Reads the run in `dir_in` (and its sweep), renders the report and writes it into `out`.
 pub fn write(dir_in: &Path, out: &Path) -> Result<Written, ReportError> {
-    let inputs = load(dir_in)?;
-    let mut written = render(&inputs)?.save(out)?;
-    written.sweep_rows = inputs.sweep.as_ref().map(Vec::len);
-    Ok(written)
+    render(&load(dir_in)?)?.save(out)
 }
