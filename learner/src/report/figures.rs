@@ -1,4 +1,5 @@
-//! The report's figures, each drawn as an [`Svg`] from the run and the sweep.
+//! The report's figures, each drawn as an [`Svg`](crate::report::svg::Svg) from the run and
+//! the sweep.
 
 use std::collections::BTreeMap;
 
