@@ -214,9 +214,10 @@ pub fn page(
         _ => {
             let _ = writeln!(
                 out,
-                "<p class=\"note\">No sweep: the run folder has no sweep/results.jsonl, so there are no figures of \
-                 class similarity per parameter set, accuracy histograms or accuracy against α \
-                 and β. <code>tiltscan-learn sweep</code> writes it.</p>"
+                "<p class=\"note\">No sweep: the run folder has no sweep/results.jsonl, so \
+                 there are no figures of class similarity per parameter set, accuracy \
+                 histograms or accuracy against α and β. <code>tiltscan-learn sweep</code> \
+                 writes it.</p>"
             );
         }
     }
@@ -237,8 +238,9 @@ pub fn page(
     }
     let _ = write!(
         out,
-        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a file of its own beside this \
-         page: NAME.svg and NAME.png; the numbers are in summary.json.</p>\n</body>\n</html>\n",
+        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a \
+         file of its own beside this page: NAME.svg and NAME.png; the numbers are in \
+         summary.json.</p>\n</body>\n</html>\n",
         if inputs.sweep.is_some() {
             " and sweep/results.jsonl"
         } else {

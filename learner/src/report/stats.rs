@@ -518,7 +518,9 @@ mod props {
 
     proptest! {
         #[test]
-        fn histogram_counts_every_value_in_its_bin(values in prop::collection::vec(-0.5f64..1.5, 0..200)) {
+        fn histogram_counts_every_value_in_its_bin(
+            values in prop::collection::vec(-0.5f64..1.5, 0..200),
+        ) {
             let h = histogram(values.iter().copied());
             prop_assert_eq!(h.iter().sum::<usize>(), values.len());
             for v in values.iter().filter(|v| (0.0..1.0).contains(*v)) {
@@ -568,7 +570,11 @@ mod props {
         fn stats_lie_within_the_rows(rows in prop::collection::vec(arb_row(), 0..60)) {
             let s = sweep_stats(&rows);
             for (method, st) in &s {
-                let mine: Vec<f64> = rows.iter().filter(|r| &r.method == method).map(|r| r.accuracy).collect();
+                let mine: Vec<f64> = rows
+                    .iter()
+                    .filter(|r| &r.method == method)
+                    .map(|r| r.accuracy)
+                    .collect();
                 prop_assert_eq!(st.runs, mine.len());
                 prop_assert!(mine.iter().all(|a| *a <= st.best));
                 prop_assert!(st.mean <= st.best + 1e-12);

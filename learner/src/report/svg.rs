@@ -556,7 +556,11 @@ mod props {
 
     proptest! {
         #[test]
-        fn ticks_are_sorted_round_and_inside(lo in -1e4f64..1e4, width in 1e-3f64..1e4, target in 1usize..10) {
+        fn ticks_are_sorted_round_and_inside(
+            lo in -1e4f64..1e4,
+            width in 1e-3f64..1e4,
+            target in 1usize..10,
+        ) {
             let hi = lo + width;
             let ts = ticks(lo, hi, target);
             prop_assert!(ts.len() >= 2);
