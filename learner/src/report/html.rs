@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use super::Inputs;
-use super::data::{Summary, SweepRow};
+use super::data::{Summary, SweepRow, SweepStats};
 use super::figures::Figure;
 use super::stats;
 use super::svg::escape;
@@ -24,11 +24,17 @@ fn value(v: Option<f64>) -> String {
     v.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"))
 }
 
-fn figure(out: &mut String, f: &Figure) {
+/// A figure with its caption and the names of its files (`cloud`: it has a `.ply` too).
+fn figure(out: &mut String, f: &Figure, cloud: bool) {
+    let ply = if cloud {
+        format!(", {}.ply", escape(&f.name))
+    } else {
+        String::new()
+    };
     let _ = write!(
         out,
         "<figure id=\"{name}\">\n{svg}<figcaption>{caption} <span class=\"note\">({name}.svg, \
-         {name}.png)</span></figcaption>\n</figure>\n",
+         {name}.png{ply})</span></figcaption>\n</figure>\n",
         name = escape(&f.name),
         svg = f.svg.finish(),
         caption = escape(&f.caption)
@@ -53,7 +59,18 @@ fn headline(out: &mut String, s: &Summary) {
         ("LDA accuracy".into(), pct(s.lda_accuracy)),
     ];
     let mut rows = rows;
-    for (l, a) in &s.hclust_accuracy {
+    // The three linkages in the thesis's order, then any other.
+    let mut linkages: Vec<(&String, &Option<f64>)> = s.hclust_accuracy.iter().collect();
+    linkages.sort_by_key(|(l, _)| {
+        (
+            ["single", "average", "complete"]
+                .iter()
+                .position(|k| k == l)
+                .unwrap_or(usize::MAX),
+            l.as_str(),
+        )
+    });
+    for (l, a) in linkages {
         rows.push((format!("{} linkage accuracy", escape(l)), pct(*a)));
     }
     rows.push(("intra-class similarity".into(), value(s.intra)));
@@ -100,40 +117,53 @@ fn confusion(out: &mut String, inputs: &Inputs) {
 }
 
 fn sweep_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
-    let Some(stats) = &s.sweep else { return };
+    let (Some(stats), Some(by_type)) = (&s.sweep, &s.sweep_by_type) else {
+        return;
+    };
     let _ = writeln!(
         out,
-        "<p>{} runs. Accuracy per method, over the whole sweep:</p>",
+        "<p>{} runs. Accuracy per method, over the whole sweep and per spin-image type:</p>",
         rows.len()
     );
     out.push_str(
-        "<table>\n<tr><th class=\"l\">method</th><th>runs</th><th>mean</th><th>best</th>\
-         <th class=\"l\">best parameters</th></tr>\n",
+        "<table>\n<tr><th class=\"l\">method</th><th>type</th><th>runs</th><th>mean</th>\
+         <th>best</th><th class=\"l\">best parameters</th></tr>\n",
     );
+    let kinds = stats::kinds(rows);
     for method in stats::methods(rows) {
-        let Some(st) = stats.get(&method) else {
-            continue;
-        };
-        let b = &st.best_row;
-        let mut params = format!(
-            "type {}, s {} m, raster {}, {} levels",
-            b.kind, b.support, b.raster, b.levels
-        );
-        if let (Some(a), Some(be)) = (b.alpha, b.beta) {
-            let _ = write!(params, ", α {a}, β {be}");
+        let all = stats.get(&method).map(|st| ("all".to_string(), st));
+        let per = kinds.iter().filter_map(|k| {
+            by_type
+                .get(&method)
+                .and_then(|m| m.get(k))
+                .map(|st| (k.to_string(), st))
+        });
+        for (kind, st) in all.into_iter().chain(per) {
+            stats_row(out, &method, &kind, st);
         }
-        let _ = writeln!(
-            out,
-            "<tr><th class=\"l\">{}</th><td>{}</td><td>{}</td><td>{}</td><td class=\"l\">{}\
-             </td></tr>",
-            escape(&method),
-            st.runs,
-            pct(Some(st.mean)),
-            pct(Some(st.best)),
-            escape(&params)
-        );
     }
     out.push_str("</table>\n");
+}
+
+fn stats_row(out: &mut String, method: &str, kind: &str, st: &SweepStats) {
+    let b = &st.best_row;
+    let mut params = format!(
+        "type {}, s {} m, raster {}, {} levels",
+        b.kind, b.support, b.raster, b.levels
+    );
+    if let (Some(a), Some(be)) = (b.alpha, b.beta) {
+        let _ = write!(params, ", α {a}, β {be}");
+    }
+    let _ = writeln!(
+        out,
+        "<tr><th class=\"l\">{}</th><td>{kind}</td><td>{}</td><td>{}</td><td>{}</td>\
+             <td class=\"l\">{}</td></tr>",
+        escape(method),
+        st.runs,
+        pct(Some(st.mean)),
+        pct(Some(st.best)),
+        escape(&params)
+    );
 }
 
 /// The whole page.
@@ -155,14 +185,14 @@ pub fn page(
     confusion(&mut out, inputs);
     out.push_str("<h2>Similarity and topics</h2>\n");
     for f in main {
-        figure(&mut out, f);
+        figure(&mut out, f, false);
     }
     out.push_str("<h2>Parameter sweep</h2>\n");
     match (sweep, inputs.sweep.as_deref()) {
         (Some(figs), Some(rows)) => {
             sweep_table(&mut out, summary, rows);
             for f in figs {
-                figure(&mut out, f);
+                figure(&mut out, f, false);
             }
             let names: Vec<&str> = figs.iter().map(|f| f.name.as_str()).collect();
             for (name, what) in [
@@ -184,9 +214,10 @@ pub fn page(
         _ => {
             let _ = writeln!(
                 out,
-                "<p class=\"note\">No sweep: the run folder has no sweep/results.jsonl, so there are no figures of \
-                 class similarity per parameter set, accuracy histograms or accuracy against α \
-                 and β. <code>tiltscan-learn sweep</code> writes it.</p>"
+                "<p class=\"note\">No sweep: the run folder has no sweep/results.jsonl, so \
+                 there are no figures of class similarity per parameter set, accuracy \
+                 histograms or accuracy against α and β. <code>tiltscan-learn sweep</code> \
+                 writes it.</p>"
             );
         }
     }
@@ -194,16 +225,22 @@ pub fn page(
     if scenes.is_empty() {
         out.push_str("<p class=\"note\">The run has no scene points.</p>\n");
     } else {
+        out.push_str(
+            "<p>Each scene is also a labelled point cloud, scene_NAME.ply (binary PLY with \
+             <code>label</code> = topic, -1 for background, and these colours), which \
+             CloudCompare, MeshLab and Open3D open.</p>\n",
+        );
         out.push_str("<div class=\"scenes\">\n");
         for f in scenes {
-            figure(&mut out, f);
+            figure(&mut out, f, true);
         }
         out.push_str("</div>\n");
     }
     let _ = write!(
         out,
-        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a file of its own beside this \
-         page: NAME.svg and NAME.png; the numbers are in summary.json.</p>\n</body>\n</html>\n",
+        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a \
+         file of its own beside this page: NAME.svg and NAME.png; the numbers are in \
+         summary.json.</p>\n</body>\n</html>\n",
         if inputs.sweep.is_some() {
             " and sweep/results.jsonl"
         } else {

@@ -1,11 +1,13 @@
 //! Reports: the figures and tables of a run (and of a sweep, when there is one), as a
 //! self-contained `report.html` with SVG figures, PNG copies and a `summary.json`.
 //!
-//! Three steps, each usable alone: [`load`] reads and checks `DIR/run.json` and, when present,
-//! `DIR/sweep/results.jsonl`; [`render`] draws everything in memory; [`Rendered::save`] writes
-//! it. [`write`] does all three. The same input gives the same bytes: maps are ordered, floats
-//! are grouped by their bits, and the PNGs are rasterised from the SVGs with an embedded font
-//! (no system fonts), so SVG and PNG show the same thing.
+//! Three steps, each usable alone: [`load`](crate::report::load) reads and checks
+//! `DIR/run.json` and, when present, `DIR/sweep/results.jsonl`;
+//! [`render`](crate::report::render) draws everything in memory;
+//! [`Rendered::save`](crate::report::Rendered::save) writes it.
+//! [`write`](crate::report::write) does all three. The same input gives the same bytes: maps
+//! are ordered, floats are grouped by their bits, and the PNGs are rasterised from the SVGs
+//! with an embedded font (no system fonts), so SVG and PNG show the same thing.
 
 use std::collections::BTreeMap;
 use std::io;
@@ -86,6 +88,14 @@ pub enum ReportError {
     /// The summary could not be encoded as JSON.
     #[error("cannot encode summary.json: {0}")]
     Summary(serde_json::Error),
+    /// A scene's labelled point cloud could not be built or encoded.
+    #[error("cannot write the point cloud of scene {scene}: {problem}")]
+    Cloud {
+        /// The scene's name.
+        scene: String,
+        /// What went wrong.
+        problem: String,
+    },
     /// A figure could not be rasterised (a bug in the figure, not in the input).
     #[error("cannot rasterise figure {name}: {problem}")]
     Raster {
@@ -179,6 +189,12 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
                 ),
             ));
         }
+        if s.lda >= run.settings.topics {
+            return Err(bad(
+                format!("segments[{i}].lda"),
+                format!("topic {} of {} topics", s.lda, run.settings.topics),
+            ));
+        }
         if let Some(v) = s.theta.iter().find(|v| !(**v >= 0.0 && v.is_finite())) {
             return Err(bad(
                 format!("segments[{i}].theta"),
@@ -191,6 +207,27 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
             return Err(bad(
                 format!("scenes[{i}].topic"),
                 format!("{} topics for {} points", sc.topic.len(), sc.points.len()),
+            ));
+        }
+        if let Some(t) = sc
+            .topic
+            .iter()
+            .flatten()
+            .find(|t| usize::from(**t) >= run.settings.topics)
+        {
+            return Err(bad(
+                format!("scenes[{i}].topic"),
+                format!("topic {t} of {} topics", run.settings.topics),
+            ));
+        }
+        if let Some(k) = sc
+            .points
+            .iter()
+            .position(|p| p.iter().any(|c| !c.is_finite()))
+        {
+            return Err(bad(
+                format!("scenes[{i}].points[{k}]"),
+                "a coordinate is not finite".into(),
             ));
         }
     }
@@ -250,6 +287,7 @@ pub fn summary(inputs: &Inputs) -> Summary {
         ratio: run.class_similarity.map(|c| c.ratio),
         settings: run.settings.clone(),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
+        sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
     }
 }
 
@@ -277,6 +315,42 @@ pub struct Rendered {
     pub summary_json: String,
     /// Every figure, in the order the HTML shows them.
     pub figures: Vec<RenderedFigure>,
+    /// Each scene's points as binary PLY (`NAME.ply`, named like its figure), with `label` the
+    /// topic (-1 for background) and the figure's colours.
+    pub clouds: Vec<(String, Vec<u8>)>,
+    /// The number of sweep rows drawn; `None` when there was no sweep.
+    pub sweep_rows: Option<usize>,
+}
+
+/// A scene's points as a labelled, coloured binary PLY.
+fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
+    let fail = |problem: String| ReportError::Cloud {
+        scene: scene.scene.clone(),
+        problem,
+    };
+    let positions = scene.points.iter().map(|p| p.map(f64::from)).collect();
+    let mut cloud =
+        crate::cloud::Cloud::new(positions, [0.0; 3]).map_err(|e| fail(e.to_string()))?;
+    cloud
+        .set_labels(scene.topic.iter().map(|t| t.map(u32::from)).collect())
+        .map_err(|e| fail(e.to_string()))?;
+    cloud
+        .set_colours(
+            scene
+                .topic
+                .iter()
+                .map(|t| t.map_or(svg::BACKGROUND_RGB, |t| svg::category_rgb(usize::from(t))))
+                .collect(),
+        )
+        .map_err(|e| fail(e.to_string()))?;
+    let mut bytes = Vec::new();
+    crate::io::ply::write_to(
+        &mut bytes,
+        &cloud,
+        crate::io::ply::PlyEncoding::BinaryLittleEndian,
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    Ok(bytes)
 }
 
 /// The sweep's figures (2–4), in order; each one only when the sweep has data for it.
@@ -320,11 +394,19 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .par_iter()
         .map(|f| rasterise(f, &options))
         .collect::<Result<_, _>>()?;
+    let clouds = run
+        .scenes
+        .par_iter()
+        .zip(scenes.par_iter())
+        .map(|(sc, fig)| Ok((fig.name.clone(), scene_ply(sc)?)))
+        .collect::<Result<_, ReportError>>()?;
     let html = html::page(inputs, &summary, &main, sweep.as_deref(), &scenes);
     Ok(Rendered {
         html,
         summary_json,
         figures: rendered,
+        clouds,
+        sweep_rows: inputs.sweep.as_ref().map(Vec::len),
     })
 }
 
@@ -368,6 +450,8 @@ pub struct Written {
     pub summary: PathBuf,
     /// Every figure's `NAME.svg` and `NAME.png`.
     pub figures: Vec<(PathBuf, PathBuf)>,
+    /// Each scene's labelled point cloud, `scene_NAME.ply`.
+    pub clouds: Vec<PathBuf>,
     /// The number of sweep rows read; `None` when there was no sweep.
     pub sweep_rows: Option<usize>,
 }
@@ -392,6 +476,10 @@ impl Rendered {
             let png = write(out.join(format!("{}.png", f.name)), &f.png)?;
             figures.push((svg, png));
         }
+        let mut clouds = Vec::with_capacity(self.clouds.len());
+        for (name, bytes) in &self.clouds {
+            clouds.push(write(out.join(format!("{name}.ply")), bytes)?);
+        }
         let summary = write(out.join("summary.json"), self.summary_json.as_bytes())?;
         let html = write(out.join("report.html"), self.html.as_bytes())?;
         Ok(Written {
@@ -399,15 +487,13 @@ impl Rendered {
             html,
             summary,
             figures,
-            sweep_rows: None,
+            clouds,
+            sweep_rows: self.sweep_rows,
         })
     }
 }
 
 /// Reads the run in `dir_in` (and its sweep), renders the report and writes it into `out`.
 pub fn write(dir_in: &Path, out: &Path) -> Result<Written, ReportError> {
-    let inputs = load(dir_in)?;
-    let mut written = render(&inputs)?.save(out)?;
-    written.sweep_rows = inputs.sweep.as_ref().map(Vec::len);
-    Ok(written)
+    render(&load(dir_in)?)?.save(out)
 }
