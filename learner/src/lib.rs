@@ -6,6 +6,8 @@
 
 /// Background removal: RANSAC planes and range/box crops.
 pub mod background;
+/// `classify`: labels for unseen scans by fold-in against a trained model.
+pub mod classify;
 /// The point cloud type (struct of arrays) and small geometric helpers.
 pub mod cloud;
 /// Scoring against ground truth: Hungarian-matched accuracy, ARI, NMI, confusion matrix.

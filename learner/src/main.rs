@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 /// One module per subcommand; this file only dispatches.
 mod cli {
+    pub mod classify;
     pub mod features;
     pub mod hclust;
     pub mod infer;
@@ -35,6 +36,8 @@ struct Cli {
 enum Command {
     /// The whole method on a corpus: segments, features, LDA, the baseline, scores, report.
     Run(cli::run::Args),
+    /// Labels unseen scans with a model that `run` trained.
+    Classify(cli::classify::Args),
     /// Show what a corpus, scene file or point-cloud file holds.
     Inspect(cli::inspect::Args),
     /// Remove background planes and print the segments.
@@ -56,6 +59,7 @@ enum Command {
 fn run() -> anyhow::Result<ExitCode> {
     match Cli::parse().command {
         Command::Run(args) => cli::run::run(&args),
+        Command::Classify(args) => cli::classify::run(&args),
         Command::Inspect(args) => cli::inspect::run(&args),
         Command::Segment(args) => cli::segment::run(&args),
         Command::Features(args) => cli::features::run(&args),

@@ -264,9 +264,21 @@ fn point_objects(
         .collect()
 }
 
+/// The truth file of a scene file `CORPUS/scenes/NNNNNN.scan`: `CORPUS/truth/NNNNNN.json`.
+pub fn truth_path(scene: &Path) -> Option<PathBuf> {
+    let name = scene.file_name()?.to_str()?;
+    let stem = name.split('.').next()?;
+    Some(
+        scene
+            .parent()?
+            .parent()?
+            .join(TRUTH_DIR)
+            .join(format!("{stem}.json")),
+    )
+}
+
 /// Reads one scene and its truth, removes the background and segments it.
 fn prepare_scene(
-    corpus: &Path,
     path: &Path,
     params: &PrepareParams,
     seed: u64,
@@ -276,16 +288,13 @@ fn prepare_scene(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let stem = name.split('.').next().unwrap_or_default();
-    let truth_path = corpus.join(TRUTH_DIR).join(format!("{stem}.json"));
-    let truth = if truth_path.is_file() {
-        Some(SceneTruth::read(&truth_path)?)
-    } else {
-        None
-    };
-    let point_objects = match &truth {
-        Some(t) => Some(point_objects(&scene.cloud, t, &truth_path)?),
-        None => None,
+    let (truth, point_objects) = match truth_path(path).filter(|p| p.is_file()) {
+        Some(tp) => {
+            let t = SceneTruth::read(&tp)?;
+            let objects = point_objects(&scene.cloud, &t, &tp)?;
+            (Some(t), Some(objects))
+        }
+        None => (None, None),
     };
 
     let kept = params.crop.apply(&scene.cloud);
@@ -354,10 +363,20 @@ pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, Method
     if files.is_empty() {
         return Err(MethodError::Empty(corpus.to_path_buf()));
     }
+    prepare_files(corpus, &files, params)
+}
+
+/// [`prepare`] for a list of scene files (each file's truth is looked up beside it, in
+/// `../truth/`); `corpus` only names the set.
+pub fn prepare_files(
+    corpus: &Path,
+    files: &[PathBuf],
+    params: &PrepareParams,
+) -> Result<Prepared, MethodError> {
     let per_scene: Vec<(PreparedScene, Vec<Vec<usize>>)> = files
         .par_iter()
         .enumerate()
-        .map(|(i, path)| prepare_scene(corpus, path, params, params.seed.wrapping_add(i as u64)))
+        .map(|(i, path)| prepare_scene(path, params, params.seed.wrapping_add(i as u64)))
         .collect::<Result<_, _>>()?;
 
     let mut scenes = Vec::with_capacity(per_scene.len());

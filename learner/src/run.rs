@@ -22,6 +22,7 @@ use serde::Deserialize;
 
 use crate::background::{Crop, PlaneParams};
 use crate::cloud::Cloud;
+use crate::evaluate::Score;
 use crate::io::{self, ply::PlyEncoding};
 use crate::lda::LdaParams;
 use crate::method::{self, Bags, Evaluation, MethodError, PrepareParams, Prepared};
@@ -512,7 +513,7 @@ fn write_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> RunError + '_ {
 /// Writes the run's files into `out` (created if missing); the report is written separately
 /// by [`crate::report::write`].
 pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
-    std::fs::create_dir_all(out.join("ply")).map_err(|e| write_err(out)(&e))?;
+    std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
 
     let run_json = out.join("run.json");
     let text = serde_json::to_string(&outcome.data).map_err(|e| write_err(&run_json)(&e))?;
@@ -555,6 +556,11 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
     }
     std::fs::write(&segments_path, csv).map_err(|e| write_err(&segments_path)(&e))?;
 
+    if let Some(score) = &outcome.evaluation.lda_score {
+        let path = out.join(TOPIC_CLASSES_FILE);
+        std::fs::write(&path, topic_classes_text(score)).map_err(|e| write_err(&path)(&e))?;
+    }
+
     let model_path = out.join("model.tslda");
     let fit = &outcome.evaluation.lda;
     let model = ModelFile {
@@ -580,17 +586,7 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         .map_err(|e| write_err(&model_path)(&e))?;
 
     let topics = point_topics(&outcome.prepared, &outcome.bags, &outcome.evaluation);
-    let mut ply = Vec::new();
-    for (scene, topic) in outcome.prepared.scenes.iter().zip(&topics) {
-        let path = out
-            .join("ply")
-            .join(Path::new(&scene.name).with_extension("ply"));
-        let cloud = labelled_cloud(&scene.cloud, &outcome.prepared, scene, topic)
-            .map_err(|e| write_err(&path)(&e))?;
-        io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
-            .map_err(|e| write_err(&path)(&e))?;
-        ply.push(path);
-    }
+    let ply = write_labelled_ply(&out.join("ply"), &outcome.prepared, &topics)?;
     Ok(RunFiles {
         run_json,
         model: model_path,
@@ -598,30 +594,84 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
     })
 }
 
+/// The file beside the model that names each topic's class, from the training truth.
+pub const TOPIC_CLASSES_FILE: &str = "topic_classes.tsv";
+
+/// `topic<TAB>class` lines from the training score's matching (one-to-one; a topic left
+/// unmatched is not listed).
+fn topic_classes_text(score: &Score<String>) -> String {
+    let mut text = String::from("# topic\tclass (best one-to-one matching on the training truth)\n");
+    for (cluster, class) in &score.matching {
+        if let (Some(topic), Some(class)) = (cluster.strip_prefix("topic "), class) {
+            let _ = writeln!(text, "{topic}\t{class}");
+        }
+    }
+    text
+}
+
+/// Reads a `topic_classes.tsv`: the class of each topic that has one.
+pub fn read_topic_classes(path: &Path) -> Result<BTreeMap<usize, String>, RunError> {
+    let text = std::fs::read_to_string(path).map_err(|e| RunError::Config {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut map = BTreeMap::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim_end();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let parsed = line
+            .split_once('\t')
+            .and_then(|(t, c)| t.parse::<usize>().ok().map(|t| (t, c)))
+            .filter(|(_, c)| !c.is_empty());
+        let Some((topic, class)) = parsed else {
+            return Err(RunError::Config {
+                path: path.to_path_buf(),
+                message: format!("line {}: expected `topic<TAB>class`, found {line:?}", n + 1),
+            });
+        };
+        map.insert(topic, class.to_owned());
+    }
+    Ok(map)
+}
+
 /// A fingerprint of a vocabulary file's bytes (CRC-32, hex), recorded in the model.
 pub fn vocabulary_fingerprint(bytes: &[u8]) -> String {
     format!("crc32:{:08x}", crc32fast::hash(bytes))
 }
 
-/// A scene's cloud with segment ids, topic labels and topic colours (background grey).
+/// Writes `DIR/NNNNNN.ply` for every scene: its points with segment ids, topic labels and
+/// topic colours (background grey). `topics` is per scene, per point.
+pub fn write_labelled_ply(
+    dir: &Path,
+    prepared: &Prepared,
+    topics: &[Vec<Option<u16>>],
+) -> Result<Vec<PathBuf>, RunError> {
+    std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(&e))?;
+    let mut written = Vec::new();
+    for (s_index, (scene, topic)) in prepared.scenes.iter().zip(topics).enumerate() {
+        let path = dir.join(Path::new(&scene.name).with_extension("ply"));
+        let mut segment = vec![None; scene.cloud.len()];
+        for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
+            for &i in &s.members {
+                segment[i] = u32::try_from(s.index).ok();
+            }
+        }
+        let cloud = labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
+        io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
+            .map_err(|e| write_err(&path)(&e))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 fn labelled_cloud(
     cloud: &Cloud,
-    prepared: &Prepared,
-    scene: &method::PreparedScene,
+    segment: Vec<Option<u32>>,
     topic: &[Option<u16>],
 ) -> Result<Cloud, crate::cloud::CloudError> {
     let mut out = cloud.clone();
-    let mut segment = vec![None; cloud.len()];
-    let s_index = prepared
-        .scenes
-        .iter()
-        .position(|s| std::ptr::eq(s, scene))
-        .unwrap_or_default();
-    for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
-        for &i in &s.members {
-            segment[i] = u32::try_from(s.index).ok();
-        }
-    }
     out.set_segments(segment)?;
     out.set_labels(topic.iter().map(|t| t.map(u32::from)).collect())?;
     out.set_colours(
@@ -647,7 +697,7 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
         "{:<22} {:>9} {:>7} {:>7}",
         "method", "accuracy", "ARI", "NMI"
     );
-    let mut row = |name: &str, s: &crate::evaluate::Score<String>| {
+    let mut row = |name: &str, s: &Score<String>| {
         let _ = writeln!(
             out,
             "{name:<22} {:>8.1}% {:>7.3} {:>7.3}",

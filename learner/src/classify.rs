@@ -1,0 +1,262 @@
+//! `classify`: labels for unseen scans from a model that `run` trained.
+//!
+//! The scans go through the same background removal, segmentation and normals as in training;
+//! their words are mapped to the training vocabulary (`vocabulary.txt` beside the model, whose
+//! fingerprint the model records: a different vocabulary is refused), words the training never
+//! saw are dropped and counted, and every segment is folded into the trained word-topic counts.
+//! Each segment's class is its most probable topic; each point's label is its token's topic.
+//! When the training corpus had ground truth, `run` wrote `topic_classes.tsv` beside the model
+//! (each topic's class by the best one-to-one matching on the training segments); the topics
+//! are then named by it, and the accuracy on unseen scans uses that fixed naming, not a new
+//! matching chosen on the unseen scans themselves.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::evaluate::{self, Score};
+use crate::lda::{InferParams, Inference};
+use crate::ldac::Document;
+use crate::method::{self, MethodError, PrepareParams, Prepared};
+use crate::model::{ModelFile, ModelFileError, VocabularyRef};
+use crate::run::{
+    RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes, vocabulary_fingerprint,
+};
+use crate::spin::{self, SpinParams};
+use crate::vocab::{VocabError, Vocabulary};
+
+/// Why classification could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ClassifyError {
+    /// The model file is unreadable or damaged.
+    #[error(transparent)]
+    Model(#[from] ModelFileError),
+    /// The vocabulary beside the model is unreadable.
+    #[error(transparent)]
+    Vocabulary(#[from] VocabError),
+    /// The vocabulary beside the model is not the one the model was trained on.
+    #[error("{}: vocabulary {found} does not match the model's {expected}", path.display())]
+    VocabularyMismatch {
+        /// The vocabulary file.
+        path: PathBuf,
+        /// The model's fingerprint.
+        expected: String,
+        /// The file's.
+        found: String,
+    },
+    /// The model's features differ from what these settings would compute.
+    #[error("{}: {message}", path.display())]
+    Features {
+        /// The model file.
+        path: PathBuf,
+        /// Which parameter differs.
+        message: String,
+    },
+    /// The method failed on the scans.
+    #[error(transparent)]
+    Method(#[from] MethodError),
+    /// Fold-in or scoring failed.
+    #[error("{0}")]
+    Other(String),
+}
+
+impl From<RunError> for ClassifyError {
+    fn from(e: RunError) -> Self {
+        Self::Other(e.to_string())
+    }
+}
+
+/// A trained model with its vocabulary and feature parameters.
+#[derive(Debug, Clone)]
+pub struct Classifier {
+    /// The model file.
+    pub path: PathBuf,
+    /// Its contents.
+    pub model: ModelFile,
+    /// The training vocabulary.
+    pub vocabulary: Vocabulary,
+    /// The spin parameters of the training words.
+    pub spin: SpinParams,
+    /// Each topic's class from the training truth (`topic_classes.tsv`), when there was one.
+    pub topic_classes: BTreeMap<usize, String>,
+}
+
+impl Classifier {
+    /// Loads `model` and the `vocabulary.txt` beside it, and checks they belong together.
+    pub fn load(model: &Path) -> Result<Self, ClassifyError> {
+        let file = ModelFile::load(model)?;
+        let vocab_path = model.with_file_name("vocabulary.txt");
+        let bytes = std::fs::read(&vocab_path).map_err(|source| VocabError::Io {
+            path: vocab_path.clone(),
+            source,
+        })?;
+        let found = vocabulary_fingerprint(&bytes);
+        let reference = VocabularyRef {
+            size: file.model.vocabulary(),
+            fingerprint: Some(found.clone()),
+        };
+        if file.check_corpus(&reference, &file.features).is_err() {
+            return Err(ClassifyError::VocabularyMismatch {
+                path: vocab_path,
+                expected: file
+                    .vocabulary
+                    .fingerprint
+                    .clone()
+                    .unwrap_or_else(|| format!("of {} words", file.vocabulary.size)),
+                found,
+            });
+        }
+        let (vocabulary, spin) = Vocabulary::read_file(&vocab_path)?;
+        let classes_path = model.with_file_name(TOPIC_CLASSES_FILE);
+        let topic_classes = if classes_path.exists() {
+            read_topic_classes(&classes_path)?
+        } else {
+            BTreeMap::new()
+        };
+        Ok(Self {
+            path: model.to_path_buf(),
+            model: file,
+            vocabulary,
+            spin,
+            topic_classes,
+        })
+    }
+
+    /// The name of a topic: its training class, or `topic N`.
+    pub fn topic_name(&self, topic: usize) -> String {
+        self.topic_classes
+            .get(&topic)
+            .cloned()
+            .unwrap_or_else(|| format!("topic {topic}"))
+    }
+
+    /// Checks that `prepare` computes the normals the model's words were made with.
+    pub fn check(&self, prepare: &PrepareParams) -> Result<(), ClassifyError> {
+        let ours = feature_record(&self.spin, prepare);
+        for (name, value) in &ours {
+            if let Some(theirs) = self.model.features.get(name)
+                && theirs != value
+            {
+                return Err(ClassifyError::Features {
+                    path: self.path.clone(),
+                    message: format!("the model was trained with {name} = {theirs}, not {value}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Classifies the scene files.
+    pub fn classify(
+        &self,
+        files: &[PathBuf],
+        prepare: &PrepareParams,
+        seed: u64,
+    ) -> Result<Classified, ClassifyError> {
+        self.check(prepare)?;
+        let name = Path::new("unseen scans");
+        let prepared = method::prepare_files(name, files, prepare)?;
+        let mut unknown_words = 0;
+        let mut point_words = Vec::with_capacity(prepared.segments.len());
+        let mut documents = Vec::with_capacity(prepared.segments.len());
+        for s in &prepared.segments {
+            let words = spin::words(&s.positions, &s.normals, &self.spin).map_err(MethodError::from)?;
+            let mut ids = Vec::new();
+            for (i, w) in words.into_iter().enumerate() {
+                let Some(w) = w else { continue };
+                match self.vocabulary.get(&w) {
+                    Some(id) => ids.push((i, id)),
+                    None => unknown_words += 1,
+                }
+            }
+            documents.push(Document::from_tokens(ids.iter().map(|&(_, id)| id)));
+            point_words.push(ids);
+        }
+        let inference = self
+            .model
+            .model
+            .infer(&documents, &InferParams::default(), seed)
+            .map_err(|e| ClassifyError::Other(format!("fold-in: {e}")))?;
+        let scored = prepared.scored();
+        let topics = inference.doc_topic();
+        let classes: Vec<String> = topics.iter().map(|&t| self.topic_name(t)).collect();
+        let (score, accuracy) = if scored.is_empty() {
+            (None, None)
+        } else {
+            let truth: Vec<String> = scored
+                .iter()
+                .filter_map(|&i| prepared.segments[i].truth.clone())
+                .collect();
+            let pred: Vec<String> = scored.iter().map(|&i| format!("topic {}", topics[i])).collect();
+            let score =
+                evaluate::score(&pred, &truth).map_err(|e| ClassifyError::Other(e.to_string()))?;
+            let accuracy = (!self.topic_classes.is_empty()).then(|| {
+                let correct = scored
+                    .iter()
+                    .zip(&truth)
+                    .filter(|&(&i, t)| classes[i] == *t)
+                    .count();
+                correct as f64 / scored.len() as f64
+            });
+            (Some(score), accuracy)
+        };
+        Ok(Classified {
+            prepared,
+            documents,
+            point_words,
+            inference,
+            classes,
+            unknown_words,
+            score,
+            accuracy,
+        })
+    }
+}
+
+/// Labels for a set of unseen scans.
+#[derive(Debug, Clone)]
+pub struct Classified {
+    /// The scans, segmented.
+    pub prepared: Prepared,
+    /// One document per segment, in the model's word ids.
+    pub documents: Vec<Document>,
+    /// Per segment, `(index into its members, word id)` of every point with a known word.
+    pub point_words: Vec<Vec<(usize, u32)>>,
+    /// Fold-in results.
+    pub inference: Inference,
+    /// Words not in the training vocabulary, dropped.
+    pub unknown_words: usize,
+    /// Each segment's class: its topic's training class, or `topic N`.
+    pub classes: Vec<String>,
+    /// With truth: the score after the best matching of topics to classes on these scans.
+    pub score: Option<Score<String>>,
+    /// With truth and the training's topic classes: the fraction of segments whose class is
+    /// their true class.
+    pub accuracy: Option<f64>,
+}
+
+impl Classified {
+    /// Every point's topic per scene: its token's topic, or its segment's; `None` outside
+    /// segments.
+    pub fn point_topics(&self) -> Vec<Vec<Option<u16>>> {
+        let mut topics: Vec<Vec<Option<u16>>> = self
+            .prepared
+            .scenes
+            .iter()
+            .map(|s| vec![None; s.cloud.len()])
+            .collect();
+        let doc_topic = self.inference.doc_topic();
+        for (d, segment) in self.prepared.segments.iter().enumerate() {
+            let labels = &mut topics[segment.scene];
+            let fallback = u16::try_from(doc_topic[d]).ok();
+            for &i in &segment.members {
+                labels[i] = fallback;
+            }
+            for (&(member, _), &topic) in self.point_words[d].iter().zip(self.inference.assignments(d))
+            {
+                labels[segment.members[member]] = Some(topic);
+            }
+        }
+        topics
+    }
+}

@@ -1,0 +1,142 @@
+//! `tiltscan-learn classify`: labels for unseen scans from a trained model.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use serde::Serialize;
+use tiltscan_learner::classify::Classifier;
+use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+
+/// Arguments of `classify`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The model `run` wrote (RUN/model.tslda, with vocabulary.txt beside it).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Scene files (.scan) to classify; a scene's truth is read from ../truth/ when present.
+    #[arg(required = true)]
+    pub scans: Vec<PathBuf>,
+    /// The same --config the model was trained with (background and segmentation settings).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Write each scan's points with their labels as PLY into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Fold-in seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct SegmentLine {
+    scene: String,
+    segment: usize,
+    points: usize,
+    topic: usize,
+    class: String,
+    theta: Vec<f64>,
+    truth: Option<String>,
+}
+
+#[derive(Serialize)]
+struct Output {
+    segments: Vec<SegmentLine>,
+    unknown_words: usize,
+    /// With the training's topic classes: fraction of scored segments classified correctly.
+    accuracy: Option<f64>,
+    /// Fraction correct after the best matching of topics to classes on these scans.
+    matched_accuracy: Option<f64>,
+    scored: usize,
+}
+
+/// Runs `classify`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let classifier = Classifier::load(&args.model)?;
+    // Only background, segmentation and normals come from the settings; the words follow the
+    // model's vocabulary.
+    let mut config = RunConfig::thesis(classifier.model.model.topics())?;
+    if let Some(path) = &args.config {
+        config.apply(&RunConfigFile::read(path)?)?;
+    }
+    let classified = classifier
+        .classify(&args.scans, &config.prepare, args.seed)
+        .context("classify")?;
+    let topics = classified.inference.doc_topic();
+    let segments: Vec<SegmentLine> = classified
+        .prepared
+        .segments
+        .iter()
+        .enumerate()
+        .map(|(d, s)| SegmentLine {
+            scene: classified.prepared.scenes[s.scene].path.display().to_string(),
+            segment: s.index,
+            points: s.members.len(),
+            topic: topics[d],
+            class: classified.classes[d].clone(),
+            theta: classified.inference.theta_row(d).to_vec(),
+            truth: s.truth.clone(),
+        })
+        .collect();
+    if let Some(dir) = &args.out {
+        let written =
+            run::write_labelled_ply(dir, &classified.prepared, &classified.point_topics())?;
+        eprintln!("wrote {} labelled PLY files to {}", written.len(), dir.display());
+    }
+    let output = Output {
+        unknown_words: classified.unknown_words,
+        accuracy: classified.accuracy,
+        matched_accuracy: classified.score.as_ref().map(|s| s.percent_correct / 100.0),
+        scored: classified.prepared.scored().len(),
+        segments,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&output)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut text = String::new();
+    writeln!(
+        text,
+        "{:<40} {:>7} {:>7} {:>6}  {:<14} truth",
+        "scene", "segment", "points", "topic", "class"
+    )?;
+    for s in &output.segments {
+        writeln!(
+            text,
+            "{:<40} {:>7} {:>7} {:>6}  {:<14} {}",
+            s.scene,
+            s.segment,
+            s.points,
+            s.topic,
+            s.class,
+            s.truth.as_deref().unwrap_or("-")
+        )?;
+    }
+    writeln!(
+        text,
+        "{} segments; {} words not in the training vocabulary were dropped",
+        output.segments.len(),
+        output.unknown_words
+    )?;
+    if let Some(a) = output.accuracy {
+        writeln!(
+            text,
+            "accuracy {:.1}% over {} segments with an object class (topics named by the training truth)",
+            100.0 * a,
+            output.scored
+        )?;
+    }
+    if let Some(a) = output.matched_accuracy {
+        writeln!(
+            text,
+            "accuracy {:.1}% after the best matching of topics to classes on these scans",
+            100.0 * a
+        )?;
+    }
+    print!("{text}");
+    Ok(ExitCode::SUCCESS)
+}
