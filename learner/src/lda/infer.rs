@@ -167,7 +167,7 @@ fn fold_in(
             nd[old] -= 1;
             let row = &phi[w as usize * nd.len()..(w as usize + 1) * nd.len()];
             let nd_now = &nd;
-            let new = draw(&mut bsum, t, uniform(&mut rng), |j| {
+            let new = draw::<0>(&mut bsum, t, uniform(&mut rng), |j| {
                 row[j] * (nd_now[j] as f32 + alpha)
             });
             nd[new] += 1;

@@ -259,7 +259,13 @@ impl Worker {
             delta,
             delta_nk,
         };
-        run_chunk(kernel, counts, layout, docs, z, nd_all, k, rng);
+        // One block (T ≤ 8) as a constant, so that the kernel's loops over blocks vanish
+        // (measured 12 % faster at T = 5; constants for more blocks measured no faster).
+        let args = (kernel, counts, layout, docs, z, nd_all, k, rng);
+        match k.stride / BLOCK {
+            1 => run_chunk::<1>(args),
+            _ => run_chunk::<0>(args),
+        }
     }
 }
 
@@ -272,18 +278,23 @@ struct ChunkCounts<'a> {
     delta_nk: &'a mut [i32],
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What [`run_chunk`] works on: the kernel, the counts, the chunk's documents, their topics and
+/// topic counts, the constants and the chunk's random stream.
+type ChunkArgs<'a, 'b> = (
+    &'a mut Kernel,
+    ChunkCounts<'b>,
+    &'a Layout,
+    std::ops::Range<usize>,
+    &'a mut [u16],
+    &'a mut [u32],
+    &'a Consts,
+    &'a mut Xoshiro256PlusPlus,
+);
+
+/// Samples one chunk; `NB` is the number of blocks per row, or 0 for "read it from the kernel".
 #[inline(never)]
-fn run_chunk(
-    kernel: &mut Kernel,
-    c: ChunkCounts<'_>,
-    layout: &Layout,
-    docs: std::ops::Range<usize>,
-    z: &mut [u16],
-    nd_all: &mut [u32],
-    k: &Consts,
-    rng: &mut Xoshiro256PlusPlus,
-) {
+fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
+    let (kernel, c, layout, docs, z, nd_all, k, rng) = args;
     let t = k.topics;
     kernel.begin_chunk(c.nk, k);
     let mut pos = 0;
@@ -295,7 +306,7 @@ fn run_chunk(
             let row = &mut c.working[base..base + k.stride];
             for zt in &mut z[pos..pos + count as usize] {
                 let old = usize::from(*zt);
-                *zt = kernel.resample(row, nd, c.nk, old, k, uniform(rng)) as u16;
+                *zt = kernel.resample::<NB>(row, nd, c.nk, old, k, uniform(rng)) as u16;
             }
             pos += count as usize;
         }
@@ -364,8 +375,8 @@ impl Kernel {
     /// Removes a token of topic `old` from the counts (`row` is its word's n_w·, padded),
     /// draws its new topic from p(z = j | rest) ∝ (n_wj + β)·(n_dj + α)/(n_j + Wβ) with the
     /// uniform `u01`, adds it back under the new topic and returns that.
-    #[inline]
-    pub(crate) fn resample(
+    #[inline(always)]
+    pub(crate) fn resample<const NB: usize>(
         &mut self,
         row: &mut [u32],
         nd: &mut [u32],
@@ -383,7 +394,7 @@ impl Kernel {
         let (row_now, coef) = (&*row, &self.coef);
         // Counts fit i32 (the corpus has fewer than 2^31 tokens), and i32 converts to f32 in one
         // vector instruction where u32 needs several.
-        let new = draw(&mut self.bsum, k.topics, u01, |j| {
+        let new = draw::<NB>(&mut self.bsum, k.topics, u01, |j| {
             (row_now[j] as i32 as f32 + k.beta) * coef[j]
         });
         row[new] += 1;
@@ -410,7 +421,14 @@ impl Kernel {
 /// vectors stalls on store-to-load forwarding (measured: the reload was the hottest instruction),
 /// and recomputing eight weights is cheaper than that stall; the count is branch-free.
 #[inline(always)]
-pub(crate) fn draw(bsum: &mut [f32], t: usize, u01: f32, weight: impl Fn(usize) -> f32) -> usize {
+pub(crate) fn draw<const NB: usize>(
+    bsum: &mut [f32],
+    t: usize,
+    u01: f32,
+    weight: impl Fn(usize) -> f32,
+) -> usize {
+    let nb = if NB == 0 { bsum.len() } else { NB };
+    let bsum = &mut bsum[..nb];
     let mut total = 0.0f32;
     for (b, s) in bsum.iter_mut().enumerate() {
         let lo = b * BLOCK;
@@ -420,7 +438,10 @@ pub(crate) fn draw(bsum: &mut [f32], t: usize, u01: f32, weight: impl Fn(usize) 
         total += *s;
     }
     let mut u = u01 * total;
-    let last = bsum.len() - 1;
+    // A search that stops at the chosen block: it is mostly the document's main topic's, so
+    // the exit is well predicted (counting the blocks instead, branch-free, measured 10 %
+    // slower at T = 50).
+    let last = nb - 1;
     let mut b = 0;
     while b < last && u >= bsum[b] {
         u -= bsum[b];
@@ -477,7 +498,7 @@ mod tests {
         kernel.begin_chunk(&nk, &k);
         kernel.begin_doc(&ndk[0..2], &k);
         // u = 0.99 lands in topic 1's share (above 0.9654).
-        let new = kernel.resample(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, 0.99);
+        let new = kernel.resample::<1>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, 0.99);
         // The block sum is the normaliser: p(0) + p(1) = 1.314685.
         assert!((kernel.bsum[0] - 1.314_685_3).abs() < 1e-6);
         assert_eq!(new, 1);
@@ -489,7 +510,17 @@ mod tests {
             kernel.begin_chunk(&nk, &k);
             kernel.begin_doc(&ndk[0..2], &k);
             assert_eq!(
-                kernel.resample(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, u),
+                kernel.resample::<1>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, u),
+                want
+            );
+            // The kernel for any block count (the one-block constant unused) agrees.
+            let (mut nwk, mut nk, mut ndk) =
+                (state.nwk.clone(), state.nk.clone(), state.ndk.clone());
+            let mut kernel = Kernel::new(2);
+            kernel.begin_chunk(&nk, &k);
+            kernel.begin_doc(&ndk[0..2], &k);
+            assert_eq!(
+                kernel.resample::<0>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, u),
                 want
             );
         }
@@ -514,16 +545,16 @@ mod tests {
         p[0] = 1.0;
         p[2] = 3.0;
         let mut bsum = vec![0.0; 1];
-        assert_eq!(draw(&mut bsum, 3, 0.0, |j| p[j]), 0);
-        assert_eq!(draw(&mut bsum, 3, 0.249, |j| p[j]), 0);
-        assert_eq!(draw(&mut bsum, 3, 0.25, |j| p[j]), 2);
-        assert_eq!(draw(&mut bsum, 3, 0.999_999, |j| p[j]), 2);
+        assert_eq!(draw::<0>(&mut bsum, 3, 0.0, |j| p[j]), 0);
+        assert_eq!(draw::<0>(&mut bsum, 3, 0.249, |j| p[j]), 0);
+        assert_eq!(draw::<0>(&mut bsum, 3, 0.25, |j| p[j]), 2);
+        assert_eq!(draw::<0>(&mut bsum, 3, 0.999_999, |j| p[j]), 2);
         // Across blocks: 10 topics, all mass on topic 9.
         let mut p = [0.0f32; 16];
         p[9] = 2.0;
         let mut bsum = vec![0.0; 2];
-        assert_eq!(draw(&mut bsum, 10, 0.5, |j| p[j]), 9);
-        assert_eq!(draw(&mut bsum, 10, 0.0, |j| p[j]), 9);
+        assert_eq!(draw::<0>(&mut bsum, 10, 0.5, |j| p[j]), 9);
+        assert_eq!(draw::<0>(&mut bsum, 10, 0.0, |j| p[j]), 9);
     }
 
     proptest::proptest! {
@@ -537,7 +568,7 @@ mod tests {
             let mut bsum = vec![0.0; t.div_ceil(BLOCK)];
             let mut padded = w.clone();
             padded.resize(stride(t), 0.0);
-            let got = draw(&mut bsum, t, u, |j| padded[j]);
+            let got = draw::<0>(&mut bsum, t, u, |j| padded[j]);
             let blocks: Vec<f32> = padded
                 .chunks(BLOCK)
                 .map(|q| ((q[0] + q[1]) + (q[2] + q[3])) + ((q[4] + q[5]) + (q[6] + q[7])))
