@@ -23,6 +23,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::lda::{LdaModel, ModelShapeError};
+use crate::spin::SpinParams;
+use crate::vocab::{VocabError, Vocabulary};
 
 /// The file's first eight bytes.
 pub const MAGIC: [u8; 8] = *b"TSLDAMDL";
@@ -37,6 +39,75 @@ pub struct VocabularyRef {
     pub size: usize,
     /// An identifier of the vocabulary (e.g. a hash of its words), when one is known.
     pub fingerprint: Option<String>,
+}
+
+/// The name of the vocabulary file `features --out` writes beside `bags.ldac`.
+pub const VOCABULARY_FILE: &str = "vocabulary.txt";
+
+/// What a corpus's word ids mean: its vocabulary and the feature parameters that made it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CorpusReference {
+    /// The vocabulary, with its fingerprint.
+    pub vocabulary: VocabularyRef,
+    /// The feature parameters (see [`feature_parameters`]).
+    pub features: BTreeMap<String, String>,
+}
+
+impl CorpusReference {
+    /// Reads the [`VOCABULARY_FILE`] in the directory of the LDA-C file `bags`, if there is
+    /// one: `None` when the corpus came without it (made elsewhere), an error when it is there
+    /// but unreadable or malformed.
+    pub fn beside(bags: &Path) -> Result<Option<Self>, VocabError> {
+        let path = bags
+            .parent()
+            .unwrap_or_else(|| Path::new(""))
+            .join(VOCABULARY_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let (vocabulary, params) = Vocabulary::read_file(&path)?;
+        Ok(Some(Self {
+            vocabulary: VocabularyRef {
+                size: vocabulary.len(),
+                fingerprint: Some(fingerprint(&vocabulary)),
+            },
+            features: feature_parameters(&params),
+        }))
+    }
+}
+
+/// The spin-image parameters as the model file records them: `type`, `support`, `raster`,
+/// `levels`, `symbols`, formatted as in the vocabulary file's header.
+pub fn feature_parameters(params: &SpinParams) -> BTreeMap<String, String> {
+    [
+        ("type", params.kind().number().to_string()),
+        ("support", params.support().to_string()),
+        ("raster", params.raster().to_string()),
+        ("levels", params.levels().to_string()),
+        ("symbols", params.symbols().to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// A fingerprint of a vocabulary's words in id order: `fnv1a64:` and 16 hex digits of the
+/// 64-bit FNV-1a hash of the word length and every word's symbols (little-endian u16). Two
+/// vocabularies with the same words under different ids get different fingerprints.
+pub fn fingerprint(vocabulary: &Vocabulary) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(&(vocabulary.word_len() as u64).to_le_bytes());
+    for id in 0..vocabulary.len() {
+        for &s in vocabulary.word(id as u32).unwrap_or_default() {
+            eat(&s.to_le_bytes());
+        }
+    }
+    format!("fnv1a64:{h:016x}")
 }
 
 /// How the model was trained.
@@ -445,6 +516,19 @@ mod tests {
                 corpus: Some("5".into())
             })
         );
+    }
+
+    #[test]
+    fn fingerprints_follow_the_words_and_their_ids() {
+        // FNV-1a 64 of 2u64 (LE), then 1, 0, 0, 3 as u16 LE, computed independently in Python.
+        let mut v = Vocabulary::new(2);
+        v.intern(&[1, 0]).unwrap();
+        v.intern(&[0, 3]).unwrap();
+        assert_eq!(fingerprint(&v), "fnv1a64:071e1e407c37679d");
+        let mut swapped = Vocabulary::new(2);
+        swapped.intern(&[0, 3]).unwrap();
+        swapped.intern(&[1, 0]).unwrap();
+        assert_ne!(fingerprint(&swapped), fingerprint(&v));
     }
 
     proptest::proptest! {

@@ -8,7 +8,7 @@ use serde::Serialize;
 use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::lda::InferParams;
 use tiltscan_learner::ldac;
-use tiltscan_learner::model::ModelFile;
+use tiltscan_learner::model::{CorpusReference, ModelFile};
 
 /// Arguments of `infer`.
 #[derive(clap::Args, Debug)]
@@ -16,7 +16,8 @@ pub struct Args {
     /// A model saved by `lda --out`.
     #[arg(long)]
     model: PathBuf,
-    /// The documents, one LDA-C document per line.
+    /// The documents, one LDA-C document per line. When a vocabulary.txt is beside them, it
+    /// must be the model's (same words under the same ids, same feature parameters).
     #[arg(long)]
     input: PathBuf,
     /// Fold-in sweeps per document, burn-in included.
@@ -59,6 +60,21 @@ struct Report {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let file = ModelFile::load(&args.model)?;
     let docs = ldac::read_file(&args.input)?;
+    match CorpusReference::beside(&args.input)? {
+        Some(r) => file
+            .check_corpus(&r.vocabulary, &r.features)
+            .with_context(|| {
+                format!(
+                    "{} does not fit the model {}",
+                    args.input.display(),
+                    args.model.display()
+                )
+            })?,
+        None => eprintln!(
+            "note: no vocabulary.txt beside {}: its word ids are taken to be the model's",
+            args.input.display()
+        ),
+    }
     let params = InferParams {
         iterations: args.iterations,
         burn_in: args.burn_in.unwrap_or(args.iterations / 2),

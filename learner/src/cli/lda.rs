@@ -10,7 +10,7 @@ use serde::Serialize;
 use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::lda::{self, LdaParams, TracePoint};
 use tiltscan_learner::ldac;
-use tiltscan_learner::model::{ModelFile, TrainingRecord, VocabularyRef};
+use tiltscan_learner::model::{CorpusReference, ModelFile, TrainingRecord, VocabularyRef};
 
 /// Arguments of `lda`.
 #[derive(clap::Args, Debug)]
@@ -47,13 +47,15 @@ pub struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Vocabulary size W [default: the largest word id plus one].
+    /// Vocabulary size W [default: the size of the vocabulary.txt beside the input, else the
+    /// largest word id plus one].
     #[arg(long)]
     vocabulary: Option<usize>,
     /// Trace the log-likelihood every N sweeps.
     #[arg(long, default_value_t = 10)]
     trace_every: usize,
-    /// Save the trained model here.
+    /// Save the trained model here, with the vocabulary's fingerprint and the feature
+    /// parameters when a vocabulary.txt (as `features --out` writes) is beside the input.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Write each document's most probable topic here, one per line.
@@ -84,6 +86,8 @@ struct Report<'a> {
     /// Process CPU time (user + system) spent training, where /proc tells it.
     cpu_seconds: Option<f64>,
     tokens_per_second: f64,
+    /// The fingerprint of the vocabulary beside the input, when there is one.
+    vocabulary_fingerprint: Option<&'a str>,
     /// The collapsed log p(w, z) per token of the final state (tomotopy's `ll_per_word`).
     log_likelihood_per_token: f64,
     trace: &'a [TracePoint],
@@ -94,6 +98,16 @@ struct Report<'a> {
 /// Runs `lda`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let docs = ldac::read_file(&args.input)?;
+    let reference = CorpusReference::beside(&args.input)?;
+    let vocabulary = match (&reference, args.vocabulary) {
+        (Some(r), Some(asked)) if asked != r.vocabulary.size => anyhow::bail!(
+            "--vocabulary {asked} disagrees with the {} words of the vocabulary beside {}",
+            r.vocabulary.size,
+            args.input.display()
+        ),
+        (Some(r), _) => Some(r.vocabulary.size),
+        (None, asked) => asked,
+    };
     let params = LdaParams {
         topics: args.topics,
         alpha: args.alpha,
@@ -103,7 +117,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         sample_lag: args.sample_lag,
         chunks: args.chunks,
         trace_every: args.trace_every,
-        vocabulary: args.vocabulary,
+        vocabulary,
     };
     params.validate()?;
     let threads = threads(args.threads);
@@ -121,13 +135,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let doc_topic = fit.doc_topic();
     let model = fit.model();
     if let Some(out) = &args.out {
+        let (vocabulary, features) = match &reference {
+            Some(r) => (r.vocabulary.clone(), r.features.clone()),
+            None => (
+                VocabularyRef {
+                    size: model.vocabulary(),
+                    fingerprint: None,
+                },
+                BTreeMap::new(),
+            ),
+        };
         let file = ModelFile {
             model: model.clone(),
-            vocabulary: VocabularyRef {
-                size: model.vocabulary(),
-                fingerprint: None,
-            },
-            features: BTreeMap::new(),
+            vocabulary,
+            features,
             training: TrainingRecord {
                 iterations: params.iterations,
                 burn_in: params.burn_in,
@@ -163,6 +184,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         seconds,
         cpu_seconds: cpu,
         tokens_per_second: fit.tokens() as f64 * params.iterations as f64 / seconds,
+        vocabulary_fingerprint: reference
+            .as_ref()
+            .and_then(|r| r.vocabulary.fingerprint.as_deref()),
         log_likelihood_per_token: fit.log_likelihood_per_token(),
         trace: fit.trace(),
         doc_topic: &doc_topic,

@@ -12,8 +12,10 @@ use tiltscan_learner::evaluate::{self, Label};
 use tiltscan_learner::hclust::{self, Linkage};
 use tiltscan_learner::lda::{self, InferParams, LdaError, LdaParams, ln_gamma};
 use tiltscan_learner::ldac::{self, Document};
-use tiltscan_learner::model::{ModelFile, ModelFileError};
+use tiltscan_learner::model::{CorpusReference, ModelFile, ModelFileError};
+use tiltscan_learner::spin::{SpinKind, SpinParams};
 use tiltscan_learner::synth::{self, SynthCorpus, SynthParams};
+use tiltscan_learner::vocab::Vocabulary;
 
 fn corpus(documents: usize, topics: usize, length: usize, seed: u64) -> SynthCorpus {
     let p = SynthParams {
@@ -543,6 +545,114 @@ fn cli_names_bad_input() {
     ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("2 predicted labels but 3 true labels"));
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Writes a vocabulary.txt of `size` four-symbol words (raster 2) into `dir`, the word of id i
+/// being the digits of `order(i)` in base `symbols`, as `features --out` would.
+fn write_vocabulary(dir: &Path, size: usize, support: f64, order: impl Fn(usize) -> usize) {
+    let params = SpinParams::new(SpinKind::Angles, support, 2, 5).unwrap();
+    let symbols = params.symbols();
+    assert!(symbols.pow(4) >= size);
+    let mut v = Vocabulary::new(4);
+    for i in 0..size {
+        let n = order(i);
+        let word: Vec<u16> = (0..4u32)
+            .map(|d| (n / symbols.pow(d) % symbols) as u16)
+            .collect();
+        v.intern(&word).unwrap();
+    }
+    let file = std::fs::File::create(dir.join("vocabulary.txt")).unwrap();
+    v.write(file, &params).unwrap();
+}
+
+#[test]
+fn the_model_records_its_vocabulary_and_infer_refuses_another() {
+    let c = corpus(20, 2, 100, 8);
+    let (same, reordered, other_support) = (scratch("voc-a"), scratch("voc-b"), scratch("voc-c"));
+    for d in [&same, &reordered, &other_support] {
+        write_corpus(d, &c);
+    }
+    write_vocabulary(&same, 400, 0.2, |i| i);
+    // The same words under other ids, and the same words from other spin images.
+    write_vocabulary(&reordered, 400, 0.2, |i| 399 - i);
+    write_vocabulary(&other_support, 400, 0.3, |i| i);
+    let bags = same.join("corpus.ldac");
+    let model = same.join("m.lda");
+    let (bags_s, model_s) = (bags.to_str().unwrap(), model.to_str().unwrap());
+    let out = learn(&[
+        "lda",
+        "--input",
+        bags_s,
+        "--topics",
+        "2",
+        "--iterations",
+        "20",
+        "--out",
+        model_s,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file = ModelFile::load(&model).unwrap();
+    let reference = CorpusReference::beside(&bags).unwrap().unwrap();
+    assert_eq!(file.vocabulary, reference.vocabulary);
+    assert_eq!(file.model.vocabulary(), 400);
+    assert!(
+        file.vocabulary
+            .fingerprint
+            .as_deref()
+            .unwrap()
+            .starts_with("fnv1a64:")
+    );
+    assert_eq!(file.features["type"], "2");
+    assert_eq!(file.features["support"], "0.2");
+    assert_eq!(file.features["raster"], "2");
+    assert_eq!(file.features["levels"], "5");
+
+    let infer = |dir: &Path| {
+        let input = dir.join("corpus.ldac");
+        let out = learn(&[
+            "infer",
+            "--model",
+            model_s,
+            "--input",
+            input.to_str().unwrap(),
+            "--iterations",
+            "10",
+        ]);
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = infer(&same);
+    assert!(ok, "{err}");
+    let (ok, err) = infer(&reordered);
+    assert!(!ok);
+    assert!(
+        err.contains("does not fit the model") && err.contains("vocabulary"),
+        "{err}"
+    );
+    let (ok, err) = infer(&other_support);
+    assert!(!ok);
+    assert!(err.contains("feature parameter support"), "{err}");
+
+    let out = learn(&[
+        "lda",
+        "--input",
+        bags_s,
+        "--topics",
+        "2",
+        "--vocabulary",
+        "500",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("disagrees with the 400 words"));
+    for d in [same, reordered, other_support] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
