@@ -1,15 +1,16 @@
 //! tiltscan-learn's LDA against tomotopy, side by side on the same synthetic corpora.
 //!
-//! `cargo bench -p tiltscan-learner --bench lda [-- --iterations N --topics 5,50]`
+//! `cargo bench -p tiltscan-learner --bench lda [-- --iterations N --topics 5,50 --repeats R]`
 //!
 //! For each T it draws a corpus from the LDA generative process (D = 1,000 documents of
 //! 1,800–2,200 tokens, W = 5,000 before dropping never-drawn words, alpha = beta = 0.05), writes
 //! it as LDA-C, then trains on it in separate processes — `tiltscan-learn lda` with 1 and 2
-//! threads (automatic chunks: 16), with 1 chunk (exact sequential Gibbs), and
-//! `benches/tomotopy_compare.py` with 1 and 2 workers — all with the same alpha, beta, T and
-//! iterations. Each process reports its training time, CPU time and peak resident set; the bench
+//! threads (automatic chunks: 16) and `benches/tomotopy_compare.py` with 1 and 2 workers — all
+//! with the same alpha, beta, T and iterations, the four runs taking turns, `R` rounds (3 by
+//! default). Each process reports its training time, CPU time and peak resident set; the bench
 //! scores each run's dominant topics against the generator's truth (Hungarian-matched) and prints
-//! a Markdown table. Needs `python3` with `tomotopy` installed.
+//! a Markdown table of the medians over the rounds, with the load average around each T.
+//! Needs `python3` with `tomotopy` installed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
@@ -21,6 +22,7 @@ use rand_xoshiro::rand_core::SeedableRng;
 use serde_json::Value;
 use tiltscan_learner::{evaluate, ldac, synth};
 
+#[derive(Clone)]
 struct Run {
     tool: String,
     threads: usize,
@@ -48,20 +50,15 @@ fn main() {
         .split(',')
         .map(|t| t.parse().unwrap())
         .collect();
+    let repeats: usize = arg(&args, "--repeats").map_or(3, |v| v.parse().unwrap());
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("lda-bench");
     std::fs::create_dir_all(&dir).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/tomotopy_compare.py");
     let learn = env!("CARGO_BIN_EXE_tiltscan-learn");
 
     println!(
-        "iterations per run: {iterations}; corpora and outputs in {}",
+        "iterations per run: {iterations}; {repeats} rounds; corpora and outputs in {}",
         dir.display()
-    );
-    println!(
-        "load average at start: {}",
-        std::fs::read_to_string("/proc/loadavg")
-            .unwrap_or_default()
-            .trim()
     );
     let mut table = Vec::new();
     for &topics in &topic_list {
@@ -100,17 +97,13 @@ fn main() {
                 threads.to_string(),
             ]
         };
-        let mut runs = Vec::new();
-        for (threads, chunks) in [(1, None), (2, None), (1, Some(1))] {
+        let ours = |threads: usize| {
             let mut a = vec!["lda".to_string()];
             a.extend(common(threads));
             a.extend(["--seed", "1", "--json", "--trace-every"].map(String::from));
             a.push(iterations.to_string());
-            if let Some(c) = chunks {
-                a.extend(["--chunks".to_string(), c.to_string()]);
-            }
             let v = run_json(Command::new(learn).args(&a));
-            runs.push(Run {
+            Run {
                 tool: "tiltscan-learn".into(),
                 threads,
                 chunks: v["chunks"].to_string(),
@@ -120,11 +113,11 @@ fn main() {
                 peak_rss: v["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN),
                 recovery: recovery(&v, &corpus.dominant),
                 ll: v["log_likelihood_per_token"].as_f64().unwrap(),
-            });
-        }
-        for threads in [1, 2] {
+            }
+        };
+        let theirs = |threads: usize| {
             let v = run_json(Command::new("python3").arg(&script).args(common(threads)));
-            runs.push(Run {
+            Run {
                 tool: v["tool"].as_str().unwrap().to_string(),
                 threads,
                 chunks: "-".into(),
@@ -134,9 +127,22 @@ fn main() {
                 peak_rss: v["peak_rss_bytes"].as_f64().unwrap(),
                 recovery: recovery(&v, &corpus.dominant),
                 ll: v["log_likelihood_per_token"].as_f64().unwrap(),
-            });
+            }
+        };
+        let load_before = loadavg();
+        let mut rounds: Vec<[Run; 4]> = Vec::new();
+        for _ in 0..repeats {
+            rounds.push([ours(1), ours(2), theirs(1), theirs(2)]);
         }
+        println!(
+            "T = {topics}: load average before {load_before}, after {}",
+            loadavg()
+        );
+        let runs: Vec<Run> = (0..4)
+            .map(|i| median_run(rounds.iter().map(|r| r[i].clone()).collect()))
+            .collect();
         let work = tokens as f64 * iterations as f64;
+        let per_cpu = |r: &Run| work / r.cpu_seconds;
         for r in &runs {
             table.push(format!(
                 "| {} | {topics} | {} | {} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.4} |",
@@ -151,26 +157,20 @@ fn main() {
                 r.ll
             ));
         }
-        let ours = |t| {
-            runs.iter()
-                .find(|r| r.tool == "tiltscan-learn" && r.threads == t && r.chunks != "1")
-                .unwrap()
-        };
-        let theirs = |t| {
-            runs.iter()
-                .find(|r| r.tool != "tiltscan-learn" && r.threads == t)
-                .unwrap()
-        };
+        let [ours1, ours2, theirs1, theirs2] = [&runs[0], &runs[1], &runs[2], &runs[3]];
         println!(
-            "T = {topics}: speed vs tomotopy, 1 thread {:.2}x, 2 threads {:.2}x; \
-             2-thread speed-up ours {:.2}x, tomotopy {:.2}x; peak memory {:.2}x tomotopy's; \
-             LL/token differs by {:+.2} % (1 thread)",
-            ours(1).tokens_per_second / theirs(1).tokens_per_second,
-            ours(2).tokens_per_second / theirs(2).tokens_per_second,
-            ours(2).tokens_per_second / ours(1).tokens_per_second,
-            theirs(2).tokens_per_second / theirs(1).tokens_per_second,
-            ours(1).peak_rss / theirs(1).peak_rss,
-            100.0 * (ours(1).ll - theirs(1).ll) / theirs(1).ll.abs(),
+            "T = {topics} (medians): speed vs tomotopy per CPU-second, 1 thread {:.2}x, 2 threads \
+             {:.2}x; wall, 1 thread {:.2}x, 2 threads {:.2}x; 2-thread wall speed-up ours \
+             {:.2}x, tomotopy {:.2}x; peak memory {:.2}x tomotopy's; LL/token differs by \
+             {:+.2} % (1 thread)",
+            per_cpu(ours1) / per_cpu(theirs1),
+            per_cpu(ours2) / per_cpu(theirs2),
+            ours1.tokens_per_second / theirs1.tokens_per_second,
+            ours2.tokens_per_second / theirs2.tokens_per_second,
+            ours2.tokens_per_second / ours1.tokens_per_second,
+            theirs2.tokens_per_second / theirs1.tokens_per_second,
+            ours1.peak_rss / theirs1.peak_rss,
+            100.0 * (ours1.ll - theirs1.ll) / theirs1.ll.abs(),
         );
     }
     println!();
@@ -181,12 +181,34 @@ fn main() {
     for row in table {
         println!("{row}");
     }
-    println!(
-        "load average at end: {}",
-        std::fs::read_to_string("/proc/loadavg")
-            .unwrap_or_default()
-            .trim()
-    );
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .unwrap_or_default()
+        .split_whitespace()
+        .take(3)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The median of each measure over the rounds of one configuration (upper median for an even
+/// count).
+fn median_run(rounds: Vec<Run>) -> Run {
+    let median = |f: fn(&Run) -> f64| {
+        let mut v: Vec<f64> = rounds.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Run {
+        seconds: median(|r| r.seconds),
+        cpu_seconds: median(|r| r.cpu_seconds),
+        tokens_per_second: median(|r| r.tokens_per_second),
+        peak_rss: median(|r| r.peak_rss),
+        recovery: median(|r| r.recovery),
+        ll: median(|r| r.ll),
+        ..rounds[0].clone()
+    }
 }
 
 fn run_json(cmd: &mut Command) -> Value {
