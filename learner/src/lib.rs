@@ -22,6 +22,8 @@ pub mod ldac;
 pub mod model;
 /// Surface normals by PCA over a radius, oriented toward the sensor.
 pub mod normals;
+/// Per scene: crop, planes, segments, words; over a run: one bag of words per segment.
+pub mod pipeline;
 /// Euclidean single-linkage segmentation with a minimum gap.
 pub mod segment;
 /// Histogram-intersection similarity between segments and its class summary.

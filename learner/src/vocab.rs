@@ -9,7 +9,8 @@
 //! - `vocabulary.txt`: a header line `# tiltscan vocabulary v1 type=T support=S raster=K
 //!   levels=V symbols=Y`, then one line per word in id order: `id<TAB>s0 s1 ... s(k²−1)`.
 //! - `words.txt`: a header `# segment point word`, then one line per point that has a word:
-//!   segment id, the point's index in the input cloud, word id (tab separated).
+//!   its document (segment) number, the point's index in its scene's cloud, word id (tab
+//!   separated). [`crate::pipeline`] adds `segments.tsv`, naming each document's scene.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -241,25 +242,39 @@ pub struct Corpus {
     pub vocabulary: Vocabulary,
     /// One document per segment, in segment order.
     pub documents: Vec<Document>,
-    /// `(segment, point index, word id)` for every point with a word.
+    /// `(document, point index in its scene's cloud, word id)` for every point with a word.
     pub point_words: Vec<(u32, usize, u32)>,
+}
+
+impl Corpus {
+    /// An empty corpus of words of `word_len` symbols.
+    pub fn new(word_len: usize) -> Self {
+        Self {
+            vocabulary: Vocabulary::new(word_len),
+            ..Self::default()
+        }
+    }
+
+    /// Interns one segment's words and adds it as the next document; returns its number.
+    pub fn push_document(&mut self, words: &SegmentWords) -> Result<usize, VocabError> {
+        let d = self.documents.len();
+        let seg = u32::try_from(d).map_err(|_| VocabError::Full)?;
+        let mut tokens = Vec::with_capacity(words.len());
+        for (point, word) in words {
+            let id = self.vocabulary.intern(word)?;
+            tokens.push(id);
+            self.point_words.push((seg, *point, id));
+        }
+        self.documents.push(Document::from_tokens(tokens));
+        Ok(d)
+    }
 }
 
 /// Interns every segment's words (segments in order) into a new vocabulary.
 pub fn build_corpus(word_len: usize, segments: &[SegmentWords]) -> Result<Corpus, VocabError> {
-    let mut corpus = Corpus {
-        vocabulary: Vocabulary::new(word_len),
-        ..Corpus::default()
-    };
-    for (s, words) in segments.iter().enumerate() {
-        let seg = u32::try_from(s).map_err(|_| VocabError::Full)?;
-        let mut tokens = Vec::with_capacity(words.len());
-        for (point, word) in words {
-            let id = corpus.vocabulary.intern(word)?;
-            tokens.push(id);
-            corpus.point_words.push((seg, *point, id));
-        }
-        corpus.documents.push(Document::from_tokens(tokens));
+    let mut corpus = Corpus::new(word_len);
+    for words in segments {
+        corpus.push_document(words)?;
     }
     Ok(corpus)
 }

@@ -1,4 +1,5 @@
-//! `tiltscan-learn features`: segments → normals → spin-image words → bags of words on disk.
+//! `tiltscan-learn features`: per scene, segments → normals → spin-image words; one bag of words
+//! per segment over all scenes on disk, with the table of where each came from.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -6,16 +7,18 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use serde::Serialize;
+use tiltscan_learner::io;
 use tiltscan_learner::normals::NormalParams;
-use tiltscan_learner::spin::{self, SpinKind, SpinParams};
-use tiltscan_learner::vocab;
+use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
+use tiltscan_learner::spin::{SpinKind, SpinParams};
 
-use super::segment::{SegmentOptions, emit, export, segment_file};
+use super::segment::{SegmentOptions, emit, export, export_path, is_corpus};
 
 /// Arguments of `features`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A point-cloud file (.pcd, .ply, .xyz/.txt/.pts, 3DTK .3d).
+    /// A corpus directory (its scenes/*.scan), a .scan file or a point-cloud file (.pcd, .ply,
+    /// .xyz/.txt/.pts, 3DTK .3d).
     pub path: PathBuf,
     #[command(flatten)]
     pub segment: SegmentOptions,
@@ -34,10 +37,11 @@ pub struct Args {
     /// Normal-estimation radius in metres.
     #[arg(long, default_value_t = tiltscan_learner::normals::DEFAULT_RADIUS)]
     pub normal_radius: f64,
-    /// Output directory for bags.ldac, vocabulary.txt and words.txt.
+    /// Output directory for bags.ldac, vocabulary.txt, words.txt and segments.tsv.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write the cloud with normals and segment ids (.ply or .pcd).
+    /// Also write the cloud with normals and segment ids (.ply or .pcd); for a corpus, a
+    /// directory that gets one PLY per scene.
     #[arg(long)]
     pub cloud_out: Option<PathBuf>,
     /// Print the summary as JSON.
@@ -47,6 +51,7 @@ pub struct Args {
 
 #[derive(Serialize)]
 struct Summary {
+    scenes: usize,
     segments: usize,
     segment_points: usize,
     words: usize,
@@ -60,28 +65,38 @@ struct Summary {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // Parameters first, so a typo fails before minutes of work.
     let kind = SpinKind::from_number(args.kind).context("--type must be 1 or 2")?;
-    let spin_params = SpinParams::new(kind, args.support, args.raster, args.levels)?;
-    let normal_params = NormalParams::new(args.normal_radius)?;
-    let mut seg = segment_file(&args.path, &args.segment)?;
-    let feats = spin::segment_words(
-        &seg.cloud,
-        &seg.segmentation.segments,
-        &normal_params,
-        &spin_params,
-    )?;
-    let corpus = vocab::build_corpus(args.raster * args.raster, &feats.words)?;
-    vocab::write_corpus(&args.out, &corpus, &spin_params)?;
-    if let Some(path) = &args.cloud_out {
-        let ids = seg.segmentation.segment_of(seg.cloud.len());
-        seg.cloud.set_segments(ids)?;
-        seg.cloud.set_normals(feats.normals.clone())?;
-        export(path, &seg.cloud, false)?;
+    let params = FeatureParams {
+        scene: args.segment.scene_params()?,
+        normals: NormalParams::new(args.normal_radius)?,
+        spin: SpinParams::new(kind, args.support, args.raster, args.levels)?,
+    };
+    let corpus = is_corpus(&args.path);
+    let files = pipeline::input_files(&args.path)?;
+    if let (true, Some(dir)) = (corpus, &args.cloud_out) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    let mut builder = CorpusBuilder::new(params);
+    for (k, file) in files.iter().enumerate() {
+        let mut cloud = io::read(file)?.cloud;
+        let scene = builder
+            .add_scene(file, &cloud, &mut pipeline::scene_rng(args.segment.seed, k))
+            .with_context(|| format!("features of {}", file.display()))?;
+        if let Some(out) = &args.cloud_out {
+            let path = export_path(out, file, corpus);
+            cloud.set_segments(scene.segments.segmentation.segment_of(cloud.len()))?;
+            cloud.set_normals(scene.features.normals)?;
+            export(&path, &cloud, false)
+                .with_context(|| format!("exporting {}", path.display()))?;
+        }
+    }
+    let feats = builder.finish();
+    feats.write(&args.out)?;
     let summary = Summary {
-        segments: seg.segmentation.segments.len(),
-        segment_points: seg.segmentation.segments.iter().map(Vec::len).sum(),
-        words: corpus.point_words.len(),
-        vocabulary: corpus.vocabulary.len(),
+        scenes: files.len(),
+        segments: feats.segments.len(),
+        segment_points: feats.segments.iter().map(|r| r.points).sum(),
+        words: feats.corpus.point_words.len(),
+        vocabulary: feats.corpus.vocabulary.len(),
         no_normal_too_few_neighbours: feats.too_few_neighbours,
         no_normal_degenerate: feats.degenerate,
         out: args.out.clone(),
@@ -92,7 +107,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         writeln!(
             out,
-            "{} segments, {} points, {} words ({} distinct) written to {}",
+            "{} scenes, {} segments, {} points, {} words ({} distinct) written to {}",
+            summary.scenes,
             summary.segments,
             summary.segment_points,
             summary.words,

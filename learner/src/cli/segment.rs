@@ -1,17 +1,17 @@
-//! `tiltscan-learn segment`: background planes removed, then segments, printed or as JSON.
+//! `tiltscan-learn segment`: per scene of a corpus (or one file), background planes removed,
+//! then segments, printed or as JSON.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
-use rand::SeedableRng;
-use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
-use tiltscan_learner::background::{Crop, PlaneParams, remove_planes};
+use tiltscan_learner::background::{Crop, PlaneParams};
 use tiltscan_learner::cloud::{self, Cloud};
 use tiltscan_learner::io::{self, pcd::PcdEncoding, ply::PlyEncoding};
-use tiltscan_learner::segment::{SegmentParams, Segmentation, euclidean};
+use tiltscan_learner::pipeline::{self, SceneParams, SceneSegments};
+use tiltscan_learner::segment::SegmentParams;
 
 /// Background and segmentation options, shared with `features`.
 #[derive(clap::Args, Debug, Clone)]
@@ -51,17 +51,42 @@ pub struct SegmentOptions {
     pub seed: u64,
 }
 
+impl SegmentOptions {
+    /// The validated per-scene parameters.
+    pub fn scene_params(&self) -> anyhow::Result<SceneParams> {
+        let mut crop = Crop::none();
+        if self.min_range.is_some() || self.max_range.is_some() {
+            crop = crop.with_range(
+                self.min_range.unwrap_or(0.0),
+                self.max_range.unwrap_or(f64::MAX),
+            )?;
+        }
+        if let Some(b) = &self.crop_box {
+            anyhow::ensure!(b.len() == 6, "--crop-box needs 6 numbers, got {}", b.len());
+            crop = crop.with_box([b[0], b[1], b[2]], [b[3], b[4], b[5]])?;
+        }
+        Ok(SceneParams {
+            crop,
+            planes: PlaneParams::new(self.planes, self.plane_threshold, self.plane_iterations)?
+                .with_refinements(self.plane_refinements),
+            segments: SegmentParams::new(self.gap, self.min_points, self.max_points)?,
+        })
+    }
+}
+
 /// Arguments of `segment`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A point-cloud file (.pcd, .ply, .xyz/.txt/.pts, 3DTK .3d).
+    /// A corpus directory (its scenes/*.scan), a .scan file or a point-cloud file (.pcd, .ply,
+    /// .xyz/.txt/.pts, 3DTK .3d).
     pub path: PathBuf,
     #[command(flatten)]
     pub options: SegmentOptions,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
-    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary).
+    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary); for a
+    /// corpus, a directory that gets one PLY per scene.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write ASCII instead of binary with --out.
@@ -72,6 +97,8 @@ pub struct Args {
 /// A removed plane, as reported.
 #[derive(Serialize, Debug)]
 pub struct PlaneReport {
+    /// The scene it was removed from (0-based, in input order).
+    pub scene: usize,
     /// Points removed with the plane.
     pub inliers: usize,
     /// Unit normal.
@@ -83,7 +110,9 @@ pub struct PlaneReport {
 /// A segment, as reported.
 #[derive(Serialize, Debug)]
 pub struct SegmentReport {
-    /// Segment id (oversized components get none).
+    /// The scene it belongs to (0-based, in input order).
+    pub scene: usize,
+    /// Segment id within its scene (oversized components get none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub id: Option<usize>,
     /// Number of points.
@@ -96,39 +125,41 @@ pub struct SegmentReport {
     pub bbox_max: [f64; 3],
 }
 
-/// Everything `segment` reports.
+/// One scene's totals, as reported.
 #[derive(Serialize, Debug)]
-pub struct Report {
+pub struct SceneReport {
+    /// The file read.
+    pub file: PathBuf,
     /// Points read.
     pub input_points: usize,
     /// Points left after the crop.
     pub cropped_points: usize,
-    /// The planes removed, in order.
-    pub planes: Vec<PlaneReport>,
-    /// Segments, largest first.
-    pub segments: Vec<SegmentReport>,
-    /// Components above `--max-points`.
-    pub oversized: Vec<SegmentReport>,
+    /// Segments kept.
+    pub segments: usize,
     /// Components below `--min-points` (count).
     pub undersized_components: usize,
     /// Points in those components.
     pub undersized_points: usize,
 }
 
-/// A cloud after background removal and segmentation; indices refer to `cloud`.
-pub struct Segmented {
-    /// The cloud as read.
-    pub cloud: Cloud,
-    /// Segments and components, with indices into `cloud`.
-    pub segmentation: Segmentation,
-    /// The report.
-    pub report: Report,
+/// Everything `segment` reports: planes and segments of all scenes, each naming its scene.
+#[derive(Serialize, Debug, Default)]
+pub struct Report {
+    /// The scenes, in input order (one for a single file).
+    pub scenes: Vec<SceneReport>,
+    /// The planes removed, scene by scene, in order.
+    pub planes: Vec<PlaneReport>,
+    /// Segments, scene by scene, largest first within a scene.
+    pub segments: Vec<SegmentReport>,
+    /// Components above `--max-points`.
+    pub oversized: Vec<SegmentReport>,
 }
 
-fn describe(cloud: &Cloud, indices: &[usize], id: Option<usize>) -> SegmentReport {
+fn describe(cloud: &Cloud, indices: &[usize], scene: usize, id: Option<usize>) -> SegmentReport {
     let pts: Vec<[f64; 3]> = indices.iter().map(|&i| cloud.positions()[i]).collect();
     let (lo, hi) = cloud::bounding_box(&pts).unwrap_or(([0.0; 3], [0.0; 3]));
     SegmentReport {
+        scene,
         id,
         points: indices.len(),
         centroid: cloud::centroid(&pts).unwrap_or([0.0; 3]),
@@ -137,74 +168,50 @@ fn describe(cloud: &Cloud, indices: &[usize], id: Option<usize>) -> SegmentRepor
     }
 }
 
-/// Reads `path`, crops, removes planes and segments, as `options` say.
-pub fn segment_file(path: &Path, options: &SegmentOptions) -> anyhow::Result<Segmented> {
-    let imp = io::read(path)?;
-    let cloud = imp.cloud;
-    let mut crop = Crop::none();
-    if options.min_range.is_some() || options.max_range.is_some() {
-        crop = crop.with_range(
-            options.min_range.unwrap_or(0.0),
-            options.max_range.unwrap_or(f64::MAX),
-        )?;
+impl Report {
+    /// Adds scene number `scene`, read from `file`.
+    pub fn add_scene(&mut self, file: &Path, cloud: &Cloud, seg: &SceneSegments) {
+        let scene = self.scenes.len();
+        let s = &seg.segmentation;
+        self.scenes.push(SceneReport {
+            file: file.to_path_buf(),
+            input_points: cloud.len(),
+            cropped_points: seg.cropped_points,
+            segments: s.segments.len(),
+            undersized_components: s.undersized_components,
+            undersized_points: s.undersized_points,
+        });
+        self.planes.extend(seg.planes.iter().map(|p| PlaneReport {
+            scene,
+            inliers: p.inliers,
+            normal: p.normal,
+            offset: p.offset,
+        }));
+        self.segments.extend(
+            s.segments
+                .iter()
+                .enumerate()
+                .map(|(id, m)| describe(cloud, m, scene, Some(id))),
+        );
+        self.oversized
+            .extend(s.oversized.iter().map(|m| describe(cloud, m, scene, None)));
     }
-    if let Some(b) = &options.crop_box {
-        anyhow::ensure!(b.len() == 6, "--crop-box needs 6 numbers, got {}", b.len());
-        crop = crop.with_box([b[0], b[1], b[2]], [b[3], b[4], b[5]])?;
+}
+
+/// Where `--out` (or `--cloud-out`) puts scene `file`'s cloud: `out` itself for a single
+/// input, else `out/<file name up to its first dot>.ply`.
+pub fn export_path(out: &Path, file: &Path, corpus: bool) -> PathBuf {
+    if !corpus {
+        return out.to_path_buf();
     }
-    let kept = crop.apply(&cloud);
-    let cropped = cloud.select(&kept);
-    let params = PlaneParams::new(
-        options.planes,
-        options.plane_threshold,
-        options.plane_iterations,
-    )?
-    .with_refinements(options.plane_refinements);
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(options.seed);
-    let removal = remove_planes(cropped.positions(), &params, &mut rng);
-    let rest = cropped.select(&removal.remaining);
-    let seg_params = SegmentParams::new(options.gap, options.min_points, options.max_points)?;
-    let local = euclidean(rest.positions(), &seg_params)?;
-    // Map indices back to the cloud as read.
-    let to_cloud =
-        |v: &Vec<usize>| -> Vec<usize> { v.iter().map(|&i| kept[removal.remaining[i]]).collect() };
-    let segmentation = Segmentation {
-        segments: local.segments.iter().map(to_cloud).collect(),
-        oversized: local.oversized.iter().map(to_cloud).collect(),
-        undersized_components: local.undersized_components,
-        undersized_points: local.undersized_points,
-    };
-    let report = Report {
-        input_points: cloud.len(),
-        cropped_points: kept.len(),
-        planes: removal
-            .planes
-            .iter()
-            .map(|p| PlaneReport {
-                inliers: p.inliers,
-                normal: p.normal,
-                offset: p.offset,
-            })
-            .collect(),
-        segments: segmentation
-            .segments
-            .iter()
-            .enumerate()
-            .map(|(id, s)| describe(&cloud, s, Some(id)))
-            .collect(),
-        oversized: segmentation
-            .oversized
-            .iter()
-            .map(|s| describe(&cloud, s, None))
-            .collect(),
-        undersized_components: segmentation.undersized_components,
-        undersized_points: segmentation.undersized_points,
-    };
-    Ok(Segmented {
-        cloud,
-        segmentation,
-        report,
-    })
+    let name = file.file_name().and_then(|n| n.to_str()).unwrap_or("scene");
+    let stem = name.split('.').next().unwrap_or(name);
+    out.join(format!("{stem}.ply"))
+}
+
+/// Whether `path` is read as a corpus of several scenes (a directory).
+pub fn is_corpus(path: &Path) -> bool {
+    path.is_dir()
 }
 
 /// Writes `cloud` to `path` as PLY or PCD by extension.
@@ -264,54 +271,75 @@ pub fn emit(text: &str) -> anyhow::Result<()> {
 
 /// Runs `segment`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let mut seg = segment_file(&args.path, &args.options)?;
-    if let Some(path) = &args.out {
-        let ids = seg.segmentation.segment_of(seg.cloud.len());
-        seg.cloud.set_segments(ids)?;
-        export(path, &seg.cloud, args.ascii)
-            .with_context(|| format!("exporting {}", path.display()))?;
+    let params = args.options.scene_params()?;
+    let corpus = is_corpus(&args.path);
+    let files = pipeline::input_files(&args.path)?;
+    if let (true, Some(dir)) = (corpus, &args.out) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let r = &seg.report;
+    let mut report = Report::default();
+    for (k, file) in files.iter().enumerate() {
+        let mut cloud = io::read(file)?.cloud;
+        let seg = pipeline::scene_segments(
+            &cloud,
+            &params,
+            &mut pipeline::scene_rng(args.options.seed, k),
+        )
+        .with_context(|| format!("segmenting {}", file.display()))?;
+        report.add_scene(file, &cloud, &seg);
+        if let Some(out) = &args.out {
+            let path = export_path(out, file, corpus);
+            cloud.set_segments(seg.segmentation.segment_of(cloud.len()))?;
+            export(&path, &cloud, args.ascii)
+                .with_context(|| format!("exporting {}", path.display()))?;
+        }
+    }
     let mut out = String::new();
     if args.json {
-        writeln!(out, "{}", serde_json::to_string_pretty(r)?)?;
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
         emit(&out)?;
         return Ok(ExitCode::SUCCESS);
     }
-    writeln!(
-        out,
-        "{}: {} points, {} after crop",
-        args.path.display(),
-        r.input_points,
-        r.cropped_points
-    )?;
-    for (i, p) in r.planes.iter().enumerate() {
+    if files.is_empty() {
+        writeln!(out, "{}: no scene files", args.path.display())?;
+    }
+    for (k, s) in report.scenes.iter().enumerate() {
         writeln!(
             out,
-            "plane {i}: {} inliers, normal {}",
-            p.inliers,
-            fmt3(p.normal)
+            "{}: {} points, {} after crop",
+            s.file.display(),
+            s.input_points,
+            s.cropped_points
+        )?;
+        for (i, p) in report.planes.iter().filter(|p| p.scene == k).enumerate() {
+            writeln!(
+                out,
+                "plane {i}: {} inliers, normal {}",
+                p.inliers,
+                fmt3(p.normal)
+            )?;
+        }
+        writeln!(
+            out,
+            "{} segments (id, points, centroid, bounding box):",
+            s.segments
+        )?;
+        for seg in report.segments.iter().filter(|g| g.scene == k) {
+            print_segment(&mut out, seg)?;
+        }
+        let over: Vec<_> = report.oversized.iter().filter(|g| g.scene == k).collect();
+        if !over.is_empty() {
+            writeln!(out, "{} components above --max-points:", over.len())?;
+            for seg in over {
+                print_segment(&mut out, seg)?;
+            }
+        }
+        writeln!(
+            out,
+            "{} components below --min-points ({} points) dropped",
+            s.undersized_components, s.undersized_points
         )?;
     }
-    writeln!(
-        out,
-        "{} segments (id, points, centroid, bounding box):",
-        r.segments.len()
-    )?;
-    for s in &r.segments {
-        print_segment(&mut out, s)?;
-    }
-    if !r.oversized.is_empty() {
-        writeln!(out, "{} components above --max-points:", r.oversized.len())?;
-        for s in &r.oversized {
-            print_segment(&mut out, s)?;
-        }
-    }
-    writeln!(
-        out,
-        "{} components below --min-points ({} points) dropped",
-        r.undersized_components, r.undersized_points
-    )?;
     emit(&out)?;
     Ok(ExitCode::SUCCESS)
 }

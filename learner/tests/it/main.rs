@@ -3,3 +3,4 @@
 
 mod features;
 mod models;
+mod pipeline;
