@@ -2,7 +2,7 @@
 //! `scan000` (77,987 valid points), then the whole features pipeline on a seeded synthetic
 //! corpus of one million points with its peak memory.
 //!
-//! `cargo bench -p tiltscan-learner --bench features [-- --export DIR]`
+//! `cargo bench -p tiltscan-learner --bench features [-- --export DIR] [--stages-only]`
 //!
 //! With `--export DIR` it also writes `DIR/scan000.pcd` (x y z, binary) and `DIR/normals.txt`
 //! (our normals at r = 0.15 m, one `nx ny nz` line per point, `nan nan nan` for none) for
@@ -22,26 +22,60 @@ use tiltscan_learner::segment::{SegmentParams, euclidean};
 use tiltscan_learner::spin::{self, SpinKind, SpinParams};
 use tiltscan_learner::{io, vocab};
 
-/// The median of `reps` timed runs of `f`.
-fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (Duration, T) {
-    let mut times = Vec::with_capacity(reps);
-    let mut last = None;
-    for _ in 0..reps {
-        let t = Instant::now();
-        let out = f();
-        times.push(t.elapsed());
-        last = Some(out);
-    }
-    times.sort();
-    (times[reps / 2], last.unwrap())
+/// CPU time of all threads of this process so far (Linux `schedstat`, nanoseconds): on a
+/// shared machine wall time depends on the other jobs, CPU time much less.
+fn cpu_time() -> Duration {
+    let ns: u64 = std::fs::read_dir("/proc/self/task")
+        .map(|tasks| {
+            tasks
+                .filter_map(|t| {
+                    let text = std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok()?;
+                    text.split_whitespace().next()?.parse::<u64>().ok()
+                })
+                .sum()
+        })
+        .unwrap_or(0);
+    Duration::from_nanos(ns)
 }
 
-fn row(stage: &str, points: usize, d: Duration, note: &str) {
-    let s = d.as_secs_f64();
+/// Wall and CPU time of one measurement (each the median of its runs).
+#[derive(Clone, Copy)]
+struct Timing {
+    wall: Duration,
+    cpu: Duration,
+}
+
+/// The medians of `reps` timed runs of `f`.
+fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (Timing, T) {
+    let mut walls = Vec::with_capacity(reps);
+    let mut cpus = Vec::with_capacity(reps);
+    let mut last = None;
+    for _ in 0..reps {
+        let (t, c) = (Instant::now(), cpu_time());
+        let out = f();
+        walls.push(t.elapsed());
+        cpus.push(cpu_time().saturating_sub(c));
+        last = Some(out);
+    }
+    walls.sort();
+    cpus.sort();
+    (
+        Timing {
+            wall: walls[reps / 2],
+            cpu: cpus[reps / 2],
+        },
+        last.unwrap(),
+    )
+}
+
+fn row(stage: &str, points: usize, t: Timing, note: &str) {
+    let (s, c) = (t.wall.as_secs_f64(), t.cpu.as_secs_f64());
     println!(
-        "| {stage:<34} | {points:>9} | {:>10.1} | {:>12.0} | {note} |",
+        "| {stage:<34} | {points:>9} | {:>10.1} | {:>12.0} | {:>10.1} | {:>12.0} | {note} |",
         s * 1e3,
-        points as f64 / s
+        points as f64 / s,
+        c * 1e3,
+        points as f64 / c
     );
 }
 
@@ -130,10 +164,22 @@ fn main() {
         .position(|a| a == "--export")
         .and_then(|i| args.get(i + 1))
         .map(PathBuf::from);
+    // `--stages-only`: just the scan000 stages (for profiling).
+    let stages_only = args.iter().any(|a| a == "--stages-only");
     let threads = rayon::current_num_threads();
+    println!("tiltscan-learn features benchmark, {threads} rayon threads, release build");
+    println!();
+    println!("| stage | points | median ms | points/s | CPU ms | points/CPU-s | notes |");
+    println!("|---|---:|---:|---:|---:|---:|---|");
+    if !stages_only {
+        million_point_pipeline();
+    }
+    stages(export);
+}
 
-    // The million-point pipeline first, so the peak RSS below is its own.
-    let t = Instant::now();
+/// The million-point pipeline, first, so the peak RSS it prints is its own.
+fn million_point_pipeline() {
+    let (t, c) = (Instant::now(), cpu_time());
     let cloud = synthetic_corpus(1);
     let seg = euclidean(
         cloud.positions(),
@@ -149,31 +195,33 @@ fn main() {
     )
     .unwrap();
     let corpus = vocab::build_corpus(9, &feats.words).unwrap();
-    let pipeline = t.elapsed();
+    let pipeline = Timing {
+        wall: t.elapsed(),
+        cpu: cpu_time().saturating_sub(c),
+    };
     let peak = peak_rss_mib();
+    row(
+        "features pipeline, synthetic 1M",
+        cloud.len(),
+        pipeline,
+        &format!(
+            "{} segments, {} words, {} distinct; peak RSS {}",
+            seg.segments.len(),
+            corpus.point_words.len(),
+            corpus.vocabulary.len(),
+            peak.map_or("n/a".to_string(), |m| format!("{m:.0} MiB")),
+        ),
+    );
+}
 
+/// RANSAC, clustering, normals and spin images on scan000.
+fn stages(export: Option<PathBuf>) {
     let scan = io::read(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/uos_3dtk_kurt3d/scan000.3d"),
     )
     .unwrap()
     .cloud;
     let n = scan.len();
-    println!("tiltscan-learn features benchmark, {threads} rayon threads, release build");
-    println!();
-    println!("| stage | points | median ms | points/s | notes |");
-    println!("|---|---:|---:|---:|---|");
-    println!(
-        "| {:<34} | {:>9} | {:>10.1} | {:>12.0} | {} segments, {} words, {} distinct; peak RSS {} |",
-        "features pipeline, synthetic 1M",
-        cloud.len(),
-        pipeline.as_secs_f64() * 1e3,
-        cloud.len() as f64 / pipeline.as_secs_f64(),
-        seg.segments.len(),
-        corpus.point_words.len(),
-        corpus.vocabulary.len(),
-        peak.map_or("n/a".to_string(), |m| format!("{m:.0} MiB")),
-    );
-    drop((feats, corpus, seg, cloud));
 
     let (d, r) = time(5, || {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);

@@ -22,6 +22,8 @@ pub mod ldac;
 pub mod model;
 /// Surface normals by PCA over a radius, oriented toward the sensor.
 pub mod normals;
+/// Radius search over points sorted into pencils, for large neighbourhoods.
+mod pencils;
 /// Per scene: crop, planes, segments, words; over a run: one bag of words per segment.
 pub mod pipeline;
 /// Euclidean single-linkage segmentation with a minimum gap.

@@ -9,13 +9,18 @@
 //!
 //! Neighbourhoods are streamed: each radius query's points are folded into running sums
 //! (relative to `p`, which keeps the sums small) and never stored, so memory does not grow with
-//! the neighbourhood size. Points are processed in parallel with rayon.
+//! the neighbourhood size. The points are sorted into pencils ([`crate::pencils`]) so that a
+//! neighbourhood is read as a few contiguous runs; queries run in parallel with rayon, in that
+//! sorted order. The smallest eigenvector comes in closed form where that is accurate, else from
+//! nalgebra's iterative solver.
 
 use nalgebra::{Matrix3, SymmetricEigen};
 use rayon::prelude::*;
 
+use std::ops::Range;
+
 use crate::cloud::Cloud;
-use crate::segment::Neighbours;
+use crate::pencils::{self, Pencils};
 
 /// The radius the thesis uses.
 pub const DEFAULT_RADIUS: f64 = 0.15;
@@ -72,70 +77,158 @@ pub struct Normals {
     pub degenerate: usize,
 }
 
+/// Pencil cross-section as a fraction of the radius: smaller cells fit the ball closer but cost
+/// more pencils per query (measured on 3DTK scan000; 0.3–0.6 are within a few per cent).
+const CELL_FRACTION: f64 = 0.4;
+
 /// Running sums of a neighbourhood, relative to the query point.
 #[derive(Clone, Copy, Default)]
 struct Moments {
-    n: usize,
+    n: f64,
     s: [f64; 3],
-    ss: [[f64; 3]; 3],
+    /// xx, xy, xz, yy, yz, zz.
+    ss: [f64; 6],
 }
 
 impl Moments {
-    fn add(&mut self, d: [f64; 3]) {
-        self.n += 1;
-        for r in 0..3 {
-            self.s[r] += d[r];
-            for c in r..3 {
-                self.ss[r][c] += d[r] * d[c];
-            }
+    /// Adds the points of sorted run `run` within `r2` of `p`. Points outside are added with
+    /// weight 0, which leaves every sum unchanged, so the loop has no branch to mispredict.
+    fn add_run(&mut self, xyz: &[Vec<f64>; 3], run: Range<usize>, p: &[f64; 3], r2: f64) {
+        let (xs, ys, zs) = (&xyz[0][run.clone()], &xyz[1][run.clone()], &xyz[2][run]);
+        let Moments {
+            mut n,
+            mut s,
+            mut ss,
+        } = *self;
+        for ((&x, &y), &z) in xs.iter().zip(ys).zip(zs) {
+            let d = [x - p[0], y - p[1], z - p[2]];
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let m = if d2 <= r2 { 1.0 } else { 0.0 };
+            let w = [m * d[0], m * d[1], m * d[2]];
+            n += m;
+            s[0] += w[0];
+            s[1] += w[1];
+            s[2] += w[2];
+            ss[0] += w[0] * d[0];
+            ss[1] += w[0] * d[1];
+            ss[2] += w[0] * d[2];
+            ss[3] += w[1] * d[1];
+            ss[4] += w[1] * d[2];
+            ss[5] += w[2] * d[2];
         }
+        *self = Moments { n, s, ss };
     }
 
-    /// The covariance (divided by n; the scale does not move the eigenvectors).
-    fn covariance(&self) -> Matrix3<f64> {
-        let n = self.n as f64;
+    /// The number of points added.
+    fn count(&self) -> usize {
+        // n counts whole points exactly (far below 2^53).
+        self.n as usize
+    }
+
+    /// The covariance (divided by n; the scale does not move the eigenvectors), upper triangle
+    /// in the order of `ss`.
+    fn covariance(&self) -> [f64; 6] {
+        let n = self.n;
         let m = self.s.map(|v| v / n);
-        let mut c = Matrix3::zeros();
-        for r in 0..3 {
-            for k in r..3 {
-                let v = self.ss[r][k] / n - m[r] * m[k];
-                c[(r, k)] = v;
-                c[(k, r)] = v;
-            }
+        let mut c = [0.0; 6];
+        for (k, (r, col)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+            .into_iter()
+            .enumerate()
+        {
+            c[k] = self.ss[k] / n - m[r] * m[col];
         }
         c
     }
 }
 
 /// What a neighbourhood yields.
-pub(crate) enum Estimate {
+enum Estimate {
     Normal([f64; 3]),
     TooFew,
     Degenerate,
 }
 
+fn full(c: &[f64; 6]) -> Matrix3<f64> {
+    Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5])
+}
+
+/// The unit eigenvector of the smallest eigenvalue and the two larger eigenvalues, in closed
+/// form (Smith 1961: the eigenvalues from the trace, the deviator's norm and its determinant;
+/// the eigenvector as the longest cross product of two rows of `C − λI`). `None` where that is
+/// not accurate to far better than 1e-9 — eigenvalues within 1e-3 of the largest of each
+/// other, or a nearly degenerate matrix — and nalgebra's iterative solver decides instead.
+fn closed_form(c: &[f64; 6]) -> Option<([f64; 3], f64, f64)> {
+    let q = (c[0] + c[3] + c[5]) / 3.0;
+    let (a, d, f) = (c[0] - q, c[3] - q, c[5] - q);
+    let off = c[1] * c[1] + c[2] * c[2] + c[4] * c[4];
+    let p2 = (a * a + d * d + f * f + 2.0 * off) / 6.0;
+    if p2.is_nan() || p2 <= 0.0 {
+        return None;
+    }
+    let p = p2.sqrt();
+    // det((C − qI) / p) / 2, clamped against rounding.
+    let det = a * (d * f - c[4] * c[4]) - c[1] * (c[1] * f - c[4] * c[2])
+        + c[2] * (c[1] * c[4] - d * c[2]);
+    let half = (det / (2.0 * p * p2)).clamp(-1.0, 1.0);
+    let phi = half.acos() / 3.0;
+    let l_max = q + 2.0 * p * phi.cos();
+    let l_min = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    let l_mid = 3.0 * q - l_max - l_min;
+    if !(l_max > 0.0 && l_mid > 1e-6 * l_max && l_mid - l_min > 1e-3 * l_max) {
+        return None;
+    }
+    let rows = [
+        [c[0] - l_min, c[1], c[2]],
+        [c[1], c[3] - l_min, c[4]],
+        [c[2], c[4], c[5] - l_min],
+    ];
+    let cross = |u: &[f64; 3], v: &[f64; 3]| {
+        [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ]
+    };
+    let norm2 = |v: &[f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    let best = [
+        cross(&rows[0], &rows[1]),
+        cross(&rows[0], &rows[2]),
+        cross(&rows[1], &rows[2]),
+    ]
+    .into_iter()
+    .max_by(|u, v| norm2(u).total_cmp(&norm2(v)))?;
+    let len = norm2(&best).sqrt();
+    // The rows span the plane of the two larger eigenvectors, so the longest cross product has
+    // a length of the order of the gaps; far shorter means the rows were nearly parallel.
+    if len.is_nan() || len <= 1e-3 * (l_mid - l_min) * (l_max - l_min) {
+        return None;
+    }
+    Some((best.map(|v| v / len), l_mid, l_max))
+}
+
 /// The oriented normal of a covariance, or why there is none.
-pub(crate) fn normal_from_covariance(
-    cov: Matrix3<f64>,
-    count: usize,
-    toward: [f64; 3],
-) -> Estimate {
+fn normal_from_covariance(cov: &[f64; 6], count: usize, toward: [f64; 3]) -> Estimate {
     if count < 3 {
         return Estimate::TooFew;
     }
-    let eig = SymmetricEigen::new(cov);
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let (l1, l2) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
-    if !(l2 > 0.0 && l1 > 1e-10 * l2) {
-        return Estimate::Degenerate;
-    }
-    let v = eig.eigenvectors.column(order[0]);
-    let len = v.norm();
-    if !(len.is_finite() && len > 0.0) {
-        return Estimate::Degenerate;
-    }
-    let mut n = [v[0] / len, v[1] / len, v[2] / len];
+    let mut n = match closed_form(cov) {
+        Some((v, _, _)) => v,
+        None => {
+            let eig = SymmetricEigen::new(full(cov));
+            let mut order = [0usize, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            let (l1, l2) = (eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
+            if !(l2 > 0.0 && l1 > 1e-10 * l2) {
+                return Estimate::Degenerate;
+            }
+            let v = eig.eigenvectors.column(order[0]);
+            let len = v.norm();
+            if !(len.is_finite() && len > 0.0) {
+                return Estimate::Degenerate;
+            }
+            [v[0] / len, v[1] / len, v[2] / len]
+        }
+    };
     if n[0] * toward[0] + n[1] * toward[1] + n[2] * toward[2] < 0.0 {
         n = n.map(|c| -c);
     }
@@ -151,37 +244,37 @@ pub fn estimate(cloud: &Cloud, params: &NormalParams) -> Result<Normals, NormalE
     if points.is_empty() {
         return Ok(Normals::default());
     }
-    let search = Neighbours::new(points).ok_or(NormalError::TooManyPoints(points.len()))?;
-    let r2 = params.radius * params.radius;
-    let estimates: Vec<Estimate> = (0..points.len())
+    let r = params.radius;
+    let grid =
+        Pencils::new(points, r * CELL_FRACTION).ok_or(NormalError::TooManyPoints(points.len()))?;
+    let r2 = r * r;
+    // Queries in sorted order, so consecutive ones read the same pencils.
+    let sorted: Vec<Estimate> = (0..grid.len())
         .into_par_iter()
-        .map_init(
-            || search.scratch(),
-            |scratch, i| {
-                let p = points[i];
-                let mut m = Moments::default();
-                search.visit(scratch, &p, r2, |_, d, _| m.add(d));
-                let o = cloud.origin_of(i);
-                normal_from_covariance(m.covariance(), m.n, [o[0] - p[0], o[1] - p[1], o[2] - p[2]])
-            },
-        )
+        .map(|k| {
+            let p = grid.point(k);
+            let mut m = Moments::default();
+            grid.query(&p, r, pencils::ball, |run| {
+                m.add_run(&grid.xyz, run, &p, r2)
+            });
+            let o = cloud.origin_of(grid.index[k] as usize);
+            normal_from_covariance(
+                &m.covariance(),
+                m.count(),
+                [o[0] - p[0], o[1] - p[1], o[2] - p[2]],
+            )
+        })
         .collect();
     let mut out = Normals {
-        normals: Vec::with_capacity(points.len()),
+        normals: vec![None; points.len()],
         ..Normals::default()
     };
-    for e in estimates {
-        out.normals.push(match e {
-            Estimate::Normal(n) => Some(n),
-            Estimate::TooFew => {
-                out.too_few += 1;
-                None
-            }
-            Estimate::Degenerate => {
-                out.degenerate += 1;
-                None
-            }
-        });
+    for (e, &i) in sorted.into_iter().zip(&grid.index) {
+        match e {
+            Estimate::Normal(n) => out.normals[i as usize] = Some(n),
+            Estimate::TooFew => out.too_few += 1,
+            Estimate::Degenerate => out.degenerate += 1,
+        }
     }
     Ok(out)
 }
@@ -195,6 +288,55 @@ mod tests {
         assert_eq!(NormalParams::new(0.0), Err(NormalError::Radius(0.0)));
         assert!(NormalParams::new(f64::INFINITY).is_err());
         assert_eq!(NormalParams::default().radius(), 0.15);
+    }
+
+    #[test]
+    fn closed_form_agrees_with_nalgebra_or_declines() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(8);
+        let mut used = 0;
+        for case in 0..2000 {
+            // Point sets from flat patches to blobs: spreads along three random axes.
+            let spread = [1.0, rng.random_range(0.01..1.0), rng.random_range(0.0..0.3)];
+            let mut m = Moments::default();
+            let pts: Vec<[f64; 3]> = (0..50)
+                .map(|_| spread.map(|s| s * rng.random_range(-1.0..1.0)))
+                .collect();
+            let (ca, cb) = (
+                rng.random_range(-3.0..3.0f64),
+                rng.random_range(-3.0..3.0f64),
+            );
+            let rot = |p: &[f64; 3]| {
+                let (x, y) = (
+                    ca.cos() * p[0] - ca.sin() * p[1],
+                    ca.sin() * p[0] + ca.cos() * p[1],
+                );
+                [
+                    x,
+                    cb.cos() * y - cb.sin() * p[2],
+                    cb.sin() * y + cb.cos() * p[2],
+                ]
+            };
+            let xyz = [0, 1, 2].map(|k| pts.iter().map(|p| rot(p)[k]).collect::<Vec<f64>>());
+            m.add_run(&xyz, 0..pts.len(), &[0.0; 3], f64::INFINITY);
+            let c = m.covariance();
+            let eig = SymmetricEigen::new(full(&c));
+            let v = eig.eigenvectors.column(eig.eigenvalues.imin());
+            if let Some((n, _, _)) = closed_form(&c) {
+                used += 1;
+                let dot = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs();
+                assert!(dot > 1.0 - 1e-12, "case {case}: {n:?} vs {v:?}");
+            }
+        }
+        assert!(used > 1500, "the closed form decides most cases: {used}");
+        // A line and a single spot: declined, and nalgebra calls them degenerate.
+        for c in [[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0; 6]] {
+            assert!(closed_form(&c).is_none());
+            assert!(matches!(
+                normal_from_covariance(&c, 5, [0.0, 0.0, 1.0]),
+                Estimate::Degenerate
+            ));
+        }
     }
 
     #[test]

@@ -25,7 +25,9 @@ use rayon::prelude::*;
 
 use crate::cloud::Cloud;
 use crate::normals::{self, NormalError, NormalParams};
-use crate::segment::Neighbours;
+use std::ops::Range;
+
+use crate::pencils::Pencils;
 use crate::vocab::SegmentWords;
 
 /// Errors of spin-image parameters and computation.
@@ -171,31 +173,144 @@ fn level(x: f64, v: usize) -> u16 {
 }
 
 /// The bin of a neighbour at `(alpha, beta)`, or `None` outside the support.
+#[cfg(test)]
 fn bin(alpha: f64, beta: f64, s: f64, k: usize) -> Option<usize> {
-    if !(alpha < s && beta.abs() < s) {
-        return None;
-    }
-    let kf = k as f64;
-    // Both arguments are ≥ 0 here, so the truncating casts are floors (a negative rounding
-    // artefact would saturate to 0, also the right bin).
-    let col = ((alpha / s * kf) as usize).min(k - 1);
-    let row = (((beta + s) / (2.0 * s) * kf) as usize).min(k - 1);
-    Some(row * k + col)
+    let b = bin_or_outside(alpha, beta, s, k);
+    (b < k * k).then_some(b)
 }
 
-/// Per-bin sums of one spin image.
+/// The bin of a neighbour at `(alpha, beta)`, or `k²` outside the support (a spare bin, so that
+/// the binning loop needs no branch): DESIGN §5's rule, as the brute-force reference computes it.
+fn bin_or_outside(alpha: f64, beta: f64, s: f64, k: usize) -> usize {
+    let kf = k as f64;
+    // Both arguments are ≥ 0 inside the support, so the truncating casts are floors (a negative
+    // rounding artefact would saturate to 0, also the right bin).
+    let col = ((alpha / s * kf) as usize).min(k - 1);
+    let row = (((beta + s) / (2.0 * s) * kf) as usize).min(k - 1);
+    if alpha < s && beta.abs() < s {
+        row * k + col
+    } else {
+        k * k
+    }
+}
+
+/// [`bin_or_outside`] without its two divisions per neighbour: the scaled coordinates are
+/// multiplied by precomputed reciprocals, which differ from the quotients by a few units in the
+/// last place, so they can only fall in another bin when within that of a bin edge; those rare
+/// neighbours (`p` itself among them, at alpha = beta = 0) take the exact formula. The bins are
+/// therefore exactly [`bin_or_outside`]'s.
+#[derive(Debug, Clone, Copy)]
+struct Binner {
+    s: f64,
+    k: usize,
+    col_scale: f64,
+    row_scale: f64,
+}
+
+impl Binner {
+    /// Distance from a bin edge, in scaled units, inside which the exact formula decides: the
+    /// two roundings differ by at most ~4 ulp of a value below 256, about 2e-13.
+    const NEAR: f64 = 1e-11;
+
+    fn new(s: f64, k: usize) -> Self {
+        let kf = k as f64;
+        Self {
+            s,
+            k,
+            col_scale: kf / s,
+            row_scale: kf / (2.0 * s),
+        }
+    }
+
+    /// The bin of the neighbour at `x` in the image of `p` with normal `n`.
+    #[inline(always)]
+    fn bin_of(&self, p: &[f64; 3], n: &[f64; 3], x: [f64; 3]) -> usize {
+        let d = [x[0] - p[0], x[1] - p[1], x[2] - p[2]];
+        let beta = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let alpha = (d2 - beta * beta).max(0.0).sqrt();
+        self.bin(alpha, beta)
+    }
+
+    #[inline(always)]
+    fn bin(&self, alpha: f64, beta: f64) -> usize {
+        // No early exit: inside or not is about a coin flip near the support's edge, and a
+        // select is cheaper than a mispredicted branch.
+        let inside = (alpha < self.s) & (beta.abs() < self.s);
+        let u = alpha * self.col_scale;
+        let v = (beta + self.s) * self.row_scale;
+        // Truncation is floor for u, v ≥ 0; a negative v (only outside) saturates to 0.
+        let (col, row) = (u as usize, v as usize);
+        let (fu, fv) = (u - col as f64, v - row as f64);
+        let edge = 0.5 - Self::NEAR;
+        let near = ((fu - 0.5).abs() > edge) | ((fv - 0.5).abs() > edge);
+        let b = if near && inside {
+            bin_or_outside(alpha, beta, self.s, self.k)
+        } else {
+            row.min(self.k - 1) * self.k + col.min(self.k - 1)
+        };
+        if inside { b } else { self.k * self.k }
+    }
+}
+
+/// Pencil cross-section as a fraction of the support (measured on 3DTK scan000).
+const CELL_FRACTION: f64 = 0.3;
+
+/// The interval of `u = x_a − p_a` along a pencil (`a` its axis) where a point within `h` of
+/// the pencil's centre line (offset `delta` from `p` on the grid axes `b`, `c`) can lie in the
+/// support cylinder `alpha < s`, `|beta| < s` of normal `n`. `alpha` and `beta` move by at most
+/// the distance moved, so such a point's foot on the centre line has `alpha < s + h` and
+/// `|beta| < s + h`: a linear condition on `u` for `beta` and a quadratic one for `alpha`.
+fn cylinder(n: &[f64; 3], axes: [usize; 3], s: f64, delta: [f64; 2], h: f64) -> Option<(f64, f64)> {
+    let [a, b, c] = axes;
+    let sh = s + h;
+    let beta0 = n[b] * delta[0] + n[c] * delta[1];
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    if n[a].abs() > 1e-9 {
+        let (u1, u2) = ((-sh - beta0) / n[a], (sh - beta0) / n[a]);
+        (lo, hi) = (u1.min(u2), u1.max(u2));
+    } else if beta0.abs() > sh {
+        return None;
+    }
+    // alpha² = |d|² − beta² = (1 − n_a²)u² − 2 n_a beta0 u + |delta|² − beta0².
+    let qa = 1.0 - n[a] * n[a];
+    if qa > 1e-6 {
+        let qb = -2.0 * n[a] * beta0;
+        let qc = delta[0] * delta[0] + delta[1] * delta[1] - beta0 * beta0 - sh * sh;
+        let disc = qb * qb - 4.0 * qa * qc;
+        if disc < 0.0 {
+            return None;
+        }
+        let root = disc.sqrt();
+        // Cancellation in the roots costs at most ~1e-16 · |qb| / qa ≤ 1e-9 m here.
+        let slack = 1e-8 * (1.0 + sh);
+        lo = lo.max((-qb - root) / (2.0 * qa) - slack);
+        hi = hi.min((-qb + root) / (2.0 * qa) + slack);
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// Per-bin sums of one spin image, each table with the spare outside bin last: point counts in
+/// two tables (alternate points, summed for the word) for type 1, angle sums and counts for
+/// type 2.
 struct Accumulator {
+    bins: usize,
     count: Vec<u32>,
     angle_sum: Vec<f64>,
     angle_n: Vec<u32>,
 }
 
 impl Accumulator {
-    fn new(bins: usize) -> Self {
+    fn new(bins: usize, kind: SpinKind) -> Self {
+        let (c, a) = match kind {
+            SpinKind::Counts => (2 * (bins + 1), 0),
+            SpinKind::Angles => (0, bins + 1),
+        };
         Self {
-            count: vec![0; bins],
-            angle_sum: vec![0.0; bins],
-            angle_n: vec![0; bins],
+            bins,
+            count: vec![0; c],
+            angle_sum: vec![0.0; a],
+            angle_n: vec![0; a],
         }
     }
 
@@ -205,42 +320,64 @@ impl Accumulator {
         self.angle_n.fill(0);
     }
 
-    /// Adds the neighbour at offset `d` (squared length `d2`) from the point with normal `n`.
-    fn add(
-        &mut self,
-        n: &[f64; 3],
-        d: [f64; 3],
-        d2: f64,
-        nx: Option<&[f64; 3]>,
-        params: &SpinParams,
-    ) {
-        let beta = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
-        let alpha = (d2 - beta * beta).max(0.0).sqrt();
-        let Some(b) = bin(alpha, beta, params.support, params.raster) else {
-            return;
-        };
-        self.count[b] += 1;
-        if let (SpinKind::Angles, Some(m)) = (params.kind, nx) {
-            let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
-            self.angle_sum[b] += c.acos().to_degrees();
-            self.angle_n[b] += 1;
+    /// Adds the points of sorted run `run` to the image of `p` with normal `n`.
+    fn add_run(&mut self, sorted: &Sorted<'_>, run: Range<usize>, p: &[f64; 3], n: &[f64; 3]) {
+        let binner = sorted.binner;
+        let xyz = &sorted.grid.xyz;
+        let (xs, ys, zs) = (
+            &xyz[0][run.clone()],
+            &xyz[1][run.clone()],
+            &xyz[2][run.clone()],
+        );
+        match sorted.params.kind {
+            SpinKind::Counts => {
+                // Consecutive points of a run are close, so they often share a bin; counting
+                // alternate points in two tables keeps each increment from waiting on the
+                // previous one's store.
+                let (even, odd) = self.count.split_at_mut(self.bins + 1);
+                let mut pairs = xs
+                    .chunks_exact(2)
+                    .zip(ys.chunks_exact(2))
+                    .zip(zs.chunks_exact(2));
+                for ((x, y), z) in &mut pairs {
+                    even[binner.bin_of(p, n, [x[0], y[0], z[0]])] += 1;
+                    odd[binner.bin_of(p, n, [x[1], y[1], z[1]])] += 1;
+                }
+                if xs.len() % 2 == 1 {
+                    let last = xs.len() - 1;
+                    even[binner.bin_of(p, n, [xs[last], ys[last], zs[last]])] += 1;
+                }
+            }
+            SpinKind::Angles => {
+                let outside = binner.k * binner.k;
+                let normals = &sorted.normals[run];
+                for (((&x, &y), &z), m) in xs.iter().zip(ys).zip(zs).zip(normals) {
+                    let b = binner.bin_of(p, n, [x, y, z]);
+                    if let (Some(m), true) = (m, b < outside) {
+                        let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
+                        self.angle_sum[b] += c.acos().to_degrees();
+                        self.angle_n[b] += 1;
+                    }
+                }
+            }
         }
     }
 
     fn word(&self, params: &SpinParams) -> Word {
         let v = params.levels;
+        let bins = params.raster * params.raster;
         match params.kind {
             SpinKind::Counts => {
-                let max = self.count.iter().copied().max().unwrap_or(0).max(1);
-                self.count
-                    .iter()
-                    .map(|&c| level(f64::from(c) / f64::from(max), v))
+                let (even, odd) = self.count.split_at(bins + 1);
+                let count = || even[..bins].iter().zip(&odd[..bins]).map(|(a, b)| a + b);
+                let max = count().max().unwrap_or(0).max(1);
+                count()
+                    .map(|c| level(f64::from(c) / f64::from(max), v))
                     .collect()
             }
-            SpinKind::Angles => self
-                .angle_sum
+            SpinKind::Angles => self.angle_sum[..bins]
                 .iter()
-                .zip(&self.angle_n)
+                .zip(&self.angle_n[..bins])
                 .map(|(&sum, &n)| {
                     if n == 0 {
                         v as u16
@@ -251,6 +388,14 @@ impl Accumulator {
                 .collect(),
         }
     }
+}
+
+/// The points in pencil order with their normals, for the binning loops.
+struct Sorted<'a> {
+    grid: Pencils,
+    binner: Binner,
+    normals: Vec<Option<[f64; 3]>>,
+    params: &'a SpinParams,
 }
 
 /// The spin-image word of every point, using the given points as neighbours.
@@ -273,25 +418,43 @@ pub fn words(
     if points.is_empty() {
         return Ok(Vec::new());
     }
-    let search = Neighbours::new(points).ok_or(SpinError::TooManyPoints(points.len()))?;
-    // Every neighbour inside the support has alpha² + beta² < 2s².
-    let r2 = 2.0 * params.support * params.support;
+    let s = params.support;
+    let grid =
+        Pencils::new(points, s * CELL_FRACTION).ok_or(SpinError::TooManyPoints(points.len()))?;
+    let sorted = Sorted {
+        normals: grid.index.iter().map(|&i| normals[i as usize]).collect(),
+        grid,
+        binner: Binner::new(s, params.raster),
+        params,
+    };
+    // Every neighbour inside the support has alpha² + beta² < 2s²; the ball is widened by a
+    // hair so that rounding of √2·s cannot cut one off (candidates are re-checked exactly).
+    let ball = std::f64::consts::SQRT_2 * s * (1.0 + 1e-12);
+    let axes = sorted.grid.axes();
     let bins = params.raster * params.raster;
-    Ok((0..points.len())
+    let in_order: Vec<Option<Word>> = (0..sorted.grid.len())
         .into_par_iter()
         .map_init(
-            || (search.scratch(), Accumulator::new(bins)),
-            |(scratch, acc), i| {
-                let n = normals[i]?;
-                let p = points[i];
+            || Accumulator::new(bins, params.kind),
+            |acc, k| {
+                let n = sorted.normals[k]?;
+                let p = sorted.grid.point(k);
                 acc.clear();
-                search.visit(scratch, &p, r2, |j, d, d2| {
-                    acc.add(&n, d, d2, normals[j].as_ref(), params);
-                });
+                sorted.grid.query(
+                    &p,
+                    ball,
+                    |delta, h| cylinder(&n, axes, s, delta, h),
+                    |run| acc.add_run(&sorted, run, &p, &n),
+                );
                 Some(acc.word(params))
             },
         )
-        .collect())
+        .collect();
+    let mut out = vec![None; points.len()];
+    for (w, &i) in in_order.into_iter().zip(&sorted.grid.index) {
+        out[i as usize] = w;
+    }
+    Ok(out)
 }
 
 /// Words of every segment, with normals and spin images computed within each segment.
@@ -385,6 +548,41 @@ mod tests {
         assert_eq!(bin(0.99, 0.99, 1.0, 3), Some(8));
         assert_eq!(bin(1.0, 0.0, 1.0, 3), None);
         assert_eq!(bin(0.0, -1.0, 1.0, 3), None);
+    }
+
+    #[test]
+    fn fast_binning_equals_the_exact_formula() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        for (s, k) in [(0.2, 8), (0.1, 3), (0.37, 7), (1.0, 2), (0.05, 255)] {
+            let b = Binner::new(s, k);
+            let kf = k as f64;
+            let mut cases: Vec<(f64, f64)> = (0..20_000)
+                .map(|_| {
+                    (
+                        rng.random_range(0.0..1.1 * s),
+                        rng.random_range(-1.1 * s..1.1 * s),
+                    )
+                })
+                .collect();
+            // Bin edges and their neighbouring floats, where the two roundings could disagree.
+            for j in 0..=k {
+                let edge_a = j as f64 * s / kf;
+                let edge_b = j as f64 * 2.0 * s / kf - s;
+                for e in [edge_a, edge_a.next_up(), edge_a.next_down()] {
+                    for f in [edge_b, edge_b.next_up(), edge_b.next_down(), 0.0] {
+                        cases.push((e.max(0.0), f));
+                    }
+                }
+            }
+            for (alpha, beta) in cases {
+                assert_eq!(
+                    b.bin(alpha, beta),
+                    bin_or_outside(alpha, beta, s, k),
+                    "s {s} k {k} alpha {alpha:e} beta {beta:e}"
+                );
+            }
+        }
     }
 
     #[test]
