@@ -78,7 +78,7 @@ pub struct Normals {
 }
 
 /// Pencil cross-section as a fraction of the radius: smaller cells fit the ball closer but cost
-/// more pencils per query (measured on 3DTK scan000; 0.3–0.6 are within a few per cent).
+/// more pencils per query (on 3DTK scan000, 0.3–0.8 measured within a few per cent).
 const CELL_FRACTION: f64 = 0.4;
 
 /// Running sums of a neighbourhood, relative to the query point.

@@ -222,38 +222,66 @@ impl Binner {
         }
     }
 
-    /// The bin of the neighbour at `x` in the image of `p` with normal `n`.
+    /// The bins of the neighbours `xyz` (coordinate slices of equal length) in the image of
+    /// `p` with normal `n`, `k²` for those outside the support. The main loop has no branch, so
+    /// it runs on vector lanes; the rare neighbours near a bin edge are redone exactly after it.
+    fn fill(&self, p: &[f64; 3], n: &[f64; 3], xyz: [&[f64]; 3], out: &mut [u32]) {
+        let [xs, ys, zs] = xyz;
+        let s = self.s;
+        let kf = self.k as f64;
+        let last = kf - 1.0;
+        let outside = kf * kf;
+        let edge = 0.5 - Self::NEAR;
+        // Adding 1.5·2^52 rounds a float below 2^51 to an integer (to nearest, ties to even)
+        // and leaves that integer in the low bits: float-only arithmetic, unlike a saturating
+        // `as` cast, so the loop stays on vector lanes.
+        const MAGIC: f64 = 6_755_399_441_055_744.0;
+        let round = |x: f64| (x + MAGIC) - MAGIC;
+        let min = |a: f64, b: f64| if a < b { a } else { b };
+        let mut any_near = false;
+        for (((o, &x), &y), &z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
+            let d = [x - p[0], y - p[1], z - p[2]];
+            let beta = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let a2 = d2 - beta * beta;
+            let alpha = (if a2 > 0.0 { a2 } else { 0.0 }).sqrt();
+            let inside = (alpha < s) & (beta.abs() < s);
+            let u = alpha * self.col_scale;
+            let v = (beta + s) * self.row_scale;
+            // floor(x) = round(x − 0.5) unless x is within NEAR of an integer, which is
+            // caught below (and x − 0.5 is then within NEAR of a tie).
+            let (col, row) = (round(u - 0.5), round(v - 0.5));
+            any_near |= inside & (((u - col - 0.5).abs() > edge) | ((v - row - 0.5).abs() > edge));
+            let b = if inside {
+                min(row, last) * kf + min(col, last)
+            } else {
+                outside
+            };
+            *o = (b + MAGIC).to_bits() as u32;
+        }
+        if any_near {
+            for (((o, &x), &y), &z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
+                let (alpha, beta) = Self::alpha_beta(p, n, [x, y, z]);
+                *o = bin_or_outside(alpha, beta, s, self.k) as u32;
+            }
+        }
+    }
+
+    /// `(alpha, beta)` of the neighbour at `x`, as DESIGN §5 and the reference compute them.
     #[inline(always)]
-    fn bin_of(&self, p: &[f64; 3], n: &[f64; 3], x: [f64; 3]) -> usize {
+    fn alpha_beta(p: &[f64; 3], n: &[f64; 3], x: [f64; 3]) -> (f64, f64) {
         let d = [x[0] - p[0], x[1] - p[1], x[2] - p[2]];
         let beta = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
         let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        let alpha = (d2 - beta * beta).max(0.0).sqrt();
-        self.bin(alpha, beta)
-    }
-
-    #[inline(always)]
-    fn bin(&self, alpha: f64, beta: f64) -> usize {
-        // No early exit: inside or not is about a coin flip near the support's edge, and a
-        // select is cheaper than a mispredicted branch.
-        let inside = (alpha < self.s) & (beta.abs() < self.s);
-        let u = alpha * self.col_scale;
-        let v = (beta + self.s) * self.row_scale;
-        // Truncation is floor for u, v ≥ 0; a negative v (only outside) saturates to 0.
-        let (col, row) = (u as usize, v as usize);
-        let (fu, fv) = (u - col as f64, v - row as f64);
-        let edge = 0.5 - Self::NEAR;
-        let near = ((fu - 0.5).abs() > edge) | ((fv - 0.5).abs() > edge);
-        let b = if near && inside {
-            bin_or_outside(alpha, beta, self.s, self.k)
-        } else {
-            row.min(self.k - 1) * self.k + col.min(self.k - 1)
-        };
-        if inside { b } else { self.k * self.k }
+        ((d2 - beta * beta).max(0.0).sqrt(), beta)
     }
 }
 
-/// Pencil cross-section as a fraction of the support (measured on 3DTK scan000).
+/// Neighbours binned at a time (a stack buffer of their bins).
+const CHUNK: usize = 64;
+
+/// Pencil cross-section as a fraction of the support (on 3DTK scan000, 0.3 and 0.5 measured
+/// alike, 0.15 and 0.8 slower).
 const CELL_FRACTION: f64 = 0.3;
 
 /// The interval of `u = x_a − p_a` along a pencil (`a` its axis) where a point within `h` of
@@ -324,39 +352,44 @@ impl Accumulator {
     fn add_run(&mut self, sorted: &Sorted<'_>, run: Range<usize>, p: &[f64; 3], n: &[f64; 3]) {
         let binner = sorted.binner;
         let xyz = &sorted.grid.xyz;
-        let (xs, ys, zs) = (
-            &xyz[0][run.clone()],
-            &xyz[1][run.clone()],
-            &xyz[2][run.clone()],
-        );
-        match sorted.params.kind {
-            SpinKind::Counts => {
-                // Consecutive points of a run are close, so they often share a bin; counting
-                // alternate points in two tables keeps each increment from waiting on the
-                // previous one's store.
-                let (even, odd) = self.count.split_at_mut(self.bins + 1);
-                let mut pairs = xs
-                    .chunks_exact(2)
-                    .zip(ys.chunks_exact(2))
-                    .zip(zs.chunks_exact(2));
-                for ((x, y), z) in &mut pairs {
-                    even[binner.bin_of(p, n, [x[0], y[0], z[0]])] += 1;
-                    odd[binner.bin_of(p, n, [x[1], y[1], z[1]])] += 1;
+        let mut bins = [0u32; CHUNK];
+        for start in run.clone().step_by(CHUNK) {
+            let end = (start + CHUNK).min(run.end);
+            let bins = &mut bins[..end - start];
+            binner.fill(
+                p,
+                n,
+                [
+                    &xyz[0][start..end],
+                    &xyz[1][start..end],
+                    &xyz[2][start..end],
+                ],
+                bins,
+            );
+            match sorted.params.kind {
+                SpinKind::Counts => {
+                    // Consecutive points of a run are close, so they often share a bin;
+                    // counting alternate points in two tables keeps each increment from
+                    // waiting on the previous one's store.
+                    let (even, odd) = self.count.split_at_mut(self.bins + 1);
+                    let mut pairs = bins.chunks_exact(2);
+                    for b in &mut pairs {
+                        even[b[0] as usize] += 1;
+                        odd[b[1] as usize] += 1;
+                    }
+                    if let [b] = pairs.remainder() {
+                        even[*b as usize] += 1;
+                    }
                 }
-                if xs.len() % 2 == 1 {
-                    let last = xs.len() - 1;
-                    even[binner.bin_of(p, n, [xs[last], ys[last], zs[last]])] += 1;
-                }
-            }
-            SpinKind::Angles => {
-                let outside = binner.k * binner.k;
-                let normals = &sorted.normals[run];
-                for (((&x, &y), &z), m) in xs.iter().zip(ys).zip(zs).zip(normals) {
-                    let b = binner.bin_of(p, n, [x, y, z]);
-                    if let (Some(m), true) = (m, b < outside) {
-                        let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
-                        self.angle_sum[b] += c.acos().to_degrees();
-                        self.angle_n[b] += 1;
+                SpinKind::Angles => {
+                    let normals = &sorted.normals[start..end];
+                    for (&b, m) in bins.iter().zip(normals) {
+                        let b = b as usize;
+                        if let (Some(m), true) = (m, b < self.bins) {
+                            let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
+                            self.angle_sum[b] += c.acos().to_degrees();
+                            self.angle_n[b] += 1;
+                        }
                     }
                 }
             }
@@ -575,12 +608,22 @@ mod tests {
                     }
                 }
             }
-            for (alpha, beta) in cases {
-                assert_eq!(
-                    b.bin(alpha, beta),
-                    bin_or_outside(alpha, beta, s, k),
-                    "s {s} k {k} alpha {alpha:e} beta {beta:e}"
-                );
+            // As neighbours of the origin with normal +z, binned CHUNK at a time.
+            let n = [0.0, 0.0, 1.0];
+            for chunk in cases.chunks(CHUNK) {
+                let xs: Vec<f64> = chunk.iter().map(|c| c.0).collect();
+                let zs: Vec<f64> = chunk.iter().map(|c| c.1).collect();
+                let ys = vec![0.0; chunk.len()];
+                let mut got = vec![0; chunk.len()];
+                b.fill(&[0.0; 3], &n, [&xs, &ys, &zs], &mut got);
+                for (i, &g) in got.iter().enumerate() {
+                    let (alpha, beta) = Binner::alpha_beta(&[0.0; 3], &n, [xs[i], 0.0, zs[i]]);
+                    assert_eq!(
+                        g as usize,
+                        bin_or_outside(alpha, beta, s, k),
+                        "s {s} k {k} alpha {alpha:e} beta {beta:e}"
+                    );
+                }
             }
         }
     }
