@@ -5,16 +5,20 @@ the same points in one run, and print one Markdown table.
 Needs: `apt-get install pcl-tools`, `pip install open3d-cpu` (which needs Debian's
 `libusb-1.0-0`). Run from the workspace root:
 
-    python3 learner/benches/peers.py [--workdir /tmp/tiltscan-peers]
+    python3 learner/benches/peers.py [--workdir /tmp/tiltscan-peers] [--runs 3]
 
 The points are 3DTK `scan000` (77,987 valid readings), which our benchmark converts to the
 robot frame and writes as `scan000.pcd` (x y z, binary) together with our normals.
 PCL times are the compute times the tools print themselves (file loading and saving
-excluded); Open3D and our times exclude I/O too.
+excluded); Open3D and our times exclude I/O too. The machine is shared, so each table also has
+CPU times: ours measured per stage (all threads), PCL's estimated from its process's share of a
+CPU. The whole comparison runs `--runs` times; the last table holds the medians.
 """
 
 import argparse
 import math
+import resource
+import statistics
 import re
 import subprocess
 import sys
@@ -22,26 +26,49 @@ import time
 from pathlib import Path
 
 
+def children_cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def run(cmd, timeout=None):
-    """Runs a command, returning (stdout+stderr, wall seconds, timed_out)."""
-    t = time.perf_counter()
+    """Runs a command: (stdout+stderr, wall seconds, CPU seconds, timed_out)."""
+    t, c = time.perf_counter(), children_cpu()
     try:
         p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-        return p.stdout + p.stderr, time.perf_counter() - t, False
+        return p.stdout + p.stderr, time.perf_counter() - t, children_cpu() - c, False
     except subprocess.TimeoutExpired as e:
         out = (e.stdout or b"").decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
-        return out, time.perf_counter() - t, True
+        return out, time.perf_counter() - t, children_cpu() - c, True
 
 
 def ours(workdir):
-    out, _, _ = run(["cargo", "bench", "-p", "tiltscan-learner", "--bench", "features",
-                     "--", "--export", str(workdir)])
+    """Our bench's rows: stage -> (wall ms, CPU ms)."""
+    out, _, _, _ = run(["cargo", "bench", "-p", "tiltscan-learner", "--bench", "features",
+                        "--", "--export", str(workdir)])
     rows = {}
     for line in out.splitlines():
-        m = re.match(r"\|\s*(.+?)\s*\|\s*(\d+)\s*\|\s*([\d.]+)\s*\|", line)
+        m = re.match(r"\|\s*(.+?)\s*\|\s*(\d+)\s*\|\s*([\d.]+)\s*\|\s*\d+\s*\|\s*([\d.]+)\s*\|",
+                     line)
         if m:
-            rows[m.group(1)] = float(m.group(3))
+            rows[m.group(1)] = (float(m.group(3)), float(m.group(4)))
     return out, rows
+
+
+def pcl_tool(cmd, pattern, timeout=None):
+    """(compute wall ms as the tool prints it, estimated compute CPU ms, output, timed out).
+
+    The tool runs on one thread; its compute CPU time is estimated as the printed compute time
+    times the share of a CPU the process got over its whole run (CPU time / wall time), since
+    only the process's total CPU time can be read."""
+    out, wall, cpu, timed_out = run(cmd, timeout)
+    ms = None if timed_out else pcl_ms(out, pattern)
+    share = cpu / wall if wall > 0 else 0.0
+    return ms, (ms * share if ms is not None else None), out, timed_out
+
+
+def load():
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def pcl_ms(out, pattern):
@@ -55,39 +82,37 @@ def pcl_ms(out, pattern):
     return None
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--workdir", default="/tmp/tiltscan-peers")
-    ap.add_argument("--spin-timeout", type=float, default=1200.0)
-    args = ap.parse_args()
-    wd = Path(args.workdir)
-    wd.mkdir(parents=True, exist_ok=True)
-
+def one_run(wd, spin_timeout):
+    """One side-by-side run; returns stage -> {ours, ours_cpu, pcl, pcl_cpu, o3d}, notes."""
     bench_out, mine = ours(wd)
     print(bench_out)
     pcd = str(wd / "scan000.pcd")
 
-    pcl = {}
-    out, _, _ = run(["pcl_normal_estimation", pcd, str(wd / "pcl_normals.pcd"), "-radius", "0.15"])
-    pcl["normals"] = pcl_ms(out, r"Computed normals in ([\d.]+) ms")
-    out, _, _ = run(["pcl_sac_segmentation_plane", pcd, str(wd / "pcl_plane.pcd"),
-                     "-thresh", "0.04", "-max_it", "1000"])
-    pcl["ransac"] = pcl_ms(out, r"\[done, ([\d.]+) ms, plane has")
+    pcl, pcl_cpu = {}, {}
+    pcl["normals"], pcl_cpu["normals"], _, _ = pcl_tool(
+        ["pcl_normal_estimation", pcd, str(wd / "pcl_normals.pcd"), "-radius", "0.15"],
+        r"Computed normals in ([\d.]+) ms")
+    pcl["ransac"], pcl_cpu["ransac"], out, _ = pcl_tool(
+        ["pcl_sac_segmentation_plane", pcd, str(wd / "pcl_plane.pcd"),
+         "-thresh", "0.04", "-max_it", "1000"], r"\[done, ([\d.]+) ms, plane has")
     pcl_plane = re.search(r"plane has : (\d+) points", out)
     # The tool saves every cluster as its own file; run it in a scratch directory.
     cdir = wd / "clusters"
     cdir.mkdir(exist_ok=True)
-    out, _, _ = run(["pcl_cluster_extraction", pcd, str(cdir / "c.pcd"),
-                     "-tolerance", "0.10", "-min", "1", "-max", "100000000"])
-    pcl["cluster"] = pcl_ms(out, r"\[done, ([\d.]+) ms : \d+ clusters\]")
+    pcl["cluster"], pcl_cpu["cluster"], out, _ = pcl_tool(
+        ["pcl_cluster_extraction", pcd, str(cdir / "c.pcd"),
+         "-tolerance", "0.10", "-min", "1", "-max", "100000000"],
+        r"\[done, ([\d.]+) ms : \d+ clusters\]")
     pcl_clusters = re.search(r"ms : (\d+) clusters", out)
     for f in cdir.glob("*.pcd"):
         f.unlink()
-    out, secs, timed_out = run(["pcl_spin_estimation", str(wd / "pcl_normals.pcd"),
-                                str(wd / "pcl_spin.pcd"), "-radius", "0.2"],
-                               timeout=args.spin_timeout)
-    pcl["spin"] = None if timed_out else pcl_ms(out, r"\[done, ([\d.]+) ms : \d+ points\]")
-    pcl_spin_note = f"timed out after {secs:.0f} s" if timed_out else ""
+    # Support angle off (PCL skips a neighbour when |cos| < the value; 0 skips none): every
+    # neighbour in the ball counts, as in ours.
+    pcl["spin"], pcl_cpu["spin"], _, timed_out = pcl_tool(
+        ["pcl_spin_estimation", str(wd / "pcl_normals.pcd"), str(wd / "pcl_spin.pcd"),
+         "-radius", "0.2", "-width", "8", "-suppangle", "0"],
+        r"\[done, ([\d.]+) ms : \d+ points\]", timeout=spin_timeout)
+    pcl_spin_note = "timed out" if timed_out else ""
 
     import numpy as np
     import open3d as o3d
@@ -116,8 +141,7 @@ def main():
     cos_signed = np.clip((mine_n[ok] * theirs[ok]).sum(axis=1), -1.0, 1.0)
     flipped = float((cos_signed < 0).mean() * 100)
 
-    n = 77987
-    rows = [
+    stages = [
         ("RANSAC plane, 1000 iterations", "RANSAC plane, 1000 iterations", "ransac",
          f"PCL plane {pcl_plane.group(1) if pcl_plane else '?'} inliers, Open3D {len(inl)}"),
         ("single-linkage clustering, gap 0.10", "single-linkage clustering, gap 0.10", "cluster",
@@ -127,19 +151,68 @@ def main():
          f"vs Open3D: median {np.median(ang):.3f}°, 95th pct {np.percentile(ang, 95):.2f}°, "
          f"{flipped:.1f} % oriented oppositely"),
         ("spin images, s = 0.2 m", "spin images type 1, s = 0.2 m, 8 x 8", "spin",
-         "PCL: 9 x 17 bins (width 8), support angle 60°; ours 8 x 8 " + pcl_spin_note),
+         "PCL: ball 0.2 m, 9 x 17 bins (width 8), bilinear, no support-angle filter; "
+         "ours: cylinder s = 0.2 m, 8 x 8 " + pcl_spin_note),
     ]
+    result = {}
+    for label, key, peer, note in stages:
+        m = mine.get(key, (None, None))
+        result[label] = dict(ours=m[0], ours_cpu=m[1], pcl=pcl.get(peer),
+                             pcl_cpu=pcl_cpu.get(peer), o3d=o3.get(peer), note=note)
+    t2 = mine.get("spin images type 2, s = 0.2 m, 8 x 8", (None, None))
+    result["spin images type 2 (ours only)"] = dict(ours=t2[0], ours_cpu=t2[1], pcl=None,
+                                                    pcl_cpu=None, o3d=None, note="")
+    pipe = [line for line in bench_out.splitlines() if "synthetic 1M" in line]
+    return result, pipe
+
+
+def fmt(v):
+    return f"{v:.1f}" if v is not None else "n/a"
+
+
+def ratio(a, b):
+    return f"{b / a:.1f}×" if (a and b) else "n/a"
+
+
+def table(results):
+    """One Markdown table of the medians over the runs."""
+    print("| stage (3DTK scan000, 77,987 points) | ours ms | PCL ms | Open3D ms | vs PCL | "
+          "ours CPU ms | PCL CPU ms (est.) | vs PCL per CPU-s | notes |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for label in results[0]:
+        def med(key):
+            vals = [r[label][key] for r in results if r[label][key] is not None]
+            return statistics.median(vals) if vals else None
+        o, oc, p, pc, o3 = (med(k) for k in ("ours", "ours_cpu", "pcl", "pcl_cpu", "o3d"))
+        print(f"| {label} | {fmt(o)} | {fmt(p)} | {fmt(o3)} | {ratio(o, p)} | {fmt(oc)} | "
+              f"{fmt(pc)} | {ratio(oc, pc)} | {results[-1][label]['note']} |")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--workdir", default="/tmp/tiltscan-peers")
+    ap.add_argument("--spin-timeout", type=float, default=1200.0)
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    wd = Path(args.workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    results, pipes, loads = [], [], []
+    for k in range(args.runs):
+        before = load()
+        r, pipe = one_run(wd, args.spin_timeout)
+        loads.append((before, load()))
+        results.append(r)
+        pipes += pipe
+        print(f"run {k + 1}: load average {before} at the start, {loads[-1][1]} at the end")
+        table([r])
+        print()
+    print(f"Medians of {args.runs} runs; load averages (1, 5, 15 min) at start / end of each: "
+          + "; ".join(f"{a} / {b}" for a, b in loads))
     print()
-    print("| stage (3DTK scan000, 77,987 points) | tiltscan ms | PCL ms | Open3D ms | "
-          "vs PCL | notes |")
-    print("|---|---:|---:|---:|---:|---|")
-    for label, key, peer, note in rows:
-        m = mine.get(key)
-        p = pcl.get(peer)
-        o = o3.get(peer)
-        speed = f"{p / m:.1f}×" if (m and p) else "n/a"
-        fmt = lambda v: f"{v:.1f}" if v is not None else "n/a"
-        print(f"| {label} | {fmt(m)} | {fmt(p)} | {fmt(o)} | {speed} | {note} |")
+    table(results)
+    print()
+    for line in pipes:
+        print(line)
     return 0
 
 

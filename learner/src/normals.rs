@@ -81,6 +81,9 @@ pub struct Normals {
 /// more pencils per query (on 3DTK scan000, 0.3–0.8 measured within a few per cent).
 const CELL_FRACTION: f64 = 0.4;
 
+/// The coordinate pairs of the upper triangle, in the order of [`Moments::ss`].
+const PAIRS: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
 /// Running sums of a neighbourhood, relative to the query point.
 #[derive(Clone, Copy, Default)]
 struct Moments {
@@ -92,31 +95,56 @@ struct Moments {
 
 impl Moments {
     /// Adds the points of sorted run `run` within `r2` of `p`. Points outside are added with
-    /// weight 0, which leaves every sum unchanged, so the loop has no branch to mispredict.
+    /// weight 0, which leaves every sum unchanged, so the loop has no branch.
     fn add_run(&mut self, xyz: &[Vec<f64>; 3], run: Range<usize>, p: &[f64; 3], r2: f64) {
         let (xs, ys, zs) = (&xyz[0][run.clone()], &xyz[1][run.clone()], &xyz[2][run]);
-        let Moments {
-            mut n,
-            mut s,
-            mut ss,
-        } = *self;
-        for ((&x, &y), &z) in xs.iter().zip(ys).zip(zs) {
-            let d = [x - p[0], y - p[1], z - p[2]];
-            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            let m = if d2 <= r2 { 1.0 } else { 0.0 };
-            let w = [m * d[0], m * d[1], m * d[2]];
-            n += m;
-            s[0] += w[0];
-            s[1] += w[1];
-            s[2] += w[2];
-            ss[0] += w[0] * d[0];
-            ss[1] += w[0] * d[1];
-            ss[2] += w[0] * d[2];
-            ss[3] += w[1] * d[1];
-            ss[4] += w[1] * d[2];
-            ss[5] += w[2] * d[2];
+        // Two lanes of sums, for even and odd points, so the loop runs on vector registers;
+        // they are added up at the end.
+        let mut n = [0.0f64; 2];
+        let mut s = [[0.0f64; 2]; 3];
+        let mut ss = [[0.0f64; 2]; 6];
+        let mut pairs = xs
+            .chunks_exact(2)
+            .zip(ys.chunks_exact(2))
+            .zip(zs.chunks_exact(2));
+        for ((x, y), z) in &mut pairs {
+            for l in 0..2 {
+                let d = [x[l] - p[0], y[l] - p[1], z[l] - p[2]];
+                let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let m = if d2 <= r2 { 1.0 } else { 0.0 };
+                let w = [m * d[0], m * d[1], m * d[2]];
+                n[l] += m;
+                s[0][l] += w[0];
+                s[1][l] += w[1];
+                s[2][l] += w[2];
+                ss[0][l] += w[0] * d[0];
+                ss[1][l] += w[0] * d[1];
+                ss[2][l] += w[0] * d[2];
+                ss[3][l] += w[1] * d[1];
+                ss[4][l] += w[1] * d[2];
+                ss[5][l] += w[2] * d[2];
+            }
         }
-        *self = Moments { n, s, ss };
+        if xs.len() % 2 == 1 {
+            let k = xs.len() - 1;
+            let d = [xs[k] - p[0], ys[k] - p[1], zs[k] - p[2]];
+            if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= r2 {
+                n[0] += 1.0;
+                for a in 0..3 {
+                    s[a][0] += d[a];
+                }
+                for (k, (a, b)) in PAIRS.into_iter().enumerate() {
+                    ss[k][0] += d[a] * d[b];
+                }
+            }
+        }
+        self.n += n[0] + n[1];
+        for (total, lanes) in self.s.iter_mut().zip(&s) {
+            *total += lanes[0] + lanes[1];
+        }
+        for (total, lanes) in self.ss.iter_mut().zip(&ss) {
+            *total += lanes[0] + lanes[1];
+        }
     }
 
     /// The number of points added.
@@ -131,10 +159,7 @@ impl Moments {
         let n = self.n;
         let m = self.s.map(|v| v / n);
         let mut c = [0.0; 6];
-        for (k, (r, col)) in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-            .into_iter()
-            .enumerate()
-        {
+        for (k, (r, col)) in PAIRS.into_iter().enumerate() {
             c[k] = self.ss[k] / n - m[r] * m[col];
         }
         c

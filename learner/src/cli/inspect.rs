@@ -5,6 +5,8 @@
 //! `pitch_max_deg` and `incomplete` (the number of incomplete scenes) describe scenes; for a
 //! plain point-cloud file `scenes` and the pitch range are `null` and `incomplete` is 0, and
 //! `scans` is the number of scan lines when the file is a range image (3DTK scans), else `null`.
+//! `stopped` lists the scene files whose reading stopped at a torn or damaged record (file, byte
+//! offset, reason).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -34,6 +36,8 @@ struct Inspection {
     pitch_min_deg: Option<f64>,
     pitch_max_deg: Option<f64>,
     incomplete: usize,
+    /// Scenes whose reading stopped early: file, byte offset of the first unused record, why.
+    stopped: Vec<Stopped>,
     units: &'static str,
     fields: Vec<String>,
     origins: usize,
@@ -43,6 +47,13 @@ struct Inspection {
     colours: bool,
     segments: bool,
     labels: bool,
+}
+
+#[derive(Serialize)]
+struct Stopped {
+    file: PathBuf,
+    offset: u64,
+    reason: String,
 }
 
 /// What the scene files of a corpus (or one `.scan` file) hold, summed.
@@ -57,6 +68,7 @@ fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> 
         pitch_min_deg: None,
         pitch_max_deg: None,
         incomplete: 0,
+        stopped: Vec::new(),
         units: "m",
         fields: vec!["range".into(), "pitch".into()],
         origins: 0,
@@ -73,6 +85,13 @@ fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> 
         info.points += s.cloud.len();
         info.dropped += s.dropped;
         info.incomplete += usize::from(!s.complete);
+        if let Some((offset, reason)) = s.stopped {
+            info.stopped.push(Stopped {
+                file: f.clone(),
+                offset,
+                reason,
+            });
+        }
         info.origins += s.cloud.origins().len();
         if let Some((lo, hi)) = s.pitch_range_rad {
             let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
@@ -111,6 +130,7 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
         pitch_min_deg: None,
         pitch_max_deg: None,
         incomplete: 0,
+        stopped: Vec::new(),
         units: "m",
         fields: imp.fields.clone(),
         origins: c.origins().len(),
@@ -148,6 +168,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     )?;
     if let Some(n) = info.scenes {
         writeln!(out, "{n} scenes, {} incomplete", info.incomplete)?;
+    }
+    for s in &info.stopped {
+        writeln!(
+            out,
+            "{}: intact up to byte {}, then {}",
+            s.file.display(),
+            s.offset,
+            s.reason
+        )?;
     }
     if let Some(s) = info.scans {
         writeln!(out, "{s} scans (scan lines)")?;

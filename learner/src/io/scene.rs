@@ -14,7 +14,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::corpus::SCENES_DIR;
-use tiltscan_protocol::scene::{PitchSample, ScanRecord, Scene, Strategy, read_scene};
+use tiltscan_protocol::scene::{
+    PitchSample, ScanRecord, Scene, SceneError, Strategy, Tail, read_scene,
+};
 use tiltscan_protocol::sick::{MeasuringMode, Range};
 
 use super::{Format, Import, Location, ReadError};
@@ -34,6 +36,10 @@ pub struct SceneCloud {
     pub pitch_range_rad: Option<(f64, f64)>,
     /// Whether the scene file is whole (closed as complete, nothing torn).
     pub complete: bool,
+    /// Where and why reading stopped before the end of the file (a torn or damaged record):
+    /// the byte offset of the first record not used, and the reason. Everything before it is
+    /// intact and used.
+    pub stopped: Option<(u64, String)>,
 }
 
 /// Linear interpolation of the hinge samples at `t_ns`, clamped to their span.
@@ -140,6 +146,10 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
         scans: scene.scans.len(),
         pitch_range_rad: pitch_range,
         complete: scene.is_complete(),
+        stopped: match &scene.tail {
+            Tail::Clean => None,
+            Tail::Truncated { offset, reason } => Some((*offset, reason.to_string())),
+        },
     })
 }
 
@@ -147,8 +157,16 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
 /// [`SceneCloud::complete`] is false.
 pub fn read(path: &Path) -> Result<SceneCloud, ReadError> {
     let bytes = super::read_bytes(path)?;
-    let scene = read_scene(bytes.as_slice())
-        .map_err(|e| ReadError::malformed(path, Location::Header, e.to_string()))?;
+    let scene = read_scene(bytes.as_slice()).map_err(|e| {
+        let location = match &e {
+            SceneError::BadMagic => Location::Byte(0),
+            SceneError::BadHeader { offset, .. } | SceneError::Io { offset, .. } => {
+                Location::Byte(*offset)
+            }
+            _ => Location::Header,
+        };
+        ReadError::malformed(path, location, e.to_string())
+    })?;
     scene_cloud(&scene).map_err(|e| ReadError::cloud(path, e))
 }
 

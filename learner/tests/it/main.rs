@@ -2,5 +2,6 @@
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
 
 mod features;
+mod malformed;
 mod models;
 mod pipeline;
