@@ -162,11 +162,11 @@ fn record_ends(bytes: &[u8]) -> Vec<usize> {
     let mut ends = Vec::new();
     let mut scans = 0;
     for cut in 1..=bytes.len() {
-        if let Ok(s) = tiltscan_protocol::scene::read_scene(&bytes[..cut]) {
-            if s.scans.len() > scans {
-                scans = s.scans.len();
-                ends.push(cut);
-            }
+        if let Ok(s) = tiltscan_protocol::scene::read_scene(&bytes[..cut])
+            && s.scans.len() > scans
+        {
+            scans = s.scans.len();
+            ends.push(cut);
         }
     }
     ends
