@@ -27,6 +27,10 @@ pub mod method;
 pub mod model;
 /// Surface normals by PCA over a radius, oriented toward the sensor.
 pub mod normals;
+/// Radius search over points sorted into pencils, for large neighbourhoods.
+mod pencils;
+/// Per scene: crop, planes, segments, words; over a run: one bag of words per segment.
+pub mod pipeline;
 /// Reports: similarity matrices, sweep statistics, topic plots and scene images (HTML, SVG, PNG).
 pub mod report;
 /// `run`: the whole method on one corpus, written to a folder with its model and report.

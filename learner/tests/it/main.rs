@@ -2,5 +2,7 @@
 #![allow(clippy::unwrap_used)] // test helpers outside #[test] fns unwrap too
 
 mod features;
+mod malformed;
 mod models;
+mod pipeline;
 mod report;
