@@ -598,6 +598,7 @@ async fn transact<L: SerialLink>(
     let want = request.reply_code();
     let tries = tries.max(1);
     for _ in 0..tries {
+        rx.request_sent();
         link.send(&bytes).await?;
         let deadline = Instant::now() + timeout;
         loop {

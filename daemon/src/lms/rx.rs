@@ -3,7 +3,9 @@
 use std::collections::VecDeque;
 
 use std::time::Duration;
-use tiltscan_protocol::sick::{Deframer, Event, ReplyTelegram, SickError};
+use tiltscan_protocol::sick::{
+    Deframer, Event, MAX_FRAME_LEN_WITH_INDICES, ReplyTelegram, SickError,
+};
 
 use tokio::time::Instant;
 
@@ -32,10 +34,27 @@ pub(crate) enum Received {
     Nak,
 }
 
+/// Bytes received since a request was sent, kept while the deframer may be stuck in a frame
+/// the request cut off.
+#[derive(Debug)]
+struct Outstanding {
+    /// Stream offset at the moment the request was sent: the reply starts after it.
+    mark: u64,
+    /// Every byte from `mark` on.
+    bytes: Vec<u8>,
+}
+
+/// How much of the stream after a request is searched for a reply hidden behind a cut-off
+/// frame: the longest frame the cut could have announced, plus the reply.
+const OUTSTANDING_LIMIT: usize = 2 * MAX_FRAME_LEN_WITH_INDICES;
+
 /// Deframes the byte stream and stamps every frame with its last byte's arrival.
 #[derive(Debug)]
 pub(crate) struct Rx {
     deframer: Deframer,
+    /// Stream offset of the deframer's first byte (it is replaced after a cut-off frame).
+    base: u64,
+    outstanding: Option<Outstanding>,
     /// (stream offset just past the chunk, arrival time) of chunks not yet fully consumed.
     chunks: VecDeque<(u64, Instant)>,
     queue: VecDeque<Received>,
@@ -48,6 +67,8 @@ impl Rx {
     pub(crate) fn new(address: u8) -> Self {
         Self {
             deframer: Deframer::with_real_time_indices(),
+            base: 0,
+            outstanding: None,
             chunks: VecDeque::new(),
             queue: VecDeque::new(),
             reply_address: address | 0x80,
@@ -68,11 +89,73 @@ impl Rx {
             .map(|(_, at)| *at)
     }
 
+    fn stream_len(&self) -> u64 {
+        self.base + self.deframer.stream_len()
+    }
+
+    /// Notes that a request is about to leave. "Requests issued by the host interrupt all
+    /// transmission procedures" (TL §4.3): a frame arriving now may be cut short, its announced
+    /// length then swallowing the ACK and the reply. Until a frame is found after this point,
+    /// the bytes after it are searched for the reply directly, so it comes out as soon as its
+    /// last byte is in rather than after the line has been idle for [`RX_GAP`] (or, while the
+    /// LMS keeps streaming, after the cut frame's whole announced length).
+    pub(crate) fn request_sent(&mut self) {
+        self.outstanding = Some(Outstanding {
+            mark: self.stream_len(),
+            bytes: Vec::new(),
+        });
+    }
+
     fn push(&mut self, bytes: &[u8], at: Instant) {
         self.deframer.push(bytes);
-        self.chunks.push_back((self.deframer.stream_len(), at));
+        self.chunks.push_back((self.stream_len(), at));
         self.last_at = Some(at);
         self.flushed = false;
+        if let Some(o) = &mut self.outstanding {
+            o.bytes.extend_from_slice(bytes);
+        }
+        self.drain(at);
+        self.find_cut_off_reply(at);
+    }
+
+    /// With a request outstanding and nothing decoded since, looks for a complete frame that
+    /// starts after the request and, when there is one, continues the stream from it: whatever
+    /// the deframer held back before it was a frame the request cut off.
+    fn find_cut_off_reply(&mut self, at: Instant) {
+        let Some(o) = &self.outstanding else {
+            return;
+        };
+        if o.bytes.len() > OUTSTANDING_LIMIT {
+            // The deframer has decided any cut-off candidate by now.
+            self.outstanding = None;
+            return;
+        }
+        let mut side = Deframer::with_real_time_indices();
+        side.push(&o.bytes);
+        side.finish();
+        let mut found = None;
+        while let Some(ev) = side.next_event() {
+            if let Event::Frame { offset, frame } = ev
+                && frame.address() == self.reply_address
+            {
+                found = Some(offset);
+                break;
+            }
+        }
+        let Some(start) = found else {
+            return;
+        };
+        let Some(o) = self.outstanding.take() else {
+            return;
+        };
+        // The cut-off candidate (and the reply's ACK) go with the old deframer; a new one starts
+        // at the reply's STX and decodes it and whatever follows.
+        let from = usize::try_from(start)
+            .unwrap_or(usize::MAX)
+            .min(o.bytes.len());
+        self.deframer = Deframer::with_real_time_indices();
+        self.base = o.mark + from as u64;
+        self.deframer.push(&o.bytes[from..]);
         self.drain(at);
     }
 
@@ -83,13 +166,19 @@ impl Rx {
                 Event::Frame { offset, frame } if frame.address() == self.reply_address => {
                     let len = frame.as_bytes().len();
                     out.push((
-                        offset + len as u64,
+                        self.base + offset + len as u64,
                         Some((ReplyTelegram::decode(&frame), len)),
                     ));
                 }
-                Event::Nak { offset } => out.push((offset + 1, None)),
+                Event::Nak { offset } => out.push((self.base + offset + 1, None)),
                 _ => {}
             }
+        }
+        if let Some(o) = &self.outstanding
+            && out.iter().any(|(end, _)| *end > o.mark)
+        {
+            // The deframer is in step with what came after the request.
+            self.outstanding = None;
         }
         for (end, frame) in out {
             let at = self.arrival(end).unwrap_or(at);
@@ -100,7 +189,7 @@ impl Rx {
         }
         // Chunks wholly before the deframer's earliest possible next frame are no longer needed;
         // keep a frame's worth of history for frames still being assembled.
-        let keep_from = self.deframer.stream_len().saturating_sub(4096);
+        let keep_from = self.stream_len().saturating_sub(4096);
         while self.chunks.len() > 1 && self.chunks.front().is_some_and(|(e, _)| *e < keep_from) {
             self.chunks.pop_front();
         }

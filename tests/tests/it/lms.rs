@@ -832,3 +832,31 @@ fn driver_futures_can_be_spawned() {
     };
     send(&next);
 }
+
+#[tokio::test(start_paused = true)]
+async fn driver_stops_the_stream_at_once_wherever_the_request_cuts_a_scan() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    let (host, dev) = sim(quick_config());
+    let mut d = LmsDriver::connect(host, driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    // A 0.25° scan is on the line for 16 of its 53 ms: stop requests landing every 0.9 ms
+    // across a scan period cut it at every point, or find the line idle.
+    for i in 0..60u64 {
+        d.start_streaming().await.unwrap();
+        scan(&mut d).await;
+        tokio::time::sleep(Duration::from_micros(i * 900)).await;
+        let t0 = Instant::now();
+        d.stop().await.unwrap();
+        // The reply is 10 bytes (0.2 ms); tokio's timer rounds to the millisecond. Waiting for
+        // the line to fall idle behind the cut-off scan would take 50 ms, a retry 3 s.
+        let took = t0.elapsed();
+        assert!(took <= Duration::from_millis(2), "phase {i}: {took:?}");
+        // Nothing follows the reply.
+        tokio::time::sleep(MIRROR_PERIOD * 8).await;
+        assert!(matches!(d.next_scan().await, Err(LmsError::NotStreaming)));
+    }
+    // Scans the device began to send and the driver never delivered: the ones cut off.
+    let cut = dev.truth.len() - 60;
+    assert!(cut >= 10, "only {cut} stops cut a scan");
+}
