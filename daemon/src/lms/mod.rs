@@ -16,7 +16,8 @@
 //!    mode + 77h + 20 25h (an EEPROM cycle, so never needlessly); then the variant (3Bh).
 //! 2. [`LmsDriver::start_streaming`]: 20 24h (or 20 2Ah for interlaced partial scans).
 //! 3. [`LmsDriver::next_scan`]: the next [`Scan`], with the arrival time of its last byte and
-//!    the estimated acquisition time (arrival minus the telegram's line time). A power-on
+//!    its acquisition time on the scanner's schedule ([`ScanClock`]: the scan counter, or the
+//!    scan period, anchored to the earliest arrival minus line time consistent with it). A power-on
 //!    string (90h) or a silence longer than the silence timeout makes the driver re-initialise
 //!    the scanner (detect, switch, init, stream again, for up to
 //!    [`LmsConfig::power_on_wait`]) and report [`ScanEvent::Reinitialised`] so a capture can
@@ -28,6 +29,7 @@
 //! (permanent baud rate) cannot be sent: the protocol crate's request type has no such
 //! variant. Errors are [`LmsError`], each retryable or fatal.
 
+mod clock;
 mod error;
 mod rx;
 mod scan;
@@ -41,6 +43,7 @@ use tiltscan_protocol::sick::{
 };
 use tokio::time::{Instant, sleep};
 
+pub use clock::ScanClock;
 pub use error::LmsError;
 pub use scan::{
     MIRROR_PERIOD, ReinitCause, Scan, ScanEvent, expected_scan_interval, line_time, scan_field,
@@ -88,7 +91,9 @@ pub struct LmsConfig {
     pub units: Units,
     /// Value coding.
     pub measuring_mode: MeasuringMode,
-    /// Ask for the scanner's scan and telegram counters in every scan.
+    /// Ask for the scanner's scan and telegram counters in every scan (on by default: the scan
+    /// counter times scans that arrive late or bunched, see [`ScanClock`]; switching it on is
+    /// one configuration write, after which the scanner keeps it).
     pub real_time_indices: bool,
     /// Installation-mode password.
     pub password: Password,
@@ -108,7 +113,8 @@ pub struct LmsConfig {
 }
 
 impl Default for LmsConfig {
-    /// The thesis rig: 100° at 0.25° (401 values), cm, mode 00h, 500 kBd over RS-422.
+    /// The thesis rig: 100° at 0.25° (401 values), cm, mode 00h, 500 kBd over RS-422, with
+    /// real-time indices.
     fn default() -> Self {
         Self {
             address: 0,
@@ -120,7 +126,7 @@ impl Default for LmsConfig {
             interlaced: false,
             units: Units::Centimetres,
             measuring_mode: MeasuringMode::Range8FieldsAbDazzle,
-            real_time_indices: false,
+            real_time_indices: true,
             password: Password::FACTORY,
             timeouts: Timeouts::default(),
             tries: 3,
@@ -160,6 +166,7 @@ pub struct LmsDriver<L: SerialLink> {
     delivered: u64,
     last_activity: Instant,
     last_scan_at: Option<Instant>,
+    clock: ScanClock,
 }
 
 const DETECT_ORDER: [BaudRate; 4] = BaudRate::ALL;
@@ -183,6 +190,7 @@ impl<L: SerialLink> LmsDriver<L> {
             delivered: 0,
             last_activity: Instant::now(),
             last_scan_at: None,
+            clock: ScanClock::default(),
         })
     }
 
@@ -209,6 +217,7 @@ impl<L: SerialLink> LmsDriver<L> {
     /// Starts continuous output (complete scans, or interlaced partial scans).
     pub async fn start_streaming(&mut self) -> Result<(), LmsError> {
         start(&mut self.link, &mut self.rx, &self.config).await?;
+        self.clock.reset();
         self.streaming = true;
         self.last_activity = Instant::now();
         Ok(())
@@ -265,6 +274,13 @@ impl<L: SerialLink> LmsDriver<L> {
                         }
                         self.last_activity = at;
                         self.last_scan_at = Some(at);
+                        let latest = at
+                            .checked_sub(line_time(len, self.info.baud.bits_per_second()))
+                            .unwrap_or(at);
+                        let period = MIRROR_PERIOD * u32::from(field.turns());
+                        let acquired_at =
+                            self.clock
+                                .stamp(latest, period, mv.real_time.map(|r| r.scan));
                         let scan = Scan {
                             sequence: self.delivered,
                             field,
@@ -274,9 +290,7 @@ impl<L: SerialLink> LmsDriver<L> {
                             status: t.status,
                             real_time: mv.real_time,
                             received_at: at,
-                            acquired_at: at
-                                .checked_sub(line_time(len, self.info.baud.bits_per_second()))
-                                .unwrap_or(at),
+                            acquired_at,
                             values: mv.values,
                         };
                         self.delivered += 1;
@@ -304,6 +318,7 @@ impl<L: SerialLink> LmsDriver<L> {
             match attempt {
                 Ok(info) => {
                     self.info = info;
+                    self.clock.reset();
                     let now = Instant::now();
                     self.last_activity = now;
                     return Ok(ScanEvent::Reinitialised {

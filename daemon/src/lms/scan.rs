@@ -32,7 +32,9 @@ pub struct Scan {
     pub real_time: Option<RealTimeIndices>,
     /// Arrival of the telegram's last byte, on tokio's clock.
     pub received_at: Instant,
-    /// Estimated end of the scan's last mirror turn: arrival minus the telegram's line time.
+    /// End of the scan's last mirror turn on the scanner's schedule (see
+    /// [`ScanClock`](super::ScanClock)): never later than arrival minus the telegram's line
+    /// time, and not squeezed together when scans arrive bunched.
     pub acquired_at: Instant,
 }
 
