@@ -237,7 +237,6 @@ fn check_scenes(corpus: &Path, seed: u64, n: usize, from: f64, to: f64, step: f6
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn three_scenes_with_each_strategy() {
     let _real_time = crate::real_time_blocking();
     let seed = 7;
@@ -285,7 +284,6 @@ fn three_scenes_with_each_strategy() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn the_probe_finds_both_devices() {
     let _real_time = crate::real_time_blocking();
     let sim = Sim::start(1, &["--lms-baud", "19200"]);
@@ -402,7 +400,6 @@ fn all_valid(corpus: &Path) {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn scanner_garbage_and_crc_errors() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(
@@ -417,7 +414,6 @@ fn scanner_garbage_and_crc_errors() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn scanner_power_cycle_mid_sweep() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(4, &["lms:power-cycle@scan=200,off=300ms"], &sweep_args());
@@ -428,7 +424,6 @@ fn scanner_power_cycle_mid_sweep() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn scanner_at_an_unknown_baud_rate() {
     let _real_time = crate::real_time_blocking();
     let sim = Sim::start(5, &["--lms-baud", "38400"]);
@@ -439,7 +434,6 @@ fn scanner_at_an_unknown_baud_rate() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn hinge_error_mid_move_and_lost_frames() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(
@@ -467,7 +461,6 @@ fn hinge_error_mid_move_and_lost_frames() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn an_estop_stops_the_capture_with_a_clear_error() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(8, &["hinge:estop@t=4s"], &sweep_args());
@@ -478,7 +471,6 @@ fn an_estop_stops_the_capture_with_a_clear_error() {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn sigkill_at_random_moments_never_corrupts_the_corpus() {
     let _real_time = crate::real_time_blocking();
     let sim = Sim::start(9, &[]);
@@ -656,7 +648,6 @@ impl Client {
 }
 
 #[test]
-#[ignore = "real-time end to end (about 2.5 min for all): run with `cargo test -p tiltscan-sim -- --ignored daemon::`"]
 fn the_service_over_its_control_socket() {
     let _real_time = crate::real_time_blocking();
     let sim = Sim::start(10, &[]);
