@@ -85,9 +85,9 @@ impl From<StrategyName> for Strategy {
     }
 }
 
-/// `[capture]`: the sweep.
+/// `[capture]`: the sweep. Keys left out keep the thesis rig's values.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct CaptureConfig {
     /// `step` or `sweep`.
     pub strategy: StrategyName,

@@ -33,6 +33,22 @@ fn the_example_config_parses() {
 }
 
 #[test]
+fn a_capture_table_with_some_keys_keeps_the_defaults_for_the_rest() {
+    let text = "[lms]\npath = \"/dev/lms291\"\n[hinge]\ncan = \"socketcan:can0\"\n\
+                [capture]\npitch_from_deg = -1.0\npitch_to_deg = 1.0\n\
+                [corpus]\ndir = \"c\"\n[service]\nsocket = \"s\"\n";
+    let c = Config::parse(text, Path::new("x.toml")).unwrap();
+    assert_eq!(
+        (c.capture.pitch_from_deg, c.capture.pitch_to_deg),
+        (-1.0, 1.0)
+    );
+    assert_eq!(c.capture.strategy, StrategyName::Sweep);
+    assert_eq!(c.capture.pitch_step_deg, 0.33);
+    assert_eq!(c.capture.variant, "100:0.25");
+    assert_eq!(c.capture.poll_hz, 200.0);
+}
+
+#[test]
 fn an_unknown_key_is_named_with_its_line() {
     let text = example().replace("module_id = 11", "modul_id = 11");
     let line = text
