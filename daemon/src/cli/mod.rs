@@ -95,10 +95,15 @@ pub async fn terminated() -> anyhow::Result<&'static str> {
     })
 }
 
-/// A multi-threaded runtime with both drivers' tasks and the engine.
+/// The runtime of both drivers' tasks and the engine: one thread.
+///
+/// The work is a few hundred small wake-ups a second (serial chunks, CAN replies, the poll
+/// clock) and each costs far more as a cross-thread hand-off than its processing: on two
+/// worker threads plus the main thread the daemon used 3× the CPU. Nothing needs a second
+/// thread: the serial reader threads time-stamp bytes as they arrive, so a scan's time does
+/// not depend on when its task runs.
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the async runtime")

@@ -16,8 +16,9 @@ use tokio::time::Instant;
 
 use super::{RxChunk, SerialLink};
 
-/// How long the reader thread blocks in one read before it checks whether to stop.
-const READ_POLL: Duration = Duration::from_millis(20);
+/// How long the reader thread blocks in one read before it checks whether to stop: what
+/// dropping a link can take, and (as wake-ups of an idle line) all it costs when nothing comes.
+const READ_POLL: Duration = Duration::from_millis(100);
 /// Chunks buffered between the reader thread and the driver: a few seconds at 500 kBd.
 const CHANNEL_DEPTH: usize = 4096;
 
@@ -118,7 +119,8 @@ impl SerialPortLink {
         let (tx, rx) = mpsc::channel(CHANNEL_DEPTH);
         let stop = Arc::new(AtomicBool::new(false));
         let reader = std::thread::Builder::new()
-            .name(format!("serial-rx {path}"))
+            // Thread names are cut at 15 bytes: `rx ttyUSB0`, `rx pts/3` in `top -H`.
+            .name(format!("rx {}", path.trim_start_matches("/dev/")))
             .spawn({
                 let stop = Arc::clone(&stop);
                 move || read_loop(reader_port, &tx, &stop)
