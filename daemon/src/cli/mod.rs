@@ -99,7 +99,7 @@ pub async fn terminated() -> anyhow::Result<&'static str> {
 ///
 /// The work is a few hundred small wake-ups a second (serial chunks, CAN replies, the poll
 /// clock) and each costs far more as a cross-thread hand-off than its processing: on two
-/// worker threads plus the main thread the daemon used 3× the CPU. Nothing needs a second
+/// worker threads plus the main thread the daemon used twice the CPU. Nothing needs a second
 /// thread: the serial reader threads time-stamp bytes as they arrive, so a scan's time does
 /// not depend on when its task runs.
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
