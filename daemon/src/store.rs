@@ -57,6 +57,48 @@ pub enum StoreError {
     },
 }
 
+/// How a capture with `new` would differ from the corpus described by `old`, if it would.
+fn mismatch(old: &CorpusInfo, new: &CorpusInfo) -> Option<String> {
+    let field = |i: &CorpusInfo| {
+        let f = &i.scanner.field;
+        format!(
+            "{} values {:.2}° apart from {:.2}°{}",
+            f.count,
+            f64::from(f.step_centideg) / 100.0,
+            f64::from(f.first_centideg) / 100.0,
+            if i.scanner.interlaced {
+                ", interlaced"
+            } else {
+                ""
+            }
+        )
+    };
+    let coding = |i: &CorpusInfo| {
+        format!(
+            "{:?}, measuring mode {:02X}h",
+            i.scanner.units, i.scanner.measuring_mode
+        )
+    };
+    let sweep = |i: &CorpusInfo| {
+        let c = &i.capture;
+        format!(
+            "{:?} over {:.2}°..{:.2}° by {:.2}°",
+            c.strategy,
+            c.pitch_from_rad.to_degrees(),
+            c.pitch_to_rad.to_degrees(),
+            c.pitch_step_rad.to_degrees()
+        )
+    };
+    [
+        ("scans", field(old), field(new)),
+        ("ranges", coding(old), coding(new)),
+        ("capture", sweep(old), sweep(new)),
+    ]
+    .into_iter()
+    .find(|(_, a, b)| a != b)
+    .map(|(what, a, b)| format!("the corpus's {what} are {a}, this capture's {b}"))
+}
+
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {
     move |source| StoreError::Io {
         path: path.to_path_buf(),
@@ -140,10 +182,18 @@ impl Corpus {
         let info_path = root.join(CORPUS_FILE);
         match fs::read_to_string(&info_path) {
             Ok(text) => {
-                CorpusInfo::from_toml(&text).map_err(|e| StoreError::BadCorpus {
+                let existing = CorpusInfo::from_toml(&text).map_err(|e| StoreError::BadCorpus {
                     path: info_path.clone(),
                     reason: e.to_string(),
                 })?;
+                // corpus.toml describes every scene in the corpus; scenes of another variant or
+                // sweep would make it lie.
+                if let Some(reason) = mismatch(&existing, info) {
+                    return Err(StoreError::BadCorpus {
+                        path: info_path,
+                        reason: format!("{reason}; capture into another directory"),
+                    });
+                }
             }
             Err(e) if e.kind() == io::ErrorKind::NotFound => {
                 let text = info.to_toml().map_err(|e| StoreError::BadCorpus {

@@ -64,9 +64,8 @@ pub async fn connect_hinge(url: &str, module_id: u8) -> anyhow::Result<Hinge<Any
     let id =
         ModuleId::new(module_id).map_err(|e| anyhow::anyhow!("--module-id {module_id}: {e}"))?;
     let bus = can::open(&url).await?;
-    Hinge::connect(bus, HingeConfig::new(id))
-        .await
-        .with_context(|| format!("hinge module {module_id}"))
+    // The driver's errors name the module and the bus already.
+    Ok(Hinge::connect(bus, HingeConfig::new(id)).await?)
 }
 
 /// Both devices, connected, as the engine's devices.

@@ -92,6 +92,28 @@ fn names(dir: &Path) -> Vec<String> {
 }
 
 #[test]
+fn a_corpus_takes_only_captures_that_its_description_fits() {
+    let tmp = tempfile::tempdir().unwrap();
+    Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
+    // The same settings again, with another description: fine.
+    let mut again = info();
+    again.description = "second session".into();
+    Corpus::open_or_create(tmp.path(), &again, StoreOptions::default()).unwrap();
+    let mut finer = info();
+    finer.scanner.field = ScanField::variant(100, 100).unwrap();
+    let mut wider = info();
+    wider.capture.pitch_to_rad = 0.5;
+    for (other, needle) in [(finer, "101 values 1.00° apart"), (wider, "28.65°")] {
+        let err = Corpus::open_or_create(tmp.path(), &other, StoreOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("corpus.toml"), "{err}");
+        assert!(err.contains(needle), "{err}");
+        assert!(err.contains("capture into another directory"), "{err}");
+    }
+}
+
+#[test]
 fn closed_scenes_get_their_final_name_only_when_complete() {
     let tmp = tempfile::tempdir().unwrap();
     let corpus = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
