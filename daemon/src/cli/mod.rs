@@ -64,9 +64,8 @@ pub async fn connect_hinge(url: &str, module_id: u8) -> anyhow::Result<Hinge<Any
     let id =
         ModuleId::new(module_id).map_err(|e| anyhow::anyhow!("--module-id {module_id}: {e}"))?;
     let bus = can::open(&url).await?;
-    Hinge::connect(bus, HingeConfig::new(id))
-        .await
-        .with_context(|| format!("hinge module {module_id}"))
+    // The driver's errors name the module and the bus already.
+    Ok(Hinge::connect(bus, HingeConfig::new(id)).await?)
 }
 
 /// Both devices, connected, as the engine's devices.
@@ -95,10 +94,15 @@ pub async fn terminated() -> anyhow::Result<&'static str> {
     })
 }
 
-/// A multi-threaded runtime with both drivers' tasks and the engine.
+/// The runtime of both drivers' tasks and the engine: one thread.
+///
+/// The work is a few hundred small wake-ups a second (serial chunks, CAN replies, the poll
+/// clock) and each costs far more as a cross-thread hand-off than its processing: on two
+/// worker threads plus the main thread the daemon used twice the CPU. Nothing needs a second
+/// thread: the serial reader threads time-stamp bytes as they arrive, so a scan's time does
+/// not depend on when its task runs.
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the async runtime")
