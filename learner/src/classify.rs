@@ -17,9 +17,9 @@ use crate::evaluate::{self, Score};
 use crate::lda::{InferParams, Inference};
 use crate::ldac::Document;
 use crate::method::{self, MethodError, PrepareParams, Prepared};
-use crate::model::{ModelFile, ModelFileError, VocabularyRef};
+use crate::model::{self, ModelFile, ModelFileError, VOCABULARY_FILE, VocabularyRef};
 use crate::run::{
-    RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes, vocabulary_fingerprint,
+    RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes,
 };
 use crate::spin::{self, SpinParams};
 use crate::vocab::{VocabError, Vocabulary};
@@ -35,14 +35,12 @@ pub enum ClassifyError {
     #[error(transparent)]
     Vocabulary(#[from] VocabError),
     /// The vocabulary beside the model is not the one the model was trained on.
-    #[error("{}: vocabulary {found} does not match the model's {expected}", path.display())]
+    #[error("{}: not the vocabulary of this model: {message}", path.display())]
     VocabularyMismatch {
         /// The vocabulary file.
         path: PathBuf,
-        /// The model's fingerprint.
-        expected: String,
-        /// The file's.
-        found: String,
+        /// What differs.
+        message: String,
     },
     /// The model's features differ from what these settings would compute.
     #[error("{}: {message}", path.display())]
@@ -85,28 +83,18 @@ impl Classifier {
     /// Loads `model` and the `vocabulary.txt` beside it, and checks they belong together.
     pub fn load(model: &Path) -> Result<Self, ClassifyError> {
         let file = ModelFile::load(model)?;
-        let vocab_path = model.with_file_name("vocabulary.txt");
-        let bytes = std::fs::read(&vocab_path).map_err(|source| VocabError::Io {
-            path: vocab_path.clone(),
-            source,
-        })?;
-        let found = vocabulary_fingerprint(&bytes);
+        let vocab_path = model.with_file_name(VOCABULARY_FILE);
+        let (vocabulary, spin) = Vocabulary::read_file(&vocab_path)?;
         let reference = VocabularyRef {
-            size: file.model.vocabulary(),
-            fingerprint: Some(found.clone()),
+            size: vocabulary.len(),
+            fingerprint: Some(model::fingerprint(&vocabulary)),
         };
-        if file.check_corpus(&reference, &file.features).is_err() {
+        if let Err(e) = file.check_corpus(&reference, &model::feature_parameters(&spin)) {
             return Err(ClassifyError::VocabularyMismatch {
                 path: vocab_path,
-                expected: file
-                    .vocabulary
-                    .fingerprint
-                    .clone()
-                    .unwrap_or_else(|| format!("of {} words", file.vocabulary.size)),
-                found,
+                message: e.to_string(),
             });
         }
-        let (vocabulary, spin) = Vocabulary::read_file(&vocab_path)?;
         let classes_path = model.with_file_name(TOPIC_CLASSES_FILE);
         let topic_classes = if classes_path.exists() {
             read_topic_classes(&classes_path)?

@@ -76,6 +76,9 @@ impl CorpusReference {
     }
 }
 
+/// The keys of [`feature_parameters`].
+pub const SPIN_KEYS: [&str; 5] = ["type", "support", "raster", "levels", "symbols"];
+
 /// The spin-image parameters as the model file records them: `type`, `support`, `raster`,
 /// `levels`, `symbols`, formatted as in the vocabulary file's header.
 pub fn feature_parameters(params: &SpinParams) -> BTreeMap<String, String> {
@@ -297,7 +300,10 @@ impl ModelFile {
         let names = self.features.keys().chain(features.keys());
         for name in names {
             let (m, c) = (self.features.get(name), features.get(name));
-            if m != c {
+            // The spin-image parameters must be on both sides; settings before the words
+            // (`normals.radius`, ...) are compared where both record them.
+            let core = SPIN_KEYS.contains(&name.as_str());
+            if m != c && (core || (m.is_some() && c.is_some())) {
                 return Err(MismatchError::Feature {
                     name: name.clone(),
                     model: m.cloned(),

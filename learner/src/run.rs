@@ -26,7 +26,7 @@ use crate::evaluate::Score;
 use crate::io::{self, ply::PlyEncoding};
 use crate::lda::LdaParams;
 use crate::method::{self, Bags, Evaluation, MethodError, PrepareParams, Prepared};
-use crate::model::{ModelFile, TrainingRecord, VocabularyRef};
+use crate::model::{self, ModelFile, TrainingRecord, VocabularyRef};
 use crate::normals::NormalParams;
 use crate::report::data::{
     Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow,
@@ -207,18 +207,15 @@ impl RunConfig {
     }
 }
 
-/// The feature parameters that make words comparable, as a model file records them.
+/// The feature parameters that make words comparable, as a model file records them: the
+/// spin-image parameters ([`model::feature_parameters`]) and the normal radius.
 pub fn feature_record(spin: &SpinParams, prepare: &PrepareParams) -> BTreeMap<String, String> {
-    BTreeMap::from([
-        ("spin.type".to_owned(), spin.kind().number().to_string()),
-        ("spin.support".to_owned(), spin.support().to_string()),
-        ("spin.raster".to_owned(), spin.raster().to_string()),
-        ("spin.levels".to_owned(), spin.levels().to_string()),
-        (
-            "normals.radius".to_owned(),
-            prepare.normals.radius().to_string(),
-        ),
-    ])
+    let mut record = model::feature_parameters(spin);
+    record.insert(
+        "normals.radius".to_owned(),
+        prepare.normals.radius().to_string(),
+    );
+    record
 }
 
 /// The `--config` file: every key optional, unknown keys refused.
@@ -567,7 +564,7 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         model: fit.model().clone(),
         vocabulary: VocabularyRef {
             size: fit.model().vocabulary(),
-            fingerprint: Some(vocabulary_fingerprint(&vocab_bytes)),
+            fingerprint: Some(model::fingerprint(&outcome.bags.vocabulary)),
         },
         features: outcome.config.feature_record(),
         training: TrainingRecord {
@@ -634,11 +631,6 @@ pub fn read_topic_classes(path: &Path) -> Result<BTreeMap<usize, String>, RunErr
         map.insert(topic, class.to_owned());
     }
     Ok(map)
-}
-
-/// A fingerprint of a vocabulary file's bytes (CRC-32, hex), recorded in the model.
-pub fn vocabulary_fingerprint(bytes: &[u8]) -> String {
-    format!("crc32:{:08x}", crc32fast::hash(bytes))
 }
 
 /// Writes `DIR/NNNNNN.ply` for every scene: its points with segment ids, topic labels and
