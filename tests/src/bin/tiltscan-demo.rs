@@ -6,7 +6,8 @@
 //!    sweep costs only the CPU time of simulating it. The simulator writes the truth.
 //! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings.
 //! 3. Prints the accuracy of LDA and of each linkage, and writes `demo-out/` with the corpus,
-//!    the run and `report/report.html` + `report/summary.json`.
+//!    the run (`run/`: model, vocabulary, bags, labelled PLY) and the report
+//!    (`report/report.html` + `report/summary.json`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -51,7 +52,7 @@ struct Cli {
     /// The corpus to capture.
     #[arg(long, value_enum, default_value = "two")]
     corpus: Corpus,
-    /// The output folder: corpus/, run/ with run/report/.
+    /// The output folder: corpus/, run/ and report/.
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
     /// The world files [default: fixtures/worlds/corpus_one or corpus_two of this checkout].
@@ -147,7 +148,7 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     let outcome = run::run(&corpus, &config)?;
     let out = cli.out.join("run");
     run::write(&out, &outcome)?;
-    let written = report::write(&out, &out.join("report"))?;
+    let written = report::write(&out, &cli.out.join("report"))?;
     println!(
         "learned {} classes from {} segments in {:.1} s",
         cli.corpus.classes(),
