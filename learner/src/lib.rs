@@ -41,6 +41,8 @@ pub mod segment;
 pub mod similarity;
 /// Spin images type 1 and type 2, discretised to words.
 pub mod spin;
+/// `sweep`: the thesis's parameter grid over a corpus, resumable and sharded.
+pub mod sweep;
 /// Synthetic corpora drawn from the LDA generative process.
 pub mod synth;
 /// The word vocabulary and the bags-of-words files.

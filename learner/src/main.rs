@@ -16,6 +16,7 @@ mod cli {
     pub mod run;
     pub mod score;
     pub mod segment;
+    pub mod sweep;
 }
 
 /// Learns object classes from saved tiltscan corpora without labels.
@@ -24,8 +25,8 @@ mod cli {
     name = "tiltscan-learn",
     version,
     about,
-    after_help = "Still to come with the end-to-end issue: `run`, `classify`, `sweep` and \
-                  `report`."
+    after_help = "Start with `run CORPUS --classes K --out DIR`; `sweep` runs the thesis's \
+                  parameter grid overnight; `report DIR` draws a run (and its sweep)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -36,6 +37,9 @@ struct Cli {
 enum Command {
     /// The whole method on a corpus: segments, features, LDA, the baseline, scores, report.
     Run(cli::run::Args),
+    /// The thesis's parameter grid over a corpus (resumable, sharded); `sweep merge` joins
+    /// shards.
+    Sweep(cli::sweep::Args),
     /// Labels unseen scans with a model that `run` trained.
     Classify(cli::classify::Args),
     /// Show what a corpus, scene file or point-cloud file holds.
@@ -59,6 +63,7 @@ enum Command {
 fn run() -> anyhow::Result<ExitCode> {
     match Cli::parse().command {
         Command::Run(args) => cli::run::run(&args),
+        Command::Sweep(args) => cli::sweep::run(&args),
         Command::Classify(args) => cli::classify::run(&args),
         Command::Inspect(args) => cli::inspect::run(&args),
         Command::Segment(args) => cli::segment::run(&args),

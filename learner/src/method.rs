@@ -549,25 +549,10 @@ pub fn evaluate(
             );
         }
     }
-    let scored = prepared.scored();
-    let truth: Vec<String> = scored
-        .iter()
-        .filter_map(|&i| prepared.segments[i].truth.clone())
-        .collect();
-    let score_of = |labels: &[usize]| -> Result<Option<Score<String>>, MethodError> {
-        if scored.is_empty() {
-            return Ok(None);
-        }
-        let pred: Vec<String> = scored
-            .iter()
-            .map(|&i| format!("topic {}", labels[i]))
-            .collect();
-        Ok(Some(evaluate::score(&pred, &truth)?))
-    };
-    let lda_score = score_of(&fit.doc_topic())?;
+    let lda_score = score_labels(prepared, &fit.doc_topic())?;
     let mut hclust_scores = BTreeMap::new();
     for (name, labels) in &hclust_labels {
-        if let Some(s) = score_of(labels)? {
+        if let Some(s) = score_labels(prepared, labels)? {
             hclust_scores.insert(name.clone(), s);
         }
     }
@@ -579,16 +564,37 @@ pub fn evaluate(
     })
 }
 
+/// Scores one label per segment (a topic or a cluster) against the truth of the scored
+/// segments (`topic N` against class names, best one-to-one matching); `None` without truth.
+pub fn score_labels(
+    prepared: &Prepared,
+    labels: &[usize],
+) -> Result<Option<Score<String>>, MethodError> {
+    let scored = prepared.scored();
+    if scored.is_empty() {
+        return Ok(None);
+    }
+    let truth: Vec<String> = scored
+        .iter()
+        .filter_map(|&i| prepared.segments[i].truth.clone())
+        .collect();
+    let pred: Vec<String> = scored
+        .iter()
+        .map(|&i| format!("topic {}", labels[i]))
+        .collect();
+    Ok(Some(evaluate::score(&pred, &truth)?))
+}
+
 /// The intra- and inter-class histogram intersection of the scored segments.
 pub fn class_similarity(
     prepared: &Prepared,
-    bags: &Bags,
+    documents: &[Document],
 ) -> Result<Option<ClassSimilarity>, MethodError> {
     let scored = prepared.scored();
     if scored.len() < 2 {
         return Ok(None);
     }
-    let docs: Vec<Document> = scored.iter().map(|&i| bags.documents[i].clone()).collect();
+    let docs: Vec<Document> = scored.iter().map(|&i| documents[i].clone()).collect();
     let mut names: Vec<&str> = scored
         .iter()
         .filter_map(|&i| prepared.segments[i].truth.as_deref())

@@ -34,8 +34,12 @@ fn world_path() -> PathBuf {
 fn tiltscand() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
+        // Built in the profile of this test binary (`cargo test --release` looks in release/).
+        let sim = Path::new(env!("CARGO_BIN_EXE_tiltscan-sim"));
+        let release = sim.parent().and_then(Path::file_name) == Some("release".as_ref());
         let status = Command::new(env!("CARGO"))
             .args(["build", "-p", "tiltscan-daemon", "--bin", "tiltscand"])
+            .args(release.then_some("--release"))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .status()
             .unwrap();

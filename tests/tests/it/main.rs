@@ -15,4 +15,5 @@ mod corpora;
 mod daemon;
 mod hinge;
 mod lms;
+mod sweep;
 mod world;

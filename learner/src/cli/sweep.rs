@@ -1,0 +1,278 @@
+//! `tiltscan-learn sweep`: the thesis's parameter grid over a corpus, and `sweep merge`.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use tiltscan_learner::method;
+use tiltscan_learner::report::{self, data::SweepRow};
+use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
+
+/// Arguments of `sweep`.
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct Args {
+    #[command(subcommand)]
+    pub merge: Option<MergeCommand>,
+    /// A corpus folder with ground truth (corpus.toml, scenes/, truth/).
+    #[arg(required = true)]
+    pub corpus: Option<PathBuf>,
+    /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
+    /// sweep/features/ and report/. Running again on it resumes.
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages; each optional,
+    /// defaulting to the thesis's grid of 21,560 LDA runs); see learner/examples/grid.toml.
+    #[arg(long)]
+    pub grid: Option<PathBuf>,
+    /// The number of object classes K (default: the classes in the truth).
+    #[arg(long)]
+    pub classes: Option<usize>,
+    /// The fixed settings ([background], [segment], [normals], [features]
+    /// max_document_frequency, [lda] iterations/burn_in/seed), as for `run`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).
+    #[arg(long)]
+    pub shard: Option<Shard>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// `sweep merge`.
+#[derive(clap::Subcommand, Debug)]
+pub enum MergeCommand {
+    /// Joins the output folders of the shards of one sweep into one folder, with its report.
+    Merge {
+        /// The merged output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// The shards' output folders, all of them.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+    },
+}
+
+/// Runs `sweep` or `sweep merge`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let Some(threads) = args.threads {
+        if threads == 0 {
+            bail!("--threads 0: give at least one thread");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
+        let merged = sweep::merge(shards, out)?;
+        eprintln!(
+            "merged {} shards: {} rows in {}",
+            merged.shards,
+            merged.rows,
+            merged.results.display()
+        );
+        let written = report::write(out, &out.join("report"))?;
+        print_summary(&sweep::read_results(&merged.results)?.0);
+        println!("report: {}", written.html.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let (Some(corpus), Some(out)) = (&args.corpus, &args.out) else {
+        bail!("sweep needs CORPUS and --out (or `sweep merge`)");
+    };
+    let grid = match &args.grid {
+        Some(path) => Grid::read(path)?,
+        None => Grid::thesis(),
+    };
+    let file = match &args.config {
+        Some(path) => Some(RunConfigFile::read(path)?),
+        None => None,
+    };
+    let configure = |classes: usize| -> anyhow::Result<RunConfig> {
+        let mut config = RunConfig::thesis(classes)?;
+        if let Some(f) = &file {
+            config.apply(f)?;
+        }
+        Ok(config)
+    };
+    let start = Instant::now();
+    let prepare = configure(1)?.prepare;
+    let prepared = method::prepare(corpus, &prepare)
+        .with_context(|| format!("prepare {}", corpus.display()))?;
+    let classes = match args.classes {
+        Some(k) => k,
+        None => {
+            let mut names: Vec<&str> = prepared
+                .scored()
+                .iter()
+                .filter_map(|&i| prepared.segments[i].truth.as_deref())
+                .collect();
+            names.sort_unstable();
+            names.dedup();
+            if names.is_empty() {
+                bail!(
+                    "{}: no ground truth (truth/), which a sweep scores against",
+                    corpus.display()
+                );
+            }
+            names.len()
+        }
+    };
+    let config = configure(classes)?;
+    config.validate()?;
+    eprintln!(
+        "prepared {} scenes into {} segments in {:.1} s; K = {classes}",
+        prepared.scenes.len(),
+        prepared.segments.len(),
+        start.elapsed().as_secs_f64()
+    );
+
+    // The default run beside the sweep, so the report has its figures.
+    if !out.join("run.json").is_file() {
+        let outcome = run::run_prepared(prepared.clone(), &config)?;
+        run::write(out, &outcome)?;
+        eprintln!(
+            "default run (thesis settings): written to {}",
+            out.display()
+        );
+    }
+
+    let sets = grid.feature_sets().len();
+    let share = args
+        .shard
+        .map_or(sets, |s| (0..sets).filter(|&i| s.takes(i)).count());
+    eprintln!(
+        "grid: {sets} feature settings × {} runs ({} LDA); this {}: {share} feature settings",
+        grid.runs_per_set(),
+        grid.lda_runs(),
+        args.shard
+            .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}"))
+    );
+    let display = ProgressDisplay::new();
+    let outcome = sweep::sweep(
+        &corpus.display().to_string(),
+        &prepared,
+        &config,
+        &grid,
+        args.shard,
+        out,
+        &|p| display.update(p),
+    )?;
+    display.finish();
+    eprintln!(
+        "{} runs added ({} were there), {} feature settings computed, in {:.1} s; results in {}",
+        outcome.added,
+        outcome.resumed,
+        outcome.features_computed,
+        outcome.seconds,
+        outcome.results.display()
+    );
+    let rows = sweep::read_results(&outcome.results)?.0;
+    print_summary(&rows);
+    if args.shard.is_none() {
+        let written = report::write(out, &out.join("report"))?;
+        println!("report: {}", written.html.display());
+    } else {
+        println!("when every shard is done: tiltscan-learn sweep merge --out DIR SHARD_DIRS...");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A progress bar with an ETA on a terminal; a line a minute (and at the end) otherwise, for
+/// batch logs.
+struct ProgressDisplay {
+    bar: Option<ProgressBar>,
+    last: Mutex<(Instant, Instant)>,
+}
+
+impl ProgressDisplay {
+    fn new() -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(0);
+            if let Ok(style) = ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} runs, {per_sec}, ETA {eta}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar
+        });
+        let now = Instant::now();
+        Self {
+            bar,
+            last: Mutex::new((now, now)),
+        }
+    }
+
+    fn update(&self, p: Progress) {
+        if let Some(bar) = &self.bar {
+            bar.set_length(p.todo as u64);
+            bar.set_position(p.done as u64);
+            return;
+        }
+        let Ok(mut last) = self.last.lock() else {
+            return;
+        };
+        let (start, printed) = *last;
+        if p.done != p.todo && printed.elapsed() < Duration::from_secs(60) {
+            return;
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        let eta = if p.done > 0 {
+            elapsed / p.done as f64 * (p.todo - p.done) as f64
+        } else {
+            f64::NAN
+        };
+        eprintln!(
+            "{}/{} runs, {:.0} s elapsed, ETA {:.0} s",
+            p.done, p.todo, elapsed, eta
+        );
+        last.1 = Instant::now();
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+/// Mean and best accuracy per method and feature type.
+fn print_summary(rows: &[SweepRow]) {
+    let mut groups: std::collections::BTreeMap<(String, u8), Vec<&SweepRow>> =
+        std::collections::BTreeMap::new();
+    for r in rows {
+        groups
+            .entry((r.method.clone(), r.kind))
+            .or_default()
+            .push(r);
+    }
+    println!(
+        "{:<10} {:>4} {:>7} {:>8} {:>8}  best at",
+        "method", "type", "runs", "mean", "best"
+    );
+    for ((method, kind), rs) in &groups {
+        let mean = rs.iter().map(|r| r.accuracy).sum::<f64>() / rs.len() as f64;
+        let Some(best) = rs.iter().max_by(|a, b| a.accuracy.total_cmp(&b.accuracy)) else {
+            continue;
+        };
+        let priors = match (best.alpha, best.beta) {
+            (Some(a), Some(b)) => format!(" alpha {a} beta {b}"),
+            _ => String::new(),
+        };
+        println!(
+            "{method:<10} {kind:>4} {:>7} {:>7.1}% {:>7.1}%  support {} raster {} levels {}{priors}",
+            rs.len(),
+            100.0 * mean,
+            100.0 * best.accuracy,
+            best.support,
+            best.raster,
+            best.levels
+        );
+    }
+}

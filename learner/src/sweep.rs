@@ -1,0 +1,1051 @@
+//! `sweep`: the thesis's parameter study (§5.3) over one prepared corpus.
+//!
+//! The grid is every combination of a feature setting (spin-image type, support distance,
+//! raster resolution, discretisation levels) with every LDA prior pair (alpha, beta); each
+//! feature setting is also clustered hierarchically with the three linkages. The thesis's grid
+//! ([`Grid::thesis`]) has 2 × 5 × 4 × 11 = 440 feature settings and 440 × 7 × 7 = 21,560 LDA
+//! runs.
+//!
+//! - The corpus is prepared once (background, segments, normals); the words of each feature
+//!   setting are computed once and cached in `sweep/features/` as LDA-C, so a resumed sweep
+//!   does not compute them again.
+//! - Runs go in parallel over the rayon pool (each LDA run single-threaded, seeded with the
+//!   run's seed, so a row does not depend on the order or the number of threads).
+//! - Every finished run is appended to `sweep/results.jsonl` as one [`SweepRow`] and flushed;
+//!   a sweep started again on the same folder skips the rows already there. A last line cut
+//!   off by a kill is dropped and redone.
+//! - `--shard I/N` takes the feature settings whose index in grid order is `I − 1` modulo `N`
+//!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
+//!   folders into one, in grid order.
+//!
+//! `sweep/sweep.json` records the grid, the fixed settings and the shard: a folder is resumed
+//! only by the same sweep.
+
+use std::collections::{BTreeSet, HashSet};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::hclust;
+use crate::lda::{self, LdaParams};
+use crate::ldac::{self, Document};
+use crate::method::{self, LINKAGES, MethodError, Prepared};
+use crate::report::data::SweepRow;
+use crate::run::RunConfig;
+use crate::spin::{SpinKind, SpinParams};
+
+/// The sweep's folder inside the output folder (where `report` looks for it).
+pub const SWEEP_DIR: &str = "sweep";
+/// The results file in [`SWEEP_DIR`].
+pub const RESULTS_FILE: &str = "results.jsonl";
+/// The record of what the sweep is, in [`SWEEP_DIR`].
+pub const SPEC_FILE: &str = "sweep.json";
+/// The cached words of each feature setting, in [`SWEEP_DIR`].
+pub const FEATURES_DIR: &str = "features";
+
+/// Why a sweep could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SweepError {
+    /// The grid file is unreadable or has an unknown key or a bad value.
+    #[error("{}: {message}", path.display())]
+    Grid {
+        /// The file (or `thesis grid`).
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// `--shard` is not `I/N` with 1 ≤ I ≤ N.
+    #[error("--shard {0:?}: expected I/N with 1 <= I <= N, e.g. 3/8")]
+    Shard(String),
+    /// A file of the sweep could not be read or written.
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A line of a results file is not a sweep row.
+    #[error("{}: line {line}: {message}", path.display())]
+    Results {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The folder holds another sweep.
+    #[error(
+        "{}: this folder holds another sweep ({message}); use a new --out or remove the folder",
+        path.display()
+    )]
+    OtherSweep {
+        /// The spec file.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
+    /// Merging found shards missing, repeated or from different sweeps.
+    #[error("merge: {0}")]
+    Merge(String),
+    /// The corpus has no ground truth to score against.
+    #[error("{0}: a sweep scores every run against the truth, and this corpus has none (truth/)")]
+    NoTruth(String),
+    /// The method failed.
+    #[error(transparent)]
+    Method(#[from] MethodError),
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
+    move |e| SweepError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// The parameter grid. In a `--grid` TOML file every key is optional and defaults to the
+/// thesis's values; unknown keys are refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Grid {
+    /// Spin-image types (1, 2).
+    pub types: Vec<u8>,
+    /// Support distances in metres.
+    pub supports: Vec<f64>,
+    /// Raster resolutions k (k × k bins).
+    pub rasters: Vec<usize>,
+    /// Discretisation levels v.
+    pub levels: Vec<usize>,
+    /// LDA document-topic priors.
+    pub alphas: Vec<f64>,
+    /// LDA topic-word priors.
+    pub betas: Vec<f64>,
+    /// Also cluster each feature setting hierarchically (single, average, complete).
+    pub linkages: bool,
+}
+
+impl Default for Grid {
+    fn default() -> Self {
+        Self::thesis()
+    }
+}
+
+impl Grid {
+    /// The thesis's grid (§5.3): types 1 and 2; support 0.1–0.5 m; rasters 3, 4, 5, 7; 11
+    /// levels from 2 to 94 (about 1.47 apart, with the values the thesis names: 2, 3, 6, 9, 13,
+    /// 27, 42, 63, 94); alpha and beta from 0.0125 to 0.8 in 7 doublings (0.025 and 0.05, the
+    /// thesis's recommendation, among them).
+    pub fn thesis() -> Self {
+        let priors = vec![0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        Self {
+            types: vec![1, 2],
+            supports: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+            rasters: vec![3, 4, 5, 7],
+            levels: vec![2, 3, 4, 6, 9, 13, 19, 27, 42, 63, 94],
+            alphas: priors.clone(),
+            betas: priors,
+            linkages: true,
+        }
+    }
+
+    /// Reads a grid file.
+    pub fn read(path: &Path) -> Result<Self, SweepError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SweepError::Grid {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let grid: Self = toml::from_str(&text).map_err(|e| SweepError::Grid {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        grid.validate().map_err(|message| SweepError::Grid {
+            path: path.to_path_buf(),
+            message,
+        })?;
+        Ok(grid)
+    }
+
+    /// Checks every value, naming the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        let lists = [
+            ("types", self.types.len()),
+            ("supports", self.supports.len()),
+            ("rasters", self.rasters.len()),
+            ("levels", self.levels.len()),
+            ("alphas", self.alphas.len()),
+            ("betas", self.betas.len()),
+        ];
+        if let Some((name, _)) = lists.iter().find(|(_, n)| *n == 0) {
+            return Err(format!("{name}: empty; give at least one value"));
+        }
+        for set in self.feature_sets() {
+            set.spin().map_err(|e| format!("{set}: {e}"))?;
+        }
+        for (name, values) in [("alphas", &self.alphas), ("betas", &self.betas)] {
+            if let Some(v) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(format!("{name}: {v} is not a positive number"));
+            }
+        }
+        let distinct = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<HashSet<_>>().len();
+        let repeated = [
+            (
+                "types",
+                self.types.iter().collect::<BTreeSet<_>>().len() != self.types.len(),
+            ),
+            ("supports", distinct(&self.supports) != self.supports.len()),
+            (
+                "rasters",
+                self.rasters.iter().collect::<BTreeSet<_>>().len() != self.rasters.len(),
+            ),
+            (
+                "levels",
+                self.levels.iter().collect::<BTreeSet<_>>().len() != self.levels.len(),
+            ),
+            ("alphas", distinct(&self.alphas) != self.alphas.len()),
+            ("betas", distinct(&self.betas) != self.betas.len()),
+        ];
+        if let Some((name, _)) = repeated.iter().find(|(_, r)| *r) {
+            return Err(format!("{name}: a value is repeated"));
+        }
+        Ok(())
+    }
+
+    /// The feature settings in grid order (type, support, raster, levels; last varies fastest).
+    pub fn feature_sets(&self) -> Vec<FeatureSet> {
+        let mut sets = Vec::new();
+        for &kind in &self.types {
+            for &support in &self.supports {
+                for &raster in &self.rasters {
+                    for &levels in &self.levels {
+                        sets.push(FeatureSet {
+                            kind,
+                            support,
+                            raster,
+                            levels,
+                        });
+                    }
+                }
+            }
+        }
+        sets
+    }
+
+    /// Runs per feature setting: the prior pairs, plus the linkages.
+    pub fn runs_per_set(&self) -> usize {
+        self.alphas.len() * self.betas.len() + if self.linkages { LINKAGES.len() } else { 0 }
+    }
+
+    /// LDA runs in the whole grid.
+    pub fn lda_runs(&self) -> usize {
+        self.feature_sets().len() * self.alphas.len() * self.betas.len()
+    }
+}
+
+/// One feature setting of the grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeatureSet {
+    /// Spin-image type.
+    pub kind: u8,
+    /// Support distance in metres.
+    pub support: f64,
+    /// Raster resolution.
+    pub raster: usize,
+    /// Discretisation levels.
+    pub levels: usize,
+}
+
+impl std::fmt::Display for FeatureSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "type {} support {} raster {} levels {}",
+            self.kind, self.support, self.raster, self.levels
+        )
+    }
+}
+
+impl FeatureSet {
+    /// Its spin-image parameters.
+    pub fn spin(&self) -> Result<SpinParams, String> {
+        let kind = SpinKind::from_number(self.kind)
+            .ok_or_else(|| format!("type {}: must be 1 or 2", self.kind))?;
+        SpinParams::new(kind, self.support, self.raster, self.levels).map_err(|e| e.to_string())
+    }
+
+    /// The name of its cache file.
+    pub fn cache_name(&self) -> String {
+        format!(
+            "t{}-s{}-r{}-v{}.ldac",
+            self.kind, self.support, self.raster, self.levels
+        )
+    }
+
+    fn of_row(row: &SweepRow) -> Self {
+        Self {
+            kind: row.kind,
+            support: row.support,
+            raster: row.raster,
+            levels: row.levels,
+        }
+    }
+
+    fn same(&self, other: &Self) -> bool {
+        self.kind == other.kind
+            && self.support.to_bits() == other.support.to_bits()
+            && self.raster == other.raster
+            && self.levels == other.levels
+    }
+}
+
+/// A deterministic share of the grid: feature settings `index − 1` modulo `count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// 1-based.
+    pub index: usize,
+    /// The number of shards.
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = SweepError;
+    fn from_str(s: &str) -> Result<Self, SweepError> {
+        let bad = || SweepError::Shard(s.to_owned());
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Self { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl Shard {
+    /// Whether feature setting `set` (its index in grid order) is this shard's.
+    pub fn takes(&self, set: usize) -> bool {
+        set % self.count == self.index - 1
+    }
+}
+
+/// What a sweep is: everything its rows depend on. Written to `sweep/sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepSpec {
+    /// The corpus, as given.
+    pub corpus: String,
+    /// The grid.
+    pub grid: Grid,
+    /// Classes K (topics and clusters).
+    pub classes: usize,
+    /// Gibbs sweeps per LDA run.
+    pub iterations: usize,
+    /// Of which burn-in.
+    pub burn_in: usize,
+    /// LDA seed of every run.
+    pub seed: u64,
+    /// The stop-word threshold.
+    pub max_document_frequency: Option<f64>,
+    /// Segments in the prepared corpus (a different preparation is another sweep).
+    pub segments: usize,
+    /// The share of the grid; `None` for the whole of it.
+    pub shard: Option<Shard>,
+}
+
+impl SweepSpec {
+    /// The spec of a sweep of `grid` over `prepared` with the fixed settings of `base`.
+    pub fn new(
+        corpus: &str,
+        grid: &Grid,
+        base: &RunConfig,
+        prepared: &Prepared,
+        shard: Option<Shard>,
+    ) -> Self {
+        Self {
+            corpus: corpus.to_owned(),
+            grid: grid.clone(),
+            classes: base.classes,
+            iterations: base.lda.iterations,
+            burn_in: base.lda.burn_in,
+            seed: base.seed,
+            max_document_frequency: base.max_document_frequency,
+            segments: prepared.segments.len(),
+            shard,
+        }
+    }
+
+    /// The first difference from `other` that makes them different sweeps (the corpus path
+    /// may differ).
+    fn difference(&self, other: &Self) -> Option<String> {
+        let a = Self {
+            corpus: String::new(),
+            ..self.clone()
+        };
+        let b = Self {
+            corpus: String::new(),
+            ..other.clone()
+        };
+        if a == b {
+            return None;
+        }
+        let fields = [
+            ("grid", a.grid != b.grid),
+            ("classes", a.classes != b.classes),
+            ("iterations", a.iterations != b.iterations),
+            ("burn-in", a.burn_in != b.burn_in),
+            ("seed", a.seed != b.seed),
+            (
+                "stop words",
+                a.max_document_frequency != b.max_document_frequency,
+            ),
+            ("segments", a.segments != b.segments),
+            ("shard", a.shard != b.shard),
+        ];
+        let name = fields
+            .iter()
+            .find(|(_, d)| *d)
+            .map_or("settings", |(n, _)| *n);
+        Some(format!("its {name} differ"))
+    }
+}
+
+/// A row's identity: which run it is (everything but the results).
+fn key(row: &SweepRow) -> (u8, u64, usize, usize, String, Option<u64>, Option<u64>) {
+    (
+        row.kind,
+        row.support.to_bits(),
+        row.raster,
+        row.levels,
+        row.method.clone(),
+        row.alpha.map(f64::to_bits),
+        row.beta.map(f64::to_bits),
+    )
+}
+
+/// Reads a results file. A last line without its line break that does not parse was cut off
+/// by a kill: it is left out, and the returned length (the bytes of the complete lines) tells
+/// where to cut the file before appending. Any other bad line is an error.
+pub fn read_results(path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
+        Err(e) => return Err(io_err(path)(e)),
+    };
+    let mut rows = Vec::new();
+    let mut good = 0u64;
+    let mut offset = 0usize;
+    for (n, line) in text.split_inclusive('\n').enumerate() {
+        offset += line.len();
+        let complete = line.ends_with('\n');
+        let body = line.trim();
+        if body.is_empty() {
+            if complete {
+                good = offset as u64;
+            }
+            continue;
+        }
+        match serde_json::from_str::<SweepRow>(body) {
+            Ok(row) => {
+                // A complete row without its line break is kept; the break is added before
+                // appending.
+                rows.push(row);
+                good = offset as u64;
+            }
+            Err(_) if !complete => break,
+            Err(e) => {
+                return Err(SweepError::Results {
+                    path: path.to_path_buf(),
+                    line: n + 1,
+                    message: e.to_string(),
+                });
+            }
+        }
+    }
+    Ok((rows, good))
+}
+
+/// Sorts rows in grid order: type, support, raster, levels, then LDA by (alpha, beta) and the
+/// linkages by name.
+pub fn sort_rows(rows: &mut [SweepRow]) {
+    rows.sort_by(|a, b| {
+        let fa = |r: &SweepRow| (r.kind, r.raster, r.levels);
+        a.kind
+            .cmp(&b.kind)
+            .then(a.support.total_cmp(&b.support))
+            .then(fa(a).cmp(&fa(b)))
+            .then((a.method != "lda").cmp(&(b.method != "lda")))
+            .then(a.method.cmp(&b.method))
+            .then(a.alpha.unwrap_or(0.0).total_cmp(&b.alpha.unwrap_or(0.0)))
+            .then(a.beta.unwrap_or(0.0).total_cmp(&b.beta.unwrap_or(0.0)))
+    });
+}
+
+/// How far a sweep has come, for a progress display.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Runs (result rows) finished by this invocation.
+    pub done: usize,
+    /// Runs (result rows) this invocation has to do.
+    pub todo: usize,
+}
+
+/// What a sweep did.
+#[derive(Debug, Clone)]
+pub struct SweepOutcome {
+    /// The results file.
+    pub results: PathBuf,
+    /// Runs that were already there (resumed).
+    pub resumed: usize,
+    /// Runs this invocation added.
+    pub added: usize,
+    /// Feature settings whose words were computed (not read from the cache).
+    pub features_computed: usize,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// The runs of this sweep (its shard of the grid) that `done` does not hold yet, per feature
+/// setting.
+fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(FeatureSet, Vec<Job>)> {
+    let mut out = Vec::new();
+    for (i, set) in grid.feature_sets().into_iter().enumerate() {
+        if shard.is_some_and(|s| !s.takes(i)) {
+            continue;
+        }
+        let mut jobs = Vec::new();
+        for &alpha in &grid.alphas {
+            for &beta in &grid.betas {
+                jobs.push(Job::Lda { alpha, beta });
+            }
+        }
+        if grid.linkages {
+            jobs.push(Job::Linkages);
+        }
+        jobs.retain(|job| job.rows(&set).iter().any(|r| !done.contains(&key(r))));
+        if !jobs.is_empty() {
+            out.push((set, jobs));
+        }
+    }
+    out
+}
+
+type RowKey = (u8, u64, usize, usize, String, Option<u64>, Option<u64>);
+
+/// One unit of work on a feature setting.
+#[derive(Debug, Clone, Copy)]
+enum Job {
+    Lda {
+        alpha: f64,
+        beta: f64,
+    },
+    /// The three linkages at once (they share the distance matrix).
+    Linkages,
+}
+
+impl Job {
+    /// The rows the job writes, with empty results (for their keys).
+    fn rows(&self, set: &FeatureSet) -> Vec<SweepRow> {
+        let row = |method: &str, alpha, beta| SweepRow {
+            kind: set.kind,
+            support: set.support,
+            raster: set.raster,
+            levels: set.levels,
+            method: method.to_owned(),
+            alpha,
+            beta,
+            accuracy: 0.0,
+            intra: None,
+            inter: None,
+            ratio: None,
+            seconds: 0.0,
+        };
+        match *self {
+            Job::Lda { alpha, beta } => vec![row("lda", Some(alpha), Some(beta))],
+            Job::Linkages => LINKAGES.iter().map(|(n, _)| row(n, None, None)).collect(),
+        }
+    }
+}
+
+/// Runs the sweep of `grid` (or its `shard`) over `prepared` with the fixed settings of `base`
+/// into `out/sweep/`, resuming what is there. `progress` is called after every run.
+pub fn sweep(
+    corpus: &str,
+    prepared: &Prepared,
+    base: &RunConfig,
+    grid: &Grid,
+    shard: Option<Shard>,
+    out: &Path,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<SweepOutcome, SweepError> {
+    let start = Instant::now();
+    if prepared.scored().is_empty() {
+        return Err(SweepError::NoTruth(corpus.to_owned()));
+    }
+    grid.validate().map_err(|message| SweepError::Grid {
+        path: PathBuf::from("grid"),
+        message,
+    })?;
+    let dir = out.join(SWEEP_DIR);
+    let features_dir = dir.join(FEATURES_DIR);
+    std::fs::create_dir_all(&features_dir).map_err(io_err(&features_dir))?;
+
+    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
+    let spec_path = dir.join(SPEC_FILE);
+    match std::fs::read_to_string(&spec_path) {
+        Ok(text) => {
+            let theirs: SweepSpec =
+                serde_json::from_str(&text).map_err(|e| SweepError::OtherSweep {
+                    path: spec_path.clone(),
+                    message: format!("unreadable: {e}"),
+                })?;
+            if let Some(message) = theirs.difference(&spec) {
+                return Err(SweepError::OtherSweep {
+                    path: spec_path,
+                    message,
+                });
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let text = serde_json::to_string_pretty(&spec).map_err(|e| SweepError::Io {
+                path: spec_path.clone(),
+                message: e.to_string(),
+            })?;
+            write_atomically(&spec_path, text.as_bytes())?;
+        }
+        Err(e) => return Err(io_err(&spec_path)(e)),
+    }
+
+    let results = dir.join(RESULTS_FILE);
+    let (rows, good) = read_results(&results)?;
+    let done: HashSet<RowKey> = rows.iter().map(key).collect();
+    let file = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&results)
+        .map_err(io_err(&results))?;
+    let length = file.metadata().map_err(io_err(&results))?.len();
+    if good < length {
+        file.set_len(good).map_err(io_err(&results))?;
+    }
+    let mut writer = BufWriter::new(file);
+    if good > 0
+        && !std::fs::read(&results)
+            .map_err(io_err(&results))?
+            .ends_with(b"\n")
+    {
+        writer.write_all(b"\n").map_err(io_err(&results))?;
+    }
+    let writer = Mutex::new(writer);
+
+    let work = todo(grid, shard, &done);
+    let total: usize = work
+        .iter()
+        .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
+        .sum();
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let computed = std::sync::atomic::AtomicUsize::new(0);
+    progress(Progress {
+        done: 0,
+        todo: total,
+    });
+
+    let append = |new: &[SweepRow]| -> Result<(), SweepError> {
+        let mut w = writer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        for row in new {
+            if done.contains(&key(row)) {
+                continue;
+            }
+            let line = serde_json::to_string(row).map_err(|e| SweepError::Io {
+                path: results.clone(),
+                message: e.to_string(),
+            })?;
+            writeln!(w, "{line}").map_err(io_err(&results))?;
+        }
+        w.flush().map_err(io_err(&results))
+    };
+
+    work.par_iter().try_for_each(|(set, jobs)| {
+        let (docs, fresh) = feature_documents(prepared, base, set, &features_dir)?;
+        if fresh {
+            computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        let similarity = method::class_similarity(prepared, &docs)?;
+        let (intra, inter, ratio) = similarity
+            .as_ref()
+            .map_or((None, None, None), |s| (s.intra, Some(s.inter.2), s.ratio));
+        jobs.par_iter().try_for_each(|job| {
+            let mut rows = run_job(prepared, base, &docs, set, *job)?;
+            for r in &mut rows {
+                r.intra = intra;
+                r.inter = inter;
+                r.ratio = ratio;
+            }
+            append(&rows)?;
+            let done =
+                finished.fetch_add(rows.len(), std::sync::atomic::Ordering::Relaxed) + rows.len();
+            progress(Progress { done, todo: total });
+            Ok::<(), SweepError>(())
+        })
+    })?;
+    let mut w = writer
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    w.flush().map_err(io_err(&results))?;
+    w.get_ref().sync_all().map_err(io_err(&results))?;
+    Ok(SweepOutcome {
+        results,
+        resumed: rows.len(),
+        added: finished.into_inner(),
+        features_computed: computed.into_inner(),
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The documents of one feature setting: from the cache, or computed and cached. The flag
+/// says whether they were computed.
+fn feature_documents(
+    prepared: &Prepared,
+    base: &RunConfig,
+    set: &FeatureSet,
+    cache: &Path,
+) -> Result<(Vec<Document>, bool), SweepError> {
+    let path = cache.join(set.cache_name());
+    if let Ok(docs) = ldac::read_file(&path)
+        && docs.len() == prepared.segments.len()
+    {
+        return Ok((docs, false));
+    }
+    let spin = set.spin().map_err(|message| SweepError::Grid {
+        path: PathBuf::from("grid"),
+        message: format!("{set}: {message}"),
+    })?;
+    let bags = method::bags(prepared, &spin, base.max_document_frequency)?;
+    let mut bytes = Vec::new();
+    ldac::write(&mut bytes, &bags.documents).map_err(io_err(&path))?;
+    write_atomically(&path, &bytes)?;
+    Ok((bags.documents, true))
+}
+
+fn run_job(
+    prepared: &Prepared,
+    base: &RunConfig,
+    docs: &[Document],
+    set: &FeatureSet,
+    job: Job,
+) -> Result<Vec<SweepRow>, SweepError> {
+    let mut rows = job.rows(set);
+    match job {
+        Job::Lda { alpha, beta } => {
+            let start = Instant::now();
+            let params = LdaParams {
+                alpha,
+                beta,
+                // One chunk: single-threaded, and the same numbers on every machine.
+                chunks: Some(1),
+                // Only the final log-likelihood is wanted.
+                trace_every: base.lda.iterations.max(1),
+                ..base.lda.clone()
+            };
+            let fit = lda::train(docs, &params, base.seed).map_err(MethodError::from)?;
+            let score = method::score_labels(prepared, &fit.doc_topic())?;
+            rows[0].accuracy = score.map_or(0.0, |s| s.percent_correct / 100.0);
+            rows[0].seconds = start.elapsed().as_secs_f64();
+        }
+        Job::Linkages => {
+            let k = base.classes.min(docs.len());
+            for (row, (_, linkage)) in rows.iter_mut().zip(LINKAGES) {
+                let start = Instant::now();
+                let labels = hclust::cluster(docs, linkage, k).map_err(MethodError::from)?;
+                let score = method::score_labels(prepared, &labels)?;
+                row.accuracy = score.map_or(0.0, |s| s.percent_correct / 100.0);
+                row.seconds = start.elapsed().as_secs_f64();
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// Writes `path` through a temporary file and a rename, so a kill leaves the old file or the
+/// new one.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SweepError> {
+    let tmp = path.with_extension("partial");
+    let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
+    f.write_all(bytes).map_err(io_err(&tmp))?;
+    f.sync_all().map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// What [`merge`] joined.
+#[derive(Debug, Clone)]
+pub struct Merged {
+    /// The merged results file.
+    pub results: PathBuf,
+    /// Rows written.
+    pub rows: usize,
+    /// Shards joined.
+    pub shards: usize,
+}
+
+/// Joins the `sweep/` folders of the shard output folders `inputs` into `out/sweep/`: the
+/// shards must be of one sweep, each shard exactly once and all of them there; rows are written
+/// in grid order. The first input's run files (`run.json` and the rest beside it) are copied to
+/// `out`, so `report out` shows the run with the whole sweep.
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
+    if inputs.is_empty() {
+        return Err(SweepError::Merge("no shard folders given".into()));
+    }
+    let mut spec: Option<SweepSpec> = None;
+    let mut seen = BTreeSet::new();
+    let mut rows = Vec::new();
+    for input in inputs {
+        let path = input.join(SWEEP_DIR).join(SPEC_FILE);
+        let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+        let theirs: SweepSpec = serde_json::from_str(&text).map_err(|e| SweepError::Io {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let Some(shard) = theirs.shard else {
+            return Err(SweepError::Merge(format!(
+                "{} is a whole sweep, not a shard",
+                input.display()
+            )));
+        };
+        if let Some(first) = &spec {
+            let whole = |s: &SweepSpec| SweepSpec {
+                shard: s.shard.map(|s| Shard { index: 1, ..s }),
+                ..s.clone()
+            };
+            if let Some(d) = whole(first).difference(&whole(&theirs)) {
+                return Err(SweepError::Merge(format!(
+                    "{} is of another sweep than {} ({d})",
+                    input.display(),
+                    inputs[0].display()
+                )));
+            }
+        }
+        if !seen.insert(shard.index) {
+            return Err(SweepError::Merge(format!(
+                "shard {shard} is given twice ({})",
+                input.display()
+            )));
+        }
+        let results = input.join(SWEEP_DIR).join(RESULTS_FILE);
+        let (mut shard_rows, _) = read_results(&results)?;
+        let expected: usize = todo(&theirs.grid, Some(shard), &HashSet::new())
+            .iter()
+            .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
+            .sum();
+        let mut keys = HashSet::new();
+        shard_rows.retain(|r| keys.insert(key(r)));
+        if let Some(stray) = shard_rows.iter().map(FeatureSet::of_row).find(|set| {
+            let index = theirs.grid.feature_sets().iter().position(|s| s.same(set));
+            !index.is_some_and(|i| shard.takes(i))
+        }) {
+            return Err(SweepError::Merge(format!(
+                "{} holds a row of {stray}, which is not shard {shard}'s",
+                results.display()
+            )));
+        }
+        if shard_rows.len() != expected {
+            return Err(SweepError::Merge(format!(
+                "shard {shard} ({}) has {} of its {expected} runs: let it finish (run it again \
+                 to resume)",
+                input.display(),
+                shard_rows.len()
+            )));
+        }
+        rows.extend(shard_rows);
+        spec.get_or_insert(theirs);
+    }
+    let Some(spec) = spec else {
+        return Err(SweepError::Merge("no shard folders given".into()));
+    };
+    let count = spec.shard.map_or(1, |s| s.count);
+    let missing: Vec<String> = (1..=count)
+        .filter(|i| !seen.contains(i))
+        .map(|i| format!("{i}/{count}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(SweepError::Merge(format!(
+            "shards missing: {}",
+            missing.join(", ")
+        )));
+    }
+    sort_rows(&mut rows);
+
+    let dir = out.join(SWEEP_DIR);
+    std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+    let merged = SweepSpec {
+        shard: None,
+        ..spec
+    };
+    let text = serde_json::to_string_pretty(&merged).map_err(|e| SweepError::Io {
+        path: dir.join(SPEC_FILE),
+        message: e.to_string(),
+    })?;
+    write_atomically(&dir.join(SPEC_FILE), text.as_bytes())?;
+    let mut lines = String::new();
+    for row in &rows {
+        let line = serde_json::to_string(row).map_err(|e| SweepError::Io {
+            path: dir.join(RESULTS_FILE),
+            message: e.to_string(),
+        })?;
+        lines.push_str(&line);
+        lines.push('\n');
+    }
+    let results = dir.join(RESULTS_FILE);
+    write_atomically(&results, lines.as_bytes())?;
+    copy_run(&inputs[0], out)?;
+    Ok(Merged {
+        results,
+        rows: rows.len(),
+        shards: seen.len(),
+    })
+}
+
+/// Copies the run files of `from` (every file at its top level, and `ply/`) into `to`.
+fn copy_run(from: &Path, to: &Path) -> Result<(), SweepError> {
+    if from == to {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(from).map_err(io_err(from))?;
+    for entry in entries {
+        let entry = entry.map_err(io_err(from))?;
+        let src = entry.path();
+        let kind = entry.file_type().map_err(io_err(&src))?;
+        if kind.is_file() {
+            std::fs::copy(&src, to.join(entry.file_name())).map_err(io_err(&src))?;
+        } else if kind.is_dir() && entry.file_name() == "ply" {
+            let dst = to.join("ply");
+            std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
+            for ply in std::fs::read_dir(&src).map_err(io_err(&src))? {
+                let ply = ply.map_err(io_err(&src))?;
+                std::fs::copy(ply.path(), dst.join(ply.file_name()))
+                    .map_err(io_err(&ply.path()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_thesis_grid_has_its_21560_lda_runs() {
+        let g = Grid::thesis();
+        assert_eq!(g.feature_sets().len(), 440);
+        assert_eq!(g.lda_runs(), 21_560);
+        assert_eq!(g.runs_per_set(), 52);
+        assert!(g.validate().is_ok());
+    }
+
+    #[test]
+    fn shards_partition_the_feature_sets() {
+        let g = Grid::thesis();
+        let n = g.feature_sets().len();
+        let shards: Vec<Shard> = (1..=7).map(|i| Shard { index: i, count: 7 }).collect();
+        for set in 0..n {
+            assert_eq!(shards.iter().filter(|s| s.takes(set)).count(), 1);
+        }
+        assert_eq!(
+            "3/8".parse::<Shard>().unwrap(),
+            Shard { index: 3, count: 8 }
+        );
+        for bad in ["0/3", "4/3", "3", "a/b", "1/0"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn grid_files_name_their_bad_keys() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("grid.toml");
+        std::fs::write(&path, "types = [2]\nsuport = [0.2]\n").unwrap();
+        let e = Grid::read(&path).unwrap_err().to_string();
+        assert!(e.contains("grid.toml") && e.contains("suport"), "{e}");
+        std::fs::write(&path, "types = [3]\n").unwrap();
+        let e = Grid::read(&path).unwrap_err().to_string();
+        assert!(e.contains("type 3"), "{e}");
+        std::fs::write(&path, "alphas = []\n").unwrap();
+        assert!(
+            Grid::read(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("alphas: empty")
+        );
+        std::fs::write(&path, "types = [2]\nsupports = [0.2]\nrasters = [3]\n").unwrap();
+        let g = Grid::read(&path).unwrap();
+        assert_eq!(g.feature_sets().len(), 11);
+        assert_eq!(g.alphas.len(), 7);
+    }
+
+    fn row(levels: usize, method: &str, alpha: Option<f64>) -> SweepRow {
+        SweepRow {
+            kind: 2,
+            support: 0.2,
+            raster: 3,
+            levels,
+            method: method.into(),
+            alpha,
+            beta: alpha,
+            accuracy: 0.5,
+            intra: None,
+            inter: None,
+            ratio: None,
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_cut_off_last_line_is_dropped_and_a_bad_middle_line_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("results.jsonl");
+        let a = serde_json::to_string(&row(3, "lda", Some(0.1))).unwrap();
+        let b = serde_json::to_string(&row(4, "single", None)).unwrap();
+        let text = format!("{a}\n{b}\n{}", &a[..a.len() / 2]);
+        std::fs::write(&path, &text).unwrap();
+        let (rows, good) = read_results(&path).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(good as usize, a.len() + b.len() + 2);
+        std::fs::write(&path, format!("{a}\nnot json\n{b}\n")).unwrap();
+        let e = read_results(&path).unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        // A complete last row without its line break is kept.
+        std::fs::write(&path, format!("{a}\n{b}")).unwrap();
+        let (rows, good) = read_results(&path).unwrap();
+        assert_eq!((rows.len(), good as usize), (2, a.len() + b.len() + 1));
+    }
+
+    #[test]
+    fn rows_sort_in_grid_order() {
+        let mut rows = vec![
+            row(4, "single", None),
+            row(3, "average", None),
+            row(3, "lda", Some(0.2)),
+            row(3, "lda", Some(0.1)),
+        ];
+        sort_rows(&mut rows);
+        let order: Vec<(usize, &str)> =
+            rows.iter().map(|r| (r.levels, r.method.as_str())).collect();
+        assert_eq!(
+            order,
+            [(3, "lda"), (3, "lda"), (3, "average"), (4, "single")]
+        );
+        assert_eq!(rows[0].alpha, Some(0.1));
+    }
+}
