@@ -79,7 +79,8 @@ pub struct RunConfig {
     pub max_document_frequency: Option<f64>,
     /// Seeds LDA.
     pub seed: u64,
-    /// At most this many points per scene go into `run.json` for the scene images.
+    /// About this many points per scene go into `run.json` for the scene images: every point
+    /// of a segment, and the background thinned to make up the rest.
     pub scene_points: usize,
 }
 
@@ -444,9 +445,20 @@ fn run_data(
         .iter()
         .zip(&topics)
         .map(|(scene, topic)| {
+            // Every segment point, and the background thinned evenly to fill the budget.
             let n = scene.cloud.len();
-            let step = n.div_ceil(config.scene_points.max(1)).max(1);
-            let idx: Vec<usize> = (0..n).step_by(step).collect();
+            let labelled = topic.iter().filter(|t| t.is_some()).count();
+            let budget = config.scene_points.saturating_sub(labelled).max(1);
+            let step = (n - labelled).div_ceil(budget).max(1);
+            let mut background = 0usize;
+            let idx: Vec<usize> = (0..n)
+                .filter(|&i| {
+                    topic[i].is_some() || {
+                        background += 1;
+                        (background - 1) % step == 0
+                    }
+                })
+                .collect();
             ScenePoints {
                 scene: scene.name.clone(),
                 points: idx

@@ -251,20 +251,23 @@ pub fn topics(run: &RunData) -> Figure {
 }
 
 /// The cells of a scene image (columns × rows) and their size on screen.
-const SCENE_COLS: usize = 128;
-const SCENE_ROWS: usize = 96;
+const SCENE_COLS: usize = 200;
+const SCENE_ROWS: usize = 130;
+/// Metres of surroundings shown around the segments of a scene.
+const SCENE_MARGIN: f64 = 0.6;
 const SCENE_CELL: f64 = 2.0;
 
 /// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
-/// right, z up), each point coloured by its topic, background grey; the nearest point (smallest
-/// x) wins each cell.
+/// right, z up), framed on its segments, each point coloured by its topic (named by the class
+/// most of the topic's segments have, with truth), background grey; the nearest point
+/// (smallest x) wins each cell.
 pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     let (left, top) = (10.0, 34.0);
     let (plot_w, plot_h) = (
         SCENE_COLS as f64 * SCENE_CELL,
         SCENE_ROWS as f64 * SCENE_CELL,
     );
-    let width = (left + plot_w + 110.0) as u32;
+    let width = (left + plot_w + 150.0) as u32;
     let height = (top + plot_h + 30.0) as u32;
     let mut svg = Svg::new(width, height);
     svg.text_styled(
@@ -285,7 +288,18 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         .enumerate()
         .filter(|(_, p)| p.iter().all(|c| c.is_finite()))
         .collect();
-    let bounds = finite.iter().fold(
+    // The view frames the segments (with some surroundings); a scene without any shows all.
+    let labelled: Vec<(usize, [f32; 3])> = finite
+        .iter()
+        .copied()
+        .filter(|(i, _)| scene.topic.get(*i).copied().flatten().is_some())
+        .collect();
+    let (framed, margin) = if labelled.is_empty() {
+        (&finite, 0.0)
+    } else {
+        (&labelled, SCENE_MARGIN)
+    };
+    let bounds = framed.iter().fold(
         (
             f64::INFINITY,
             f64::NEG_INFINITY,
@@ -296,6 +310,12 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
             let (u, v) = (-f64::from(p[1]), f64::from(p[2]));
             (u0.min(u), u1.max(u), v0.min(v), v1.max(v))
         },
+    );
+    let bounds = (
+        bounds.0 - margin,
+        bounds.1 + margin,
+        bounds.2 - margin,
+        bounds.3 + margin,
     );
     let mut used: Vec<Option<u16>> = Vec::new();
     if finite.is_empty() {
@@ -317,9 +337,12 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         let mut depth = vec![f32::INFINITY; SCENE_COLS * SCENE_ROWS];
         let mut colour: Vec<Option<Option<u16>>> = vec![None; SCENE_COLS * SCENE_ROWS];
         for (i, p) in &finite {
-            let c = (((-f64::from(p[1]) - u0) / m + pad_u).floor() as usize).min(SCENE_COLS - 1);
-            let r = (((v1 - f64::from(p[2])) / m + pad_v).floor() as usize).min(SCENE_ROWS - 1);
-            let k = r * SCENE_COLS + c;
+            let c = ((-f64::from(p[1]) - u0) / m + pad_u).floor();
+            let r = ((v1 - f64::from(p[2])) / m + pad_v).floor();
+            if !(0.0..SCENE_COLS as f64).contains(&c) || !(0.0..SCENE_ROWS as f64).contains(&r) {
+                continue;
+            }
+            let k = r as usize * SCENE_COLS + c as usize;
             if p[0] < depth[k] {
                 depth[k] = p[0];
                 colour[k] = Some(scene.topic.get(*i).copied().flatten());
@@ -372,7 +395,13 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     let entries: Vec<(String, String)> = used
         .iter()
         .map(|t| match t {
-            Some(t) => (category(usize::from(*t)).to_string(), format!("topic {t}")),
+            Some(t) => (
+                category(usize::from(*t)).to_string(),
+                match topic_class(run, usize::from(*t)) {
+                    Some(class) => format!("topic {t}: {class}"),
+                    None => format!("topic {t}"),
+                },
+            ),
             None => (BACKGROUND.to_string(), "background".to_string()),
         })
         .collect();
@@ -393,6 +422,20 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         ),
         svg,
     }
+}
+
+/// The true class most of the segments of `topic` have, when the run has truth.
+fn topic_class(run: &RunData, topic: usize) -> Option<&str> {
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in run.segments.iter().filter(|s| s.lda == topic) {
+        if let Some(t) = s.truth.as_deref() {
+            *counts.entry(t).or_default() += 1;
+        }
+    }
+    counts
+        .into_iter()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(a.0)))
+        .map(|(class, _)| class)
 }
 
 /// The file stem of a scene's figure: `scene_` and the scene's name up to its extension, with
