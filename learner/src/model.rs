@@ -41,6 +41,16 @@ pub struct VocabularyRef {
     pub fingerprint: Option<String>,
 }
 
+impl std::fmt::Display for VocabularyRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} words", self.size)?;
+        match &self.fingerprint {
+            Some(fp) => write!(f, ", {fp}"),
+            None => write!(f, ", no fingerprint"),
+        }
+    }
+}
+
 /// The name of the vocabulary file `features --out` writes beside `bags.ldac`.
 pub const VOCABULARY_FILE: &str = "vocabulary.txt";
 
@@ -260,7 +270,7 @@ pub enum ModelFileError {
 #[non_exhaustive]
 pub enum MismatchError {
     /// The vocabularies differ.
-    #[error("the corpus's vocabulary ({corpus:?}) is not the model's ({model:?})")]
+    #[error("the corpus's vocabulary ({corpus}) is not the model's ({model})")]
     Vocabulary {
         /// The model's.
         model: VocabularyRef,
