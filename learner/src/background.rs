@@ -11,6 +11,15 @@
 //!    inliers, then the inliers re-selected against the refined plane. Further rounds stop early
 //!    once the inlier set no longer changes.
 //!
+//! With [`PlaneParams::with_room_axes`], only the planes a room has are candidates (PCL's
+//! `SACMODEL_PERPENDICULAR_PLANE`/`SACMODEL_PARALLEL_PLANE` with an axis and `setEpsAngle` do the
+//! same for one axis): horizontal planes (normal within the tolerance of z: floor, ceiling) and
+//! vertical ones (normal within the tolerance of horizontal: walls), and once a first wall is
+//! removed, only walls parallel or perpendicular to it. A RANSAC sample whose plane is none of
+//! these is skipped before its inliers are counted. Without it, a large box face near the
+//! sensor (a 60 cm face at 1 m holds some 8000 points, more than a far wall) wins over a wall,
+//! the wall stays and becomes a segment, and the box loses a face.
+//!
 //! Unlike PCL, RANSAC always runs all `iterations`: PCL stops as soon as its 99 % confidence
 //! estimate is met, which makes its result depend more on the random stream. Running the full
 //! count can only find a plane with as many inliers or more.
@@ -30,6 +39,9 @@ pub enum BackgroundError {
     /// RANSAC needs at least one iteration.
     #[error("RANSAC needs at least one iteration")]
     Iterations,
+    /// The room-axes tolerance is not an angle in (0°, 45°).
+    #[error("room-axes tolerance must be in (0°, 45°), got {0}°")]
+    AxisTolerance(f64),
     /// A crop range is negative, not finite, or its minimum exceeds its maximum.
     #[error("crop range [{min}, {max}] is invalid")]
     Range {
@@ -58,6 +70,9 @@ pub struct PlaneParams {
     iterations: usize,
     refinements: usize,
     min_inliers: usize,
+    /// Room axes: the tolerance in degrees, when only horizontal and (mutually parallel or
+    /// perpendicular) vertical planes may be removed.
+    room_axes: Option<f64>,
 }
 
 impl PlaneParams {
@@ -76,7 +91,40 @@ impl PlaneParams {
             iterations,
             refinements: 1,
             min_inliers: 3,
+            room_axes: None,
         })
+    }
+
+    /// Removes only the planes a room has, within `tolerance_deg` degrees (see the module
+    /// documentation): floor and ceiling (horizontal), and walls (vertical) parallel or
+    /// perpendicular to the first wall removed. Points are in a frame with z up.
+    pub fn with_room_axes(mut self, tolerance_deg: f64) -> Result<Self, BackgroundError> {
+        if !(tolerance_deg > 0.0 && tolerance_deg < 45.0) {
+            return Err(BackgroundError::AxisTolerance(tolerance_deg));
+        }
+        self.room_axes = Some(tolerance_deg);
+        Ok(self)
+    }
+
+    /// Lifts the room-axes restriction: any plane may be removed (the default).
+    pub fn without_room_axes(mut self) -> Self {
+        self.room_axes = None;
+        self
+    }
+
+    /// The room-axes tolerance in degrees, if planes are restricted to a room's.
+    pub fn room_axes(&self) -> Option<f64> {
+        self.room_axes
+    }
+
+    /// The number of refit-and-reselect rounds after RANSAC.
+    pub fn refinements(&self) -> usize {
+        self.refinements
+    }
+
+    /// The fewest inliers a removed plane has.
+    pub fn min_inliers(&self) -> usize {
+        self.min_inliers
     }
 
     /// Sets the number of refit-and-reselect rounds after RANSAC (0 keeps the raw RANSAC plane).
@@ -251,6 +299,61 @@ fn select_inliers(
         .collect()
 }
 
+/// Which plane orientations [`remove_planes`] may still remove under room axes.
+#[derive(Debug, Clone, Copy)]
+struct RoomAxes {
+    /// cos and sin of the tolerance.
+    cos: f64,
+    sin: f64,
+    /// The horizontal unit normal of the first wall removed.
+    wall: Option<[f64; 2]>,
+}
+
+impl RoomAxes {
+    fn new(tolerance_deg: f64) -> Self {
+        let t = tolerance_deg.to_radians();
+        Self {
+            cos: t.cos(),
+            sin: t.sin(),
+            wall: None,
+        }
+    }
+
+    /// The horizontal unit direction of a vertical plane's normal, or `None` if the plane is
+    /// not vertical within the tolerance.
+    fn wall_direction(&self, n: &[f64; 3]) -> Option<[f64; 2]> {
+        if n[2].abs() > self.sin {
+            return None;
+        }
+        let h = n[0].hypot(n[1]);
+        (h > 0.0).then(|| [n[0] / h, n[1] / h])
+    }
+
+    /// Whether a plane of unit normal `n` is a floor, ceiling or wall of the room.
+    fn admits(&self, n: &[f64; 3]) -> bool {
+        if n[2].abs() >= self.cos {
+            return true;
+        }
+        let Some(h) = self.wall_direction(n) else {
+            return false;
+        };
+        match self.wall {
+            None => true,
+            Some(w) => {
+                let c = (h[0] * w[0] + h[1] * w[1]).abs();
+                c >= self.cos || c <= self.sin
+            }
+        }
+    }
+
+    /// Records a removed plane: the first wall fixes the room's horizontal axes.
+    fn removed(&mut self, n: &[f64; 3]) {
+        if self.wall.is_none() && n[2].abs() < self.cos {
+            self.wall = self.wall_direction(n);
+        }
+    }
+}
+
 /// How many times a collinear or repeated sample is redrawn before the iteration is given up.
 const MAX_REDRAWS: usize = 100;
 
@@ -259,6 +362,7 @@ fn ransac_plane(
     points: &[[f64; 3]],
     candidates: &[usize],
     params: &PlaneParams,
+    axes: Option<&RoomAxes>,
     rng: &mut impl Rng,
 ) -> Option<(Plane, usize)> {
     let n = candidates.len();
@@ -286,6 +390,9 @@ fn ransac_plane(
             }
         }
         let Some(plane) = plane else { continue };
+        if axes.is_some_and(|a| !a.admits(&plane.normal)) {
+            continue;
+        }
         let count = columns.count_inliers(&plane, params.threshold);
         if best.as_ref().is_none_or(|(_, c)| count > *c) {
             best = Some((plane, count));
@@ -303,8 +410,10 @@ pub fn remove_planes(
     let mut remaining: Vec<usize> = (0..points.len()).collect();
     let mut plane_of = vec![None; points.len()];
     let mut planes = Vec::new();
+    let mut axes = params.room_axes.map(RoomAxes::new);
     for _ in 0..params.planes {
-        let Some((mut plane, _)) = ransac_plane(points, &remaining, params, rng) else {
+        let Some((mut plane, _)) = ransac_plane(points, &remaining, params, axes.as_ref(), rng)
+        else {
             break;
         };
         let mut inliers = select_inliers(points, &remaining, &plane, params.threshold);
@@ -322,6 +431,9 @@ pub fn remove_planes(
         }
         if inliers.len() < params.min_inliers {
             break;
+        }
+        if let Some(a) = axes.as_mut() {
+            a.removed(&plane.normal);
         }
         plane.inliers = inliers.len();
         let index = planes.len();
@@ -458,6 +570,103 @@ mod tests {
         assert_eq!(r.planes[1].inliers, 200);
         assert!(r.planes[1].normal[0].abs() > 0.999_999);
         assert_eq!(r.remaining, (600..620).collect::<Vec<_>>());
+    }
+
+    /// Floor z = 0 (600 points), a back wall x = 4 (400), a side wall y = 3 (300) and a rotated
+    /// box face through (1, 0) with normal at 40° (350 points: more than the side wall, as a box
+    /// face near the sensor has).
+    fn room_with_rotated_face() -> Vec<[f64; 3]> {
+        let mut pts = Vec::new();
+        for i in 0..30 {
+            for j in 0..20 {
+                pts.push([f64::from(i) * 0.13, f64::from(j) * 0.15 - 1.5, 0.0]);
+            }
+        }
+        for i in 0..20 {
+            for j in 0..20 {
+                pts.push([4.0, f64::from(j) * 0.15 - 1.5, 0.1 + f64::from(i) * 0.1]);
+            }
+        }
+        for i in 0..15 {
+            for j in 0..20 {
+                pts.push([1.5 + f64::from(j) * 0.12, 3.0, 0.1 + f64::from(i) * 0.13]);
+            }
+        }
+        let (c, s) = (40f64.to_radians().cos(), 40f64.to_radians().sin());
+        for i in 0..14 {
+            for j in 0..25 {
+                // Along the face: the direction (-s, c) perpendicular to its normal (c, s).
+                let t = f64::from(j) * 0.024 - 0.3;
+                pts.push([1.0 - s * t, c * t, 0.02 + f64::from(i) * 0.04]);
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn room_axes_skip_a_rotated_box_face_for_the_wall() {
+        let pts = room_with_rotated_face();
+        let params = PlaneParams::new(3, 0.01, 500).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let free = remove_planes(&pts, &params, &mut rng);
+        // Any orientation: floor, back wall, then the box face (350 > 300), the side wall stays.
+        assert_eq!(free.planes[2].inliers, 350);
+        assert!(free.remaining.contains(&1000));
+
+        let params = params.with_room_axes(10.0).unwrap();
+        assert_eq!(params.room_axes(), Some(10.0));
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let room = remove_planes(&pts, &params, &mut rng);
+        let inliers: Vec<usize> = room.planes.iter().map(|p| p.inliers).collect();
+        assert_eq!(inliers, vec![600, 400, 300]);
+        assert!(room.planes[2].normal[1].abs() > 0.999_999);
+        assert_eq!(room.remaining, (1300..1650).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn room_axes_admit_floor_walls_and_their_perpendiculars_only() {
+        let mut axes = RoomAxes::new(10.0);
+        let tilt = |deg: f64| [deg.to_radians().sin(), 0.0, deg.to_radians().cos()];
+        assert!(axes.admits(&tilt(0.0)));
+        assert!(axes.admits(&tilt(9.0)));
+        assert!(!axes.admits(&tilt(11.0)));
+        assert!(!axes.admits(&tilt(45.0)));
+        assert!(!axes.admits(&tilt(79.0)));
+        assert!(axes.admits(&tilt(81.0)));
+        // Before any wall, every vertical direction is a wall; the first fixes the axes.
+        let wall = |deg: f64| [deg.to_radians().cos(), deg.to_radians().sin(), 0.0];
+        assert!(axes.admits(&wall(30.0)));
+        axes.removed(&tilt(0.0));
+        assert!(axes.wall.is_none());
+        axes.removed(&wall(30.0));
+        for (deg, ok) in [
+            (30.0, true),
+            (38.0, true),
+            (45.0, false),
+            (75.0, false),
+            (115.0, true),
+        ] {
+            assert_eq!(axes.admits(&wall(deg)), ok, "{deg}°");
+            assert_eq!(axes.admits(&wall(deg + 180.0)), ok, "{deg}° + 180°");
+        }
+        assert!(
+            PlaneParams::new(1, 0.1, 10)
+                .unwrap()
+                .with_room_axes(0.0)
+                .is_err()
+        );
+        assert!(
+            PlaneParams::new(1, 0.1, 10)
+                .unwrap()
+                .with_room_axes(45.0)
+                .is_err()
+        );
+        assert!(
+            PlaneParams::new(1, 0.1, 10)
+                .unwrap()
+                .with_room_axes(f64::NAN)
+                .is_err()
+        );
     }
 
     #[test]

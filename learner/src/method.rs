@@ -127,7 +127,9 @@ pub struct PrepareParams {
 impl PrepareParams {
     /// Settings for rooms like the thesis's (and the simulated corpora): up to four planes
     /// (floor, back wall, side walls) at 3 cm with 1000 RANSAC samples and at least 2000
-    /// inliers (a box's face has fewer), points 0.3–8 m from the sensor, segments separated by
+    /// inliers (a far box's face has fewer), only horizontal planes and walls on the room's
+    /// axes within 10° ([`PlaneParams::with_room_axes`]: a box face near the sensor can hold
+    /// more points than a far wall, and would otherwise be removed instead of the wall), points 0.3–8 m from the sensor, segments separated by
     /// 8 cm (the scan spacing at 5 m is about 3 cm) of 150 to 60,000 points, normals over
     /// 0.15 m.
     pub fn for_rooms() -> Result<Self, MethodError> {
@@ -138,7 +140,9 @@ impl PrepareParams {
         Ok(Self {
             planes: PlaneParams::new(4, 0.03, 1000)
                 .map_err(bg)?
-                .with_min_inliers(2000),
+                .with_min_inliers(2000)
+                .with_room_axes(10.0)
+                .map_err(bg)?,
             crop: Crop::none().with_range(0.3, 8.0).map_err(bg)?,
             segment: SegmentParams::new(0.08, 150, 60_000).map_err(|source| {
                 MethodError::Segment {

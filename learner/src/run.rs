@@ -116,10 +116,14 @@ impl RunConfig {
                 b.threshold.unwrap_or(self.prepare.planes.threshold()),
                 b.iterations.unwrap_or(self.prepare.planes.iterations()),
             )
-            .map_err(|e| bad(&e))?;
-            if let Some(m) = b.min_inliers {
-                planes = planes.with_min_inliers(m);
-            }
+            .map_err(|e| bad(&e))?
+            .with_refinements(self.prepare.planes.refinements())
+            .with_min_inliers(b.min_inliers.unwrap_or(self.prepare.planes.min_inliers()));
+            let room_axes = b.room_axes.or(self.prepare.planes.room_axes());
+            planes = match room_axes {
+                Some(t) if t > 0.0 => planes.with_room_axes(t).map_err(|e| bad(&e))?,
+                _ => planes.without_room_axes(),
+            };
             self.prepare.planes = planes;
             if b.min_range.is_some() || b.max_range.is_some() {
                 self.prepare.crop = Crop::none()
@@ -246,6 +250,9 @@ pub struct BackgroundSection {
     pub iterations: Option<usize>,
     /// A plane with fewer inliers is not removed.
     pub min_inliers: Option<usize>,
+    /// Only floor/ceiling and walls on the room's axes are removed, within this many degrees
+    /// (0 removes planes of any orientation).
+    pub room_axes: Option<f64>,
     /// Points nearer to the sensor are dropped, metres.
     pub min_range: Option<f64>,
     /// Points farther from the sensor are dropped, metres.
@@ -597,7 +604,8 @@ pub const TOPIC_CLASSES_FILE: &str = "topic_classes.tsv";
 /// `topic<TAB>class` lines from the training score's matching (one-to-one; a topic left
 /// unmatched is not listed).
 fn topic_classes_text(score: &Score<String>) -> String {
-    let mut text = String::from("# topic\tclass (best one-to-one matching on the training truth)\n");
+    let mut text =
+        String::from("# topic\tclass (best one-to-one matching on the training truth)\n");
     for (cluster, class) in &score.matching {
         if let (Some(topic), Some(class)) = (cluster.strip_prefix("topic "), class) {
             let _ = writeln!(text, "{topic}\t{class}");
@@ -650,7 +658,8 @@ pub fn write_labelled_ply(
                 segment[i] = u32::try_from(s.index).ok();
             }
         }
-        let cloud = labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
+        let cloud =
+            labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
         io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
             .map_err(|e| write_err(&path)(&e))?;
         written.push(path);
@@ -706,4 +715,31 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
         outcome.prepared.background_segments
     );
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn applied(text: &str) -> Result<RunConfig, RunError> {
+        let mut config = RunConfig::thesis(5)?;
+        config.apply(&toml::from_str(text).unwrap())?;
+        Ok(config)
+    }
+
+    #[test]
+    fn background_section_keeps_what_it_does_not_name() {
+        let default = RunConfig::thesis(5).unwrap();
+        assert_eq!(default.prepare.planes.room_axes(), Some(10.0));
+        let c = applied("[background]\nthreshold = 0.05").unwrap();
+        assert_eq!(c.prepare.planes.threshold(), 0.05);
+        assert_eq!(c.prepare.planes.room_axes(), Some(10.0));
+        assert_eq!(c.prepare.planes.min_inliers(), 2000);
+        let c = applied("[background]\nroom_axes = 5.0\nmin_inliers = 500").unwrap();
+        assert_eq!(c.prepare.planes.room_axes(), Some(5.0));
+        assert_eq!(c.prepare.planes.min_inliers(), 500);
+        let c = applied("[background]\nroom_axes = 0.0").unwrap();
+        assert_eq!(c.prepare.planes.room_axes(), None);
+        assert!(applied("[background]\nroom_axes = 50.0").is_err());
+    }
 }
