@@ -46,7 +46,11 @@ fn main() -> Result<()> {
             let s = ev.lda_score.context("no truth")?;
             lda.push(s.percent_correct);
             if verbose {
-                eprintln!("seed {seed}: {:.1}%", s.percent_correct);
+                eprintln!(
+                    "seed {seed}: {:.1}%  log-likelihood/token {:.4}",
+                    s.percent_correct,
+                    ev.lda.log_likelihood_per_token()
+                );
                 for (c, row) in s.clusters.iter().zip(&s.confusion) {
                     eprintln!("  {c:>9} {row:?}  {:?}", s.classes);
                 }
