@@ -462,7 +462,7 @@ fn run_data(
                 .filter(|&i| {
                     topic[i].is_some() || {
                         background += 1;
-                        (background - 1) % step == 0
+                        (background - 1).is_multiple_of(step)
                     }
                 })
                 .collect();
