@@ -18,9 +18,7 @@ use crate::lda::{InferParams, Inference};
 use crate::ldac::Document;
 use crate::method::{self, MethodError, PrepareParams, Prepared};
 use crate::model::{self, ModelFile, ModelFileError, VOCABULARY_FILE, VocabularyRef};
-use crate::run::{
-    RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes,
-};
+use crate::run::{RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes};
 use crate::spin::{self, SpinParams};
 use crate::vocab::{VocabError, Vocabulary};
 
@@ -148,7 +146,8 @@ impl Classifier {
         let mut point_words = Vec::with_capacity(prepared.segments.len());
         let mut documents = Vec::with_capacity(prepared.segments.len());
         for s in &prepared.segments {
-            let words = spin::words(&s.positions, &s.normals, &self.spin).map_err(MethodError::from)?;
+            let words =
+                spin::words(&s.positions, &s.normals, &self.spin).map_err(MethodError::from)?;
             let mut ids = Vec::new();
             for (i, w) in words.into_iter().enumerate() {
                 let Some(w) = w else { continue };
@@ -175,7 +174,10 @@ impl Classifier {
                 .iter()
                 .filter_map(|&i| prepared.segments[i].truth.clone())
                 .collect();
-            let pred: Vec<String> = scored.iter().map(|&i| format!("topic {}", topics[i])).collect();
+            let pred: Vec<String> = scored
+                .iter()
+                .map(|&i| format!("topic {}", topics[i]))
+                .collect();
             let score =
                 evaluate::score(&pred, &truth).map_err(|e| ClassifyError::Other(e.to_string()))?;
             let accuracy = (!self.topic_classes.is_empty()).then(|| {
@@ -240,7 +242,9 @@ impl Classified {
             for &i in &segment.members {
                 labels[i] = fallback;
             }
-            for (&(member, _), &topic) in self.point_words[d].iter().zip(self.inference.assignments(d))
+            for (&(member, _), &topic) in self.point_words[d]
+                .iter()
+                .zip(self.inference.assignments(d))
             {
                 labels[segment.members[member]] = Some(topic);
             }

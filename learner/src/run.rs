@@ -597,7 +597,8 @@ pub const TOPIC_CLASSES_FILE: &str = "topic_classes.tsv";
 /// `topic<TAB>class` lines from the training score's matching (one-to-one; a topic left
 /// unmatched is not listed).
 fn topic_classes_text(score: &Score<String>) -> String {
-    let mut text = String::from("# topic\tclass (best one-to-one matching on the training truth)\n");
+    let mut text =
+        String::from("# topic\tclass (best one-to-one matching on the training truth)\n");
     for (cluster, class) in &score.matching {
         if let (Some(topic), Some(class)) = (cluster.strip_prefix("topic "), class) {
             let _ = writeln!(text, "{topic}\t{class}");
@@ -650,7 +651,8 @@ pub fn write_labelled_ply(
                 segment[i] = u32::try_from(s.index).ok();
             }
         }
-        let cloud = labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
+        let cloud =
+            labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
         io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
             .map_err(|e| write_err(&path)(&e))?;
         written.push(path);

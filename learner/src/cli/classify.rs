@@ -73,7 +73,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .iter()
         .enumerate()
         .map(|(d, s)| SegmentLine {
-            scene: classified.prepared.scenes[s.scene].path.display().to_string(),
+            scene: classified.prepared.scenes[s.scene]
+                .path
+                .display()
+                .to_string(),
             segment: s.index,
             points: s.members.len(),
             topic: topics[d],
@@ -85,7 +88,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.out {
         let written =
             run::write_labelled_ply(dir, &classified.prepared, &classified.point_topics())?;
-        eprintln!("wrote {} labelled PLY files to {}", written.len(), dir.display());
+        eprintln!(
+            "wrote {} labelled PLY files to {}",
+            written.len(),
+            dir.display()
+        );
     }
     let output = Output {
         unknown_words: classified.unknown_words,
