@@ -14,5 +14,6 @@ pub(crate) fn real_time_blocking() -> tokio::sync::MutexGuard<'static, ()> {
 mod corpora;
 mod daemon;
 mod hinge;
+mod learn;
 mod lms;
 mod world;
