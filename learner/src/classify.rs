@@ -13,6 +13,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 use crate::evaluate::{self, Score};
 use crate::lda::{InferParams, Inference};
 use crate::ldac::Document;
@@ -145,9 +147,14 @@ impl Classifier {
         let mut unknown_words = 0;
         let mut point_words = Vec::with_capacity(prepared.segments.len());
         let mut documents = Vec::with_capacity(prepared.segments.len());
-        for s in &prepared.segments {
-            let words =
-                spin::words(&s.positions, &s.normals, &self.spin).map_err(MethodError::from)?;
+        // Spin images dominate; segments in parallel as in training (`method::bags`), in order.
+        let per_segment: Vec<Vec<Option<spin::Word>>> = prepared
+            .segments
+            .par_iter()
+            .map(|s| spin::words(&s.positions, &s.normals, &self.spin))
+            .collect::<Result<_, _>>()
+            .map_err(MethodError::from)?;
+        for words in per_segment {
             let mut ids = Vec::new();
             for (i, w) in words.into_iter().enumerate() {
                 let Some(w) = w else { continue };
