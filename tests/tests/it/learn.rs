@@ -539,35 +539,69 @@ fn learn_run_then_classify_unseen_scans() {
     }
 }
 
-/// `tiltscan-learn` as built for this profile: built here if a `cargo test -p tiltscan-sim`
-/// did not build it (with the workspace's tests it is already there and up to date).
+/// The newest modification time of the files under `dir`.
+fn newest(dir: &Path) -> std::time::SystemTime {
+    let mut t = std::time::SystemTime::UNIX_EPOCH;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let e = e.unwrap();
+        let m = if e.file_type().unwrap().is_dir() {
+            newest(&e.path())
+        } else {
+            e.metadata().unwrap().modified().unwrap()
+        };
+        t = t.max(m);
+    }
+    t
+}
+
+/// `tiltscan-learn` as built for this profile. `cargo test --workspace` (the CI) builds it
+/// beside this test binary; when it is missing or older than the learner's or the protocol's
+/// sources (after `cargo test -p tiltscan-sim`), it is built here. It is not built every time:
+/// `cargo build -p tiltscan-learner` unifies the dependencies' features differently from the
+/// workspace's tests and would rebuild them.
 fn learn_binary() -> PathBuf {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
         // target/<profile>/deps/it-<hash>
         let exe = std::env::current_exe().unwrap();
         let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-        let profile = match profile_dir.file_name().unwrap().to_str().unwrap() {
-            "debug" => "dev".to_owned(),
-            other => other.to_owned(),
-        };
-        let status = Command::new(env!("CARGO"))
-            .args([
-                "build",
-                "--locked",
-                "--quiet",
-                "-p",
-                "tiltscan-learner",
-                "--bin",
-                "tiltscan-learn",
-                "--profile",
-            ])
-            .arg(&profile)
-            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-            .status()
-            .unwrap();
-        assert!(status.success(), "cargo build of tiltscan-learn failed");
         let bin = profile_dir.join(format!("tiltscan-learn{}", std::env::consts::EXE_SUFFIX));
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let sources = [
+            "learner/src",
+            "learner/Cargo.toml",
+            "protocol/src",
+            "Cargo.lock",
+        ]
+        .iter()
+        .map(|p| {
+            let p = root.join(p);
+            if p.is_dir() {
+                newest(&p)
+            } else {
+                p.metadata().unwrap().modified().unwrap()
+            }
+        })
+        .max()
+        .unwrap();
+        let fresh = bin
+            .metadata()
+            .and_then(|m| m.modified())
+            .is_ok_and(|built| built >= sources);
+        if !fresh {
+            let profile = match profile_dir.file_name().unwrap().to_str().unwrap() {
+                "debug" => "dev".to_owned(),
+                other => other.to_owned(),
+            };
+            eprintln!("building tiltscan-learn ({profile}): {bin:?} is missing or stale");
+            let status = Command::new(env!("CARGO"))
+                .args(["build", "--locked", "--quiet", "-p", "tiltscan-learner"])
+                .args(["--bin", "tiltscan-learn", "--profile", &profile])
+                .current_dir(&root)
+                .status()
+                .unwrap();
+            assert!(status.success(), "cargo build of tiltscan-learn failed");
+        }
         assert!(bin.is_file(), "{bin:?}");
         bin
     })
