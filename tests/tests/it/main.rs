@@ -14,6 +14,7 @@ pub(crate) fn real_time_blocking() -> tokio::sync::MutexGuard<'static, ()> {
 mod corpora;
 mod daemon;
 mod hinge;
+mod learn;
 mod lms;
 mod sweep;
 mod world;
