@@ -66,7 +66,7 @@ fn main() -> Result<()> {
         let mean = lda.iter().sum::<f64>() / lda.len() as f64;
         let min = lda.iter().copied().fold(f64::INFINITY, f64::min);
         let max = lda.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let sim = method::class_similarity(prepared, &bags)?;
+        let sim = method::class_similarity(prepared, &bags.documents)?;
         let ratio = sim
             .and_then(|s| s.ratio)
             .map_or_else(|| "-".into(), |r| format!("{r:.3}"));
