@@ -13,17 +13,24 @@ fn fixture(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+/// A new folder for every call: tests run in parallel and write files of the same names.
 fn temp_dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tiltscan-malformed-{}", std::process::id()));
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir =
+        std::env::temp_dir().join(format!("tiltscan-malformed-{}-{call}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
 
 /// Writes `bytes` as `name` and reads it back; the error must name that file and a place.
 fn read_error(name: &str, bytes: &[u8]) -> (Location, String) {
-    let path = temp_dir().join(name);
+    let dir = temp_dir();
+    let path = dir.join(name);
     std::fs::write(&path, bytes).unwrap();
-    let err = match io::read(&path) {
+    let read = io::read(&path);
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = match read {
         Ok(imp) => panic!(
             "{name}: read {} points from a damaged file",
             imp.cloud.len()

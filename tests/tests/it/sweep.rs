@@ -86,7 +86,7 @@ fn two_shards_merged_equal_one_unsharded_sweep_and_a_cut_sweep_resumes() {
     run(&one, Some(Shard { index: 1, count: 2 }));
     // Merging before every shard is done names what is missing.
     let merged = tmp.path().join("merged");
-    let e = sweep::merge(&[one.clone()], &merged)
+    let e = sweep::merge(std::slice::from_ref(&one), &merged)
         .unwrap_err()
         .to_string();
     assert!(e.contains("shards missing: 2/2"), "{e}");
