@@ -111,7 +111,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("tiltscand: {err:#}");
+            eprintln!("tiltscand: {}", tiltscan_protocol::error_line(err.as_ref()));
             ExitCode::FAILURE
         }
     }

@@ -80,7 +80,10 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("tiltscan-learn: {err:#}");
+            eprintln!(
+                "tiltscan-learn: {}",
+                tiltscan_protocol::error_line(err.as_ref())
+            );
             ExitCode::FAILURE
         }
     }

@@ -10,6 +10,9 @@
 pub mod can;
 /// The layout of a corpus directory and its `corpus.toml`.
 pub mod corpus;
+/// One line for an error and its causes.
+pub mod error_line;
+pub use error_line::error_line;
 /// The Amtec/Schunk PowerCube CAN protocol: ids, commands, parameters, state words, both directions.
 pub mod powercube;
 /// Scene files and the sensor geometry that turns ranges into points.

@@ -168,7 +168,10 @@ fn main() -> ExitCode {
     match main_inner() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("tiltscan-demo: {err:#}");
+            eprintln!(
+                "tiltscan-demo: {}",
+                tiltscan_protocol::error_line(err.as_ref())
+            );
             ExitCode::FAILURE
         }
     }

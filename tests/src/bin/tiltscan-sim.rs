@@ -83,7 +83,10 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("tiltscan-sim: {e:#}");
+            eprintln!(
+                "tiltscan-sim: {}",
+                tiltscan_protocol::error_line(e.as_ref())
+            );
             ExitCode::FAILURE
         }
     }
