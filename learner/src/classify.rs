@@ -13,15 +13,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
 use crate::evaluate::{self, Score};
 use crate::lda::{InferParams, Inference};
 use crate::ldac::Document;
 use crate::method::{self, MethodError, PrepareParams, Prepared};
 use crate::model::{self, ModelFile, ModelFileError, VOCABULARY_FILE, VocabularyRef};
 use crate::run::{RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes};
-use crate::spin::{self, SpinParams};
+use crate::spin::SpinParams;
 use crate::vocab::{VocabError, Vocabulary};
 
 /// Why classification could not run.
@@ -147,17 +145,9 @@ impl Classifier {
         let mut unknown_words = 0;
         let mut point_words = Vec::with_capacity(prepared.segments.len());
         let mut documents = Vec::with_capacity(prepared.segments.len());
-        // Spin images dominate; segments in parallel as in training (`method::bags`), in order.
-        let per_segment: Vec<Vec<Option<spin::Word>>> = prepared
-            .segments
-            .par_iter()
-            .map(|s| spin::words(&s.positions, &s.normals, &self.spin))
-            .collect::<Result<_, _>>()
-            .map_err(MethodError::from)?;
-        for words in per_segment {
+        for words in method::segment_words(&prepared, &self.spin)? {
             let mut ids = Vec::new();
-            for (i, w) in words.into_iter().enumerate() {
-                let Some(w) = w else { continue };
+            for (i, w) in words {
                 match self.vocabulary.get(&w) {
                     Some(id) => ids.push((i, id)),
                     None => unknown_words += 1,
@@ -236,26 +226,11 @@ impl Classified {
     /// Every point's topic per scene: its token's topic, or its segment's; `None` outside
     /// segments.
     pub fn point_topics(&self) -> Vec<Vec<Option<u16>>> {
-        let mut topics: Vec<Vec<Option<u16>>> = self
-            .prepared
-            .scenes
-            .iter()
-            .map(|s| vec![None; s.cloud.len()])
-            .collect();
-        let doc_topic = self.inference.doc_topic();
-        for (d, segment) in self.prepared.segments.iter().enumerate() {
-            let labels = &mut topics[segment.scene];
-            let fallback = u16::try_from(doc_topic[d]).ok();
-            for &i in &segment.members {
-                labels[i] = fallback;
-            }
-            for (&(member, _), &topic) in self.point_words[d]
-                .iter()
-                .zip(self.inference.assignments(d))
-            {
-                labels[segment.members[member]] = Some(topic);
-            }
-        }
-        topics
+        method::point_topics(
+            &self.prepared,
+            &self.point_words,
+            &self.inference.doc_topic(),
+            |d| self.inference.assignments(d),
+        )
     }
 }

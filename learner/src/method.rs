@@ -231,6 +231,18 @@ impl Prepared {
             .map(|(i, _)| i)
             .collect()
     }
+
+    /// The distinct true classes of the scored segments, sorted.
+    pub fn classes(&self) -> Vec<&str> {
+        let mut names: Vec<&str> = self
+            .scored()
+            .iter()
+            .filter_map(|&i| self.segments[i].truth.as_deref())
+            .collect();
+        names.sort_unstable();
+        names.dedup();
+        names
+    }
 }
 
 /// Per point of a scene cloud, the truth object it hit.
@@ -458,17 +470,7 @@ pub fn bags(
     spin: &SpinParams,
     max_document_frequency: Option<f64>,
 ) -> Result<Bags, MethodError> {
-    let mut words: Vec<Vec<(usize, spin::Word)>> = prepared
-        .segments
-        .par_iter()
-        .map(|s| {
-            let w = spin::words(&s.positions, &s.normals, spin)?;
-            Ok(w.into_iter()
-                .enumerate()
-                .filter_map(|(i, w)| w.map(|w| (i, w)))
-                .collect())
-        })
-        .collect::<Result<_, SpinError>>()?;
+    let mut words = segment_words(prepared, spin)?;
     if let Some(f) = max_document_frequency {
         drop_stop_words(&mut words, f);
     }
@@ -484,6 +486,53 @@ pub fn bags(
         documents: corpus.documents,
         point_words,
     })
+}
+
+/// The spin-image words of every prepared segment (segments in parallel, in order): per
+/// segment, `(index into its members, word)` of every point that has one.
+pub fn segment_words(
+    prepared: &Prepared,
+    spin: &SpinParams,
+) -> Result<Vec<Vec<(usize, spin::Word)>>, MethodError> {
+    let words = prepared
+        .segments
+        .par_iter()
+        .map(|s| {
+            let w = spin::words(&s.positions, &s.normals, spin)?;
+            Ok(w.into_iter()
+                .enumerate()
+                .filter_map(|(i, w)| w.map(|w| (i, w)))
+                .collect())
+        })
+        .collect::<Result<_, SpinError>>()?;
+    Ok(words)
+}
+
+/// Every point's topic per scene: its token's sampled topic (`assignments(d)` follows the
+/// tokens of document `d`, which are its `point_words` in order), or its segment's topic
+/// `doc_topic[d]` where the point has no word; `None` outside segments.
+pub fn point_topics<'a>(
+    prepared: &Prepared,
+    point_words: &[Vec<(usize, u32)>],
+    doc_topic: &[usize],
+    assignments: impl Fn(usize) -> &'a [u16],
+) -> Vec<Vec<Option<u16>>> {
+    let mut topics: Vec<Vec<Option<u16>>> = prepared
+        .scenes
+        .iter()
+        .map(|s| vec![None; s.cloud.len()])
+        .collect();
+    for (d, segment) in prepared.segments.iter().enumerate() {
+        let labels = &mut topics[segment.scene];
+        let fallback = u16::try_from(doc_topic[d]).ok();
+        for &i in &segment.members {
+            labels[i] = fallback;
+        }
+        for (&(member, _), &topic) in point_words[d].iter().zip(assignments(d)) {
+            labels[segment.members[member]] = Some(topic);
+        }
+    }
+    topics
 }
 
 /// Drops the words found in more than the fraction `f` of the segments.
@@ -599,12 +648,7 @@ pub fn class_similarity(
         return Ok(None);
     }
     let docs: Vec<Document> = scored.iter().map(|&i| documents[i].clone()).collect();
-    let mut names: Vec<&str> = scored
-        .iter()
-        .filter_map(|&i| prepared.segments[i].truth.as_deref())
-        .collect();
-    names.sort_unstable();
-    names.dedup();
+    let names = prepared.classes();
     let classes: Vec<u32> = scored
         .iter()
         .map(|&i| {

@@ -376,32 +376,18 @@ pub fn run_prepared(prepared: Prepared, config: &RunConfig) -> Result<RunOutcome
     })
 }
 
-/// Every point's topic: its token's sampled topic, or its segment's topic where the point has
-/// no word (no normal); `None` outside segments.
+/// Every point's topic ([`method::point_topics`]) from the run's LDA fit.
 fn point_topics(
     prepared: &Prepared,
     bags: &Bags,
     evaluation: &Evaluation,
 ) -> Vec<Vec<Option<u16>>> {
-    let mut topics: Vec<Vec<Option<u16>>> = prepared
-        .scenes
-        .iter()
-        .map(|s| vec![None; s.cloud.len()])
-        .collect();
-    let doc_topic = evaluation.lda.doc_topic();
-    for (d, segment) in prepared.segments.iter().enumerate() {
-        let labels = &mut topics[segment.scene];
-        let fallback = u16::try_from(doc_topic[d]).ok();
-        for &i in &segment.members {
-            labels[i] = fallback;
-        }
-        // Assignments follow the document's tokens, which are the point words in order.
-        let z = evaluation.lda.assignments(d);
-        for (&(member, _), &topic) in bags.point_words[d].iter().zip(z) {
-            labels[segment.members[member]] = Some(topic);
-        }
-    }
-    topics
+    method::point_topics(
+        prepared,
+        &bags.point_words,
+        &evaluation.lda.doc_topic(),
+        |d| evaluation.lda.assignments(d),
+    )
 }
 
 fn run_data(

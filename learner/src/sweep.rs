@@ -421,7 +421,7 @@ impl SweepSpec {
 }
 
 /// A row's identity: which run it is (everything but the results).
-fn key(row: &SweepRow) -> (u8, u64, usize, usize, String, Option<u64>, Option<u64>) {
+fn key(row: &SweepRow) -> RowKey {
     (
         row.kind,
         row.support.to_bits(),
@@ -437,11 +437,21 @@ fn key(row: &SweepRow) -> (u8, u64, usize, usize, String, Option<u64>, Option<u6
 /// by a kill: it is left out, and the returned length (the bytes of the complete lines) tells
 /// where to cut the file before appending. Any other bad line is an error.
 pub fn read_results(path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), 0)),
-        Err(e) => return Err(io_err(path)(e)),
-    };
+    let text = results_text(path)?;
+    parse_results(&text, path)
+}
+
+/// The text of a results file; empty when there is none yet.
+fn results_text(path: &Path) -> Result<String, SweepError> {
+    match std::fs::read_to_string(path) {
+        Ok(t) => Ok(t),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(String::new()),
+        Err(e) => Err(io_err(path)(e)),
+    }
+}
+
+/// [`read_results`] on the file's text.
+fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
     let mut rows = Vec::new();
     let mut good = 0u64;
     let mut offset = 0usize;
@@ -627,7 +637,11 @@ pub fn sweep(
     }
 
     let results = dir.join(RESULTS_FILE);
-    let (rows, good) = read_results(&results)?;
+    let text = results_text(&results)?;
+    let (rows, good) = parse_results(&text, &results)?;
+    // A complete last row without its line break gets one before the next row.
+    let needs_break = good > 0 && !text[..good as usize].ends_with('\n');
+    drop(text);
     let done: HashSet<RowKey> = rows.iter().map(key).collect();
     let file = OpenOptions::new()
         .create(true)
@@ -639,11 +653,7 @@ pub fn sweep(
         file.set_len(good).map_err(io_err(&results))?;
     }
     let mut writer = BufWriter::new(file);
-    if good > 0
-        && !std::fs::read(&results)
-            .map_err(io_err(&results))?
-            .ends_with(b"\n")
-    {
+    if needs_break {
         writer.write_all(b"\n").map_err(io_err(&results))?;
     }
     let writer = Mutex::new(writer);
@@ -661,19 +671,20 @@ pub fn sweep(
     });
 
     let append = |new: &[SweepRow]| -> Result<(), SweepError> {
-        let mut w = writer
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        for row in new {
-            if done.contains(&key(row)) {
-                continue;
-            }
+        let mut lines = String::new();
+        for row in new.iter().filter(|row| !done.contains(&key(row))) {
             let line = serde_json::to_string(row).map_err(|e| SweepError::Io {
                 path: results.clone(),
                 message: e.to_string(),
             })?;
-            writeln!(w, "{line}").map_err(io_err(&results))?;
+            lines.push_str(&line);
+            lines.push('\n');
         }
+        // Whole lines under the lock, so rows of parallel runs never interleave.
+        let mut w = writer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        w.write_all(lines.as_bytes()).map_err(io_err(&results))?;
         w.flush().map_err(io_err(&results))
     };
 
@@ -850,8 +861,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
             .sum();
         let mut keys = HashSet::new();
         shard_rows.retain(|r| keys.insert(key(r)));
+        let sets = theirs.grid.feature_sets();
         if let Some(stray) = shard_rows.iter().map(FeatureSet::of_row).find(|set| {
-            let index = theirs.grid.feature_sets().iter().position(|s| s.same(set));
+            let index = sets.iter().position(|s| s.same(set));
             !index.is_some_and(|i| shard.takes(i))
         }) {
             return Err(SweepError::Merge(format!(

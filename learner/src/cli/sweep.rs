@@ -108,13 +108,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let classes = match args.classes {
         Some(k) => k,
         None => {
-            let mut names: Vec<&str> = prepared
-                .scored()
-                .iter()
-                .filter_map(|&i| prepared.segments[i].truth.as_deref())
-                .collect();
-            names.sort_unstable();
-            names.dedup();
+            let names = prepared.classes();
             if names.is_empty() {
                 bail!(
                     "{}: no ground truth (truth/), which a sweep scores against",
