@@ -98,13 +98,17 @@ impl State {
             nk: &self.nk,
         };
         let slots = &workers.slots;
+        #[cfg(test)]
+        let general = workers.general;
+        #[cfg(not(test))]
+        let general = false;
         pieces.into_par_iter().for_each(|(c, docs, z, nd)| {
             // A slot per pool thread: uncontended, and which thread takes which chunk does not
             // matter because a chunk's result depends only on the snapshot and its stream.
             let i = rayon::current_thread_index().unwrap_or(0) % slots.len();
             let mut worker = slots[i].lock().unwrap_or_else(PoisonError::into_inner);
             let mut rng = rng_for(c);
-            worker.sweep_chunk(layout, docs, z, nd, snapshot, &consts, &mut rng);
+            worker.sweep_chunk(layout, docs, z, nd, snapshot, &consts, &mut rng, general);
         });
         for slot in &mut workers.slots {
             let worker = slot.get_mut().unwrap_or_else(PoisonError::into_inner);
@@ -196,6 +200,10 @@ pub(crate) struct Consts {
 /// Scratch space of the pool's threads, reused across sweeps.
 pub(crate) struct Workers {
     slots: Vec<Mutex<Worker>>,
+    /// Sample with the general kernel even where a fixed-block sampler exists (to check that
+    /// they agree).
+    #[cfg(test)]
+    general: bool,
 }
 
 impl Workers {
@@ -203,7 +211,11 @@ impl Workers {
         let slots = (0..threads.max(1))
             .map(|_| Mutex::new(Worker::new(vocabulary * stride(topics), topics)))
             .collect();
-        Self { slots }
+        Self {
+            slots,
+            #[cfg(test)]
+            general: false,
+        }
     }
 }
 
@@ -240,6 +252,7 @@ impl Worker {
         snapshot: Snapshot<'_>,
         k: &Consts,
         rng: &mut Xoshiro256PlusPlus,
+        general: bool,
     ) {
         self.working.copy_from_slice(snapshot.nwk);
         self.nk.copy_from_slice(snapshot.nk);
@@ -259,12 +272,11 @@ impl Worker {
             delta,
             delta_nk,
         };
-        // One block (T ≤ 8) as a constant, so that the kernel's loops over blocks vanish
-        // (measured 12 % faster at T = 5; constants for more blocks measured no faster).
         let args = (kernel, counts, layout, docs, z, nd_all, k, rng);
-        match k.stride / BLOCK {
-            1 => run_chunk::<1>(args),
-            _ => run_chunk::<0>(args),
+        if general {
+            run_chunk::<0>(args);
+        } else {
+            run_chunk_any(args);
         }
     }
 }
@@ -296,23 +308,46 @@ type ChunkArgs<'a, 'b> = (
 fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
     let (kernel, c, layout, docs, z, nd_all, k, rng) = args;
     let t = k.topics;
+    let blocks = k.stride / BLOCK;
     kernel.begin_chunk(c.nk, k);
+    let (rows, _) = c.working.as_chunks_mut::<BLOCK>();
     let mut pos = 0;
     for (local, doc) in docs.enumerate() {
         let nd = &mut nd_all[local * t..(local + 1) * t];
         kernel.begin_doc(nd, k);
         for (w, count) in layout.groups(doc) {
-            let base = w as usize * k.stride;
-            let row = &mut c.working[base..base + k.stride];
+            let base = w as usize * blocks;
+            let row = &mut rows[base..base + blocks];
             for zt in &mut z[pos..pos + count as usize] {
-                let old = usize::from(*zt);
-                *zt = kernel.resample::<NB>(row, nd, c.nk, old, k, uniform(rng)) as u16;
+                *zt =
+                    kernel.resample::<NB>(row, nd, c.nk, usize::from(*zt), k, uniform(rng)) as u16;
             }
             pos += count as usize;
         }
     }
-    // The chunk's changes, as one pass over the tables rather than a write per moved token:
-    // the delta row of a token's word is rarely in cache, the working row always is.
+    record_changes(c);
+}
+
+/// Samples one chunk with the fixed-block sampler for up to 64 topics, the general kernel
+/// above.
+fn run_chunk_any(args: ChunkArgs<'_, '_>) {
+    match args.6.stride / BLOCK {
+        1 => run_chunk_fixed::<1>(args),
+        2 => run_chunk_fixed::<2>(args),
+        3 => run_chunk_fixed::<3>(args),
+        4 => run_chunk_fixed::<4>(args),
+        5 => run_chunk_fixed::<5>(args),
+        6 => run_chunk_fixed::<6>(args),
+        7 => run_chunk_fixed::<7>(args),
+        8 => run_chunk_fixed::<8>(args),
+        _ => run_chunk::<0>(args),
+    }
+}
+
+/// Adds a chunk's changes to its worker's deltas, as one pass over the tables rather than a
+/// write per moved token: the delta row of a token's word is rarely in cache, the working row
+/// always is.
+fn record_changes(c: ChunkCounts<'_>) {
     for ((d, &w), &s) in c.delta.iter_mut().zip(c.working.iter()).zip(c.snapshot.nwk) {
         *d += w as i32 - s as i32;
     }
@@ -321,22 +356,124 @@ fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
     }
 }
 
+/// [`run_chunk`] for a fixed number of blocks `NB` (T ≤ 8·NB, the row padded to exactly `NB`
+/// blocks): a document's counts, the topic totals, the factors of [`Kernel`] and the token's
+/// weights are fixed-size arrays on the stack (in registers, for one block) for the whole chunk
+/// or document, instead of behind the kernel's vectors, which the compiler must reload after
+/// every store through a row; the loops over blocks have a constant trip count. The arithmetic
+/// is [`Kernel::resample`]'s, in the same order, so the draws are the same (a test checks it).
+#[inline(never)]
+fn run_chunk_fixed<const NB: usize>(args: ChunkArgs<'_, '_>) {
+    let (_, c, layout, docs, z, nd_all, k, rng) = args;
+    let t = k.topics;
+    debug_assert_eq!(k.stride, NB * BLOCK);
+    let mut nk = [[0u32; BLOCK]; NB];
+    nk.as_flattened_mut()[..t].copy_from_slice(c.nk);
+    let (mut inv, mut inv_less) = ([[0.0f32; BLOCK]; NB], [[0.0f32; BLOCK]; NB]);
+    for j in 0..t {
+        let (b, l) = (j / BLOCK, j % BLOCK);
+        inv[b][l] = Kernel::reciprocal(nk[b][l] as i32, k);
+        inv_less[b][l] = Kernel::reciprocal(nk[b][l] as i32 - 1, k);
+    }
+    let mut r = rng.clone();
+    let (rows, _) = c.working.as_chunks_mut::<BLOCK>();
+    let (rows, _) = rows.as_chunks_mut::<NB>();
+    let mut pos = 0;
+    for (local, doc) in docs.enumerate() {
+        let nd_out = &mut nd_all[local * t..(local + 1) * t];
+        let mut nd = [[0u32; BLOCK]; NB];
+        nd.as_flattened_mut()[..t].copy_from_slice(nd_out);
+        // Zero on the padding lanes, so they weigh nothing.
+        let mut coef = [[0.0f32; BLOCK]; NB];
+        for j in 0..t {
+            let (b, l) = (j / BLOCK, j % BLOCK);
+            coef[b][l] = (nd[b][l] as f32 + k.alpha) * inv[b][l];
+        }
+        for (w, count) in layout.groups(doc) {
+            let row = &mut rows[w as usize];
+            for zt in &mut z[pos..pos + count as usize] {
+                let old = usize::from(*zt);
+                let (ob, ol) = (old / BLOCK, old % BLOCK);
+                let less = ((nd[ob][ol] - 1) as f32 + k.alpha) * inv_less[ob][ol];
+                let less_bits = less.to_bits();
+                let mut weights = [[0.0f32; BLOCK]; NB];
+                let mut bsum = [0.0f32; NB];
+                let mut total = 0.0f32;
+                for b in 0..NB {
+                    let skip = if b == ob { ol as u32 } else { BLOCK as u32 };
+                    let mask: [u32; BLOCK] =
+                        std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
+                    let (rb, cb) = (&row[b], &coef[b]);
+                    weights[b] = std::array::from_fn(|l| {
+                        let n = rb[l].wrapping_add(mask[l]);
+                        let c = (cb[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
+                        (n as i32 as f32 + k.beta) * f32::from_bits(c)
+                    });
+                    bsum[b] = block_sum(&weights[b]);
+                    total += bsum[b];
+                }
+                let new = search(&bsum, t, uniform(&mut r) * total, |b| weights[b]);
+                if new != old {
+                    let (nb, nl) = (new / BLOCK, new % BLOCK);
+                    row[ob][ol] -= 1;
+                    row[nb][nl] += 1;
+                    nd[ob][ol] -= 1;
+                    nd[nb][nl] += 1;
+                    nk[ob][ol] -= 1;
+                    nk[nb][nl] += 1;
+                    inv[ob][ol] = inv_less[ob][ol];
+                    inv_less[ob][ol] = Kernel::reciprocal(nk[ob][ol] as i32 - 1, k);
+                    inv_less[nb][nl] = inv[nb][nl];
+                    inv[nb][nl] = Kernel::reciprocal(nk[nb][nl] as i32, k);
+                    coef[ob][ol] = (nd[ob][ol] as f32 + k.alpha) * inv[ob][ol];
+                    coef[nb][nl] = (nd[nb][nl] as f32 + k.alpha) * inv[nb][nl];
+                    *zt = new as u16;
+                }
+            }
+            pos += count as usize;
+        }
+        nd_out.copy_from_slice(&nd.as_flattened()[..t]);
+    }
+    *rng = r;
+    c.nk.copy_from_slice(&nk.as_flattened()[..t]);
+    record_changes(c);
+}
+
 /// The per-token step of collapsed Gibbs sampling, with the factors that change only at the
 /// token's old and new topic kept up to date instead of recomputed: `inv_j = 1/(n_j + Wβ)` and
 /// `coef_j = (n_dj + α)·inv_j`, so a weight costs one conversion, one add and one multiply.
 /// `coef` is padded to whole blocks with zeros, so padded topics weigh nothing.
+///
+/// The token is not taken out of the counts before its draw: its own topic's weight is
+/// computed as it would be without it (one lane of one block masked), and the counts and
+/// factors are written only when the token moves. A token that keeps its topic — most of them
+/// once the chain has settled — then writes nothing, so the next token's loads do not wait on
+/// its stores, and the processor overlaps consecutive tokens (with remove-then-add, every
+/// token's weights waited on the previous token's count updates: a chain of about 50 cycles).
+/// The arithmetic is the same as removing first, so the draws are the same.
 pub(crate) struct Kernel {
     inv: Vec<f32>,
-    /// 1/(n_j − 1 + Wβ): what `inv` becomes when topic j loses a token, kept so that a token
-    /// that keeps its topic (most of them, once the chain has settled) costs no division.
+    /// 1/(n_j − 1 + Wβ): what `inv` becomes when topic j loses a token, kept so that the
+    /// weight of a token's own topic costs no division.
     inv_less: Vec<f32>,
-    coef: Vec<f32>,
+    coef: Vec<[f32; BLOCK]>,
+    /// The current token's weights, block by block.
+    weights: Vec<[f32; BLOCK]>,
     bsum: Vec<f32>,
 }
+
+/// Lane numbers of a block.
+const LANE: [u32; BLOCK] = [0, 1, 2, 3, 4, 5, 6, 7];
 
 /// T rounded up to whole blocks.
 pub(crate) fn stride(topics: usize) -> usize {
     topics.div_ceil(BLOCK) * BLOCK
+}
+
+/// The sum of a block's eight weights as a tree (the order every block sum uses).
+#[inline(always)]
+fn block_sum(w: &[f32; BLOCK]) -> f32 {
+    ((w[0] + w[1]) + (w[2] + w[3])) + ((w[4] + w[5]) + (w[6] + w[7]))
 }
 
 impl Kernel {
@@ -345,7 +482,8 @@ impl Kernel {
         Self {
             inv: vec![0.0; topics],
             inv_less: vec![0.0; topics],
-            coef: vec![0.0; blocks * BLOCK],
+            coef: vec![[0.0; BLOCK]; blocks],
+            weights: vec![[0.0; BLOCK]; blocks],
             bsum: vec![0.0; blocks],
         }
     }
@@ -367,49 +505,102 @@ impl Kernel {
 
     /// Takes the topic counts of a new document.
     pub(crate) fn begin_doc(&mut self, nd: &[u32], k: &Consts) {
-        for ((c, &n), &inv) in self.coef.iter_mut().zip(nd).zip(&self.inv) {
+        let coef = self.coef.as_flattened_mut();
+        for ((c, &n), &inv) in coef.iter_mut().zip(nd).zip(&self.inv) {
             *c = (n as f32 + k.alpha) * inv;
         }
     }
 
-    /// Removes a token of topic `old` from the counts (`row` is its word's n_w·, padded),
-    /// draws its new topic from p(z = j | rest) ∝ (n_wj + β)·(n_dj + α)/(n_j + Wβ) with the
-    /// uniform `u01`, adds it back under the new topic and returns that.
+    /// Draws a new topic for a token of topic `old` from p(z = j | rest) ∝ (n_wj + β)·(n_dj +
+    /// α)/(n_j + Wβ), the counts without the token, with the uniform `u01`; moves the token in
+    /// the counts (`row` is its word's n_w·, in blocks) if its topic changed; returns the topic.
     #[inline(always)]
     pub(crate) fn resample<const NB: usize>(
         &mut self,
-        row: &mut [u32],
+        row: &mut [[u32; BLOCK]],
         nd: &mut [u32],
         nk: &mut [u32],
         old: usize,
         k: &Consts,
         u01: f32,
     ) -> usize {
-        row[old] -= 1;
-        nd[old] -= 1;
-        nk[old] -= 1;
-        let kept = self.inv[old];
-        self.inv[old] = self.inv_less[old];
-        self.coef[old] = (nd[old] as f32 + k.alpha) * self.inv[old];
-        let (row_now, coef) = (&*row, &self.coef);
+        let nb = if NB == 0 { self.bsum.len() } else { NB };
+        let (old_block, old_lane) = (old / BLOCK, old % BLOCK);
+        // coef_old without the token: n_dj − 1 over n_j − 1.
+        let less = ((nd[old] - 1) as f32 + k.alpha) * self.inv_less[old];
         // Counts fit i32 (the corpus has fewer than 2^31 tokens), and i32 converts to f32 in one
         // vector instruction where u32 needs several.
-        let new = draw::<NB>(&mut self.bsum, k.topics, u01, |j| {
-            (row_now[j] as i32 as f32 + k.beta) * coef[j]
-        });
-        row[new] += 1;
-        nd[new] += 1;
-        nk[new] += 1;
-        if new == old {
-            self.inv[old] = kept;
-        } else {
+        // Lane selects as bit masks (all ones at the token's own lane), so that a block stays
+        // vector code: compare, and, or; no branch per lane.
+        let less_bits = less.to_bits();
+        let mut total = 0.0f32;
+        for (b, ((w, s), (r, c))) in self.weights[..nb]
+            .iter_mut()
+            .zip(&mut self.bsum[..nb])
+            .zip(row[..nb].iter().zip(&self.coef[..nb]))
+            .enumerate()
+        {
+            let skip = if b == old_block {
+                old_lane as u32
+            } else {
+                BLOCK as u32
+            };
+            let mask: [u32; BLOCK] =
+                std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
+            // Stored whole (a vector store), so the search's lane reads forward from it.
+            *w = std::array::from_fn(|l| {
+                let n = r[l].wrapping_add(mask[l]);
+                let c = (c[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
+                (n as i32 as f32 + k.beta) * f32::from_bits(c)
+            });
+            *s = block_sum(w);
+            total += *s;
+        }
+        let new = search(&self.bsum[..nb], k.topics, u01 * total, |b| self.weights[b]);
+        if new != old {
+            let (new_block, new_lane) = (new / BLOCK, new % BLOCK);
+            row[old_block][old_lane] -= 1;
+            row[new_block][new_lane] += 1;
+            nd[old] -= 1;
+            nd[new] += 1;
+            nk[old] -= 1;
+            nk[new] += 1;
+            self.inv[old] = self.inv_less[old];
             self.inv_less[old] = Self::reciprocal(nk[old] as i32 - 1, k);
             self.inv_less[new] = self.inv[new];
             self.inv[new] = Self::reciprocal(nk[new] as i32, k);
+            self.coef[old_block][old_lane] = (nd[old] as f32 + k.alpha) * self.inv[old];
+            self.coef[new_block][new_lane] = (nd[new] as f32 + k.alpha) * self.inv[new];
         }
-        self.coef[new] = (nd[new] as f32 + k.alpha) * self.inv[new];
         new
     }
+}
+
+/// The topic below `t` where the target `u` (the uniform times the total) falls, given the
+/// block sums and a way to recompute a block's weights: a search over blocks that stops at the
+/// chosen one (mostly the document's main topic's, so the exit is well predicted; counting the
+/// blocks instead, branch-free, measured 10 % slower at T = 50), then a branch-free count of
+/// the block's running sums at or below the target. Recomputing eight weights is cheaper than
+/// storing them in the first pass and reloading them (a store-to-load forwarding stall).
+#[inline(always)]
+fn search(bsum: &[f32], t: usize, mut u: f32, weights: impl Fn(usize) -> [f32; BLOCK]) -> usize {
+    let last = bsum.len() - 1;
+    let mut b = 0;
+    while b < last && u >= bsum[b] {
+        u -= bsum[b];
+        b += 1;
+    }
+    let w = weights(b);
+    let mut acc = 0.0f32;
+    let mut below = 0;
+    // The padding lanes weigh zero, so counting them too changes nothing after the clamp.
+    for x in w {
+        acc += x;
+        below += usize::from(acc <= u);
+    }
+    // Only rounding can put u at or past the block's last prefix; its last topic then takes it.
+    let lo = b * BLOCK;
+    (lo + below).min((lo + BLOCK).min(t) - 1)
 }
 
 /// Draws a topic j < t with probability weight(j) / Σ weight, using the uniform `u01` in [0, 1);
@@ -429,34 +620,14 @@ pub(crate) fn draw<const NB: usize>(
 ) -> usize {
     let nb = if NB == 0 { bsum.len() } else { NB };
     let bsum = &mut bsum[..nb];
+    // A whole block in registers, summed as a tree: the compiler turns it into vector code.
+    let block = |b: usize| -> [f32; BLOCK] { std::array::from_fn(|l| weight(b * BLOCK + l)) };
     let mut total = 0.0f32;
     for (b, s) in bsum.iter_mut().enumerate() {
-        let lo = b * BLOCK;
-        // A whole block in registers, summed as a tree: the compiler turns it into vector code.
-        let w: [f32; BLOCK] = std::array::from_fn(|l| weight(lo + l));
-        *s = ((w[0] + w[1]) + (w[2] + w[3])) + ((w[4] + w[5]) + (w[6] + w[7]));
+        *s = block_sum(&block(b));
         total += *s;
     }
-    let mut u = u01 * total;
-    // A search that stops at the chosen block: it is mostly the document's main topic's, so
-    // the exit is well predicted (counting the blocks instead, branch-free, measured 10 %
-    // slower at T = 50).
-    let last = nb - 1;
-    let mut b = 0;
-    while b < last && u >= bsum[b] {
-        u -= bsum[b];
-        b += 1;
-    }
-    let lo = b * BLOCK;
-    let hi = (lo + BLOCK).min(t);
-    let mut acc = 0.0f32;
-    let mut below = 0;
-    for j in lo..hi {
-        acc += weight(j);
-        below += usize::from(acc <= u);
-    }
-    // Only rounding can put u at or past the last prefix; the last topic then takes it.
-    (lo + below).min(hi - 1)
+    search(bsum, t, u01 * total, block)
 }
 
 #[cfg(test)]
@@ -498,7 +669,14 @@ mod tests {
         kernel.begin_chunk(&nk, &k);
         kernel.begin_doc(&ndk[0..2], &k);
         // u = 0.99 lands in topic 1's share (above 0.9654).
-        let new = kernel.resample::<1>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, 0.99);
+        let new = kernel.resample::<1>(
+            nwk[0..8].as_chunks_mut().0,
+            &mut ndk[0..2],
+            &mut nk,
+            0,
+            &k,
+            0.99,
+        );
         // The block sum is the normaliser: p(0) + p(1) = 1.314685.
         assert!((kernel.bsum[0] - 1.314_685_3).abs() < 1e-6);
         assert_eq!(new, 1);
@@ -510,7 +688,14 @@ mod tests {
             kernel.begin_chunk(&nk, &k);
             kernel.begin_doc(&ndk[0..2], &k);
             assert_eq!(
-                kernel.resample::<1>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, u),
+                kernel.resample::<1>(
+                    nwk[0..8].as_chunks_mut().0,
+                    &mut ndk[0..2],
+                    &mut nk,
+                    0,
+                    &k,
+                    u
+                ),
                 want
             );
             // The kernel for any block count (the one-block constant unused) agrees.
@@ -520,7 +705,14 @@ mod tests {
             kernel.begin_chunk(&nk, &k);
             kernel.begin_doc(&ndk[0..2], &k);
             assert_eq!(
-                kernel.resample::<0>(&mut nwk[0..8], &mut ndk[0..2], &mut nk, 0, &k, u),
+                kernel.resample::<0>(
+                    nwk[0..8].as_chunks_mut().0,
+                    &mut ndk[0..2],
+                    &mut nk,
+                    0,
+                    &k,
+                    u
+                ),
                 want
             );
         }
@@ -536,6 +728,59 @@ mod tests {
         assert_eq!(fresh.coef, kernel.coef);
         assert_eq!(fresh.inv, kernel.inv);
         assert_eq!(fresh.inv_less, kernel.inv_less);
+    }
+
+    #[test]
+    fn fixed_block_samplers_draw_what_the_general_kernel_draws() {
+        use rand_xoshiro::rand_core::SeedableRng;
+        // Every block count of the fixed samplers, with and without padding, several chunks.
+        for t in [1, 2, 5, 8, 9, 16, 23, 50, 64] {
+            let p = crate::synth::SynthParams {
+                documents: 40,
+                vocabulary: 300,
+                topics: t,
+                alpha: 0.1,
+                beta: 0.05,
+                length: 200,
+                compact: true,
+            };
+            let mut g = Xoshiro256PlusPlus::seed_from_u64(t as u64);
+            let corpus = crate::synth::generate(&p, &mut g).unwrap();
+            let w = corpus.vocabulary;
+            let layout = Layout::new(&corpus.docs, w).unwrap();
+            let params = LdaParams::new(t);
+            let bounds = layout.chunk_bounds(3);
+            let start = {
+                let mut state = State::new(&layout, w, t, &params);
+                let mut init = Xoshiro256PlusPlus::seed_from_u64(99);
+                state.initialise(&layout, |n| super::super::below(&mut init, n));
+                state
+            };
+            let mut states = [false, true].map(|general| {
+                let mut state = State::new(&layout, w, t, &params);
+                state.z.clone_from(&start.z);
+                state.nwk.clone_from(&start.nwk);
+                state.ndk.clone_from(&start.ndk);
+                state.nk.clone_from(&start.nk);
+                let mut workers = Workers::new(2, w, t);
+                workers.general = general;
+                for sweep in 0..4u64 {
+                    state.sweep(&layout, &bounds, &mut workers, |c| {
+                        Xoshiro256PlusPlus::seed_from_u64(sweep * 100 + c as u64)
+                    });
+                }
+                (
+                    state.z.clone(),
+                    state.nwk.clone(),
+                    state.ndk.clone(),
+                    state.nk.clone(),
+                )
+            });
+            let [fixed, general] = &mut states;
+            assert_eq!(fixed, general, "T = {t}");
+            // The chain moved: samplers that never moved a token would agree trivially.
+            assert!(t == 1 || fixed.0 != start.z, "T = {t}");
+        }
     }
 
     #[test]
