@@ -99,16 +99,24 @@ impl State {
         };
         let slots = &workers.slots;
         #[cfg(test)]
-        let general = workers.general;
-        #[cfg(not(test))]
-        let general = false;
+        let path = workers.path;
         pieces.into_par_iter().for_each(|(c, docs, z, nd)| {
             // A slot per pool thread: uncontended, and which thread takes which chunk does not
             // matter because a chunk's result depends only on the snapshot and its stream.
             let i = rayon::current_thread_index().unwrap_or(0) % slots.len();
             let mut worker = slots[i].lock().unwrap_or_else(PoisonError::into_inner);
             let mut rng = rng_for(c);
-            worker.sweep_chunk(layout, docs, z, nd, snapshot, &consts, &mut rng, general);
+            worker.sweep_chunk(
+                layout,
+                docs,
+                z,
+                nd,
+                snapshot,
+                &consts,
+                &mut rng,
+                #[cfg(test)]
+                path,
+            );
         });
         for slot in &mut workers.slots {
             let worker = slot.get_mut().unwrap_or_else(PoisonError::into_inner);
@@ -200,10 +208,19 @@ pub(crate) struct Consts {
 /// Scratch space of the pool's threads, reused across sweeps.
 pub(crate) struct Workers {
     slots: Vec<Mutex<Worker>>,
-    /// Sample with the general kernel even where a fixed-block sampler exists (to check that
-    /// they agree).
+    /// Which sampler to use (tests check that they agree).
     #[cfg(test)]
-    general: bool,
+    path: Path,
+}
+
+/// The samplers of a sweep: the fixed-block ones in the processor's best build (what training
+/// uses), the fixed-block ones in the baseline build, or the general kernel.
+#[cfg(test)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Path {
+    Best,
+    Portable,
+    General,
 }
 
 impl Workers {
@@ -214,7 +231,7 @@ impl Workers {
         Self {
             slots,
             #[cfg(test)]
-            general: false,
+            path: Path::Best,
         }
     }
 }
@@ -252,7 +269,7 @@ impl Worker {
         snapshot: Snapshot<'_>,
         k: &Consts,
         rng: &mut Xoshiro256PlusPlus,
-        general: bool,
+        #[cfg(test)] path: Path,
     ) {
         self.working.copy_from_slice(snapshot.nwk);
         self.nk.copy_from_slice(snapshot.nk);
@@ -273,11 +290,14 @@ impl Worker {
             delta_nk,
         };
         let args = (kernel, counts, layout, docs, z, nd_all, k, rng);
-        if general {
-            run_chunk::<0>(args);
-        } else {
-            run_chunk_any(args);
+        #[cfg(test)]
+        match path {
+            Path::Best => run_chunk_any(args),
+            Path::Portable => run_chunk_portable(args),
+            Path::General => run_chunk::<0>(args),
         }
+        #[cfg(not(test))]
+        run_chunk_any(args);
     }
 }
 
@@ -329,19 +349,64 @@ fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
 }
 
 /// Samples one chunk with the fixed-block sampler for up to 64 topics, the general kernel
-/// above.
+/// above. On x86-64 processors with AVX2 (eight lanes per instruction where the baseline has
+/// four) the fixed-block samplers run in an AVX2 build of the same code: measured 15 % faster
+/// at T = 50. Rust never fuses a multiply and an add on its own, so both builds compute the
+/// same floats and draw the same topics (a test runs both where it can).
 fn run_chunk_any(args: ChunkArgs<'_, '_>) {
-    match args.6.stride / BLOCK {
-        1 => run_chunk_fixed::<1>(args),
-        2 => run_chunk_fixed::<2>(args),
-        3 => run_chunk_fixed::<3>(args),
-        4 => run_chunk_fixed::<4>(args),
-        5 => run_chunk_fixed::<5>(args),
-        6 => run_chunk_fixed::<6>(args),
-        7 => run_chunk_fixed::<7>(args),
-        8 => run_chunk_fixed::<8>(args),
-        _ => run_chunk::<0>(args),
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[allow(unsafe_code)]
+        // SAFETY: the only requirement of a `target_feature` function is that the processor
+        // has the feature, which was checked just above.
+        unsafe {
+            return run_chunk_avx2(args);
+        }
     }
+    run_chunk_portable(args);
+}
+
+/// [`run_chunk_any`] in the baseline instruction set.
+fn run_chunk_portable(args: ChunkArgs<'_, '_>) {
+    dispatch_fixed!(args, run_chunk_fixed_portable);
+}
+
+/// [`run_chunk_any`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_chunk_avx2(args: ChunkArgs<'_, '_>) {
+    dispatch_fixed!(args, run_chunk_fixed_avx2);
+}
+
+/// Calls the fixed-block sampler `f::<NB>` for the rows' block count, the general kernel for
+/// more than 8 blocks.
+macro_rules! dispatch_fixed {
+    ($args:ident, $f:ident) => {
+        match $args.6.stride / BLOCK {
+            1 => $f::<1>($args),
+            2 => $f::<2>($args),
+            3 => $f::<3>($args),
+            4 => $f::<4>($args),
+            5 => $f::<5>($args),
+            6 => $f::<6>($args),
+            7 => $f::<7>($args),
+            8 => $f::<8>($args),
+            _ => run_chunk::<0>($args),
+        }
+    };
+}
+use dispatch_fixed;
+
+#[inline(never)]
+fn run_chunk_fixed_portable<const NB: usize>(args: ChunkArgs<'_, '_>) {
+    run_chunk_fixed::<NB>(args);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(never)]
+#[target_feature(enable = "avx2")]
+fn run_chunk_fixed_avx2<const NB: usize>(args: ChunkArgs<'_, '_>) {
+    run_chunk_fixed::<NB>(args);
 }
 
 /// Adds a chunk's changes to its worker's deltas, as one pass over the tables rather than a
@@ -362,7 +427,7 @@ fn record_changes(c: ChunkCounts<'_>) {
 /// or document, instead of behind the kernel's vectors, which the compiler must reload after
 /// every store through a row; the loops over blocks have a constant trip count. The arithmetic
 /// is [`Kernel::resample`]'s, in the same order, so the draws are the same (a test checks it).
-#[inline(never)]
+#[inline(always)]
 fn run_chunk_fixed<const NB: usize>(args: ChunkArgs<'_, '_>) {
     let (_, c, layout, docs, z, nd_all, k, rng) = args;
     let t = k.topics;
@@ -756,14 +821,14 @@ mod tests {
                 state.initialise(&layout, |n| super::super::below(&mut init, n));
                 state
             };
-            let mut states = [false, true].map(|general| {
+            let mut states = [Path::Best, Path::Portable, Path::General].map(|path| {
                 let mut state = State::new(&layout, w, t, &params);
                 state.z.clone_from(&start.z);
                 state.nwk.clone_from(&start.nwk);
                 state.ndk.clone_from(&start.ndk);
                 state.nk.clone_from(&start.nk);
                 let mut workers = Workers::new(2, w, t);
-                workers.general = general;
+                workers.path = path;
                 for sweep in 0..4u64 {
                     state.sweep(&layout, &bounds, &mut workers, |c| {
                         Xoshiro256PlusPlus::seed_from_u64(sweep * 100 + c as u64)
@@ -776,8 +841,9 @@ mod tests {
                     state.nk.clone(),
                 )
             });
-            let [fixed, general] = &mut states;
+            let [fixed, portable, general] = &mut states;
             assert_eq!(fixed, general, "T = {t}");
+            assert_eq!(portable, general, "T = {t}");
             // The chain moved: samplers that never moved a token would agree trivially.
             assert!(t == 1 || fixed.0 != start.z, "T = {t}");
         }
