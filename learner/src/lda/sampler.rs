@@ -271,8 +271,11 @@ impl Worker {
         rng: &mut Xoshiro256PlusPlus,
         #[cfg(test)] path: Path,
     ) {
-        self.working.copy_from_slice(snapshot.nwk);
-        self.nk.copy_from_slice(snapshot.nk);
+        // After a chunk of this sweep, `record_changes` has already put the snapshot back.
+        if !self.dirty {
+            self.working.copy_from_slice(snapshot.nwk);
+            self.nk.copy_from_slice(snapshot.nk);
+        }
         self.dirty = true;
         let Self {
             working,
@@ -411,13 +414,26 @@ fn run_chunk_fixed_avx2<const NB: usize>(args: ChunkArgs<'_, '_>) {
 
 /// Adds a chunk's changes to its worker's deltas, as one pass over the tables rather than a
 /// write per moved token: the delta row of a token's word is rarely in cache, the working row
-/// always is.
+/// always is. The same pass resets the working counts to the snapshot for the worker's next chunk, which
+/// saves that chunk a copy of the whole table.
 fn record_changes(c: ChunkCounts<'_>) {
-    for ((d, &w), &s) in c.delta.iter_mut().zip(c.working.iter()).zip(c.snapshot.nwk) {
-        *d += w as i32 - s as i32;
+    for ((d, w), &s) in c
+        .delta
+        .iter_mut()
+        .zip(c.working.iter_mut())
+        .zip(c.snapshot.nwk)
+    {
+        *d += *w as i32 - s as i32;
+        *w = s;
     }
-    for ((d, &w), &s) in c.delta_nk.iter_mut().zip(c.nk.iter()).zip(c.snapshot.nk) {
-        *d += w as i32 - s as i32;
+    for ((d, w), &s) in c
+        .delta_nk
+        .iter_mut()
+        .zip(c.nk.iter_mut())
+        .zip(c.snapshot.nk)
+    {
+        *d += *w as i32 - s as i32;
+        *w = s;
     }
 }
 
