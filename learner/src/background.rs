@@ -6,7 +6,8 @@
 //! each plane is fitted to the points left after removing the previous planes. One plane is:
 //! 1. RANSAC: `iterations` times, a plane through 3 distinct random points (collinear samples
 //!    are redrawn); the plane with the most points at distance ≤ `threshold` wins (the first
-//!    one found on ties).
+//!    one found on ties). The samples are drawn in order from the seeded generator and scored
+//!    in parallel; the result does not depend on the number of threads.
 //! 2. Refinement, `refinements` times (PCL does it once): a least-squares fit (PCA) to the
 //!    inliers, then the inliers re-selected against the refined plane. Further rounds stop early
 //!    once the inlier set no longer changes.
@@ -26,6 +27,8 @@
 
 use nalgebra::{Matrix3, SymmetricEigen};
 use rand::{Rng, RngExt};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::cloud::Cloud;
 
@@ -257,32 +260,191 @@ fn fit_plane(points: &[[f64; 3]], indices: &[usize]) -> Option<Plane> {
     })
 }
 
-/// The candidate points as three contiguous coordinate columns, so that counting inliers (the
-/// whole cost of RANSAC) is a vectorisable pass over memory instead of an indexed gather.
+/// The candidate points in a bounding-volume tree, so that counting inliers (the whole cost of
+/// RANSAC) skips the boxes the plane's slab misses, takes the boxes it holds whole by their
+/// size, and tests only the points of the leaves it cuts, in a vectorisable pass over memory.
+///
+/// Each point's test is the `f64` arithmetic of [`Plane::distance`]; a box is skipped or taken
+/// whole only when it lies beyond, or inside, the slab by more than a bound on the rounding, so
+/// every count is the exact one.
 struct Columns {
     x: Vec<f64>,
     y: Vec<f64>,
     z: Vec<f64>,
+    /// The tree's nodes in pre-order (a node's first child follows it).
+    nodes: Vec<Node>,
+    /// Rounding slack of the box tests, from the largest coordinate.
+    slack: f64,
+}
+
+/// A node of [`Columns`]'s tree: its points' bounding box, their range in the columns, and the
+/// index of the next node that is not its descendant (the node after it, for a leaf).
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    centre: [f64; 3],
+    half: [f64; 3],
+    start: usize,
+    end: usize,
+    skip: usize,
+}
+
+/// The most points in a leaf of the tree.
+const LEAF: usize = 32;
+
+/// The bounding box of some finite points (`lo > hi` for none).
+fn finite_box(pts: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in pts {
+        for k in 0..3 {
+            lo[k] = if p[k] < lo[k] { p[k] } else { lo[k] };
+            hi[k] = if p[k] > hi[k] { p[k] } else { hi[k] };
+        }
+    }
+    (lo, hi)
+}
+
+/// Appends the subtree of `pts` (the columns' points `offset..offset + pts.len()`, finite) to
+/// `nodes` in pre-order, reordering `pts` so that each node's points are contiguous, and
+/// returns its points' bounding box. `region` holds the points; it is halved across its
+/// longest axis until a half holds at most [`LEAF`] points (a half with none is passed over),
+/// so the leaves follow the density. Each node keeps its points' own (tight) box.
+fn build(
+    pts: &mut [[f64; 3]],
+    offset: usize,
+    region: ([f64; 3], [f64; 3]),
+    depth: usize,
+    nodes: &mut Vec<Node>,
+) -> ([f64; 3], [f64; 3]) {
+    let me = nodes.len();
+    nodes.push(Node {
+        centre: [0.0; 3],
+        half: [0.0; 3],
+        start: offset,
+        end: offset + pts.len(),
+        skip: me + 1,
+    });
+    let (lo, hi) = split(pts, offset, region, depth, nodes);
+    nodes[me].centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    nodes[me].half = [0, 1, 2].map(|k| 0.5 * (hi[k] - lo[k]));
+    nodes[me].skip = nodes.len();
+    (lo, hi)
+}
+
+/// The children of [`build`]'s node (none for a leaf), and the node's points' box.
+fn split(
+    pts: &mut [[f64; 3]],
+    offset: usize,
+    mut region: ([f64; 3], [f64; 3]),
+    mut depth: usize,
+    nodes: &mut Vec<Node>,
+) -> ([f64; 3], [f64; 3]) {
+    loop {
+        if pts.len() <= LEAF || depth >= 64 {
+            return finite_box(pts);
+        }
+        let (rlo, rhi) = region;
+        let ext = [0, 1, 2].map(|k| rhi[k] - rlo[k]);
+        let axis = (0..3)
+            .max_by(|&i, &j| ext[i].total_cmp(&ext[j]))
+            .unwrap_or(0);
+        let mid = 0.5 * (rlo[axis] + rhi[axis]);
+        // Hoare partition: points below the middle first.
+        let (mut i, mut j) = (0, pts.len());
+        while i < j {
+            if pts[i][axis] < mid {
+                i += 1;
+            } else {
+                j -= 1;
+                pts.swap(i, j);
+            }
+        }
+        let (mut left, mut right) = (region, region);
+        left.1[axis] = mid;
+        right.0[axis] = mid;
+        depth += 1;
+        if i == 0 {
+            region = right;
+        } else if i == pts.len() {
+            region = left;
+        } else {
+            let (a, b) = pts.split_at_mut(i);
+            let (alo, ahi) = build(a, offset, left, depth, nodes);
+            let (blo, bhi) = build(b, offset + i, right, depth, nodes);
+            return (
+                [0, 1, 2].map(|k| alo[k].min(blo[k])),
+                [0, 1, 2].map(|k| ahi[k].max(bhi[k])),
+            );
+        }
+    }
 }
 
 impl Columns {
+    /// Non-finite points are left out: no plane holds them (their distance is not ≤ anything).
     fn new(points: &[[f64; 3]], candidates: &[usize]) -> Self {
+        let mut pts: Vec<[f64; 3]> = candidates
+            .iter()
+            .map(|&i| points[i])
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .collect();
+        let mut nodes = Vec::with_capacity(2 * pts.len() / LEAF + 1);
+        let region = finite_box(&pts);
+        build(&mut pts, 0, region, 0, &mut nodes);
+        let extent = pts.iter().flatten().map(|v| v.abs()).fold(0.0f64, f64::max);
         Self {
-            x: candidates.iter().map(|&i| points[i][0]).collect(),
-            y: candidates.iter().map(|&i| points[i][1]).collect(),
-            z: candidates.iter().map(|&i| points[i][2]).collect(),
+            x: pts.iter().map(|p| p[0]).collect(),
+            y: pts.iter().map(|p| p[1]).collect(),
+            z: pts.iter().map(|p| p[2]).collect(),
+            nodes,
+            slack: 1e-12 * (1.0 + extent),
         }
     }
 
-    fn count_inliers(&self, plane: &Plane, threshold: f64) -> usize {
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// The exact number of points within `threshold` of `plane` (the `f64` test of
+    /// [`Plane::distance`]), or `None` once it is certain to be below `beat`.
+    ///
+    /// A box's points have distances `n·x + d` within `n·c + d ± |n|·h` (c the box's centre, h
+    /// its half-extents, |n| taken per component); `slack` covers the rounding of both sides
+    /// (relative 1e-16 of the largest coordinate, times a few), so a box beyond the slab holds
+    /// no inlier and one inside holds only inliers.
+    fn count_inliers(&self, plane: &Plane, threshold: f64, beat: usize) -> Option<usize> {
         let [a, b, c] = plane.normal;
         let d = plane.offset;
-        self.x
-            .iter()
-            .zip(&self.y)
-            .zip(&self.z)
-            .map(|((&x, &y), &z)| usize::from((a * x + b * y + c * z + d).abs() <= threshold))
-            .sum()
+        let n = self.len();
+        let (outer, inner) = (threshold + self.slack, threshold - self.slack);
+        let (mut count, mut seen) = (0, 0);
+        let mut k = 0;
+        while let Some(node) = self.nodes.get(k) {
+            let (m, h) = (&node.centre, &node.half);
+            let mid = (a * m[0] + b * m[1] + c * m[2] + d).abs();
+            let reach = a.abs() * h[0] + b.abs() * h[1] + c.abs() * h[2];
+            let leaf = node.skip == k + 1;
+            if mid - reach > outer {
+                // No inlier.
+            } else if mid + reach < inner {
+                count += node.end - node.start;
+            } else if leaf {
+                let r = node.start..node.end;
+                count += self.x[r.clone()]
+                    .iter()
+                    .zip(&self.y[r.clone()])
+                    .zip(&self.z[r])
+                    .map(|((&x, &y), &z)| u32::from((a * x + b * y + c * z + d).abs() <= threshold))
+                    .sum::<u32>() as usize;
+            } else {
+                k += 1;
+                continue;
+            }
+            seen += node.end - node.start;
+            if count + (n - seen) < beat {
+                return None;
+            }
+            k = node.skip;
+        }
+        Some(count)
     }
 }
 
@@ -358,6 +520,12 @@ impl RoomAxes {
 const MAX_REDRAWS: usize = 100;
 
 /// The best RANSAC plane among `candidates`, with its inlier count.
+///
+/// The samples are drawn first, in order from `rng`; the hypotheses are then scored in
+/// parallel. The winner is the one with the most inliers, the earliest on ties, exactly as a
+/// sequential loop that keeps the first best, whatever the number of threads: a hypothesis
+/// is discarded early only once its count is certain to be below one already counted, so it
+/// could never have won.
 fn ransac_plane(
     points: &[[f64; 3]],
     candidates: &[usize],
@@ -369,8 +537,7 @@ fn ransac_plane(
     if n < 3 {
         return None;
     }
-    let columns = Columns::new(points, candidates);
-    let mut best: Option<(Plane, usize)> = None;
+    let mut hypotheses = Vec::with_capacity(params.iterations);
     for _ in 0..params.iterations {
         let mut plane = None;
         for _ in 0..MAX_REDRAWS {
@@ -393,12 +560,28 @@ fn ransac_plane(
         if axes.is_some_and(|a| !a.admits(&plane.normal)) {
             continue;
         }
-        let count = columns.count_inliers(&plane, params.threshold);
-        if best.as_ref().is_none_or(|(_, c)| count > *c) {
-            best = Some((plane, count));
+        hypotheses.push(plane);
+    }
+    let columns = Columns::new(points, candidates);
+    let best = AtomicUsize::new(0);
+    let counts: Vec<Option<usize>> = hypotheses
+        .par_iter()
+        .with_min_len(4)
+        .map(|plane| {
+            let beat = best.load(Ordering::Relaxed);
+            let count = columns.count_inliers(plane, params.threshold, beat)?;
+            best.fetch_max(count, Ordering::Relaxed);
+            Some(count)
+        })
+        .collect();
+    let mut winner: Option<(Plane, usize)> = None;
+    for (plane, count) in hypotheses.iter().zip(counts) {
+        let Some(count) = count else { continue };
+        if winner.as_ref().is_none_or(|(_, c)| count > *c) {
+            winner = Some((*plane, count));
         }
     }
-    best
+    winner
 }
 
 /// Removes up to `params.planes()` planes from `points`, each fitted to what the previous left.
@@ -667,6 +850,113 @@ mod tests {
                 .with_room_axes(f64::NAN)
                 .is_err()
         );
+    }
+
+    /// The sequential loop the parallel search must equal: every hypothesis counted in `f64`,
+    /// the first with the most inliers kept.
+    fn ransac_sequential(
+        points: &[[f64; 3]],
+        params: &PlaneParams,
+        rng: &mut impl Rng,
+    ) -> Option<(Plane, usize)> {
+        let n = points.len();
+        let mut best: Option<(Plane, usize)> = None;
+        for _ in 0..params.iterations {
+            let mut plane = None;
+            for _ in 0..MAX_REDRAWS {
+                let (a, b, c) = (
+                    rng.random_range(0..n),
+                    rng.random_range(0..n),
+                    rng.random_range(0..n),
+                );
+                if a == b || b == c || a == c {
+                    continue;
+                }
+                plane = plane_through(&points[a], &points[b], &points[c]);
+                if plane.is_some() {
+                    break;
+                }
+            }
+            let Some(plane) = plane else { continue };
+            let count = points
+                .iter()
+                .filter(|p| plane.distance(p) <= params.threshold)
+                .count();
+            if best.as_ref().is_none_or(|(_, c)| count > *c) {
+                best = Some((plane, count));
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn parallel_ransac_equals_the_sequential_loop_for_any_thread_count() {
+        use rand::RngExt;
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        // Two noisy planes far from the origin (so the cells' rounding slack matters), with many points
+        // within a hair of the threshold, and clutter; few points, so ties are common.
+        let mut pts = Vec::new();
+        for _ in 0..3000 {
+            let (u, v) = (rng.random_range(0.0..5.0), rng.random_range(0.0..5.0));
+            let e = if rng.random_range(0..4) == 0 {
+                0.02 * (1.0 + rng.random_range(-1e-9..1e-9))
+            } else {
+                rng.random_range(-0.03..0.03)
+            };
+            pts.push([1000.0 + u, -500.0 + v, 20.0 + e]);
+            pts.push([1000.0 + e + 0.3 * v, -500.0 + u, 20.0 + v]);
+            pts.push([
+                1000.0 + rng.random_range(0.0..5.0),
+                -500.0 + rng.random_range(0.0..5.0),
+                20.0 + rng.random_range(0.0..5.0),
+            ]);
+        }
+        for (iterations, threshold, len) in [
+            (300, 0.02, 9000),
+            (300, 0.05, 9000),
+            (200, 0.05, 40),
+            (50, 0.5, 7),
+        ] {
+            let pts = &pts[..len];
+            let params = PlaneParams::new(1, threshold, iterations).unwrap();
+            let candidates: Vec<usize> = (0..len).collect();
+            let want = ransac_sequential(pts, &params, &mut Xoshiro256PlusPlus::seed_from_u64(5));
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let got = pool.install(|| {
+                    ransac_plane(
+                        pts,
+                        &candidates,
+                        &params,
+                        None,
+                        &mut Xoshiro256PlusPlus::seed_from_u64(5),
+                    )
+                });
+                assert_eq!(got, want, "{threads} threads, {len} points");
+            }
+            // The grid's counts are the brute-force ones.
+            let columns = Columns::new(pts, &candidates);
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+            for _ in 0..200 {
+                let (a, b, c) = (
+                    rng.random_range(0..len),
+                    rng.random_range(0..len),
+                    rng.random_range(0..len),
+                );
+                let Some(plane) = plane_through(&pts[a], &pts[b], &pts[c]) else {
+                    continue;
+                };
+                let exact = columns.count_inliers(&plane, threshold, 0).unwrap();
+                let brute = pts
+                    .iter()
+                    .filter(|p| plane.distance(p) <= threshold)
+                    .count();
+                assert_eq!(exact, brute);
+            }
+        }
     }
 
     #[test]
