@@ -107,6 +107,11 @@ impl Pencils {
         [self.xyz[0][k], self.xyz[1][k], self.xyz[2][k]]
     }
 
+    /// The pencils' cross-section (after any coarsening).
+    pub(crate) fn cell(&self) -> f64 {
+        self.cell
+    }
+
     /// The pencils' axis, then the two grid axes.
     pub(crate) fn axes(&self) -> [usize; 3] {
         self.axes

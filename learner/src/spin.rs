@@ -277,6 +277,117 @@ impl Binner {
     }
 }
 
+/// [`Binner`] in `f32`, four neighbours per vector instruction instead of two, for the
+/// parameters where its rounding is provably small (see [`Binner32::new`]). Coordinates are
+/// `f32` copies relative to the cloud's centre; a neighbour whose scaled coordinates lie
+/// within a bound on the rounding of any bin edge (or of the support's bounds) is marked and
+/// redone exactly by
+/// [`Binner::fill`]'s formula on the `f64` coordinates, so the bins are exactly
+/// [`bin_or_outside`]'s.
+///
+/// With `u = alpha·k/s` and `v = (beta + s)·k/(2s)`, the bin is decided by which integers lie
+/// below `u` and `v` and whether `0 < v < k` and `u < k`. If the `f32` value `v'` is farther
+/// than the error bound `bv` (< 0.5) from its nearest integer, the exact `v` lies on the same
+/// side of every integer. The same holds for `u` with the bound `bu`, which holds where `u ≥
+/// 1/2`; below, `u'` stays under 0.9 (so its nearest integer 1 is farther than `bu` and
+/// `floor(u') = 0 = floor(u)`), and 0 is no edge, as alpha ≥ 0.
+#[derive(Debug, Clone, Copy)]
+struct Binner32 {
+    k: f32,
+    s: f32,
+    col_scale: f32,
+    row_scale: f32,
+    /// Error bounds on `u` (where it matters: see [`Binner32::new`]) and on `v`.
+    bu: f32,
+    bv: f32,
+}
+
+/// The marker of a neighbour to redo exactly (never a bin: at most k² + 1 < 2^17).
+const REDO: u32 = u32::MAX;
+
+impl Binner32 {
+    /// The fast binner for support `s` and raster `k` on coordinates of absolute value at
+    /// most `radius` (relative to the `f32` frame's origin), for candidates up to `reach`
+    /// from the point (every candidate a pencil query returns lies within its radius plus
+    /// √2 cross-sections: see [`Binner32`]'s caller); `None` when the rounding could move a
+    /// neighbour by 0.4 bins or more.
+    fn new(s: f64, k: usize, radius: f64, reach: f64) -> Option<Self> {
+        let e = f64::from(f32::EPSILON); // 2^-23, twice the unit roundoff.
+        let kf = k as f64;
+        let sq3 = 3f64.sqrt();
+        // Per-component error of d' = x' − p' against the exact x − p: two roundings of
+        // coordinates up to `radius`, one of the difference (up to `reach`).
+        let delta = e * radius + e * reach + 1e-12;
+        // a2 = |d|² − (n·d)²; an error ε in d moves it by 2(d − beta·n)·ε + |ε|² − (n·ε)²,
+        // at most 2·alpha·√3·δ + 3δ², and the rounding of n' and of the f32 products, squares
+        // and sums adds at most `rho` (a few roundings of terms up to reach²).
+        let rho = 8.0 * e * reach * reach + 2.0 * sq3 * e * reach * reach;
+        let a0 = s / (2.0 * kf);
+        // Hence, for alpha ≥ a0 (u ≥ 1/2): |alpha' − alpha| ≤ |Δa2| / alpha ≤ 2√3δ + (3δ² +
+        // rho)/a0; below it |alpha' − alpha| ≤ sqrt(|Δa2|). In columns, plus the roundings of
+        // the scale and of u itself, and a factor 2 for safety.
+        let tail = 3.0 * delta * delta + rho;
+        let bu = 2.0 * ((2.0 * sq3 * delta + tail / a0) * kf / s + 4.0 * e * (kf + 1.0));
+        let small = (2.0 * a0 * sq3 * delta + tail).sqrt() * kf / s;
+        // beta' = n'·d': the error of d (|n|₁ ≤ √3), of n' (2^-24 per component) and of the
+        // three products and two sums; v' = (beta' + s')·k/(2s) adds a few roundings of v.
+        let dbeta = sq3 * delta + sq3 * e * reach + 3.0 * e * sq3 * reach;
+        let bv = 2.0 * (dbeta * kf / (2.0 * s) + 4.0 * e * (kf + 1.0));
+        if !(bu < 0.4 && bv < 0.4 && small < 0.4) {
+            return None;
+        }
+        Some(Self {
+            k: kf as f32,
+            s: s as f32,
+            col_scale: (kf / s) as f32,
+            row_scale: (kf / (2.0 * s)) as f32,
+            bu: bu as f32,
+            bv: bv as f32,
+        })
+    }
+
+    /// The bins of the neighbours `xyz` (`f32` coordinate slices of equal length) in the image
+    /// of `p` (in the same frame) with normal `n`, `k²` outside the support and [`REDO`] for
+    /// those to redo exactly; returns whether there is any of these.
+    fn fill(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
+        let [xs, ys, zs] = xyz;
+        let k = self.k;
+        let last = k - 1.0;
+        let outside = k * k;
+        // Adding 1.5·2^23 rounds a float below 2^22 to an integer (to nearest) in float-only
+        // arithmetic, so the loop stays on vector lanes; the integer is then in the low bits.
+        const MAGIC: f32 = 12_582_912.0;
+        let round = |x: f32| (x + MAGIC) - MAGIC;
+        let min = |a: f32, b: f32| if a < b { a } else { b };
+        let mut any = false;
+        for (((o, &x), &y), &z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
+            let d = [x - p[0], y - p[1], z - p[2]];
+            let beta = n[0] * d[0] + n[1] * d[1] + n[2] * d[2];
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let a2 = d2 - beta * beta;
+            let alpha = (if a2 > 0.0 { a2 } else { 0.0 }).sqrt();
+            let u = alpha * self.col_scale;
+            let v = (beta + self.s) * self.row_scale;
+            let (ju, jv) = (round(u), round(v));
+            let near_u = (ju >= 1.0) & ((u - ju).abs() <= self.bu);
+            let near_v = (v - jv).abs() <= self.bv;
+            let redo = near_u | near_v;
+            any |= redo;
+            let col = if u < ju { ju - 1.0 } else { ju };
+            let row = if v < jv { jv - 1.0 } else { jv };
+            let inside = (u < k) & (v > 0.0) & (v < k);
+            let b = if inside {
+                min(row, last) * k + min(col, last)
+            } else {
+                outside
+            };
+            let bits = (b + MAGIC).to_bits() & 0x3F_FFFF;
+            *o = if redo { REDO } else { bits };
+        }
+        any
+    }
+}
+
 /// Neighbours binned at a time (a stack buffer of their bins).
 const CHUNK: usize = 64;
 
@@ -349,23 +460,43 @@ impl Accumulator {
     }
 
     /// Adds the points of sorted run `run` to the image of `p` with normal `n`.
-    fn add_run(&mut self, sorted: &Sorted<'_>, run: Range<usize>, p: &[f64; 3], n: &[f64; 3]) {
+    fn add_run(
+        &mut self,
+        sorted: &Sorted<'_>,
+        run: Range<usize>,
+        (p, n): (&[f64; 3], &[f64; 3]),
+        fast: Option<(&[f32; 3], &[f32; 3])>,
+    ) {
         let binner = sorted.binner;
         let xyz = &sorted.grid.xyz;
         let mut bins = [0u32; CHUNK];
         for start in run.clone().step_by(CHUNK) {
             let end = (start + CHUNK).min(run.end);
             let bins = &mut bins[..end - start];
-            binner.fill(
-                p,
-                n,
-                [
-                    &xyz[0][start..end],
-                    &xyz[1][start..end],
-                    &xyz[2][start..end],
-                ],
-                bins,
-            );
+            let f64s = [
+                &xyz[0][start..end],
+                &xyz[1][start..end],
+                &xyz[2][start..end],
+            ];
+            match (&sorted.fast, fast) {
+                (Some((fast, xyz32)), Some((p32, n32))) => {
+                    let f32s = [
+                        &xyz32[0][start..end],
+                        &xyz32[1][start..end],
+                        &xyz32[2][start..end],
+                    ];
+                    if fast.fill(p32, n32, f32s, bins) {
+                        for (i, b) in bins.iter_mut().enumerate() {
+                            if *b == REDO {
+                                let x = [f64s[0][i], f64s[1][i], f64s[2][i]];
+                                let (alpha, beta) = Binner::alpha_beta(p, n, x);
+                                *b = bin_or_outside(alpha, beta, binner.s, binner.k) as u32;
+                            }
+                        }
+                    }
+                }
+                _ => binner.fill(p, n, f64s, bins),
+            }
             match sorted.params.kind {
                 SpinKind::Counts => {
                     // Consecutive points of a run are close, so they often share a bin;
@@ -427,6 +558,10 @@ impl Accumulator {
 struct Sorted<'a> {
     grid: Pencils,
     binner: Binner,
+    /// The `f32` binner and coordinates (relative to the cloud's centre), when it applies.
+    fast: Option<(Binner32, [Vec<f32>; 3])>,
+    /// The `f32` frame's origin.
+    origin: [f64; 3],
     normals: Vec<Option<[f64; 3]>>,
     params: &'a SpinParams,
 }
@@ -454,15 +589,34 @@ pub fn words(
     let s = params.support;
     let grid =
         Pencils::new(points, s * CELL_FRACTION).ok_or(SpinError::TooManyPoints(points.len()))?;
+    // Every neighbour inside the support has alpha² + beta² < 2s²; the ball is widened by a
+    // hair so that rounding of √2·s cannot cut one off (candidates are re-checked exactly).
+    let ball = std::f64::consts::SQRT_2 * s * (1.0 + 1e-12);
+    let (lo, hi) = crate::cloud::bounding_box(points).unwrap_or(([0.0; 3], [0.0; 3]));
+    let origin = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let xyz32: [Vec<f32>; 3] = [0, 1, 2].map(|k| {
+        grid.xyz[k]
+            .iter()
+            .map(|&v| (v - origin[k]) as f32)
+            .collect()
+    });
+    let radius = xyz32
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
+    // How far a candidate can lie: a pencil is visited when its cross-section comes within
+    // e ≤ r of p, and its run spans ±sqrt(r² − e²) along the axis (plus rounding slack), so
+    // |x − p|² ≤ (e + √2·cell)² + r² − e² ≤ (r + √2·cell)².
+    let reach = ball + 2.0 * grid.cell() + 1e-6;
+    let fast = Binner32::new(s, params.raster, radius, reach).map(|b| (b, xyz32));
     let sorted = Sorted {
         normals: grid.index.iter().map(|&i| normals[i as usize]).collect(),
         grid,
         binner: Binner::new(s, params.raster),
+        fast,
+        origin,
         params,
     };
-    // Every neighbour inside the support has alpha² + beta² < 2s²; the ball is widened by a
-    // hair so that rounding of √2·s cannot cut one off (candidates are re-checked exactly).
-    let ball = std::f64::consts::SQRT_2 * s * (1.0 + 1e-12);
     let axes = sorted.grid.axes();
     let bins = params.raster * params.raster;
     let in_order: Vec<Option<Word>> = (0..sorted.grid.len())
@@ -473,11 +627,14 @@ pub fn words(
                 let n = sorted.normals[k]?;
                 let p = sorted.grid.point(k);
                 acc.clear();
+                let p32 = [0, 1, 2].map(|j| (p[j] - sorted.origin[j]) as f32);
+                let n32 = n.map(|c| c as f32);
+                let fast = sorted.fast.as_ref().map(|_| (&p32, &n32));
                 sorted.grid.query(
                     &p,
                     ball,
                     |delta, h| cylinder(&n, axes, s, delta, h),
-                    |run| acc.add_run(&sorted, run, &p, &n),
+                    |run| acc.add_run(&sorted, run, (&p, &n), fast),
                 );
                 Some(acc.word(params))
             },
@@ -622,6 +779,81 @@ mod tests {
                         g as usize,
                         bin_or_outside(alpha, beta, s, k),
                         "s {s} k {k} alpha {alpha:e} beta {beta:e}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn f32_binning_with_redos_equals_the_exact_formula() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(9);
+        // Far from the f32 frame's origin, so that the coordinates' rounding matters.
+        let origin = [31.7, -18.2, 4.9];
+        let radius = 40.0;
+        for (s, k) in [(0.2, 8), (0.1, 3), (0.37, 7), (0.2, 2), (0.5, 16)] {
+            let reach = std::f64::consts::SQRT_2 * s + 2.0 * 0.3 * s;
+            let fast = Binner32::new(s, k, radius, reach).expect("fast path applies");
+            let exact = Binner::new(s, k);
+            let kf = k as f64;
+            for _ in 0..40 {
+                let p = [0, 1, 2].map(|j| origin[j] + rng.random_range(-8.0..8.0));
+                let n = {
+                    let v: [f64; 3] = [0, 1, 2].map(|_| rng.random_range(-1.0..1.0));
+                    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                    v.map(|c| c / l)
+                };
+                // A unit vector perpendicular to n, and a second one.
+                let t = {
+                    let a = if n[0].abs() < 0.9 {
+                        [1.0, 0.0, 0.0]
+                    } else {
+                        [0.0, 1.0, 0.0]
+                    };
+                    let c = [
+                        n[1] * a[2] - n[2] * a[1],
+                        n[2] * a[0] - n[0] * a[2],
+                        n[0] * a[1] - n[1] * a[0],
+                    ];
+                    let l = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+                    c.map(|v| v / l)
+                };
+                let mut xs = Vec::new();
+                for _ in 0..CHUNK {
+                    // Random, on a column edge, or on a row edge (give or take an ulp).
+                    let mut alpha = rng.random_range(0.0..1.2 * s);
+                    let mut beta = rng.random_range(-1.2 * s..1.2 * s);
+                    match rng.random_range(0..3) {
+                        0 => alpha = f64::from(rng.random_range(0..=k as u32)) * s / kf,
+                        1 => beta = f64::from(rng.random_range(0..=k as u32)) * 2.0 * s / kf - s,
+                        _ => {}
+                    }
+                    xs.push([0, 1, 2].map(|j| p[j] + alpha * t[j] + beta * n[j]));
+                }
+                xs.push(p);
+                let col = |j: usize| -> Vec<f64> { xs.iter().map(|x| x[j]).collect() };
+                let col32 = |j: usize| -> Vec<f32> {
+                    xs.iter().map(|x| (x[j] - origin[j]) as f32).collect()
+                };
+                let (c64, c32) = ([col(0), col(1), col(2)], [col32(0), col32(1), col32(2)]);
+                let p32 = [0, 1, 2].map(|j| (p[j] - origin[j]) as f32);
+                let mut got = vec![0; xs.len()];
+                fast.fill(
+                    &p32,
+                    &n.map(|c| c as f32),
+                    [&c32[0], &c32[1], &c32[2]],
+                    &mut got,
+                );
+                let mut want = vec![0; xs.len()];
+                exact.fill(&p, &n, [&c64[0], &c64[1], &c64[2]], &mut want);
+                for (i, g) in got.iter().enumerate() {
+                    let (alpha, beta) = Binner::alpha_beta(&p, &n, xs[i]);
+                    let w = bin_or_outside(alpha, beta, s, k) as u32;
+                    assert_eq!(want[i], w);
+                    assert!(
+                        *g == REDO || *g == w,
+                        "s {s} k {k} alpha {alpha} beta {beta}"
                     );
                 }
             }
