@@ -430,37 +430,160 @@ fn grounded(parts: Vec<Shape>) -> Vec<Shape> {
         .collect()
 }
 
-/// Seat, four square legs, two back posts and a backrest panel; it faces +x.
-fn chair(c: &Chair) -> Vec<Shape> {
-    let leg = 0.035;
-    let seat_t = 0.03;
-    let (h, w, d, b) = (c.seat_height, c.seat_width, c.seat_depth, c.back_height);
-    let id = Matrix3::identity();
-    let (lx, ly) = (d / 2.0 - leg / 2.0, w / 2.0 - leg / 2.0);
-    let mut parts = vec![cuboid([0.0, 0.0, h - seat_t / 2.0], [d, w, seat_t], id)];
-    for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
-        let legh = h - seat_t;
-        parts.push(cuboid([sx * lx, sy * ly, legh / 2.0], [leg, leg, legh], id));
+/// A slab `size` = [length, width, thickness] along its local axes whose edges are rounded to
+/// half its thickness all round (the Minkowski sum of a rectangle and a ball: a core cuboid and
+/// four capsules along its rim), like an upholstered cushion or a board with rounded edges.
+/// `crown` = [top, bottom] bulges its faces outwards at the middle by that much (a padded
+/// cushion's domed top), through a flat ellipsoid that meets the faces at the rounded rim.
+fn rounded_slab(
+    center: Point3<f64>,
+    size: [f64; 3],
+    rot: Matrix3<f64>,
+    crown: [f64; 2],
+) -> Vec<Shape> {
+    let r = size[2] / 2.0;
+    let (hx, hy) = (size[0] / 2.0 - r, size[1] / 2.0 - r);
+    let at = |x: f64, y: f64, z: f64| center + rot * Vector3::new(x, y, z);
+    let mut parts = vec![Shape::Cuboid {
+        center,
+        rot,
+        half: Vector3::new(hx, hy, r),
+    }];
+    for (a, b) in [
+        (at(-hx, -hy, 0.0), at(hx, -hy, 0.0)),
+        (at(hx, -hy, 0.0), at(hx, hy, 0.0)),
+        (at(hx, hy, 0.0), at(-hx, hy, 0.0)),
+        (at(-hx, hy, 0.0), at(-hx, -hy, 0.0)),
+    ] {
+        parts.push(Shape::Capsule { a, b, radius: r });
     }
-    for sy in [1.0, -1.0] {
-        parts.push(cuboid([-lx, sy * ly, h + b / 2.0], [leg, leg, b], id));
+    let [top, bottom] = crown;
+    if top > 0.0 || bottom > 0.0 {
+        // Centred so that it reaches `top` above the upper face and `bottom` below the lower one;
+        // at the rim (|x| = hx or |y| = hy) it lies inside the slab.
+        parts.push(Shape::Ellipsoid {
+            center: at(0.0, 0.0, (top - bottom) / 2.0),
+            rot,
+            radii: Vector3::new(hx, hy, r + (top + bottom) / 2.0),
+        });
     }
-    parts.push(cuboid(
-        [-lx, 0.0, h + 0.7 * b],
-        [0.02, w - 2.0 * leg, 0.6 * b],
-        id,
-    ));
     parts
 }
 
-/// Five arms with casters, a hub, the gas column, the seat, a back bar and a tilted backrest;
-/// it faces +x.
+/// A cylinder from `a` to `b` (a round leg, rung or tube).
+fn rod(a: Point3<f64>, b: Point3<f64>, radius: f64) -> Shape {
+    let axis = b - a;
+    Shape::Cylinder {
+        center: a + axis / 2.0,
+        rot: frame_along(&axis),
+        radius,
+        half_height: axis.norm() / 2.0,
+    }
+}
+
+/// A right-handed frame whose z axis is along `axis`.
+fn frame_along(axis: &Vector3<f64>) -> Matrix3<f64> {
+    let z = axis.normalize();
+    let helper = if z.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let x = helper.cross(&z).normalize();
+    let y = z.cross(&x);
+    Matrix3::from_columns(&[x, y, z])
+}
+
+/// Thickness of the chair's seat (solid wood seats are 25–45 mm thick), its edges rounded.
+const BOARD: f64 = 0.03;
+/// Thickness of the chair's backrest (bent plywood or a steam-bent board, 15–20 mm).
+const BACK_BOARD: f64 = 0.02;
+/// Radius of the chair's round legs and back posts: 36 mm, a common size for the turned legs
+/// of wooden dining and office chairs.
+const LEG: f64 = 0.018;
+/// Rake of the chair's back posts and backrest from vertical, degrees (a seat-to-back angle
+/// of about 100°, as in most upright chairs).
+const BACK_RAKE: f64 = 9.0;
+/// Plan radius of the backrest's curve (curved round the sitter's back; bent-plywood backrests
+/// are curved to about half a metre).
+const BACK_CURVE: f64 = 0.5;
+
+/// A wooden chair with a curved plywood backrest, as found in offices, seminar rooms and
+/// kitchens: four round legs, two side rungs, two back posts raked
+/// back, and a backrest shell curved in plan, on the upper 60 % of `back_height`, its ends on
+/// the posts and its middle bowed out behind them; it faces +x. The seat board has rounded
+/// edges.
+fn chair(c: &Chair) -> Vec<Shape> {
+    let (h, w, d, b) = (c.seat_height, c.seat_width, c.seat_depth, c.back_height);
+    let (lx, ly) = (d / 2.0 - 0.03, w / 2.0 - 0.03);
+    let under = h - BOARD;
+    let mut parts = rounded_slab(
+        Point3::new(0.0, 0.0, h - BOARD / 2.0),
+        [d, w, BOARD],
+        Matrix3::identity(),
+        [0.0, 0.0],
+    );
+    for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+        parts.push(rod(
+            Point3::new(sx * lx, sy * ly, 0.0),
+            Point3::new(sx * lx, sy * ly, under),
+            LEG,
+        ));
+    }
+    // Side rungs between the front and back legs, 15 cm up.
+    for sy in [1.0, -1.0] {
+        parts.push(rod(
+            Point3::new(lx, sy * ly, 0.15),
+            Point3::new(-lx, sy * ly, 0.15),
+            0.8 * LEG,
+        ));
+    }
+    let rake = BACK_RAKE.to_radians();
+    // The back posts rise from the rear legs' tops, leaning back, to the backrest's top.
+    let up = Vector3::new(-rake.tan(), 0.0, 1.0);
+    for sy in [1.0, -1.0] {
+        let foot = Point3::new(-lx, sy * ly, under);
+        parts.push(rod(foot, foot + up * (b + BOARD - LEG), LEG));
+    }
+    // The backrest: five panels on an arc, in a frame whose x is the seat's forward direction and
+    // whose z is the posts' (raked) direction, bolted to the posts' front.
+    let tilt = rotation(0.0, -rake, 0.0);
+    let panel_h = 0.6 * b;
+    let half_angle = ((w / 2.0) / BACK_CURVE).asin();
+    let bow = BACK_CURVE * (1.0 - (ly / BACK_CURVE).asin().cos());
+    let mid = Point3::new(-lx + LEG + BACK_BOARD / 2.0 - bow, 0.0, under) + up * (BOARD + 0.7 * b);
+    let pieces = 5;
+    for k in 0..pieces {
+        let a = half_angle * (2.0 * (f64::from(k) + 0.5) / f64::from(pieces) - 1.0);
+        // On the circle of radius BACK_CURVE whose centre is in front of the backrest.
+        let local = Vector3::new(BACK_CURVE * (1.0 - a.cos()), BACK_CURVE * a.sin(), 0.0);
+        let width = 2.0 * BACK_CURVE * (half_angle / f64::from(pieces)).sin() * 1.02;
+        parts.push(cuboid(
+            (mid + tilt * local).coords.into(),
+            [BACK_BOARD, width, panel_h],
+            tilt * rotation(-a, 0.0, 0.0),
+        ));
+    }
+    parts
+}
+
+/// Seat cushion thickness of the office chair (moulded foam on a shell, 7–9 cm).
+const CUSHION: f64 = 0.08;
+/// Backrest cushion thickness.
+const BACK_CUSHION: f64 = 0.07;
+/// Armrest pad top above the seat: EN 1335-1 asks for 0.20–0.25 m on office work chairs.
+const ARM_ABOVE_SEAT: f64 = 0.23;
+
+/// An office swivel chair (dimensions within EN 1335-1's ranges for office work chairs: seat
+/// height 0.40–0.51 m, armrests 0.20–0.25 m above the seat): a five-star base of tapered arms
+/// sloping down to twin-wheel casters (50 mm), the hub and gas-lift column, the tilt mechanism
+/// under the seat, a padded seat cushion with rounded edges and a domed top, a back bar from
+/// under the seat and a padded backrest leaning back on it (rounded, its front bulging for
+/// lumbar support), and two T-shaped armrests on brackets under the seat; it faces +x.
 fn swivel_chair(c: &SwivelChair) -> Vec<Shape> {
     let caster = 0.025;
-    let arm_h = 0.04;
-    let arm_z = 2.0 * caster + arm_h / 2.0;
+    let hub_bottom = 0.06;
     let hub_top = 0.13;
-    let seat_t = 0.07;
     let (h, w, d, b, r) = (
         c.seat_height,
         c.seat_width,
@@ -469,56 +592,118 @@ fn swivel_chair(c: &SwivelChair) -> Vec<Shape> {
         c.base_radius,
     );
     let id = Matrix3::identity();
-    let mut parts = Vec::with_capacity(15);
+    let mut parts = Vec::with_capacity(40);
     for k in 0..5 {
         let a = (c.base_yaw + 72.0 * f64::from(k)).to_radians();
         let (s, co) = a.sin_cos();
-        parts.push(Shape::Sphere {
+        // A twin-wheel caster: a 50 mm wheel pair, its axle across the arm.
+        parts.push(Shape::Cylinder {
             center: Point3::new(r * co, r * s, caster),
+            rot: frame_along(&Vector3::new(-s, co, 0.0)),
             radius: caster,
+            half_height: 0.02,
         });
-        parts.push(cuboid(
-            [r / 2.0 * co, r / 2.0 * s, arm_z],
-            [r, 0.045, arm_h],
-            rotation(a, 0.0, 0.0),
-        ));
+        // The arm, thick at the hub and thinner at the caster's socket.
+        parts.push(Shape::Capsule {
+            a: Point3::new(0.04 * co, 0.04 * s, 0.105),
+            b: Point3::new(r * co, r * s, 2.0 * caster + 0.015),
+            radius: 0.018,
+        });
+        parts.push(Shape::Capsule {
+            a: Point3::new(0.04 * co, 0.04 * s, 0.1),
+            b: Point3::new(0.55 * r * co, 0.55 * r * s, 0.085),
+            radius: 0.024,
+        });
     }
-    let hub_bottom = 2.0 * caster;
     parts.push(upright_cylinder(
         [0.0, 0.0, (hub_bottom + hub_top) / 2.0],
         0.05,
         hub_top - hub_bottom,
     ));
-    let column_top = h - seat_t;
+    // The cushion's flat faces end `crown` below the seat's top, where its dome peaks.
+    let crown = 0.015;
+    let seat_bottom = h - crown - CUSHION;
+    let mech_h = 0.05;
+    let column_top = seat_bottom - mech_h;
     parts.push(upright_cylinder(
         [0.0, 0.0, (hub_top + column_top) / 2.0],
         0.028,
         column_top - hub_top,
     ));
-    parts.push(cuboid([0.0, 0.0, h - seat_t / 2.0], [d, w, seat_t], id));
-    // The back bar rises from under the seat's rear edge; the backrest leans back on it.
-    let bar_x = -d / 2.0 - 0.02;
-    let bar_top = h + 0.15;
+    parts.push(cuboid(
+        [0.0, 0.0, column_top + mech_h / 2.0],
+        [0.26, 0.22, mech_h],
+        id,
+    ));
+    parts.extend(rounded_slab(
+        Point3::new(0.0, 0.0, seat_bottom + CUSHION / 2.0),
+        [d, w, CUSHION],
+        id,
+        [crown, 0.0],
+    ));
+    // The backrest stands over the seat's rear edge, its lower edge `gap` above the seat, and
+    // leans back by the tilt about that edge; the back bar runs from under the seat, behind
+    // the backrest, up to its middle.
+    let gap = 0.07;
+    let tilt = c.back_tilt.to_radians();
+    let lumbar = 0.02;
+    let panel_h = b - gap - 0.03;
+    let up = Vector3::new(-tilt.sin(), 0.0, tilt.cos());
+    let front = Vector3::new(tilt.cos(), 0.0, tilt.sin());
+    let foot = Point3::new(-d / 2.0, 0.0, h + gap);
+    let centre = foot + up * (panel_h / 2.0) - front * (BACK_CUSHION / 2.0);
+    // Local x down the backrest, y across, z forward (a right-handed frame).
+    let frame = Matrix3::from_columns(&[-up, Vector3::y(), front]);
+    parts.extend(rounded_slab(
+        centre,
+        [panel_h, 0.95 * w, BACK_CUSHION],
+        frame,
+        [lumbar, 0.005],
+    ));
+    let bar_x = -d / 2.0 - BACK_CUSHION - 0.01;
+    let bar_top = h + gap + 0.2;
+    parts.push(cuboid(
+        [(bar_x - 0.015) / 2.0, 0.0, column_top + 0.015],
+        [-bar_x + 0.015, 0.06, 0.03],
+        id,
+    ));
     parts.push(cuboid(
         [bar_x, 0.0, (column_top + bar_top) / 2.0],
         [0.03, 0.06, bar_top - column_top],
         id,
     ));
-    let tilt = c.back_tilt.to_radians();
-    let panel_h = b - 0.1;
-    let up = Vector3::new(-tilt.sin(), 0.0, tilt.cos());
-    let centre = Point3::new(bar_x - 0.035, 0.0, h + 0.1) + up * (panel_h / 2.0);
-    parts.push(cuboid(
-        centre.coords.into(),
-        [0.05, 0.95 * w, panel_h],
-        rotation(0.0, -tilt, 0.0),
-    ));
+    // Armrests: a bracket out from under the seat, an upright over the seat's rear half, and a
+    // rounded pad 0.25 m long whose rear end stops just short of the backrest.
+    let pad_t = 0.035;
+    let pad_x = -d / 2.0 + 0.01 + 0.125;
+    let post_x = pad_x - 0.06;
+    let pad_z = h + ARM_ABOVE_SEAT - pad_t / 2.0;
+    for sy in [1.0, -1.0] {
+        let y = sy * (w / 2.0 + 0.03);
+        parts.push(cuboid(
+            [post_x, sy * (w / 4.0 + 0.02), seat_bottom - 0.01],
+            [0.05, w / 2.0 + 0.04, 0.02],
+            id,
+        ));
+        parts.push(cuboid(
+            [post_x, y, (seat_bottom + pad_z) / 2.0],
+            [0.05, 0.02, pad_z - seat_bottom + 0.02],
+            id,
+        ));
+        parts.extend(rounded_slab(
+            Point3::new(pad_x, y, pad_z),
+            [0.25, 0.075, pad_t],
+            id,
+            [0.0, 0.0],
+        ));
+    }
     parts
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::world::shape::Ray;
 
     fn top_and_bottom(parts: &[Shape]) -> (f64, f64) {
         let boxes: Vec<_> = parts.iter().filter_map(Shape::aabb).collect();
@@ -575,6 +760,47 @@ mod tests {
         assert!(right < -0.8, "right hand at y = {right}");
     }
 
+    /// The nearest hit of a ray from `o` along `d` on any part: distance and normal.
+    fn cast(parts: &[Shape], o: [f64; 3], d: [f64; 3]) -> Option<(f64, Vector3<f64>)> {
+        let ray = Ray::new(Point3::from(o), Vector3::from(d));
+        parts
+            .iter()
+            .filter_map(|p| p.intersect(&ray, 0.0, f64::INFINITY))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// Height of the first surface met by a ray straight down from 3 m at (x, y).
+    fn drop_at(parts: &[Shape], x: f64, y: f64) -> Option<f64> {
+        cast(parts, [x, y, 3.0], [0.0, 0.0, -1.0]).map(|(t, _)| 3.0 - t)
+    }
+
+    #[test]
+    fn rounded_slab_has_round_edges_and_a_domed_top() {
+        let parts = rounded_slab(
+            Point3::new(0.0, 0.0, 0.5),
+            [0.4, 0.3, 0.08],
+            Matrix3::identity(),
+            [0.02, 0.0],
+        );
+        assert_eq!(parts.len(), 6);
+        let (top, bottom) = top_and_bottom(&parts);
+        assert!((top - 0.56).abs() < 1e-12 && (bottom - 0.46).abs() < 1e-12);
+        // The dome peaks in the middle and falls to the flat face towards the rim.
+        assert!((drop_at(&parts, 0.0, 0.0).unwrap() - 0.56).abs() < 1e-9);
+        let part_way = drop_at(&parts, 0.1, 0.0).unwrap();
+        assert!(part_way > 0.545 && part_way < 0.555, "{part_way}");
+        assert!((drop_at(&parts, 0.155, 0.0).unwrap() - 0.54).abs() < 1e-9);
+        // Past the flat face the edge rounds off like a ball of the slab's half thickness...
+        let edge = drop_at(&parts, 0.19, 0.0).unwrap();
+        let want = 0.5 + (0.04f64.powi(2) - 0.03f64.powi(2)).sqrt();
+        assert!((edge - want).abs() < 1e-9, "{edge} {want}");
+        // ...and so do the corners in plan: a cuboid's corner would be hit here.
+        assert!(drop_at(&parts, 0.195, 0.145).is_none());
+        // A ray at mid-height meets the rim square on.
+        let (t, n) = cast(&parts, [1.0, 0.0, 0.5], [-1.0, 0.0, 0.0]).unwrap();
+        assert!((t - 0.8).abs() < 1e-9 && (n - Vector3::x()).norm() < 1e-9);
+    }
+
     #[test]
     fn chairs_have_their_parts_at_their_heights() {
         let c = Chair {
@@ -584,9 +810,40 @@ mod tests {
             back_height: 0.45,
         };
         let parts = ShapeParams::Chair(c).primitives(0.0);
-        assert_eq!(parts.len(), 8);
+        // Seat board (5), four legs, two rungs, two back posts, five backrest panels.
+        assert_eq!(parts.len(), 18);
         let (top, bottom) = top_and_bottom(&parts);
-        assert!((top - 0.9).abs() < 1e-12 && bottom.abs() < 1e-12);
+        assert!(bottom.abs() < 1e-12, "bottom {bottom}");
+        assert!((0.88..0.92).contains(&top), "backrest top {top}");
+        assert!((drop_at(&parts, 0.0, 0.0).unwrap() - 0.45).abs() < 1e-9);
+        // Round legs: a level ray across the front legs meets one with a level normal that
+        // turns with where it strikes.
+        let (lx, ly) = (0.21 - 0.03, 0.21 - 0.03);
+        let (_, n) = cast(&parts, [lx + 0.009, 2.0, 0.3], [0.0, -1.0, 0.0]).unwrap();
+        assert!(n.z.abs() < 1e-9 && n.x > 0.3, "leg normal {n:?}");
+        assert!(cast(&parts, [lx + 0.025, 2.0, 0.3], [0.0, -1.0, 0.0]).is_none());
+        // The backrest, seen from behind at its middle height, bows out behind the posts: its
+        // middle is met before its sides, by as much as the curve's sagitta.
+        let from_behind = |y: f64| cast(&parts, [-2.0, y, 0.45 + 0.7 * 0.45], [1.0, 0.0, 0.0]);
+        let (t_mid, n_mid) = from_behind(0.0).unwrap();
+        let (t_side, _) = from_behind(0.75 * ly).unwrap();
+        let bow = 0.5 * (1.0 - (0.75 * ly / 0.5f64).asin().cos());
+        assert!(
+            (t_side - t_mid - bow).abs() < 0.003,
+            "bow {}",
+            t_side - t_mid
+        );
+        assert!(n_mid.x < -0.95 && n_mid.z < -0.1, "raked back: {n_mid:?}");
+        // Backrest panels and posts meet: no ray passes between them at the posts' line.
+        assert!(
+            cast(
+                &parts,
+                [-2.0, ly - 0.013, 0.45 + 0.7 * 0.45],
+                [1.0, 0.0, 0.0]
+            )
+            .is_some()
+        );
+
         let s = SwivelChair {
             seat_height: 0.47,
             seat_width: 0.48,
@@ -597,10 +854,28 @@ mod tests {
             back_tilt: 10.0,
         };
         let parts = ShapeParams::SwivelChair(s).primitives(0.0);
-        assert_eq!(parts.len(), 15);
+        // Base 5 × (caster, two arm pieces), hub, column, mechanism, cushion 6, two bars,
+        // backrest 6, two armrests of 7.
+        assert_eq!(parts.len(), 46);
         let (top, bottom) = top_and_bottom(&parts);
-        assert!(bottom.abs() < 1e-12);
+        assert!(bottom.abs() < 1e-12, "bottom {bottom}");
         assert!((0.95..1.05).contains(&top), "backrest top {top}");
+        // The cushion's dome peaks at the seat height; its edge is rounded below it.
+        assert!((drop_at(&parts, 0.0, 0.0).unwrap() - 0.47).abs() < 1e-9);
+        let edge = drop_at(&parts, 0.225, 0.0).unwrap();
+        assert!(edge < 0.44, "seat edge at {edge}");
+        // Armrest pads 0.23 m above the seat, beside it.
+        let arm = drop_at(&parts, -0.1, 0.27).unwrap();
+        assert!((arm - 0.70).abs() < 1e-9, "armrest at {arm}");
+        // The backrest's front bulges (lumbar pad) and is curved: the normal of its front
+        // tilts up at its top and down at its bottom.
+        let back_front = |z: f64| cast(&parts, [2.0, 0.0, z], [-1.0, 0.0, 0.0]).unwrap().1;
+        let (low, high) = (back_front(0.64), back_front(0.93));
+        assert!(low.z < high.z, "front normals {low:?} {high:?}");
+        // Casters are wheels on the floor: a level ray low down meets the first one's rim.
+        let (t, n) = cast(&parts, [2.0, 0.01, 0.01], [-1.0, 0.0, 0.0]).unwrap();
+        assert!((t - (2.0 - 0.34)).abs() < 1e-9, "caster rim at {}", 2.0 - t);
+        assert!(n.x > 0.7 && n.z < -0.5 && n.y.abs() < 1e-9, "{n:?}");
     }
 
     #[test]
