@@ -2,7 +2,7 @@
 //!
 //! `cargo run -p tiltscan-sim --example corpora -- list fixtures/worlds/corpus_two` prints every
 //! scene's objects: class, build and stance, distance, bearing, heading, how many rays of a
-//! coarse 1° fan hit it and how much of it the other objects hide.
+//! coarse ½° fan hit it and how much of it the other objects hide.
 //!
 //! `cargo run -p tiltscan-sim --example corpora -- generate fixtures/worlds` rewrites both
 //! corpora from the seeded layouts below; the same code always writes the same files. To
@@ -20,9 +20,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use tiltscan_protocol::scene::Calibration;
 use tiltscan_sim::world::{ObjectId, Point3, Ray, Scene, ShapeParams, Vector3, World};
 
-/// Rays of the coarse fan that must hit every object: ≈ 240 points in a real sweep at 0.25° ×
-/// 0.33°, enough for spin images at 0.2 m support.
-const MIN_RAYS: usize = 20;
+/// Rays of the coarse fan that must hit every object: ≈ 180 points in a real sweep at 0.25° ×
+/// 0.33°, enough for spin images at 0.2 m support and above the segmenter's 150.
+const MIN_RAYS: usize = 60;
 /// Generation keeps bounding boxes this far apart (the tests ask for 0.15 m).
 const GAP: f64 = 0.3;
 /// An object placed behind another must lose between these fractions of its rays.
@@ -148,13 +148,15 @@ fn plan(classes: &[Class], behind: &[usize]) -> Plan {
     }
 }
 
-/// The coarse fan the tests also cast: pitch −30°…30° and beams 40°…140°, 1° apart.
+/// The coarse fan the tests also cast: pitch −30°…30° and beams 40°…140°, ½° apart (a 1° fan,
+/// 7 cm apart at 4 m, samples a chair's round legs too unevenly).
 fn fan() -> Vec<Ray> {
     let cal = Calibration::default();
     let mut rays = Vec::new();
-    for pitch in -30..=30 {
-        for theta in 40..=140 {
-            let r = cal.ray(f64::from(pitch).to_radians(), f64::from(theta).to_radians());
+    for pitch in -60..=60 {
+        for theta in 80..=280 {
+            let (pitch, theta) = (f64::from(pitch) / 2.0, f64::from(theta) / 2.0);
+            let r = cal.ray(pitch.to_radians(), theta.to_radians());
             rays.push(Ray::new(Point3::from(r.origin), Vector3::from(r.direction)));
         }
     }

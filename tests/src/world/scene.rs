@@ -153,10 +153,15 @@ impl Scene {
     pub fn cast_within(&self, ray: &Ray, t_min: f64, t_max: f64) -> Option<Hit<'_>> {
         let mut best: Option<(f64, Vector3<f64>, u32)> = None;
         let mut limit = t_max;
+        // Surfaces of one object may coincide (parts of a union that touch or overlap), so two
+        // primitives can be hit at exactly the same distance. The tie goes to the higher index,
+        // as in the brute-force order, so that the answer does not depend on the tree's order.
         let mut test = |i: u32, limit: f64| -> f64 {
             match self.prims[i as usize].shape.intersect(ray, t_min, limit) {
                 Some((t, n)) => {
-                    best = Some((t, n, i));
+                    if !matches!(best, Some((bt, _, bi)) if bt == t && bi > i) {
+                        best = Some((t, n, i));
+                    }
                     t
                 }
                 None => limit,

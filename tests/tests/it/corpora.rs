@@ -8,8 +8,10 @@ use std::path::PathBuf;
 use tiltscan_protocol::scene::Calibration;
 use tiltscan_sim::world::{ObjectId, Point3, Ray, Scene, ShapeParams, Vector3, World};
 
-/// Rays of the 1° fan every object must catch (≈ 240 points at the real 0.25° × 0.33°).
-const MIN_RAYS: usize = 20;
+/// Rays of the ½° fan every object must catch (≈ 180 points at the real 0.25° × 0.33°, above
+/// the segmenter's 150). A 1° fan (7 cm apart at 4 m) samples a chair's round 36 mm legs too
+/// unevenly to count on.
+const MIN_RAYS: usize = 60;
 /// A segmenter with a 5–10 cm gap must be able to part any two objects.
 const GAP: f64 = 0.15;
 /// An object counts as partly hidden when the others take at least this share of its rays.
@@ -202,14 +204,15 @@ fn corpus_two_objects_are_placed_in_the_field_and_apart() {
     check_placement(&load("corpus_two", 39));
 }
 
-/// The coarse fan: pitch −30°…30° and beams 40°…140° (the 100° field), 1° apart, from the
+/// The coarse fan: pitch −30°…30° and beams 40°…140° (the 100° field), ½° apart, from the
 /// calibration the simulator and the learner share.
 fn fan() -> Vec<Ray> {
     let cal = Calibration::default();
     let mut rays = Vec::new();
-    for pitch in -30..=30 {
-        for theta in 40..=140 {
-            let r = cal.ray(f64::from(pitch).to_radians(), f64::from(theta).to_radians());
+    for pitch in -60..=60 {
+        for theta in 80..=280 {
+            let (pitch, theta) = (f64::from(pitch) / 2.0, f64::from(theta) / 2.0);
+            let r = cal.ray(pitch.to_radians(), theta.to_radians());
             rays.push(Ray::new(Point3::from(r.origin), Vector3::from(r.direction)));
         }
     }
