@@ -574,8 +574,8 @@ const BACK_CUSHION: f64 = 0.07;
 /// Armrest pad top above the seat: EN 1335-1 asks for 0.20–0.25 m on office work chairs.
 const ARM_ABOVE_SEAT: f64 = 0.23;
 
-/// An office swivel chair (dimensions within EN 1335-1's ranges for office work chairs: seat
-/// height 0.40–0.51 m, armrests 0.20–0.25 m above the seat): a five-star base of tapered arms
+/// An office swivel chair (seat and armrest heights within EN 1335-1's ranges for office work
+/// chairs: seat height 0.40–0.51 m, armrests 0.20–0.25 m above the seat): a five-star base of tapered arms
 /// sloping down to twin-wheel casters (50 mm), the hub and gas-lift column, the tilt mechanism
 /// under the seat, a padded seat cushion with rounded edges and a domed top, a back bar from
 /// under the seat and a padded backrest leaning back on it (rounded, its front bulging for
