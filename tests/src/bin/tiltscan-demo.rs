@@ -85,13 +85,67 @@ fn world_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn capture(cli: &Cli, corpus: &Path) -> anyhow::Result<()> {
-    let dir = cli.worlds.clone().unwrap_or_else(|| {
+/// The folder of world files the capture uses.
+fn worlds_dir(cli: &Cli) -> PathBuf {
+    cli.worlds.clone().unwrap_or_else(|| {
         Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../fixtures/worlds")
             .join(cli.corpus.folder())
-    });
-    let worlds = world_files(&dir)?;
+    })
+}
+
+/// What a capture depends on: this build of the demo (the simulator and the daemon's code are
+/// compiled into it), the corpus, the seed and the world files' names and contents. A capture
+/// whose stamp differs is stale: a user who pulls new world code or asks for the other corpus
+/// must not be shown results of the old capture.
+fn capture_key(cli: &Cli, dir: &Path, worlds: &[PathBuf]) -> anyhow::Result<String> {
+    use std::hash::{Hash, Hasher};
+    let exe = std::env::current_exe()
+        .and_then(std::fs::metadata)
+        .map(|m| {
+            let modified = m
+                .modified()
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_nanos());
+            format!("{} bytes, modified {modified}", m.len())
+        })
+        .unwrap_or_else(|_| "unknown".into());
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    for path in worlds {
+        let text =
+            std::fs::read(path).with_context(|| format!("cannot read world {}", path.display()))?;
+        path.file_name().hash(&mut hasher);
+        text.hash(&mut hasher);
+    }
+    Ok(format!(
+        "tiltscan-demo {}\nbinary: {exe}\ncorpus: {}\nseed: {}\nworlds: {} ({} files, {:016x})\n",
+        env!("CARGO_PKG_VERSION"),
+        cli.corpus.folder(),
+        cli.seed,
+        dir.display(),
+        worlds.len(),
+        hasher.finish()
+    ))
+}
+
+/// The stamp beside the capture: the key it was made with.
+fn stamp_path(cli: &Cli) -> PathBuf {
+    cli.out.join("capture-stamp.txt")
+}
+
+fn capture(
+    cli: &Cli,
+    corpus: &Path,
+    dir: &Path,
+    worlds: &[PathBuf],
+    key: &str,
+) -> anyhow::Result<()> {
+    let stamp = stamp_path(cli);
+    if stamp.exists() {
+        std::fs::remove_file(&stamp)
+            .with_context(|| format!("cannot remove {}", stamp.display()))?;
+    }
     if corpus.exists() {
         std::fs::remove_dir_all(corpus)
             .with_context(|| format!("cannot remove the old capture {}", corpus.display()))?;
@@ -112,7 +166,7 @@ fn capture(cli: &Cli, corpus: &Path) -> anyhow::Result<()> {
         ..SimCaptureOptions::default()
     };
     let start = Instant::now();
-    let scenes = runtime.block_on(capture_worlds(&worlds, corpus, &options, &mut |_, _| {}))?;
+    let scenes = runtime.block_on(capture_worlds(worlds, corpus, &options, &mut |_, _| {}))?;
     let scans: u32 = scenes.iter().map(|s| s.report.scans).sum();
     let robot: f64 = scenes.iter().map(|s| s.report.duration.as_secs_f64()).sum();
     println!(
@@ -120,6 +174,8 @@ fn capture(cli: &Cli, corpus: &Path) -> anyhow::Result<()> {
         scenes.len(),
         start.elapsed().as_secs_f64()
     );
+    // Written last, so an interrupted capture is never taken for a complete one.
+    std::fs::write(&stamp, key).with_context(|| format!("cannot write {}", stamp.display()))?;
     Ok(())
 }
 
@@ -133,8 +189,18 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     let start = Instant::now();
     let corpus = cli.out.join("corpus");
+    let dir = worlds_dir(&cli);
+    let worlds = world_files(&dir)?;
+    let key = capture_key(&cli, &dir, &worlds)?;
+    let stamp = std::fs::read_to_string(stamp_path(&cli)).ok();
     if cli.recapture || !has_capture(&corpus) {
-        capture(&cli, &corpus)?;
+        capture(&cli, &corpus, &dir, &worlds, &key)?;
+    } else if stamp.as_deref() != Some(key.as_str()) {
+        println!(
+            "the capture in {} is from another build, corpus, seed or world set: capturing again",
+            corpus.display()
+        );
+        capture(&cli, &corpus, &dir, &worlds, &key)?;
     } else {
         println!(
             "using the capture in {} (--recapture to capture again)",
