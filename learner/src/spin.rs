@@ -350,6 +350,27 @@ impl Binner32 {
     /// of `p` (in the same frame) with normal `n`, `k²` outside the support and [`REDO`] for
     /// those to redo exactly; returns whether there is any of these.
     fn fill(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            #[allow(unsafe_code)]
+            // SAFETY: the only requirement of a `target_feature` function is that the
+            // processor has the feature, which was checked just above.
+            return unsafe { self.fill_avx2(p, n, xyz, out) };
+        }
+        self.fill_lanes(p, n, xyz, out)
+    }
+
+    /// [`Binner32::fill`] in an AVX2 build: eight neighbours per instruction instead of
+    /// four. The same IEEE operations (Rust never fuses a multiply and an add on its own), so
+    /// the same bins; a test compares both builds where the processor has AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn fill_avx2(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
+        self.fill_lanes(p, n, xyz, out)
+    }
+
+    #[inline(always)]
+    fn fill_lanes(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
         let [xs, ys, zs] = xyz;
         let k = self.k;
         let last = k - 1.0;
@@ -845,6 +866,16 @@ mod tests {
                     [&c32[0], &c32[1], &c32[2]],
                     &mut got,
                 );
+                // The baseline build of the loop agrees with the one `fill` picked (AVX2
+                // where the processor has it).
+                let mut baseline = vec![0; xs.len()];
+                fast.fill_lanes(
+                    &p32,
+                    &n.map(|c| c as f32),
+                    [&c32[0], &c32[1], &c32[2]],
+                    &mut baseline,
+                );
+                assert_eq!(got, baseline);
                 let mut want = vec![0; xs.len()];
                 exact.fill(&p, &n, [&c64[0], &c64[1], &c64[2]], &mut want);
                 for (i, g) in got.iter().enumerate() {
