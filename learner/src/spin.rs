@@ -300,6 +300,8 @@ struct Binner32 {
     /// Error bounds on `u` (where it matters: see [`Binner32::new`]) and on `v`.
     bu: f32,
     bv: f32,
+    /// The processor has AVX2 (detected once, not per call on the hot path).
+    avx2: bool,
 }
 
 /// The marker of a neighbour to redo exactly (never a bin: at most k² + 1 < 2^17).
@@ -343,6 +345,10 @@ impl Binner32 {
             row_scale: (kf / (2.0 * s)) as f32,
             bu: bu as f32,
             bv: bv as f32,
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx2: false,
         })
     }
 
@@ -351,10 +357,10 @@ impl Binner32 {
     /// those to redo exactly; returns whether there is any of these.
     fn fill(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if self.avx2 {
             #[allow(unsafe_code)]
             // SAFETY: the only requirement of a `target_feature` function is that the
-            // processor has the feature, which was checked just above.
+            // processor has the feature, which `new` detected.
             return unsafe { self.fill_avx2(p, n, xyz, out) };
         }
         self.fill_lanes(p, n, xyz, out)

@@ -414,8 +414,8 @@ fn run_chunk_fixed_avx2<const NB: usize>(args: ChunkArgs<'_, '_>) {
 
 /// Adds a chunk's changes to its worker's deltas, as one pass over the tables rather than a
 /// write per moved token: the delta row of a token's word is rarely in cache, the working row
-/// always is. The same pass resets the working counts to the snapshot for the worker's next chunk, which
-/// saves that chunk a copy of the whole table.
+/// always is. The same pass resets the working counts to the snapshot for the worker's next
+/// chunk, which saves that chunk a copy of the whole table.
 fn record_changes(c: ChunkCounts<'_>) {
     for ((d, w), &s) in c
         .delta
@@ -482,14 +482,7 @@ fn run_chunk_fixed<const NB: usize>(args: ChunkArgs<'_, '_>) {
                 let mut total = 0.0f32;
                 for b in 0..NB {
                     let skip = if b == ob { ol as u32 } else { BLOCK as u32 };
-                    let mask: [u32; BLOCK] =
-                        std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
-                    let (rb, cb) = (&row[b], &coef[b]);
-                    weights[b] = std::array::from_fn(|l| {
-                        let n = rb[l].wrapping_add(mask[l]);
-                        let c = (cb[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
-                        (n as i32 as f32 + k.beta) * f32::from_bits(c)
-                    });
+                    weights[b] = masked_weights(&row[b], &coef[b], skip, less_bits, k.beta);
                     bsum[b] = block_sum(&weights[b]);
                     total += bsum[b];
                 }
@@ -551,6 +544,27 @@ pub(crate) fn stride(topics: usize) -> usize {
     topics.div_ceil(BLOCK) * BLOCK
 }
 
+/// A block's weights (n_wj + β)·coef_j, with lane `skip` (none if `skip` ≥ [`BLOCK`]) taken as
+/// the token's own topic without the token: its count one less and its coefficient the bits
+/// `less_bits`. The lane select is a bit mask (all ones at `skip`), so the block stays vector
+/// code: compare, and, or; no branch per lane. Counts fit i32 (the corpus has fewer than 2^31
+/// tokens), and i32 converts to f32 in one vector instruction where u32 needs several.
+#[inline(always)]
+fn masked_weights(
+    row: &[u32; BLOCK],
+    coef: &[f32; BLOCK],
+    skip: u32,
+    less_bits: u32,
+    beta: f32,
+) -> [f32; BLOCK] {
+    let mask: [u32; BLOCK] = std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
+    std::array::from_fn(|l| {
+        let n = row[l].wrapping_add(mask[l]);
+        let c = (coef[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
+        (n as i32 as f32 + beta) * f32::from_bits(c)
+    })
+}
+
 /// The sum of a block's eight weights as a tree (the order every block sum uses).
 #[inline(always)]
 fn block_sum(w: &[f32; BLOCK]) -> f32 {
@@ -609,10 +623,6 @@ impl Kernel {
         let (old_block, old_lane) = (old / BLOCK, old % BLOCK);
         // coef_old without the token: n_dj − 1 over n_j − 1.
         let less = ((nd[old] - 1) as f32 + k.alpha) * self.inv_less[old];
-        // Counts fit i32 (the corpus has fewer than 2^31 tokens), and i32 converts to f32 in one
-        // vector instruction where u32 needs several.
-        // Lane selects as bit masks (all ones at the token's own lane), so that a block stays
-        // vector code: compare, and, or; no branch per lane.
         let less_bits = less.to_bits();
         let mut total = 0.0f32;
         for (b, ((w, s), (r, c))) in self.weights[..nb]
@@ -626,14 +636,8 @@ impl Kernel {
             } else {
                 BLOCK as u32
             };
-            let mask: [u32; BLOCK] =
-                std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
             // Stored whole (a vector store), so the search's lane reads forward from it.
-            *w = std::array::from_fn(|l| {
-                let n = r[l].wrapping_add(mask[l]);
-                let c = (c[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
-                (n as i32 as f32 + k.beta) * f32::from_bits(c)
-            });
+            *w = masked_weights(r, c, skip, less_bits, k.beta);
             *s = block_sum(w);
             total += *s;
         }
@@ -661,8 +665,9 @@ impl Kernel {
 /// block sums and a way to recompute a block's weights: a search over blocks that stops at the
 /// chosen one (mostly the document's main topic's, so the exit is well predicted; counting the
 /// blocks instead, branch-free, measured 10 % slower at T = 50), then a branch-free count of
-/// the block's running sums at or below the target. Recomputing eight weights is cheaper than
-/// storing them in the first pass and reloading them (a store-to-load forwarding stall).
+/// the block's running sums at or below the target. The samplers' `weights` hands back a block
+/// their first pass stored whole, whose lanes forward from that vector store (storing weights
+/// one by one and reloading them as a vector would stall instead); fold-in's recomputes it.
 #[inline(always)]
 fn search(bsum: &[f32], t: usize, mut u: f32, weights: impl Fn(usize) -> [f32; BLOCK]) -> usize {
     let last = bsum.len() - 1;
