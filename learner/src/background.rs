@@ -293,14 +293,7 @@ const LEAF: usize = 32;
 
 /// The bounding box of some finite points (`lo > hi` for none).
 fn finite_box(pts: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in pts {
-        for k in 0..3 {
-            lo[k] = if p[k] < lo[k] { p[k] } else { lo[k] };
-            hi[k] = if p[k] > hi[k] { p[k] } else { hi[k] };
-        }
-    }
-    (lo, hi)
+    crate::cloud::bounding_box(pts).unwrap_or(([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]))
 }
 
 /// Appends the subtree of `pts` (the columns' points `offset..offset + pts.len()`, finite) to
