@@ -39,6 +39,7 @@
 //! enough to repay the bookkeeping — so it was dropped.
 
 mod infer;
+mod lanes;
 mod likelihood;
 mod sampler;
 
@@ -509,6 +510,23 @@ impl Layout {
 
     pub(crate) fn doc_length(&self, doc: usize) -> u32 {
         (self.token_start[doc + 1] - self.token_start[doc]) as u32
+    }
+
+    /// The indices of a document's groups in [`Layout::group`].
+    pub(crate) fn group_range(&self, doc: usize) -> std::ops::Range<usize> {
+        self.group_start[doc]..self.group_start[doc + 1]
+    }
+
+    /// Group `g` of the corpus (documents in order): (word, count).
+    #[inline]
+    pub(crate) fn group(&self, g: usize) -> (u32, u32) {
+        (self.words[g], self.counts[g])
+    }
+
+    /// The word of group `g`, or `None` past the last group.
+    #[inline]
+    pub(crate) fn group_word(&self, g: usize) -> Option<u32> {
+        self.words.get(g).copied()
     }
 
     /// The (word, count) groups of a document.

@@ -5,6 +5,9 @@ use std::sync::{Mutex, PoisonError};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+use super::lanes::Avx2;
+use super::lanes::{Lanes, Portable};
 use super::likelihood::collapsed_log_likelihood;
 use super::{Layout, LdaParams, uniform};
 
@@ -358,12 +361,12 @@ fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
 /// same floats and draw the same topics (a test runs both where it can).
 fn run_chunk_any(args: ChunkArgs<'_, '_>) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if let Some(lanes) = Avx2::new() {
         #[allow(unsafe_code)]
         // SAFETY: the only requirement of a `target_feature` function is that the processor
-        // has the feature, which was checked just above.
+        // has the feature, which `Avx2::new` checked.
         unsafe {
-            return run_chunk_avx2(args);
+            return run_chunk_avx2(lanes, args);
         }
     }
     run_chunk_portable(args);
@@ -371,29 +374,29 @@ fn run_chunk_any(args: ChunkArgs<'_, '_>) {
 
 /// [`run_chunk_any`] in the baseline instruction set.
 fn run_chunk_portable(args: ChunkArgs<'_, '_>) {
-    dispatch_fixed!(args, run_chunk_fixed_portable);
+    dispatch_fixed!(Portable, args, run_chunk_fixed_portable);
 }
 
 /// [`run_chunk_any`] with AVX2 enabled.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn run_chunk_avx2(args: ChunkArgs<'_, '_>) {
-    dispatch_fixed!(args, run_chunk_fixed_avx2);
+fn run_chunk_avx2(lanes: Avx2, args: ChunkArgs<'_, '_>) {
+    dispatch_fixed!(lanes, args, run_chunk_fixed_avx2);
 }
 
 /// Calls the fixed-block sampler `f::<NB>` for the rows' block count, the general kernel for
 /// more than 8 blocks.
 macro_rules! dispatch_fixed {
-    ($args:ident, $f:ident) => {
+    ($lanes:expr, $args:ident, $f:ident) => {
         match $args.6.stride / BLOCK {
-            1 => $f::<1>($args),
-            2 => $f::<2>($args),
-            3 => $f::<3>($args),
-            4 => $f::<4>($args),
-            5 => $f::<5>($args),
-            6 => $f::<6>($args),
-            7 => $f::<7>($args),
-            8 => $f::<8>($args),
+            1 => $f::<1>($lanes, $args),
+            2 => $f::<2>($lanes, $args),
+            3 => $f::<3>($lanes, $args),
+            4 => $f::<4>($lanes, $args),
+            5 => $f::<5>($lanes, $args),
+            6 => $f::<6>($lanes, $args),
+            7 => $f::<7>($lanes, $args),
+            8 => $f::<8>($lanes, $args),
             _ => run_chunk::<0>($args),
         }
     };
@@ -401,15 +404,15 @@ macro_rules! dispatch_fixed {
 use dispatch_fixed;
 
 #[inline(never)]
-fn run_chunk_fixed_portable<const NB: usize>(args: ChunkArgs<'_, '_>) {
-    run_chunk_fixed::<NB>(args);
+fn run_chunk_fixed_portable<const NB: usize>(lanes: Portable, args: ChunkArgs<'_, '_>) {
+    run_chunk_fixed::<NB, _>(lanes, args);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[inline(never)]
 #[target_feature(enable = "avx2")]
-fn run_chunk_fixed_avx2<const NB: usize>(args: ChunkArgs<'_, '_>) {
-    run_chunk_fixed::<NB>(args);
+fn run_chunk_fixed_avx2<const NB: usize>(lanes: Avx2, args: ChunkArgs<'_, '_>) {
+    run_chunk_fixed::<NB, _>(lanes, args);
 }
 
 /// Adds a chunk's changes to its worker's deltas, as one pass over the tables rather than a
@@ -443,74 +446,178 @@ fn record_changes(c: ChunkCounts<'_>) {
 /// or document, instead of behind the kernel's vectors, which the compiler must reload after
 /// every store through a row; the loops over blocks have a constant trip count. The arithmetic
 /// is [`Kernel::resample`]'s, in the same order, so the draws are the same (a test checks it).
+///
+/// The draw is branch-free up to the move: the block sums come out of one transposing pass
+/// over the blocks as a vector, their running sums out of three vector adds, and both the block
+/// and the topic in it are found by a compare and a bit scan (see [`search`] for the rule).
+/// A token's work then hangs on the previous token's only through a move, and the processor
+/// overlaps consecutive tokens; with a loop over the blocks, each token waited on a chain of
+/// dependent adds and a mispredicted exit.
 #[inline(always)]
-fn run_chunk_fixed<const NB: usize>(args: ChunkArgs<'_, '_>) {
+fn run_chunk_fixed<const NB: usize, L: Lanes>(lanes: L, args: ChunkArgs<'_, '_>) {
     let (_, c, layout, docs, z, nd_all, k, rng) = args;
     let t = k.topics;
     debug_assert_eq!(k.stride, NB * BLOCK);
-    let mut nk = [[0u32; BLOCK]; NB];
-    nk.as_flattened_mut()[..t].copy_from_slice(c.nk);
-    let (mut inv, mut inv_less) = ([[0.0f32; BLOCK]; NB], [[0.0f32; BLOCK]; NB]);
-    for j in 0..t {
-        let (b, l) = (j / BLOCK, j % BLOCK);
-        inv[b][l] = Kernel::reciprocal(nk[b][l] as i32, k);
-        inv_less[b][l] = Kernel::reciprocal(nk[b][l] as i32 - 1, k);
-    }
+    let mut f = Fixed::<NB>::new(c.nk, k);
     let mut r = rng.clone();
     let (rows, _) = c.working.as_chunks_mut::<BLOCK>();
     let (rows, _) = rows.as_chunks_mut::<NB>();
     let mut pos = 0;
     for (local, doc) in docs.enumerate() {
         let nd_out = &mut nd_all[local * t..(local + 1) * t];
-        let mut nd = [[0u32; BLOCK]; NB];
-        nd.as_flattened_mut()[..t].copy_from_slice(nd_out);
-        // Zero on the padding lanes, so they weigh nothing.
-        let mut coef = [[0.0f32; BLOCK]; NB];
-        for j in 0..t {
-            let (b, l) = (j / BLOCK, j % BLOCK);
-            coef[b][l] = (nd[b][l] as f32 + k.alpha) * inv[b][l];
-        }
-        for (w, count) in layout.groups(doc) {
+        f.begin_doc(nd_out, k);
+        for g in layout.group_range(doc) {
+            // The word rows are scattered over a table bigger than the nearest caches (1.1 MB
+            // at T = 50 and W = 5,000); a group has about two tokens, so a row's lines are
+            // asked for a few groups before they are needed.
+            if let Some(row) = layout
+                .group_word(g + PREFETCH_GROUPS)
+                .and_then(|ahead| rows.get(ahead as usize))
+            {
+                prefetch(row.as_flattened());
+            }
+            let (w, count) = layout.group(g);
             let row = &mut rows[w as usize];
             for zt in &mut z[pos..pos + count as usize] {
                 let old = usize::from(*zt);
-                let (ob, ol) = (old / BLOCK, old % BLOCK);
-                let less = ((nd[ob][ol] - 1) as f32 + k.alpha) * inv_less[ob][ol];
-                let less_bits = less.to_bits();
+                let ob = old / BLOCK;
                 let mut weights = [[0.0f32; BLOCK]; NB];
-                let mut bsum = [0.0f32; NB];
-                let mut total = 0.0f32;
                 for b in 0..NB {
-                    let skip = if b == ob { ol as u32 } else { BLOCK as u32 };
-                    weights[b] = masked_weights(&row[b], &coef[b], skip, less_bits, k.beta);
-                    bsum[b] = block_sum(&weights[b]);
-                    total += bsum[b];
+                    weights[b] = lanes.weights(&row[b], &f.coef[b], k.beta);
                 }
-                let new = search(&bsum, t, uniform(&mut r) * total, |b| weights[b]);
+                weights[ob] = f.own_weights(lanes, row, old, k);
+                let u01 = uniform(&mut r);
+                let (b, rest) = if NB == 1 {
+                    (0, u01 * lanes.sum(&weights[0]))
+                } else {
+                    let cum = lanes.prefix(&lanes.sums(&weights));
+                    let target = u01 * cum[NB - 1];
+                    let b = lanes.above(&cum, target).min(NB - 1);
+                    let below = if b == 0 { 0.0 } else { cum[b - 1] };
+                    (b, target - below)
+                };
+                let new = (b * BLOCK + lanes.first_above(&weights[b], rest)).min(t - 1);
                 if new != old {
-                    let (nb, nl) = (new / BLOCK, new % BLOCK);
-                    row[ob][ol] -= 1;
-                    row[nb][nl] += 1;
-                    nd[ob][ol] -= 1;
-                    nd[nb][nl] += 1;
-                    nk[ob][ol] -= 1;
-                    nk[nb][nl] += 1;
-                    inv[ob][ol] = inv_less[ob][ol];
-                    inv_less[ob][ol] = Kernel::reciprocal(nk[ob][ol] as i32 - 1, k);
-                    inv_less[nb][nl] = inv[nb][nl];
-                    inv[nb][nl] = Kernel::reciprocal(nk[nb][nl] as i32, k);
-                    coef[ob][ol] = (nd[ob][ol] as f32 + k.alpha) * inv[ob][ol];
-                    coef[nb][nl] = (nd[nb][nl] as f32 + k.alpha) * inv[nb][nl];
+                    f.move_token(row, old, new, k);
                     *zt = new as u16;
                 }
             }
             pos += count as usize;
         }
-        nd_out.copy_from_slice(&nd.as_flattened()[..t]);
+        nd_out.copy_from_slice(&f.nd.as_flattened()[..t]);
     }
     *rng = r;
-    c.nk.copy_from_slice(&nk.as_flattened()[..t]);
+    c.nk.copy_from_slice(&f.nk.as_flattened()[..t]);
     record_changes(c);
+}
+
+/// How many groups ahead [`run_chunk_fixed`] prefetches a word's row.
+const PREFETCH_GROUPS: usize = 4;
+
+/// Asks for the cache lines of `row` (a hint: it never faults and changes no result).
+#[inline(always)]
+fn prefetch(row: &[u32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let bytes = size_of_val(row);
+        let start = row.as_ptr().cast::<i8>();
+        let mut off = 0;
+        while off < bytes {
+            #[allow(unsafe_code)]
+            // SAFETY: `start + off` lies inside `row`; a prefetch reads nothing into the
+            // program and cannot fault. SSE, which has it, is part of every x86-64 processor.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(start.add(off));
+            }
+            off += 64;
+        }
+        #[allow(unsafe_code)]
+        // SAFETY: as above, for the row's last byte (its line, when the row is not aligned).
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(start.add(bytes - 1));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
+}
+
+/// The state of [`run_chunk_fixed`]: the current document's topic counts, the topic totals and
+/// the factors of [`Kernel`], as fixed-size arrays.
+struct Fixed<const NB: usize> {
+    nd: [[u32; BLOCK]; NB],
+    nk: [[u32; BLOCK]; NB],
+    inv: [[f32; BLOCK]; NB],
+    inv_less: [[f32; BLOCK]; NB],
+    /// Zero on the padding lanes, so they weigh nothing.
+    coef: [[f32; BLOCK]; NB],
+}
+
+impl<const NB: usize> Fixed<NB> {
+    #[inline(always)]
+    fn new(nk_in: &[u32], k: &Consts) -> Self {
+        let mut nk = [[0u32; BLOCK]; NB];
+        nk.as_flattened_mut()[..nk_in.len()].copy_from_slice(nk_in);
+        let (mut inv, mut inv_less) = ([[0.0f32; BLOCK]; NB], [[0.0f32; BLOCK]; NB]);
+        for j in 0..k.topics {
+            let (b, l) = (j / BLOCK, j % BLOCK);
+            inv[b][l] = Kernel::reciprocal(nk[b][l] as i32, k);
+            inv_less[b][l] = Kernel::reciprocal(nk[b][l] as i32 - 1, k);
+        }
+        Self {
+            nd: [[0; BLOCK]; NB],
+            nk,
+            inv,
+            inv_less,
+            coef: [[0.0; BLOCK]; NB],
+        }
+    }
+
+    /// Takes a new document's topic counts.
+    #[inline(always)]
+    fn begin_doc(&mut self, nd: &[u32], k: &Consts) {
+        self.nd = [[0; BLOCK]; NB];
+        self.nd.as_flattened_mut()[..nd.len()].copy_from_slice(nd);
+        self.coef = [[0.0; BLOCK]; NB];
+        for j in 0..k.topics {
+            let (b, l) = (j / BLOCK, j % BLOCK);
+            self.coef[b][l] = (self.nd[b][l] as f32 + k.alpha) * self.inv[b][l];
+        }
+    }
+
+    /// The weights of the block of topic `old` for a token of that topic, its own lane as if
+    /// the token were out of the counts.
+    #[inline(always)]
+    fn own_weights<L: Lanes>(
+        &self,
+        lanes: L,
+        row: &[[u32; BLOCK]; NB],
+        old: usize,
+        k: &Consts,
+    ) -> [f32; BLOCK] {
+        let (ob, ol) = (old / BLOCK, old % BLOCK);
+        let less = ((self.nd[ob][ol] - 1) as f32 + k.alpha) * self.inv_less[ob][ol];
+        lanes.own_weights(&row[ob], &self.coef[ob], ol as u32, less.to_bits(), k.beta)
+    }
+
+    /// Moves a token from topic `old` to `new` in the counts and the factors.
+    #[inline(always)]
+    fn move_token(&mut self, row: &mut [[u32; BLOCK]; NB], old: usize, new: usize, k: &Consts) {
+        let (ob, ol) = (old / BLOCK, old % BLOCK);
+        let (nb, nl) = (new / BLOCK, new % BLOCK);
+        row[ob][ol] -= 1;
+        row[nb][nl] += 1;
+        self.nd[ob][ol] -= 1;
+        self.nd[nb][nl] += 1;
+        self.nk[ob][ol] -= 1;
+        self.nk[nb][nl] += 1;
+        self.inv[ob][ol] = self.inv_less[ob][ol];
+        self.inv_less[ob][ol] = Kernel::reciprocal(self.nk[ob][ol] as i32 - 1, k);
+        self.inv_less[nb][nl] = self.inv[nb][nl];
+        self.inv[nb][nl] = Kernel::reciprocal(self.nk[nb][nl] as i32, k);
+        self.coef[ob][ol] = (self.nd[ob][ol] as f32 + k.alpha) * self.inv[ob][ol];
+        self.coef[nb][nl] = (self.nd[nb][nl] as f32 + k.alpha) * self.inv[nb][nl];
+    }
 }
 
 /// The per-token step of collapsed Gibbs sampling, with the factors that change only at the
@@ -536,39 +643,9 @@ pub(crate) struct Kernel {
     bsum: Vec<f32>,
 }
 
-/// Lane numbers of a block.
-const LANE: [u32; BLOCK] = [0, 1, 2, 3, 4, 5, 6, 7];
-
 /// T rounded up to whole blocks.
 pub(crate) fn stride(topics: usize) -> usize {
     topics.div_ceil(BLOCK) * BLOCK
-}
-
-/// A block's weights (n_wj + β)·coef_j, with lane `skip` (none if `skip` ≥ [`BLOCK`]) taken as
-/// the token's own topic without the token: its count one less and its coefficient the bits
-/// `less_bits`. The lane select is a bit mask (all ones at `skip`), so the block stays vector
-/// code: compare, and, or; no branch per lane. Counts fit i32 (the corpus has fewer than 2^31
-/// tokens), and i32 converts to f32 in one vector instruction where u32 needs several.
-#[inline(always)]
-fn masked_weights(
-    row: &[u32; BLOCK],
-    coef: &[f32; BLOCK],
-    skip: u32,
-    less_bits: u32,
-    beta: f32,
-) -> [f32; BLOCK] {
-    let mask: [u32; BLOCK] = std::array::from_fn(|l| 0u32.wrapping_sub(u32::from(LANE[l] == skip)));
-    std::array::from_fn(|l| {
-        let n = row[l].wrapping_add(mask[l]);
-        let c = (coef[l].to_bits() & !mask[l]) | (less_bits & mask[l]);
-        (n as i32 as f32 + beta) * f32::from_bits(c)
-    })
-}
-
-/// The sum of a block's eight weights as a tree (the order every block sum uses).
-#[inline(always)]
-fn block_sum(w: &[f32; BLOCK]) -> f32 {
-    ((w[0] + w[1]) + (w[2] + w[3])) + ((w[4] + w[5]) + (w[6] + w[7]))
 }
 
 impl Kernel {
@@ -624,7 +701,6 @@ impl Kernel {
         // coef_old without the token: n_dj − 1 over n_j − 1.
         let less = ((nd[old] - 1) as f32 + k.alpha) * self.inv_less[old];
         let less_bits = less.to_bits();
-        let mut total = 0.0f32;
         for (b, ((w, s), (r, c))) in self.weights[..nb]
             .iter_mut()
             .zip(&mut self.bsum[..nb])
@@ -637,11 +713,10 @@ impl Kernel {
                 BLOCK as u32
             };
             // Stored whole (a vector store), so the search's lane reads forward from it.
-            *w = masked_weights(r, c, skip, less_bits, k.beta);
-            *s = block_sum(w);
-            total += *s;
+            *w = Portable.own_weights(r, c, skip, less_bits, k.beta);
+            *s = Portable.sum(w);
         }
-        let new = search(&self.bsum[..nb], k.topics, u01 * total, |b| self.weights[b]);
+        let new = search(&mut self.bsum[..nb], k.topics, u01, |b| self.weights[b]);
         if new != old {
             let (new_block, new_lane) = (new / BLOCK, new % BLOCK);
             row[old_block][old_lane] -= 1;
@@ -661,42 +736,47 @@ impl Kernel {
     }
 }
 
-/// The topic below `t` where the target `u` (the uniform times the total) falls, given the
-/// block sums and a way to recompute a block's weights: a search over blocks that stops at the
-/// chosen one (mostly the document's main topic's, so the exit is well predicted; counting the
-/// blocks instead, branch-free, measured 10 % slower at T = 50), then a branch-free count of
-/// the block's running sums at or below the target. The samplers' `weights` hands back a block
-/// their first pass stored whole, whose lanes forward from that vector store (storing weights
-/// one by one and reloading them as a vector would stall instead); fold-in's recomputes it.
+/// The topic below `t` that the uniform `u01` picks, given the block sums in `cum` (replaced
+/// by their running sums) and a way to recompute a block's weights. The rule, which every
+/// sampler follows to the bit: the running sums of the block sums ([`running_sums`]); the
+/// target `u01` times their last; the first block whose running sum exceeds the target (the
+/// last block if rounding leaves none); in it, the first topic whose running sum within the
+/// block ([`Lanes::prefix`]) exceeds what is left of the target (the block's last topic if
+/// none; never past `t − 1`). The samplers' `weights` hands back a block their first pass
+/// stored whole, whose lanes forward from that vector store (storing weights one by one and
+/// reloading them as a vector would stall instead); fold-in's recomputes it.
 #[inline(always)]
-fn search(bsum: &[f32], t: usize, mut u: f32, weights: impl Fn(usize) -> [f32; BLOCK]) -> usize {
-    let last = bsum.len() - 1;
-    let mut b = 0;
-    while b < last && u >= bsum[b] {
-        u -= bsum[b];
-        b += 1;
+fn search(cum: &mut [f32], t: usize, u01: f32, weights: impl Fn(usize) -> [f32; BLOCK]) -> usize {
+    running_sums(cum);
+    let last = cum.len() - 1;
+    let target = u01 * cum[last];
+    let b = cum.iter().position(|&c| c > target).unwrap_or(last);
+    let rest = if b == 0 { target } else { target - cum[b - 1] };
+    (b * BLOCK + Portable.first_above(&weights(b), rest)).min(t - 1)
+}
+
+/// Running sums in place, as [`Lanes::prefix`] computes them for eight values (Hillis and
+/// Steele: add the values 1, 2, 4, … places below), for any length; for eight or fewer values
+/// the same floats as `prefix` of them padded with zeros.
+fn running_sums(x: &mut [f32]) {
+    let mut by = 1;
+    while by < x.len() {
+        // From the top down, so each lane still reads the previous step's value below it.
+        for l in (by..x.len()).rev() {
+            x[l] += x[l - by];
+        }
+        by *= 2;
     }
-    let w = weights(b);
-    let mut acc = 0.0f32;
-    let mut below = 0;
-    // The padding lanes weigh zero, so counting them too changes nothing after the clamp.
-    for x in w {
-        acc += x;
-        below += usize::from(acc <= u);
-    }
-    // Only rounding can put u at or past the block's last prefix; its last topic then takes it.
-    let lo = b * BLOCK;
-    (lo + below).min((lo + BLOCK).min(t) - 1)
 }
 
 /// Draws a topic j < t with probability weight(j) / Σ weight, using the uniform `u01` in [0, 1);
 /// `weight` must be defined, and zero, on the padding up to whole blocks.
 ///
 /// Two passes without storing the weights: the first sums whole blocks of [`BLOCK`] in
-/// registers (into `bsum`), the second recomputes the chosen block's running sum and counts how
-/// many prefixes lie at or below the target. Storing weights one by one and reloading them as
+/// registers (into `bsum`), the second recomputes the chosen block's running sums and finds the
+/// first that exceeds the target. Storing weights one by one and reloading them as
 /// vectors stalls on store-to-load forwarding (measured: the reload was the hottest instruction),
-/// and recomputing eight weights is cheaper than that stall; the count is branch-free.
+/// and recomputing eight weights is cheaper than that stall; the lane search is branch-free.
 #[inline(always)]
 pub(crate) fn draw<const NB: usize>(
     bsum: &mut [f32],
@@ -708,12 +788,10 @@ pub(crate) fn draw<const NB: usize>(
     let bsum = &mut bsum[..nb];
     // A whole block in registers, summed as a tree: the compiler turns it into vector code.
     let block = |b: usize| -> [f32; BLOCK] { std::array::from_fn(|l| weight(b * BLOCK + l)) };
-    let mut total = 0.0f32;
     for (b, s) in bsum.iter_mut().enumerate() {
-        *s = block_sum(&block(b));
-        total += *s;
+        *s = Portable.sum(&block(b));
     }
-    search(bsum, t, u01 * total, block)
+    search(bsum, t, u01, block)
 }
 
 #[cfg(test)]
@@ -871,6 +949,30 @@ mod tests {
     }
 
     #[test]
+    fn running_sums_of_any_length_agree_with_the_vector_prefix() {
+        let mut x = 0x9e37_79b9_u32;
+        for len in 1..=BLOCK {
+            for _ in 0..200 {
+                let mut v: Vec<f32> = (0..len)
+                    .map(|_| {
+                        x ^= x << 13;
+                        x ^= x >> 17;
+                        x ^= x << 5;
+                        f32::from_bits(0x3800_0000 + x % 0x1000_0000)
+                    })
+                    .collect();
+                let mut padded = [0.0f32; BLOCK];
+                padded[..len].copy_from_slice(&v);
+                let want = Portable.prefix(&padded);
+                running_sums(&mut v);
+                for l in 0..len {
+                    assert_eq!(v[l].to_bits(), want[l].to_bits(), "len {len} lane {l}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn draw_follows_the_weights() {
         // Weights 1, 0, 3: u in [0, .25) → 0, [.25, 1) → 2, never 1.
         let mut p = [0.0f32; 8];
@@ -895,28 +997,46 @@ mod tests {
             w in proptest::collection::vec(0.001f32..10.0, 1..40),
             u in 0.0f32..1.0,
         ) {
-            // The reference: the first j whose running sum (in the same block order) exceeds u·total.
+            // The reference, written out loop by loop: running sums (Hillis-Steele: add the
+            // values 1, 2, 4, ... places below) of the block sums; the first block whose running
+            // sum exceeds u times the total; in it, the first topic whose running sum exceeds
+            // what is left of the target.
             let t = w.len();
             let mut bsum = vec![0.0; t.div_ceil(BLOCK)];
             let mut padded = w.clone();
             padded.resize(stride(t), 0.0);
             let got = draw::<0>(&mut bsum, t, u, |j| padded[j]);
+            let scan = |mut p: Vec<f32>| {
+                let mut by = 1;
+                while by < p.len() {
+                    let before = p.clone();
+                    for l in by..p.len() {
+                        p[l] = before[l] + before[l - by];
+                    }
+                    by *= 2;
+                }
+                p
+            };
             let blocks: Vec<f32> = padded
                 .chunks(BLOCK)
                 .map(|q| ((q[0] + q[1]) + (q[2] + q[3])) + ((q[4] + q[5]) + (q[6] + q[7])))
                 .collect();
-            let mut target = u * blocks.iter().sum::<f32>();
-            let mut b = 0;
-            while b + 1 < blocks.len() && target >= blocks[b] {
-                target -= blocks[b];
-                b += 1;
+            let cum = scan(blocks.clone());
+            let target = u * cum[cum.len() - 1];
+            let mut b = cum.len() - 1;
+            for (i, &c) in cum.iter().enumerate() {
+                if c > target {
+                    b = i;
+                    break;
+                }
             }
-            let mut acc = 0.0;
+            let rest = if b == 0 { target } else { target - cum[b - 1] };
+            let p = scan(padded[b * BLOCK..b * BLOCK + BLOCK].to_vec());
+            proptest::prop_assert_eq!(p[BLOCK - 1].to_bits(), blocks[b].to_bits());
             let mut want = (b * BLOCK + BLOCK).min(t) - 1;
-            for (j, &x) in w.iter().enumerate().take((b * BLOCK + BLOCK).min(t)).skip(b * BLOCK) {
-                acc += x;
-                if acc > target {
-                    want = j;
+            for (l, &x) in p.iter().enumerate() {
+                if x > rest {
+                    want = (b * BLOCK + l).min(t - 1);
                     break;
                 }
             }
