@@ -512,23 +512,6 @@ impl Layout {
         (self.token_start[doc + 1] - self.token_start[doc]) as u32
     }
 
-    /// The indices of a document's groups in [`Layout::group`].
-    pub(crate) fn group_range(&self, doc: usize) -> std::ops::Range<usize> {
-        self.group_start[doc]..self.group_start[doc + 1]
-    }
-
-    /// Group `g` of the corpus (documents in order): (word, count).
-    #[inline]
-    pub(crate) fn group(&self, g: usize) -> (u32, u32) {
-        (self.words[g], self.counts[g])
-    }
-
-    /// The word of group `g`, or `None` past the last group.
-    #[inline]
-    pub(crate) fn group_word(&self, g: usize) -> Option<u32> {
-        self.words.get(g).copied()
-    }
-
     /// The (word, count) groups of a document.
     pub(crate) fn groups(&self, doc: usize) -> impl Iterator<Item = (u32, u32)> + '_ {
         let r = self.group_start[doc]..self.group_start[doc + 1];

@@ -466,17 +466,7 @@ fn run_chunk_fixed<const NB: usize, L: Lanes>(lanes: L, args: ChunkArgs<'_, '_>)
     for (local, doc) in docs.enumerate() {
         let nd_out = &mut nd_all[local * t..(local + 1) * t];
         f.begin_doc(nd_out, k);
-        for g in layout.group_range(doc) {
-            // The word rows are scattered over a table bigger than the nearest caches (1.1 MB
-            // at T = 50 and W = 5,000); a group has about two tokens, so a row's lines are
-            // asked for a few groups before they are needed.
-            if let Some(row) = layout
-                .group_word(g + PREFETCH_GROUPS)
-                .and_then(|ahead| rows.get(ahead as usize))
-            {
-                prefetch(row.as_flattened());
-            }
-            let (w, count) = layout.group(g);
+        for (w, count) in layout.groups(doc) {
             let row = &mut rows[w as usize];
             for zt in &mut z[pos..pos + count as usize] {
                 let old = usize::from(*zt);
@@ -509,37 +499,6 @@ fn run_chunk_fixed<const NB: usize, L: Lanes>(lanes: L, args: ChunkArgs<'_, '_>)
     *rng = r;
     c.nk.copy_from_slice(&f.nk.as_flattened()[..t]);
     record_changes(c);
-}
-
-/// How many groups ahead [`run_chunk_fixed`] prefetches a word's row.
-const PREFETCH_GROUPS: usize = 4;
-
-/// Asks for the cache lines of `row` (a hint: it never faults and changes no result).
-#[inline(always)]
-fn prefetch(row: &[u32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let bytes = size_of_val(row);
-        let start = row.as_ptr().cast::<i8>();
-        let mut off = 0;
-        while off < bytes {
-            #[allow(unsafe_code)]
-            // SAFETY: `start + off` lies inside `row`; a prefetch reads nothing into the
-            // program and cannot fault. SSE, which has it, is part of every x86-64 processor.
-            unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(start.add(off));
-            }
-            off += 64;
-        }
-        #[allow(unsafe_code)]
-        // SAFETY: as above, for the row's last byte (its line, when the row is not aligned).
-        unsafe {
-            _mm_prefetch::<_MM_HINT_T0>(start.add(bytes - 1));
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = row;
 }
 
 /// The state of [`run_chunk_fixed`]: the current document's topic counts, the topic totals and
