@@ -27,13 +27,17 @@
 //! A document's tokens are grouped by word (the LDA-C entries), so the word's row of the
 //! word-major count table (T counts, padded to a multiple of eight) stays in cache over the
 //! group. The sampler sums the T weights in blocks of eight, vectorised, and searches block,
-//! then topic: a cumulative-sum sampler. The token is not taken out of the counts before its
+//! then topic: a cumulative-sum sampler, whose running sums are computed as a vector computes
+//! them (Hillis–Steele), so that for up to 64 topics the whole draw is a few vector
+//! instructions with no branch (AVX2 intrinsics where the processor has them, the same floats
+//! in plain Rust elsewhere: `lanes.rs`). The token is not taken out of the counts before its
 //! draw: its own topic's weight is computed as it would be without it (one masked lane), and
 //! the counts are written only when the token moves, so the many tokens that keep their topic
 //! once the chain has settled write nothing and do not hold up the next token. For up to 64
 //! topics a document's counts, the topic totals and the reciprocals 1/(n_j + Wβ) are fixed-size
 //! arrays for the whole chunk (an AVX2 build of that code runs where the processor has it,
-//! with bit-identical draws); reciprocals are kept for n_j and n_j − 1, so a token costs no
+//! with bit-identical draws, so a seed gives the same model on every x86-64 machine);
+//! reciprocals are kept for n_j and n_j − 1, so a token costs no
 //! division unless it moves. A SparseLDA bucket kernel (Yao et al. 2009) was built and
 //! measured no faster at T = 50 on the benchmark corpora — their word rows are not sparse
 //! enough to repay the bookkeeping — so it was dropped.
