@@ -41,6 +41,10 @@ pub(crate) trait Lanes: Copy {
     /// each block's total.
     fn prefix(self, x: &[f32; BLOCK]) -> [f32; BLOCK];
 
+    /// What is left of `target` in each block, given the blocks' running sums `cum`: lane b
+    /// holds `target − cum[b − 1]`, lane 0 `target − 0`, which is `target`.
+    fn rest(self, cum: &[f32; BLOCK], target: f32) -> [f32; BLOCK];
+
     /// The first lane of the running sums `p` that exceeds `u`, or the last lane if none does.
     fn above(self, p: &[f32; BLOCK], u: f32) -> usize;
 
@@ -100,6 +104,11 @@ impl Lanes for Portable {
             std::array::from_fn(|l| if l >= by { x[l] + x[l - by] } else { x[l] })
         };
         step(step(step(*x, 1), 2), 4)
+    }
+
+    #[inline(always)]
+    fn rest(self, cum: &[f32; BLOCK], target: f32) -> [f32; BLOCK] {
+        std::array::from_fn(|b| target - if b == 0 { 0.0 } else { cum[b - 1] })
     }
 
     #[inline(always)]
@@ -230,6 +239,16 @@ mod avx2 {
         }
 
         #[inline(always)]
+        fn rest(self, cum: &[f32; BLOCK], target: f32) -> [f32; BLOCK] {
+            unsafe {
+                let c = _mm256_loadu_ps(cum.as_ptr());
+                let below = _mm256_permutevar8x32_ps(c, _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6));
+                let below = _mm256_blend_ps::<0b0000_0001>(below, _mm256_setzero_ps());
+                store(_mm256_sub_ps(_mm256_set1_ps(target), below))
+            }
+        }
+
+        #[inline(always)]
         fn above(self, p: &[f32; BLOCK], u: f32) -> usize {
             unsafe {
                 let p = _mm256_loadu_ps(p.as_ptr());
@@ -304,6 +323,11 @@ mod tests {
                 );
             }
             assert_eq!(v.sum(&w).to_bits(), Portable.sum(&w).to_bits());
+            for target in [0.0, w[3], w[7] * 3.0] {
+                let cum = Portable.prefix(&w);
+                same(v.rest(&cum, target), Portable.rest(&cum, target));
+                assert_eq!(Portable.rest(&cum, target)[0].to_bits(), target.to_bits());
+            }
             if i % 8 == 0 {
                 let all = blocks();
                 let eight: [[f32; BLOCK]; 8] =

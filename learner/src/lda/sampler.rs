@@ -483,8 +483,8 @@ fn run_chunk_fixed<const NB: usize, L: Lanes>(lanes: L, args: ChunkArgs<'_, '_>)
                     let cum = lanes.prefix(&lanes.sums(&weights));
                     let target = u01 * cum[NB - 1];
                     let b = lanes.above(&cum, target).min(NB - 1);
-                    let below = if b == 0 { 0.0 } else { cum[b - 1] };
-                    (b, target - below)
+                    // As a vector and a lookup: a branch on b = 0 was mispredicted.
+                    (b, lanes.rest(&cum, target)[b])
                 };
                 let new = (b * BLOCK + lanes.first_above(&weights[b], rest)).min(t - 1);
                 if new != old {
