@@ -11,7 +11,8 @@
 //! ```
 //!
 //! The settings default to the thesis's recommendation (type 2 spin images, support 0.2 m,
-//! raster 3 × 3, 13 levels, alpha 0.025, beta 0.05, T = K) and can be changed by a TOML file
+//! raster 3 × 3, 13 levels, alpha 0.025, beta 0.05, T = K; of [`DEFAULT_CHAINS`] Gibbs chains
+//! the most likely is kept) and can be changed by a TOML file
 //! (see [`RunConfigFile`]); an unknown key is an error naming it.
 
 use std::collections::BTreeMap;
@@ -63,6 +64,9 @@ pub enum RunError {
     },
 }
 
+/// Gibbs chains a run trains, keeping the one of highest log-likelihood.
+pub const DEFAULT_CHAINS: usize = 4;
+
 /// Everything a run needs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
@@ -97,6 +101,9 @@ impl RunConfig {
         lda.beta = 0.05;
         lda.iterations = 500;
         lda.burn_in = 300;
+        // Not the thesis's (it ran one chain): four chains, the most likely one kept, which
+        // uses no labels and measured +4 points on corpus two (lda::train, RESULTS.md).
+        lda.chains = DEFAULT_CHAINS;
         Ok(Self {
             prepare: PrepareParams::for_rooms()?,
             spin,
@@ -176,6 +183,7 @@ impl RunConfig {
             self.lda.iterations = l.iterations.unwrap_or(self.lda.iterations);
             self.lda.burn_in = l.burn_in.unwrap_or(self.lda.burn_in);
             self.seed = l.seed.unwrap_or(self.seed);
+            self.lda.chains = l.chains.unwrap_or(self.lda.chains);
         }
         self.validate()
     }
@@ -317,6 +325,8 @@ pub struct LdaSection {
     pub burn_in: Option<usize>,
     /// Seed.
     pub seed: Option<u64>,
+    /// Independent Gibbs chains, the one of highest log-likelihood kept (1: a single chain).
+    pub chains: Option<usize>,
 }
 
 impl RunConfigFile {
@@ -480,6 +490,7 @@ fn run_data(
             topics: config.lda.topics,
             iterations: config.lda.iterations,
             seed: config.seed,
+            chains: config.lda.chains,
         },
         segments,
         similarity,

@@ -355,12 +355,20 @@ pub struct SweepSpec {
     pub burn_in: usize,
     /// LDA seed of every run.
     pub seed: u64,
+    /// Gibbs chains per LDA run, the most likely kept (sweeps written before chains existed
+    /// ran one).
+    #[serde(default = "one_chain")]
+    pub chains: usize,
     /// The stop-word threshold.
     pub max_document_frequency: Option<f64>,
     /// Segments in the prepared corpus (a different preparation is another sweep).
     pub segments: usize,
     /// The share of the grid; `None` for the whole of it.
     pub shard: Option<Shard>,
+}
+
+fn one_chain() -> usize {
+    1
 }
 
 impl SweepSpec {
@@ -379,6 +387,7 @@ impl SweepSpec {
             iterations: base.lda.iterations,
             burn_in: base.lda.burn_in,
             seed: base.seed,
+            chains: base.lda.chains,
             max_document_frequency: base.max_document_frequency,
             segments: prepared.segments.len(),
             shard,
@@ -405,6 +414,7 @@ impl SweepSpec {
             ("iterations", a.iterations != b.iterations),
             ("burn-in", a.burn_in != b.burn_in),
             ("seed", a.seed != b.seed),
+            ("chains", a.chains != b.chains),
             (
                 "stop words",
                 a.max_document_frequency != b.max_document_frequency,

@@ -47,6 +47,9 @@ pub struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Independent Gibbs chains; the one whose final state is most likely is kept.
+    #[arg(long, default_value_t = 1)]
+    chains: usize,
     /// Vocabulary size W [default: the size of the vocabulary.txt beside the input, else the
     /// largest word id plus one].
     #[arg(long)]
@@ -118,6 +121,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         chunks: args.chunks,
         trace_every: args.trace_every,
         vocabulary,
+        chains: args.chains,
     };
     params.validate()?;
     let threads = threads(args.threads);

@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long)]
     pub classes: Option<usize>,
     /// The fixed settings ([background], [segment], [normals], [features]
-    /// max_document_frequency, [lda] iterations/burn_in/seed), as for `run`.
+    /// max_document_frequency, [lda] iterations/burn_in/seed/chains), as for `run`.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).

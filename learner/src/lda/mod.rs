@@ -77,12 +77,15 @@ pub struct LdaParams {
     pub trace_every: usize,
     /// Vocabulary size W; `None` takes the largest word id in the corpus plus one.
     pub vocabulary: Option<usize>,
+    /// Independent Gibbs chains; the one whose final state has the highest collapsed
+    /// log-likelihood is kept (unsupervised model selection, see [`train`]).
+    pub chains: usize,
 }
 
 impl LdaParams {
     /// Defaults for `topics` topics: alpha = beta = 0.05 (the thesis's good region), 1000
     /// sweeps of which 500 burn-in, lag 10, automatic chunks, the log-likelihood every 10
-    /// sweeps.
+    /// sweeps, one chain.
     pub fn new(topics: usize) -> Self {
         Self {
             topics,
@@ -94,6 +97,7 @@ impl LdaParams {
             chunks: None,
             trace_every: 10,
             vocabulary: None,
+            chains: 1,
         }
     }
 
@@ -117,6 +121,7 @@ impl LdaParams {
             ("sample_lag", self.sample_lag),
             ("chunks", self.chunks.unwrap_or(1)),
             ("trace_every", self.trace_every),
+            ("chains", self.chains),
         ] {
             if v == 0 {
                 return Err(LdaError::ZeroParameter(name));
@@ -576,11 +581,51 @@ pub(crate) fn below(rng: &mut Xoshiro256PlusPlus, n: usize) -> usize {
 const DOMAIN_INIT: u64 = 1;
 const DOMAIN_SWEEP: u64 = 2;
 pub(crate) const DOMAIN_FOLD_IN: u64 = 3;
+const DOMAIN_CHAIN: u64 = 4;
+
+/// The seed of chain `chain` of a run seeded with `seed`: chain 0 is the run's own seed, so one
+/// chain gives what a single-chain run gives.
+pub fn chain_seed(seed: u64, chain: usize) -> u64 {
+    if chain == 0 {
+        seed
+    } else {
+        mix(mix(seed ^ DOMAIN_CHAIN) ^ chain as u64)
+    }
+}
 
 /// Trains LDA on `docs` by collapsed Gibbs sampling on the current rayon thread pool. The
 /// result depends only on `docs`, `params` and `seed` (see the module documentation).
+///
+/// With `params.chains` > 1, that many independent chains run (chain `c` seeded with
+/// [`chain_seed`]`(seed, c)`) and the one whose final state has the highest collapsed
+/// log-likelihood log p(w, z) is returned (ties to the lower chain). This uses no labels. On
+/// the simulated corpus two (83 segments, thesis defaults, 20 seeds) the final log-likelihood
+/// per token correlates with the accuracy at r = 0.80, and keeping the best of 4 chains raised
+/// the mean accuracy from 81.7 % to 85.8 % (learner/RESULTS.md).
 pub fn train(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFit, LdaError> {
     params.validate()?;
+    if params.chains == 1 {
+        return train_chain(docs, params, seed);
+    }
+    let fits: Vec<LdaFit> = (0..params.chains)
+        .into_par_iter()
+        .map(|c| train_chain(docs, params, chain_seed(seed, c)))
+        .collect::<Result<_, _>>()?;
+    let mut best: Option<LdaFit> = None;
+    for fit in fits {
+        // `>` keeps the earlier chain on a tie; a NaN never beats a number.
+        if best.as_ref().is_none_or(|b| {
+            let (new, old) = (fit.log_likelihood_per_token(), b.log_likelihood_per_token());
+            new > old || (old.is_nan() && !new.is_nan())
+        }) {
+            best = Some(fit);
+        }
+    }
+    best.ok_or(LdaError::ZeroParameter("chains"))
+}
+
+/// One Gibbs chain of [`train`].
+fn train_chain(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFit, LdaError> {
     let vocabulary = params.vocabulary.unwrap_or_else(|| {
         docs.iter()
             .map(Document::vocabulary_bound)

@@ -51,6 +51,13 @@ pub struct RunSettings {
     pub iterations: usize,
     /// The seed of the run's RNG.
     pub seed: u64,
+    /// Gibbs chains trained, the most likely kept (runs written before chains existed had one).
+    #[serde(default = "one_chain")]
+    pub chains: usize,
+}
+
+fn one_chain() -> usize {
+    1
 }
 
 /// One segment (document) of a run.

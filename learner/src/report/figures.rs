@@ -903,6 +903,7 @@ mod tests {
                     topics,
                     iterations: 1,
                     seed: 0,
+                    chains: 1,
                 },
                 segments,
                 similarity,

@@ -55,6 +55,10 @@ fn headline(out: &mut String, s: &Summary) {
         ("LDA α, β".into(), format!("{}, {}", st.alpha, st.beta)),
         ("topics T".into(), st.topics.to_string()),
         ("Gibbs iterations".into(), st.iterations.to_string()),
+        (
+            "Gibbs chains (most likely kept)".into(),
+            st.chains.to_string(),
+        ),
         ("seed".into(), st.seed.to_string()),
         ("LDA accuracy".into(), pct(s.lda_accuracy)),
     ];

@@ -76,6 +76,38 @@ fn bit_identical_on_one_and_two_threads_and_across_runs() {
 }
 
 #[test]
+fn several_chains_keep_the_most_likely_one() {
+    let c = corpus(30, 3, 120, 3);
+    let one = params(3);
+    let lls: Vec<f64> = (0..4)
+        .map(|k| {
+            lda::train(&c.docs, &one, lda::chain_seed(7, k))
+                .unwrap()
+                .log_likelihood_per_token()
+        })
+        .collect();
+    // Chain 0 is the run's own seed: one chain is the single-chain run.
+    assert_eq!(lda::chain_seed(7, 0), 7);
+    let four = LdaParams {
+        chains: 4,
+        ..one.clone()
+    };
+    let best = pool(2).install(|| lda::train(&c.docs, &four, 7)).unwrap();
+    let max = lls.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(best.log_likelihood_per_token(), max);
+    let k = lls.iter().position(|&l| l == max).unwrap();
+    let alone = lda::train(&c.docs, &one, lda::chain_seed(7, k)).unwrap();
+    assert_eq!(best.all_assignments(), alone.all_assignments());
+    // The chains differ, or the selection would be a no-op.
+    assert!(lls.iter().any(|&l| l != lls[0]), "{lls:?}");
+    let zero = LdaParams { chains: 0, ..one };
+    assert_eq!(
+        lda::train(&c.docs, &zero, 7).unwrap_err(),
+        LdaError::ZeroParameter("chains")
+    );
+}
+
+#[test]
 fn fold_in_is_deterministic_across_threads() {
     let c = corpus(30, 3, 120, 2);
     let fit = lda::train(&c.docs, &params(3), 5).unwrap();

@@ -115,6 +115,7 @@ fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
             topics,
             iterations: 200,
             seed,
+            chains: 1,
         },
         segments: segments.into_iter().map(|(_, s)| s).collect(),
         similarity,
