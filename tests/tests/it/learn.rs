@@ -760,3 +760,70 @@ fn learn_cli_run_classify_and_report() {
     assert_eq!(typed.segments, t.outcome.prepared.segments.len());
     assert!(report_dir.join("report.html").is_file());
 }
+
+/// Corpus two (39 scenes, 82 objects) segments into exactly its objects: one segment each,
+/// none of the room, each at least 80 % one object's points (the thesis's "39 scenes segmented into
+/// 82 documents", §5.1.2).
+#[test]
+fn learn_corpus_two_segments_into_its_82_objects() {
+    let _cores = crate::real_time_blocking();
+    let worlds: Vec<PathBuf> = (1..=39)
+        .map(|s| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../fixtures/worlds/corpus_two")
+                .join(format!("scene{s:02}.toml"))
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = dir.path().join("corpus_two");
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap();
+    let options = SimCaptureOptions {
+        seed: 7,
+        description: "tests/it/learn.rs".to_owned(),
+        ..SimCaptureOptions::default()
+    };
+    runtime
+        .block_on(capture_worlds(&worlds, &corpus, &options, &mut |_, _| {}))
+        .unwrap();
+    let prepared = method::prepare(&corpus, &PrepareParams::for_rooms().unwrap()).unwrap();
+    let mut seen = BTreeMap::new();
+    for (si, scene) in prepared.scenes.iter().enumerate() {
+        let labels = scene.point_objects.as_ref().unwrap();
+        let truth = scene.truth.as_ref().unwrap();
+        for s in prepared.segments.iter().filter(|s| s.scene == si) {
+            let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
+            for o in s.members.iter().filter_map(|&m| labels[m]) {
+                *counts.entry(o).or_default() += 1;
+            }
+            let (&object, &count) = counts
+                .iter()
+                .max_by_key(|(o, c)| (**c, std::cmp::Reverse(**o)))
+                .unwrap();
+            let o = &truth.objects[object as usize];
+            let purity = count as f64 / s.members.len() as f64;
+            assert!(
+                !o.background,
+                "{} segment {} is {}",
+                scene.name, s.index, o.name
+            );
+            // Not the 95 % of corpus one: a segment near another object or the floor keeps a
+            // few stray points (scene 03's chair, beside a person, is 87 % one object's points
+            // with this capture seed).
+            assert!(
+                purity >= 0.8,
+                "{} segment {}: {purity} of it is {}",
+                scene.name,
+                s.index,
+                o.name
+            );
+            let earlier = seen.insert((si, object), s.index);
+            assert_eq!(earlier, None, "{} {}: two segments", scene.name, o.name);
+        }
+    }
+    assert_eq!(prepared.segments.len(), 82);
+    assert_eq!(seen.len(), 82);
+}
