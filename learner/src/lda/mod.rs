@@ -599,9 +599,9 @@ pub fn chain_seed(seed: u64, chain: usize) -> u64 {
 /// With `params.chains` > 1, that many independent chains run (chain `c` seeded with
 /// [`chain_seed`]`(seed, c)`) and the one whose final state has the highest collapsed
 /// log-likelihood log p(w, z) is returned (ties to the lower chain). This uses no labels. On
-/// the simulated corpus two (83 segments, thesis defaults, 20 seeds) the final log-likelihood
-/// per token correlates with the accuracy at r = 0.80, and keeping the best of 4 chains raised
-/// the mean accuracy from 81.7 % to 85.8 % (learner/RESULTS.md).
+/// the simulated corpus two (82 segments, thesis defaults, 20 seeds) the final log-likelihood
+/// per token correlates with the accuracy at r = 0.94, and keeping the best of 4 chains raised
+/// the mean accuracy over seeds 1–5 from 83.2 % to 87.1 % (learner/RESULTS.md).
 pub fn train(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFit, LdaError> {
     params.validate()?;
     if params.chains == 1 {
