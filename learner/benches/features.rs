@@ -4,6 +4,10 @@
 //!
 //! `cargo bench -p tiltscan-learner --bench features [-- --export DIR] [--stages-only]`
 //!
+//! `-- --spin-only [--reps N]`: only type 1 spin images on scan000 (normals computed once,
+//! untimed), N timed runs (default 3), with a checksum of the words: for A/B runs and
+//! `valgrind --tool=callgrind --toggle-collect='*spin*words*'`.
+//!
 //! With `--export DIR` it also writes `DIR/scan000.pcd` (x y z, binary) and `DIR/normals.txt`
 //! (our normals at r = 0.15 m, one `nx ny nz` line per point, `nan nan nan` for none) for
 //! `benches/peers.py`, which runs PCL and Open3D on the same points.
@@ -166,6 +170,15 @@ fn main() {
         .map(PathBuf::from);
     // `--stages-only`: just the scan000 stages (for profiling).
     let stages_only = args.iter().any(|a| a == "--stages-only");
+    if args.iter().any(|a| a == "--spin-only") {
+        let reps = args
+            .iter()
+            .position(|a| a == "--reps")
+            .and_then(|i| args.get(i + 1))
+            .map_or(3, |r| r.parse().unwrap());
+        spin_only(reps);
+        return;
+    }
     let threads = rayon::current_num_threads();
     println!("tiltscan-learn features benchmark, {threads} rayon threads, release build");
     println!();
@@ -214,13 +227,36 @@ fn million_point_pipeline() {
     );
 }
 
+fn scan000() -> Cloud {
+    io::read(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/uos_3dtk_kurt3d/scan000.3d"))
+        .unwrap()
+        .cloud
+}
+
+/// Type 1 spin images alone on scan000, `reps` timed runs, and a checksum of the words.
+fn spin_only(reps: usize) {
+    use std::hash::{Hash, Hasher};
+    let scan = scan000();
+    let normals = estimate(&scan, &NormalParams::new(0.15).unwrap()).unwrap();
+    let p = SpinParams::new(SpinKind::Counts, 0.2, 8, 9).unwrap();
+    let (d, w) = time(reps, || {
+        spin::words(scan.positions(), &normals.normals, &p).unwrap()
+    });
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    w.hash(&mut h);
+    println!(
+        "spin images type 1, s = 0.2 m, 8 x 8: {:.1} ms wall, {:.1} ms CPU (medians of {reps}, \
+         {} rayon threads), words checksum {:016x}",
+        d.wall.as_secs_f64() * 1e3,
+        d.cpu.as_secs_f64() * 1e3,
+        rayon::current_num_threads(),
+        h.finish()
+    );
+}
+
 /// RANSAC, clustering, normals and spin images on scan000.
 fn stages(export: Option<PathBuf>) {
-    let scan = io::read(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/uos_3dtk_kurt3d/scan000.3d"),
-    )
-    .unwrap()
-    .cloud;
+    let scan = scan000();
     let n = scan.len();
 
     let (d, r) = time(5, || {

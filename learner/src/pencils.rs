@@ -107,6 +107,14 @@ impl Pencils {
         [self.xyz[0][k], self.xyz[1][k], self.xyz[2][k]]
     }
 
+    /// The non-empty pencils, each as its range of sorted positions.
+    pub(crate) fn pencils(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        self.starts
+            .windows(2)
+            .filter(|w| w[0] < w[1])
+            .map(|w| w[0] as usize..w[1] as usize)
+    }
+
     /// The pencils' cross-section (after any coarsening).
     pub(crate) fn cell(&self) -> f64 {
         self.cell
@@ -220,6 +228,16 @@ mod tests {
         for cell in [0.03, 0.1, 0.5] {
             let g = Pencils::new(&pts, cell).unwrap();
             assert_eq!(g.len(), pts.len());
+            // The pencils partition the sorted positions, in order, each sorted along the axis.
+            let mut next = 0;
+            for run in g.pencils() {
+                assert_eq!(run.start, next);
+                assert!(run.start < run.end);
+                let along = &g.xyz[g.axes()[0]][run.clone()];
+                assert!(along.windows(2).all(|w| w[0] <= w[1]));
+                next = run.end;
+            }
+            assert_eq!(next, g.len());
             for (qi, q) in pts.iter().enumerate().step_by(37) {
                 let r = 0.12;
                 let mut got = Vec::new();

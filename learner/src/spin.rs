@@ -307,6 +307,9 @@ struct Binner32 {
 /// The marker of a neighbour to redo exactly (never a bin: at most k² + 1 < 2^17).
 const REDO: u32 = u32::MAX;
 
+/// The top bit, which [`REDO`] has and no bin has.
+const REDO_BIT: u32 = 1 << 31;
+
 impl Binner32 {
     /// The fast binner for support `s` and raster `k` on coordinates of absolute value at
     /// most `radius` (relative to the `f32` frame's origin), for candidates up to `reach`
@@ -363,29 +366,37 @@ impl Binner32 {
             // processor has the feature, which `new` detected.
             return unsafe { self.fill_avx2(p, n, xyz, out) };
         }
-        self.fill_lanes(p, n, xyz, out)
+        self.fill_lanes::<false>(p, n, xyz, out)
     }
 
     /// [`Binner32::fill`] in an AVX2 build: eight neighbours per instruction instead of
-    /// four. The same IEEE operations (Rust never fuses a multiply and an add on its own), so
-    /// the same bins; a test compares both builds where the processor has AVX2.
+    /// four, and rounding by one instruction each (`vroundps`) instead of the float-only
+    /// sequences. The same IEEE operations otherwise (Rust never fuses a multiply and an add
+    /// on its own), and both roundings exact, so the same bins; a test compares both builds
+    /// where the processor has AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn fill_avx2(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
-        self.fill_lanes(p, n, xyz, out)
+        self.fill_lanes::<true>(p, n, xyz, out)
     }
 
+    /// The loop of [`Binner32::fill`]; `NATIVE`: round with `round_ties_even` and `floor`
+    /// (single instructions from SSE4.1 on, library calls below it).
     #[inline(always)]
-    fn fill_lanes(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
+    fn fill_lanes<const NATIVE: bool>(
+        &self,
+        p: &[f32; 3],
+        n: &[f32; 3],
+        xyz: [&[f32]; 3],
+        out: &mut [u32],
+    ) -> bool {
         let [xs, ys, zs] = xyz;
         let k = self.k;
-        let last = k - 1.0;
         let outside = k * k;
         // Adding 1.5·2^23 rounds a float below 2^22 to an integer (to nearest) in float-only
         // arithmetic, so the loop stays on vector lanes; the integer is then in the low bits.
         const MAGIC: f32 = 12_582_912.0;
         let round = |x: f32| (x + MAGIC) - MAGIC;
-        let min = |a: f32, b: f32| if a < b { a } else { b };
         let mut any = false;
         for (((o, &x), &y), &z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
             let d = [x - p[0], y - p[1], z - p[2]];
@@ -395,19 +406,28 @@ impl Binner32 {
             let alpha = (if a2 > 0.0 { a2 } else { 0.0 }).sqrt();
             let u = alpha * self.col_scale;
             let v = (beta + self.s) * self.row_scale;
-            let (ju, jv) = (round(u), round(v));
+            // The nearest integers (ties to even; exact either way, as |u|, |v| < 2^22) and
+            // the floors.
+            let (ju, jv, col, row) = if NATIVE {
+                (
+                    u.round_ties_even(),
+                    v.round_ties_even(),
+                    u.floor(),
+                    v.floor(),
+                )
+            } else {
+                let (ju, jv) = (round(u), round(v));
+                let col = if u < ju { ju - 1.0 } else { ju };
+                let row = if v < jv { jv - 1.0 } else { jv };
+                (ju, jv, col, row)
+            };
             let near_u = (ju >= 1.0) & ((u - ju).abs() <= self.bu);
             let near_v = (v - jv).abs() <= self.bv;
             let redo = near_u | near_v;
             any |= redo;
-            let col = if u < ju { ju - 1.0 } else { ju };
-            let row = if v < jv { jv - 1.0 } else { jv };
             let inside = (u < k) & (v > 0.0) & (v < k);
-            let b = if inside {
-                min(row, last) * k + min(col, last)
-            } else {
-                outside
-            };
+            // Inside, u < k and v < k, so both floors are at most k − 1 already.
+            let b = if inside { row * k + col } else { outside };
             let bits = (b + MAGIC).to_bits() & 0x3F_FFFF;
             *o = if redo { REDO } else { bits };
         }
@@ -415,7 +435,8 @@ impl Binner32 {
     }
 }
 
-/// Neighbours binned at a time (a stack buffer of their bins).
+/// Neighbours binned at a time in the tests of the binners.
+#[cfg(test)]
 const CHUNK: usize = 64;
 
 /// Pencil cross-section as a fraction of the support (on 3DTK scan000, 0.3 and 0.5 measured
@@ -424,18 +445,25 @@ const CELL_FRACTION: f64 = 0.3;
 
 /// The interval of `u = x_a − p_a` along a pencil (`a` its axis) where a point within `h` of
 /// the pencil's centre line (offset `delta` from `p` on the grid axes `b`, `c`) can lie in the
-/// support cylinder `alpha < s`, `|beta| < s` of normal `n`. `alpha` and `beta` move by at most
-/// the distance moved, so such a point's foot on the centre line has `alpha < s + h` and
-/// `|beta| < s + h`: a linear condition on `u` for `beta` and a quadratic one for `alpha`.
-fn cylinder(n: &[f64; 3], axes: [usize; 3], s: f64, delta: [f64; 2], h: f64) -> Option<(f64, f64)> {
+/// cylinder `alpha < sa`, `|beta| < sb` of normal `n` (`[sa, sb]` = `radii`; the support
+/// cylinder has both `s`). `alpha` and `beta` move by at most the distance moved, so such a
+/// point's foot on the centre line has `alpha < sa + h` and `|beta| < sb + h`: a linear
+/// condition on `u` for `beta` and a quadratic one for `alpha`.
+fn cylinder(
+    n: &[f64; 3],
+    axes: [usize; 3],
+    radii: [f64; 2],
+    delta: [f64; 2],
+    h: f64,
+) -> Option<(f64, f64)> {
     let [a, b, c] = axes;
-    let sh = s + h;
+    let (sh, sbh) = (radii[0] + h, radii[1] + h);
     let beta0 = n[b] * delta[0] + n[c] * delta[1];
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
     if n[a].abs() > 1e-9 {
-        let (u1, u2) = ((-sh - beta0) / n[a], (sh - beta0) / n[a]);
+        let (u1, u2) = ((-sbh - beta0) / n[a], (sbh - beta0) / n[a]);
         (lo, hi) = (u1.min(u2), u1.max(u2));
-    } else if beta0.abs() > sh {
+    } else if beta0.abs() > sbh {
         return None;
     }
     // alpha² = |d|² − beta² = (1 − n_a²)u² − 2 n_a beta0 u + |delta|² − beta0².
@@ -456,11 +484,13 @@ fn cylinder(n: &[f64; 3], axes: [usize; 3], s: f64, delta: [f64; 2], h: f64) -> 
     (lo <= hi).then_some((lo, hi))
 }
 
-/// Per-bin sums of one spin image, each table with the spare outside bin last: point counts in
-/// two tables (alternate points, summed for the word) for type 1, angle sums and counts for
-/// type 2.
+/// Per-bin sums of one spin image, each table with the spare outside bin after the k² bins:
+/// point counts in two tables (alternate points, summed for the word) for type 1, angle sums
+/// and counts for type 2. Type 1's tables have a power-of-two length `slots` ≥ k² + 2, so that
+/// a bin masked by `slots − 1` needs no bounds check, and [`REDO`] masked is the last slot.
 struct Accumulator {
     bins: usize,
+    slots: usize,
     count: Vec<u32>,
     angle_sum: Vec<f64>,
     angle_n: Vec<u32>,
@@ -468,12 +498,14 @@ struct Accumulator {
 
 impl Accumulator {
     fn new(bins: usize, kind: SpinKind) -> Self {
+        let slots = (bins + 2).next_power_of_two();
         let (c, a) = match kind {
-            SpinKind::Counts => (2 * (bins + 1), 0),
+            SpinKind::Counts => (2 * slots, 0),
             SpinKind::Angles => (0, bins + 1),
         };
         Self {
             bins,
+            slots,
             count: vec![0; c],
             angle_sum: vec![0.0; a],
             angle_n: vec![0; a],
@@ -486,68 +518,77 @@ impl Accumulator {
         self.angle_n.fill(0);
     }
 
-    /// Adds the points of sorted run `run` to the image of `p` with normal `n`.
-    fn add_run(
+    /// Adds the gathered candidates `g` to the image of `p` with normal `n` (`fast`: the same
+    /// in the `f32` frame, when the `f32` binner applies).
+    fn add_gathered(
         &mut self,
         sorted: &Sorted<'_>,
-        run: Range<usize>,
+        g: &mut Gathered,
         (p, n): (&[f64; 3], &[f64; 3]),
         fast: Option<(&[f32; 3], &[f32; 3])>,
     ) {
-        let binner = sorted.binner;
-        let xyz = &sorted.grid.xyz;
-        let mut bins = [0u32; CHUNK];
-        for start in run.clone().step_by(CHUNK) {
-            let end = (start + CHUNK).min(run.end);
-            let bins = &mut bins[..end - start];
-            let f64s = [
-                &xyz[0][start..end],
-                &xyz[1][start..end],
-                &xyz[2][start..end],
-            ];
-            match (&sorted.fast, fast) {
-                (Some((fast, xyz32)), Some((p32, n32))) => {
-                    let f32s = [
-                        &xyz32[0][start..end],
-                        &xyz32[1][start..end],
-                        &xyz32[2][start..end],
-                    ];
-                    if fast.fill(p32, n32, f32s, bins) {
-                        for (i, b) in bins.iter_mut().enumerate() {
-                            if *b == REDO {
-                                let x = [f64s[0][i], f64s[1][i], f64s[2][i]];
-                                let (alpha, beta) = Binner::alpha_beta(p, n, x);
-                                *b = bin_or_outside(alpha, beta, binner.s, binner.k) as u32;
+        match (&sorted.fast, fast) {
+            (Some((fast, _)), Some((p32, n32))) => {
+                let [x, y, z] = &g.xyz32;
+                // Marks to redo are caught in the loops below, so the flag is not needed.
+                let _ = fast.fill(p32, n32, [x, y, z], &mut g.bins);
+            }
+            _ => {
+                let [x, y, z] = &g.xyz64;
+                sorted.binner.fill(p, n, [x, y, z], &mut g.bins);
+            }
+        }
+        let len = g.idx.len();
+        let (bins, idx) = (&g.bins[..len], &g.idx[..len]);
+        // The bin of candidate `i`, redone exactly where the f32 binner marked it.
+        let exact = |i: usize| -> usize { sorted.exact_bin(p, n, idx[i] as usize) };
+        let bin = |i: usize| -> usize {
+            let b = bins[i];
+            if b == REDO { exact(i) } else { b as usize }
+        };
+        match sorted.params.kind {
+            SpinKind::Counts => {
+                // Consecutive candidates are close, so they often share a bin; counting
+                // alternate ones in two tables keeps each increment from waiting on the
+                // previous one's store. Marks to redo land in the last slot, unread by the
+                // word; they are found afterwards, [`PAD`] candidates at a time.
+                let mask = self.slots - 1;
+                let (even, odd) = self.count.split_at_mut(self.slots);
+                let (even, odd) = (&mut even[..=mask], &mut odd[..=mask]);
+                let mut quads = bins.chunks_exact(4);
+                for b in &mut quads {
+                    even[b[0] as usize & mask] += 1;
+                    odd[b[1] as usize & mask] += 1;
+                    even[b[2] as usize & mask] += 1;
+                    odd[b[3] as usize & mask] += 1;
+                }
+                for &b in quads.remainder() {
+                    even[b as usize & mask] += 1;
+                }
+                let mut left = even[mask] + odd[mask];
+                for (c, chunk) in bins.chunks(PAD).enumerate() {
+                    if left == 0 {
+                        break;
+                    }
+                    // Bins are below 2^22, so only a mark has the top bit (an OR-reduction,
+                    // on vector lanes).
+                    if chunk.iter().fold(0, |any, &b| any | b) & REDO_BIT != 0 {
+                        for (i, &b) in chunk.iter().enumerate() {
+                            if b == REDO {
+                                even[exact(c * PAD + i) & mask] += 1;
+                                left -= 1;
                             }
                         }
                     }
                 }
-                _ => binner.fill(p, n, f64s, bins),
             }
-            match sorted.params.kind {
-                SpinKind::Counts => {
-                    // Consecutive points of a run are close, so they often share a bin;
-                    // counting alternate points in two tables keeps each increment from
-                    // waiting on the previous one's store.
-                    let (even, odd) = self.count.split_at_mut(self.bins + 1);
-                    let mut pairs = bins.chunks_exact(2);
-                    for b in &mut pairs {
-                        even[b[0] as usize] += 1;
-                        odd[b[1] as usize] += 1;
-                    }
-                    if let [b] = pairs.remainder() {
-                        even[*b as usize] += 1;
-                    }
-                }
-                SpinKind::Angles => {
-                    let normals = &sorted.normals[start..end];
-                    for (&b, m) in bins.iter().zip(normals) {
-                        let b = b as usize;
-                        if let (Some(m), true) = (m, b < self.bins) {
-                            let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
-                            self.angle_sum[b] += c.acos().to_degrees();
-                            self.angle_n[b] += 1;
-                        }
+            SpinKind::Angles => {
+                for (i, &k) in idx.iter().enumerate() {
+                    let b = bin(i);
+                    if let (Some(m), true) = (sorted.normals[k as usize], b < self.bins) {
+                        let c = (n[0] * m[0] + n[1] * m[1] + n[2] * m[2]).clamp(-1.0, 1.0);
+                        self.angle_sum[b] += c.acos().to_degrees();
+                        self.angle_n[b] += 1;
                     }
                 }
             }
@@ -559,7 +600,7 @@ impl Accumulator {
         let bins = params.raster * params.raster;
         match params.kind {
             SpinKind::Counts => {
-                let (even, odd) = self.count.split_at(bins + 1);
+                let (even, odd) = self.count.split_at(self.slots);
                 let count = || even[..bins].iter().zip(&odd[..bins]).map(|(a, b)| a + b);
                 let max = count().max().unwrap_or(0).max(1);
                 count()
@@ -593,6 +634,82 @@ struct Sorted<'a> {
     params: &'a SpinParams,
 }
 
+impl Sorted<'_> {
+    /// The bin of sorted point `k` in the image of `p` with normal `n` by the exact formula,
+    /// for the rare neighbours the `f32` binner marks (out of line, to keep the loops tight).
+    #[cold]
+    #[inline(never)]
+    fn exact_bin(&self, p: &[f64; 3], n: &[f64; 3], k: usize) -> usize {
+        let (alpha, beta) = Binner::alpha_beta(p, n, self.grid.point(k));
+        bin_or_outside(alpha, beta, self.binner.s, self.binner.k)
+    }
+}
+
+/// Vector lanes the gathered candidates are padded to a multiple of (AVX2's eight `f32` lanes,
+/// four times over, as the compiler unrolls the loop), so the binning loop has no scalar tail.
+const PAD: usize = 32;
+
+/// The candidate neighbours of a group of points, gathered from the pencil runs into one
+/// contiguous structure of arrays, so that every point of the group bins them in one long
+/// vector loop: their sorted positions, their `f32` coordinates where the `f32` binner applies
+/// (`f64` ones where it does not), and a bin buffer. The coordinates are padded to a multiple
+/// of [`PAD`] with copies of the last candidate (binned, never counted).
+#[derive(Default)]
+struct Gathered {
+    idx: Vec<u32>,
+    xyz32: [Vec<f32>; 3],
+    xyz64: [Vec<f64>; 3],
+    bins: Vec<u32>,
+}
+
+impl Gathered {
+    fn clear(&mut self) {
+        self.idx.clear();
+        self.xyz32.iter_mut().for_each(Vec::clear);
+        self.xyz64.iter_mut().for_each(Vec::clear);
+    }
+
+    fn push_run(&mut self, sorted: &Sorted<'_>, run: Range<usize>) {
+        self.idx.extend(run.clone().map(|k| k as u32));
+        match &sorted.fast {
+            Some((_, xyz32)) => {
+                for (dst, src) in self.xyz32.iter_mut().zip(xyz32) {
+                    dst.extend_from_slice(&src[run.clone()]);
+                }
+            }
+            None => {
+                for (dst, src) in self.xyz64.iter_mut().zip(&sorted.grid.xyz) {
+                    dst.extend_from_slice(&src[run.clone()]);
+                }
+            }
+        }
+    }
+
+    /// Pads the coordinates and sizes the bin buffer.
+    fn pad(&mut self) {
+        let len = self.idx.len();
+        let padded = len.div_ceil(PAD) * PAD;
+        fn fill<T: Copy>(v: &mut Vec<T>, padded: usize) {
+            if let Some(&last) = v.last() {
+                v.resize(padded, last);
+            }
+        }
+        self.xyz32.iter_mut().for_each(|v| fill(v, padded));
+        self.xyz64.iter_mut().for_each(|v| fill(v, padded));
+        self.bins.resize(padded, 0);
+    }
+}
+
+/// At most this many consecutive points of a pencil share one pencil walk and one gathered
+/// candidate set ...
+const GROUP_POINTS: usize = 32;
+
+/// ... and their coordinates along the pencil span at most this many cross-sections ...
+const GROUP_LENGTH: f64 = 1.0;
+
+/// ... and their normals differ from the first one's by at most this much (`|n − n₀|`).
+const NORMAL_SPREAD: f64 = 0.2;
+
 /// The spin-image word of every point, using the given points as neighbours.
 ///
 /// `normals[i]` is point `i`'s normal; points without one get `None`.
@@ -610,15 +727,31 @@ pub fn words(
     if u32::try_from(points.len()).is_err() {
         return Err(SpinError::TooManyPoints(points.len()));
     }
+    words_in_groups(points, normals, params, GROUP_POINTS, true)
+}
+
+/// [`words`] with groups of at most `group_points` points sharing a pencil walk (1: each
+/// point walks alone), binning in `f32` where that is exact enough unless `f32_binning` is
+/// false (for the tests: the same words either way).
+fn words_in_groups(
+    points: &[[f64; 3]],
+    normals: &[Option<[f64; 3]>],
+    params: &SpinParams,
+    group_points: usize,
+    f32_binning: bool,
+) -> Result<Vec<Option<Word>>, SpinError> {
     if points.is_empty() {
         return Ok(Vec::new());
     }
     let s = params.support;
     let grid =
         Pencils::new(points, s * CELL_FRACTION).ok_or(SpinError::TooManyPoints(points.len()))?;
+    let sorted_normals: Vec<Option<[f64; 3]>> =
+        grid.index.iter().map(|&i| normals[i as usize]).collect();
     // Every neighbour inside the support has alpha² + beta² < 2s²; the ball is widened by a
     // hair so that rounding of √2·s cannot cut one off (candidates are re-checked exactly).
     let ball = std::f64::consts::SQRT_2 * s * (1.0 + 1e-12);
+    let groups = groups(&grid, &sorted_normals, s, ball, group_points);
     let (lo, hi) = crate::cloud::bounding_box(points).unwrap_or(([0.0; 3], [0.0; 3]));
     let origin = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
     let xyz32: [Vec<f32>; 3] = [0, 1, 2].map(|k| {
@@ -631,13 +764,18 @@ pub fn words(
         .iter()
         .flatten()
         .fold(0.0f64, |m, &v| m.max(f64::from(v).abs()));
-    // How far a candidate can lie: a pencil is visited when its cross-section comes within
-    // e ≤ r of p, and its run spans ±sqrt(r² − e²) along the axis (plus rounding slack), so
-    // |x − p|² ≤ (e + √2·cell)² + r² − e² ≤ (r + √2·cell)².
-    let reach = ball + 2.0 * grid.cell() + 1e-6;
-    let fast = Binner32::new(s, params.raster, radius, reach).map(|b| (b, xyz32));
+    // How far a candidate can lie from a point of its group: a pencil is visited when its
+    // cross-section comes within e ≤ r of the group's centre (r the group's ball, `ball` +
+    // `spread`), and its run spans ±sqrt(r² − e²) along the axis (plus rounding slack), so
+    // |x − centre|² ≤ (e + √2·cell)² + r² − e² ≤ (r + √2·cell)²; each point of the group lies
+    // within `spread` of the centre.
+    let spread = groups.iter().map(|g| g.spread).fold(0.0f64, f64::max);
+    let reach = ball + 2.0 * spread + 2.0 * grid.cell() + 1e-6;
+    let fast = Binner32::new(s, params.raster, radius, reach)
+        .filter(|_| f32_binning)
+        .map(|b| (b, xyz32));
     let sorted = Sorted {
-        normals: grid.index.iter().map(|&i| normals[i as usize]).collect(),
+        normals: sorted_normals,
         grid,
         binner: Binner::new(s, params.raster),
         fast,
@@ -646,32 +784,149 @@ pub fn words(
     };
     let axes = sorted.grid.axes();
     let bins = params.raster * params.raster;
-    let in_order: Vec<Option<Word>> = (0..sorted.grid.len())
+    let in_order: Vec<Vec<Option<Word>>> = groups
         .into_par_iter()
         .map_init(
-            || Accumulator::new(bins, params.kind),
-            |acc, k| {
-                let n = sorted.normals[k]?;
-                let p = sorted.grid.point(k);
-                acc.clear();
-                let p32 = [0, 1, 2].map(|j| (p[j] - sorted.origin[j]) as f32);
-                let n32 = n.map(|c| c as f32);
-                let fast = sorted.fast.as_ref().map(|_| (&p32, &n32));
+            || (Accumulator::new(bins, params.kind), Gathered::default()),
+            |(acc, gathered), group| {
+                let Some(normal) = group.normal else {
+                    return vec![None; group.points.len()];
+                };
+                gathered.clear();
                 sorted.grid.query(
-                    &p,
-                    ball,
-                    |delta, h| cylinder(&n, axes, s, delta, h),
-                    |run| acc.add_run(&sorted, run, (&p, &n), fast),
+                    &group.centre,
+                    group.ball,
+                    |delta, h| cylinder(&normal, axes, group.radii, delta, h),
+                    |run| gathered.push_run(&sorted, run),
                 );
-                Some(acc.word(params))
+                gathered.pad();
+                group
+                    .points
+                    .map(|k| {
+                        let n = sorted.normals[k]?;
+                        let p = sorted.grid.point(k);
+                        acc.clear();
+                        let p32 = [0, 1, 2].map(|j| (p[j] - sorted.origin[j]) as f32);
+                        let n32 = n.map(|c| c as f32);
+                        let fast = sorted.fast.as_ref().map(|_| (&p32, &n32));
+                        acc.add_gathered(&sorted, gathered, (&p, &n), fast);
+                        Some(acc.word(params))
+                    })
+                    .collect()
             },
         )
         .collect();
     let mut out = vec![None; points.len()];
-    for (w, &i) in in_order.into_iter().zip(&sorted.grid.index) {
+    for (w, &i) in in_order.into_iter().flatten().zip(&sorted.grid.index) {
         out[i as usize] = w;
     }
     Ok(out)
+}
+
+/// The points in groups of consecutive ones of a pencil ([`Group`]): at most `group_points` of
+/// them, spanning at most [`GROUP_LENGTH`] cross-sections along the pencil, with normals
+/// within [`NORMAL_SPREAD`] of the first one's.
+fn groups(
+    grid: &Pencils,
+    normals: &[Option<[f64; 3]>],
+    s: f64,
+    ball: f64,
+    group_points: usize,
+) -> Vec<Group> {
+    let group_length = GROUP_LENGTH * grid.cell();
+    let along = &grid.xyz[grid.axes()[0]];
+    let mut groups: Vec<Group> = Vec::new();
+    for pencil in grid.pencils() {
+        let mut start = pencil.start;
+        while start < pencil.end {
+            let mut first = normals[start];
+            let mut end = start + 1;
+            while end < pencil.end
+                && end - start < group_points
+                && along[end] - along[start] <= group_length
+            {
+                match (first, normals[end]) {
+                    (Some(f), Some(n)) if distance(&f, &n) > NORMAL_SPREAD => break,
+                    (None, n) => first = n,
+                    _ => {}
+                }
+                end += 1;
+            }
+            groups.push(Group::new(grid, normals, start..end, s, ball));
+            start = end;
+        }
+    }
+    groups
+}
+
+/// `|a − b|`.
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Consecutive sorted points that share one pencil walk, and the region it must cover: every
+/// neighbour in the support cylinder of any of its points (with a normal) lies in the ball of
+/// radius `ball` around `centre` and in the cylinder of radii `radii` around the line through
+/// `centre` along `normal`.
+///
+/// With `D` = `spread` (the largest distance of such a point `p` from the centre `c`) and `ε`
+/// the largest `|n − n̄|` of their normals from the group's `n̄`: a neighbour `x` of `p` has
+/// `|x − p|² = alpha² + beta² < 2s²`, so `|x − c| < √2·s + D`; its height `n̄·(x − c) =
+/// n·(x − p) + (n̄ − n)·(x − p) + n̄·(p − c)` is below `s + √2·s·ε + D` in absolute value; and
+/// its distance from the line `c + t·n̄` is at most its distance `alpha < s` from `p + beta·n`
+/// plus that point's from `c + beta·n̄`, `|p − c| + |beta|·|n − n̄| < D + s·ε`. The bounds are
+/// widened by a relative 1e-9 for rounding (and normals a rounding off unit length).
+struct Group {
+    points: Range<usize>,
+    centre: [f64; 3],
+    normal: Option<[f64; 3]>,
+    spread: f64,
+    ball: f64,
+    radii: [f64; 2],
+}
+
+impl Group {
+    fn new(
+        grid: &Pencils,
+        normals: &[Option<[f64; 3]>],
+        points: Range<usize>,
+        s: f64,
+        ball: f64,
+    ) -> Self {
+        let with_normal = || {
+            points
+                .clone()
+                .filter_map(|k| normals[k].map(|n| (grid.point(k), n)))
+        };
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for (p, _) in with_normal() {
+            for j in 0..3 {
+                lo[j] = lo[j].min(p[j]);
+                hi[j] = hi[j].max(p[j]);
+            }
+        }
+        let centre = [0, 1, 2].map(|j| 0.5 * (lo[j] + hi[j]));
+        let normal = with_normal().next().map(|(_, n)| n);
+        let (mut spread, mut eps) = (0.0f64, 0.0f64);
+        if let Some(m) = normal {
+            for (p, n) in with_normal() {
+                spread = spread.max(distance(&p, &centre));
+                eps = eps.max(distance(&n, &m));
+            }
+        }
+        let widen = |x: f64| x * (1.0 + 1e-9) + 1e-12;
+        Self {
+            centre,
+            normal,
+            spread: widen(spread),
+            ball: widen(ball + spread),
+            radii: [
+                widen(s + spread + s * eps),
+                widen(s + spread + std::f64::consts::SQRT_2 * s * eps),
+            ],
+            points,
+        }
+    }
 }
 
 /// Words of every segment, with normals and spin images computed within each segment.
@@ -875,7 +1130,7 @@ mod tests {
                 // The baseline build of the loop agrees with the one `fill` picked (AVX2
                 // where the processor has it).
                 let mut baseline = vec![0; xs.len()];
-                fast.fill_lanes(
+                fast.fill_lanes::<false>(
                     &p32,
                     &n.map(|c| c as f32),
                     [&c32[0], &c32[1], &c32[2]],
@@ -894,6 +1149,68 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn shared_walks_give_the_per_point_words() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(11);
+        // A roof (two noisy planes meeting at a ridge, where the normals turn, so groups split
+        // there), a dense blob and scattered points, 12 m from the origin.
+        let mut pts = Vec::new();
+        for _ in 0..2500 {
+            let (x, y): (f64, f64) = (rng.random_range(-0.6..0.6), rng.random_range(0.0..1.0));
+            let z = 1.0 - 0.7 * x.abs() + rng.random_range(-0.004..0.004);
+            pts.push([12.0 + x, -3.0 + y, z]);
+        }
+        for _ in 0..400 {
+            pts.push([0, 1, 2].map(|j| [12.3, -2.5, 1.2][j] + rng.random_range(0.0..0.1)));
+        }
+        for _ in 0..100 {
+            pts.push([
+                rng.random_range(10.0..14.0),
+                rng.random_range(-4.0..-1.0),
+                rng.random_range(0.0..2.0),
+            ]);
+        }
+        let cloud = Cloud::new(pts.clone(), [12.0, -2.5, 5.0]).unwrap();
+        let mut normals = normals::estimate(&cloud, &NormalParams::new(0.08).unwrap())
+            .unwrap()
+            .normals;
+        // Some points without a normal, so that groups mix both.
+        for n in normals.iter_mut().step_by(7) {
+            *n = None;
+        }
+        for (kind, s, k, v) in [
+            (SpinKind::Counts, 0.2, 8, 9),
+            (SpinKind::Counts, 0.15, 3, 5),
+            (SpinKind::Angles, 0.2, 3, 9),
+            (SpinKind::Angles, 0.1, 5, 27),
+        ] {
+            let params = SpinParams::new(kind, s, k, v).unwrap();
+            // The groups do share walks here, and some split where the normals turn.
+            let grid = Pencils::new(&pts, s * CELL_FRACTION).unwrap();
+            let sorted: Vec<_> = grid.index.iter().map(|&i| normals[i as usize]).collect();
+            let groups = groups(
+                &grid,
+                &sorted,
+                s,
+                std::f64::consts::SQRT_2 * s,
+                GROUP_POINTS,
+            );
+            assert!(groups.len() * 2 < pts.len(), "{} groups", groups.len());
+            assert!(groups.iter().any(|g| g.radii[0] > s + g.spread + 0.01));
+            let alone = words_in_groups(&pts, &normals, &params, 1, true).unwrap();
+            assert!(alone.iter().filter(|w| w.is_some()).count() > 2000);
+            for (group, f32_binning) in [(GROUP_POINTS, true), (GROUP_POINTS, false), (1, false)] {
+                let shared = words_in_groups(&pts, &normals, &params, group, f32_binning).unwrap();
+                assert!(
+                    shared == alone,
+                    "{kind:?} s {s} k {k}: groups of {group}, f32 {f32_binning}"
+                );
+            }
+            assert_eq!(words(&pts, &normals, &params).unwrap(), alone);
         }
     }
 
