@@ -603,8 +603,14 @@ impl Accumulator {
                 let (even, odd) = self.count.split_at(self.slots);
                 let count = || even[..bins].iter().zip(&odd[..bins]).map(|(a, b)| a + b);
                 let max = count().max().unwrap_or(0).max(1);
+                // Empty and fullest bins without the division: 0 / max and max / max are
+                // exactly 0 and 1, so `level` would give 0 and v − 1.
                 count()
-                    .map(|c| level(f64::from(c) / f64::from(max), v))
+                    .map(|c| match c {
+                        0 => 0,
+                        c if c == max => (v - 1) as u16,
+                        c => level(f64::from(c) / f64::from(max), v),
+                    })
                     .collect()
             }
             SpinKind::Angles => self.angle_sum[..bins]
