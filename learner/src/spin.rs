@@ -366,7 +366,7 @@ impl Binner32 {
             // processor has the feature, which `new` detected.
             return unsafe { self.fill_avx2(p, n, xyz, out) };
         }
-        self.fill_lanes::<false>(p, n, xyz, out)
+        self.fill_lanes(p, n, xyz, out)
     }
 
     /// [`Binner32::fill`] in an AVX2 build: eight neighbours per instruction instead of
@@ -377,13 +377,19 @@ impl Binner32 {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn fill_avx2(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
-        self.fill_lanes::<true>(p, n, xyz, out)
+        self.lanes::<true>(p, n, xyz, out)
+    }
+
+    /// The portable build of [`Binner32::fill`] (SSE2 on x86-64).
+    #[inline(always)]
+    fn fill_lanes(&self, p: &[f32; 3], n: &[f32; 3], xyz: [&[f32]; 3], out: &mut [u32]) -> bool {
+        self.lanes::<false>(p, n, xyz, out)
     }
 
     /// The loop of [`Binner32::fill`]; `NATIVE`: round with `round_ties_even` and `floor`
     /// (single instructions from SSE4.1 on, library calls below it).
     #[inline(always)]
-    fn fill_lanes<const NATIVE: bool>(
+    fn lanes<const NATIVE: bool>(
         &self,
         p: &[f32; 3],
         n: &[f32; 3],
@@ -439,8 +445,8 @@ impl Binner32 {
 #[cfg(test)]
 const CHUNK: usize = 64;
 
-/// Pencil cross-section as a fraction of the support (on 3DTK scan000, 0.3 and 0.5 measured
-/// alike, 0.15 and 0.8 slower).
+/// Pencil cross-section as a fraction of the support (on 3DTK scan000 with shared walks, type
+/// 1 at s = 0.2 m: 0.3 fewest instructions, 0.2 and 0.45 6 % and 11 % more).
 const CELL_FRACTION: f64 = 0.3;
 
 /// The interval of `u = x_a − p_a` along a pencil (`a` its axis) where a point within `h` of
@@ -651,8 +657,9 @@ impl Sorted<'_> {
     }
 }
 
-/// Vector lanes the gathered candidates are padded to a multiple of (AVX2's eight `f32` lanes,
-/// four times over, as the compiler unrolls the loop), so the binning loop has no scalar tail.
+/// The gathered candidates are padded to a multiple of this (of AVX2's eight `f32` lanes, with
+/// room for a compiler that unrolls the loop four times), so the binning loop has no scalar
+/// tail; it is also the block size of the search for marks to redo.
 const PAD: usize = 32;
 
 /// The candidate neighbours of a group of points, gathered from the pencil runs into one
@@ -1136,7 +1143,7 @@ mod tests {
                 // The baseline build of the loop agrees with the one `fill` picked (AVX2
                 // where the processor has it).
                 let mut baseline = vec![0; xs.len()];
-                fast.fill_lanes::<false>(
+                fast.fill_lanes(
                     &p32,
                     &n.map(|c| c as f32),
                     [&c32[0], &c32[1], &c32[2]],
