@@ -11,6 +11,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_learner::method;
 use tiltscan_learner::report::{self, data::SweepRow};
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+
+/// Gibbs chains per LDA run of a sweep without `[lda] chains` in its config.
+const SWEEP_CHAINS: usize = 1;
 use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
 
 /// Arguments of `sweep`.
@@ -34,7 +37,8 @@ pub struct Args {
     #[arg(long)]
     pub classes: Option<usize>,
     /// The fixed settings ([background], [segment], [normals], [features]
-    /// max_document_frequency, [lda] iterations/burn_in/seed/chains), as for `run`.
+    /// max_document_frequency, [lda] iterations/burn_in/seed/chains), as for `run`; a sweep
+    /// trains one Gibbs chain per LDA run unless [lda] chains says otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).
@@ -96,6 +100,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let configure = |classes: usize| -> anyhow::Result<RunConfig> {
         let mut config = RunConfig::thesis(classes)?;
+        // One chain per LDA run unless the config asks for more: the thesis ran one, and with
+        // `run`'s four the default grid takes about four times as long, past one night.
+        config.lda.chains = SWEEP_CHAINS;
         if let Some(f) = &file {
             config.apply(f)?;
         }
