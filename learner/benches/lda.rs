@@ -1,6 +1,6 @@
 //! tiltscan-learn's LDA against tomotopy, side by side on the same synthetic corpora.
 //!
-//! `cargo bench -p tiltscan-learner --bench lda [-- --iterations N --topics 5,50 --repeats R]`
+//! `cargo bench -p tiltscan-learner --bench lda [-- --iterations N --topics 5,50 --repeats R --seeds S]`
 //!
 //! For each T it draws a corpus from the LDA generative process (D = 1,000 documents of
 //! 1,800–2,200 tokens, W = 5,000 before dropping never-drawn words, alpha = beta = 0.05), writes
@@ -9,7 +9,10 @@
 //! with the same alpha, beta, T and iterations, the four runs taking turns, `R` rounds (3 by
 //! default). Each process reports its training time, CPU time and peak resident set; the bench
 //! scores each run's dominant topics against the generator's truth (Hungarian-matched) and prints
-//! a Markdown table of the medians over the rounds, with the load average around each T.
+//! a Markdown table of the medians over the rounds, with the load average around each T. With
+//! `--seeds S` it then trains both tools (1 thread) with seeds 1 to S and prints each seed's
+//! recovery and LL/token and their means: one seed's recovery differs between runs of a tool by
+//! a document or two, so comparing tools on one seed says little.
 //! Needs `python3` with `tomotopy` installed.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
@@ -51,6 +54,7 @@ fn main() {
         .map(|t| t.parse().unwrap())
         .collect();
     let repeats: usize = arg(&args, "--repeats").map_or(3, |v| v.parse().unwrap());
+    let seeds: u64 = arg(&args, "--seeds").map_or(0, |v| v.parse().unwrap());
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("lda-bench");
     std::fs::create_dir_all(&dir).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/tomotopy_compare.py");
@@ -97,10 +101,11 @@ fn main() {
                 threads.to_string(),
             ]
         };
-        let ours = |threads: usize| {
+        let ours_seeded = |threads: usize, seed: u64| {
             let mut a = vec!["lda".to_string()];
             a.extend(common(threads));
-            a.extend(["--seed", "1", "--json", "--trace-every"].map(String::from));
+            a.extend(["--seed".to_string(), seed.to_string()]);
+            a.extend(["--json", "--trace-every"].map(String::from));
             a.push(iterations.to_string());
             let v = run_json(Command::new(learn).args(&a));
             Run {
@@ -115,8 +120,14 @@ fn main() {
                 ll: v["log_likelihood_per_token"].as_f64().unwrap(),
             }
         };
-        let theirs = |threads: usize| {
-            let v = run_json(Command::new("python3").arg(&script).args(common(threads)));
+        let ours = |threads: usize| ours_seeded(threads, 1);
+        let theirs_seeded = |threads: usize, seed: u64| {
+            let v = run_json(
+                Command::new("python3")
+                    .arg(&script)
+                    .args(common(threads))
+                    .args(["--seed".to_string(), seed.to_string()]),
+            );
             Run {
                 tool: v["tool"].as_str().unwrap().to_string(),
                 threads,
@@ -129,6 +140,7 @@ fn main() {
                 ll: v["log_likelihood_per_token"].as_f64().unwrap(),
             }
         };
+        let theirs = |threads: usize| theirs_seeded(threads, 1);
         let load_before = loadavg();
         let mut rounds: Vec<[Run; 4]> = Vec::new();
         for _ in 0..repeats {
@@ -172,6 +184,29 @@ fn main() {
             ours1.peak_rss / theirs1.peak_rss,
             100.0 * (ours1.ll - theirs1.ll) / theirs1.ll.abs(),
         );
+        if seeds > 0 {
+            let mut sums = [0.0f64; 4];
+            for seed in 1..=seeds {
+                let (a, b) = (ours_seeded(1, seed), theirs_seeded(1, seed));
+                println!(
+                    "T = {topics}, seed {seed}: recovery ours {:.1} %, tomotopy {:.1} %; LL/token \
+                     ours {:.4}, tomotopy {:.4}",
+                    a.recovery, b.recovery, a.ll, b.ll
+                );
+                for (s, x) in sums.iter_mut().zip([a.recovery, b.recovery, a.ll, b.ll]) {
+                    *s += x / seeds as f64;
+                }
+            }
+            println!(
+                "T = {topics}, seeds 1-{seeds} (means): recovery ours {:.2} %, tomotopy {:.2} %; \
+                 LL/token ours {:.4}, tomotopy {:.4} ({:+.2} %)",
+                sums[0],
+                sums[1],
+                sums[2],
+                sums[3],
+                100.0 * (sums[2] - sums[3]) / sums[3].abs()
+            );
+        }
     }
     println!();
     println!(
