@@ -38,7 +38,7 @@ pub struct Args {
     sample_lag: usize,
     /// Document chunks sampled in parallel; results depend on this, never on --threads
     /// [default: one per 65,536 tokens, rounded down to a power of two, 1 to 16; 1 is exact
-    /// sequential Gibbs sampling].
+    /// sequential Gibbs sampling; the first sweep always runs as one chunk].
     #[arg(long)]
     chunks: Option<usize>,
     /// Worker threads [default: all cores].

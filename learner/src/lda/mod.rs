@@ -20,8 +20,10 @@
 //! on 1 thread, 2 threads or 64, and on every run. With `chunks = 1` the sampler is exact
 //! sequential Gibbs; with more chunks a chunk does not see the other chunks' changes of the same
 //! sweep, which Newman et al. found not to hurt perplexity when chunks are large, while it lets
-//! `chunks` threads work at once. The default ([`auto_chunks`]) keeps small corpora exact and
-//! gives large ones 16 chunks, enough for 2–16 cores with balanced load.
+//! `chunks` threads work at once. The first sweep ([`WARMUP_SWEEPS`]) always runs as one chunk,
+//! so that the topics' symmetry is broken once rather than differently in every chunk. The
+//! default ([`auto_chunks`]) keeps small corpora exact and gives large ones 16 chunks, enough
+//! for 2–16 cores with balanced load.
 //!
 //! # Layout and sampler
 //! A document's tokens are grouped by word (the LDA-C entries), so the word's row of the
@@ -138,6 +140,9 @@ impl LdaParams {
         Ok(())
     }
 }
+
+/// Sweeps at the start of training that run as one chunk (exact Gibbs), whatever `chunks` is.
+pub const WARMUP_SWEEPS: usize = 1;
 
 /// Tokens per chunk below which splitting further costs more accuracy than it gains speed.
 pub const TOKENS_PER_CHUNK: usize = 1 << 16;
@@ -666,8 +671,19 @@ fn train_chain(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFi
     let mut phi_sum = vec![0.0f64; vocabulary * t];
     let mut theta_sum = vec![0.0f64; d * t];
     let mut samples = 0;
+    let sequential = [0, d];
     for it in 0..params.iterations {
-        state.sweep(&layout, &bounds, &mut workers, |chunk| {
+        // The first sweep runs as one chunk: from the random start, chunks sampled apart each
+        // break the topics' symmetry their own way, and the chain can settle with topics
+        // merged and split. Measured at T = 5, 100 sweeps, seeds 1-20 of the benchmark corpus:
+        // 3 chains stuck in such a mode with 16 chunks from the start, 1 with this sweep (one
+        // chunk throughout: 0 of seeds 1-20, 2 of seeds 21-40; tomotopy: 1 of seeds 1-20).
+        let bounds = if it < WARMUP_SWEEPS {
+            &sequential[..]
+        } else {
+            &bounds[..]
+        };
+        state.sweep(&layout, bounds, &mut workers, |chunk| {
             stream(seed, DOMAIN_SWEEP, it as u64, chunk as u64)
         });
         let done = it + 1;

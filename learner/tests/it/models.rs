@@ -76,6 +76,27 @@ fn bit_identical_on_one_and_two_threads_and_across_runs() {
 }
 
 #[test]
+fn the_first_sweep_runs_as_one_chunk_and_later_sweeps_in_chunks() {
+    let c = corpus(40, 4, 150, 2);
+    let run = |chunks: usize, iterations: usize| {
+        let p = LdaParams {
+            chunks: Some(chunks),
+            iterations,
+            burn_in: 0,
+            sample_lag: 1,
+            trace_every: 1,
+            ..LdaParams::new(4)
+        };
+        pool(2).install(|| lda::train(&c.docs, &p, 5)).unwrap()
+    };
+    assert_eq!(lda::WARMUP_SWEEPS, 1);
+    // After the warm-up sweep, 16 chunks are where 1 chunk is...
+    assert_eq!(run(16, 1).all_assignments(), run(1, 1).all_assignments());
+    // ...and after the next they are not: that sweep ran in chunks.
+    assert_ne!(run(16, 2).all_assignments(), run(1, 2).all_assignments());
+}
+
+#[test]
 fn several_chains_keep_the_most_likely_one() {
     let c = corpus(30, 3, 120, 3);
     let one = params(3);
