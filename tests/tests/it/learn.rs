@@ -22,7 +22,7 @@ use tiltscan_learner::report::data::Summary;
 use tiltscan_learner::run::{self, RunConfig, RunOutcome};
 use tiltscan_protocol::corpus::{SCENES_DIR, TRUTH_DIR};
 use tiltscan_protocol::truth::SceneTruth;
-use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
+use tiltscan_sim::capture::{CapturedScene, SimCaptureOptions, capture_worlds};
 use tiltscan_sim::world::{Point3, Ray, Scene, Vector3, World};
 
 /// The simulator's range noise (`Optics::default().noise_sigma_m`), metres.
@@ -53,6 +53,23 @@ fn corpus_one(scene: usize) -> PathBuf {
         .join(format!("scene{scene:02}.toml"))
 }
 
+/// Captures `worlds` into `corpus` on the simulated robot in virtual time, capture seed 7.
+fn capture_seed_7(worlds: &[PathBuf], corpus: &Path) -> Vec<CapturedScene> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap();
+    let options = SimCaptureOptions {
+        seed: 7,
+        description: "tests/it/learn.rs".to_owned(),
+        ..SimCaptureOptions::default()
+    };
+    runtime
+        .block_on(capture_worlds(worlds, corpus, &options, &mut |_, _| {}))
+        .unwrap()
+}
+
 /// Corpus one, captured on first use (each test can run alone).
 fn captured() -> &'static Captured {
     static CAPTURED: OnceLock<Captured> = OnceLock::new();
@@ -60,20 +77,8 @@ fn captured() -> &'static Captured {
         let worlds: Vec<PathBuf> = (1..=12).map(corpus_one).collect();
         let dir = tempfile::tempdir().unwrap();
         let corpus = dir.path().join("corpus_one");
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .start_paused(true)
-            .build()
-            .unwrap();
-        let options = SimCaptureOptions {
-            seed: 7,
-            description: "tests/it/learn.rs".to_owned(),
-            ..SimCaptureOptions::default()
-        };
         let start = Instant::now();
-        let scenes = runtime
-            .block_on(capture_worlds(&worlds, &corpus, &options, &mut |_, _| {}))
-            .unwrap();
+        let scenes = capture_seed_7(&worlds, &corpus);
         eprintln!(
             "captured {} scenes in {:.1} s",
             scenes.len(),
@@ -776,19 +781,7 @@ fn learn_corpus_two_segments_into_its_82_objects() {
         .collect();
     let dir = tempfile::tempdir().unwrap();
     let corpus = dir.path().join("corpus_two");
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap();
-    let options = SimCaptureOptions {
-        seed: 7,
-        description: "tests/it/learn.rs".to_owned(),
-        ..SimCaptureOptions::default()
-    };
-    runtime
-        .block_on(capture_worlds(&worlds, &corpus, &options, &mut |_, _| {}))
-        .unwrap();
+    capture_seed_7(&worlds, &corpus);
     let prepared = method::prepare(&corpus, &PrepareParams::for_rooms().unwrap()).unwrap();
     let mut seen = BTreeMap::new();
     for (si, scene) in prepared.scenes.iter().enumerate() {
