@@ -820,3 +820,47 @@ fn learn_corpus_two_segments_into_its_82_objects() {
     assert_eq!(prepared.segments.len(), 82);
     assert_eq!(seen.len(), 82);
 }
+
+/// `tiltscan-learn sweep` trains one Gibbs chain per LDA run unless its `--config` sets
+/// `[lda] chains` (`run` keeps four): the chain count is recorded in `sweep/sweep.json`.
+#[test]
+fn learn_cli_sweep_trains_one_chain_unless_configured() {
+    let _cores = crate::real_time_blocking();
+    let t = trained();
+    let dir = t.dir.path().join("cli-sweep");
+    std::fs::create_dir_all(&dir).unwrap();
+    let grid = dir.join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [9]\nalphas = [0.05]\n\
+         betas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let config = dir.join("chains.toml");
+    std::fs::write(
+        &config,
+        "[lda]\nchains = 2\niterations = 60\nburn_in = 30\n",
+    )
+    .unwrap();
+    let fast = dir.join("fast.toml");
+    std::fs::write(&fast, "[lda]\niterations = 60\nburn_in = 30\n").unwrap();
+    for (name, cfg, want) in [("default", &fast, 1), ("two", &config, 2)] {
+        let out = dir.join(name);
+        let o = learn(&[
+            "sweep".as_ref(),
+            t.train.as_os_str(),
+            "--grid".as_ref(),
+            grid.as_os_str(),
+            "--config".as_ref(),
+            cfg.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(o.status.success());
+        let spec: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("sweep/sweep.json")).unwrap()).unwrap();
+        assert_eq!(spec["chains"], want, "{name}: {spec}");
+        let rows = std::fs::read_to_string(out.join("sweep/results.jsonl")).unwrap();
+        assert_eq!(rows.lines().count(), 1, "{rows}");
+    }
+}
