@@ -518,11 +518,13 @@ impl<const NB: usize> Fixed<NB> {
         let mut nk = [[0u32; BLOCK]; NB];
         nk.as_flattened_mut()[..nk_in.len()].copy_from_slice(nk_in);
         let (mut inv, mut inv_less) = ([[0.0f32; BLOCK]; NB], [[0.0f32; BLOCK]; NB]);
-        for j in 0..k.topics {
-            let (b, l) = (j / BLOCK, j % BLOCK);
-            inv[b][l] = Kernel::reciprocal(nk[b][l] as i32, k);
-            inv_less[b][l] = Kernel::reciprocal(nk[b][l] as i32 - 1, k);
-        }
+        let t = nk_in.len();
+        reciprocals(
+            &nk.as_flattened()[..t],
+            &mut inv.as_flattened_mut()[..t],
+            &mut inv_less.as_flattened_mut()[..t],
+            k,
+        );
         Self {
             nd: [[0; BLOCK]; NB],
             nk,
@@ -538,10 +540,7 @@ impl<const NB: usize> Fixed<NB> {
         self.nd = [[0; BLOCK]; NB];
         self.nd.as_flattened_mut()[..nd.len()].copy_from_slice(nd);
         self.coef = [[0.0; BLOCK]; NB];
-        for j in 0..k.topics {
-            let (b, l) = (j / BLOCK, j % BLOCK);
-            self.coef[b][l] = (self.nd[b][l] as f32 + k.alpha) * self.inv[b][l];
-        }
+        coefficients(nd, self.inv.as_flattened(), self.coef.as_flattened_mut(), k);
     }
 
     /// The weights of the block of topic `old` for a token of that topic, its own lane as if
@@ -562,20 +561,61 @@ impl<const NB: usize> Fixed<NB> {
     /// Moves a token from topic `old` to `new` in the counts and the factors.
     #[inline(always)]
     fn move_token(&mut self, row: &mut [[u32; BLOCK]; NB], old: usize, new: usize, k: &Consts) {
-        let (ob, ol) = (old / BLOCK, old % BLOCK);
-        let (nb, nl) = (new / BLOCK, new % BLOCK);
-        row[ob][ol] -= 1;
-        row[nb][nl] += 1;
-        self.nd[ob][ol] -= 1;
-        self.nd[nb][nl] += 1;
-        self.nk[ob][ol] -= 1;
-        self.nk[nb][nl] += 1;
-        self.inv[ob][ol] = self.inv_less[ob][ol];
-        self.inv_less[ob][ol] = Kernel::reciprocal(self.nk[ob][ol] as i32 - 1, k);
-        self.inv_less[nb][nl] = self.inv[nb][nl];
-        self.inv[nb][nl] = Kernel::reciprocal(self.nk[nb][nl] as i32, k);
-        self.coef[ob][ol] = (self.nd[ob][ol] as f32 + k.alpha) * self.inv[ob][ol];
-        self.coef[nb][nl] = (self.nd[nb][nl] as f32 + k.alpha) * self.inv[nb][nl];
+        Factors {
+            nd: self.nd.as_flattened_mut(),
+            nk: self.nk.as_flattened_mut(),
+            inv: self.inv.as_flattened_mut(),
+            inv_less: self.inv_less.as_flattened_mut(),
+            coef: self.coef.as_flattened_mut(),
+        }
+        .move_token(row.as_flattened_mut(), old, new, k);
+    }
+}
+
+/// 1/(n_j + Wβ) and 1/(n_j − 1 + Wβ) of the topic totals `nk`.
+#[inline(always)]
+fn reciprocals(nk: &[u32], inv: &mut [f32], inv_less: &mut [f32], k: &Consts) {
+    for ((inv, less), &n) in inv.iter_mut().zip(inv_less).zip(nk) {
+        *inv = Kernel::reciprocal(n as i32, k);
+        *less = Kernel::reciprocal(n as i32 - 1, k);
+    }
+}
+
+/// coef_j = (n_dj + α)·inv_j of a document's topic counts `nd`.
+#[inline(always)]
+fn coefficients(nd: &[u32], inv: &[f32], coef: &mut [f32], k: &Consts) {
+    for ((c, &n), &inv) in coef.iter_mut().zip(nd).zip(inv) {
+        *c = (n as f32 + k.alpha) * inv;
+    }
+}
+
+/// The counts and factors a move changes, flattened (topic j at index j), as both samplers
+/// keep them.
+struct Factors<'a> {
+    nd: &'a mut [u32],
+    nk: &'a mut [u32],
+    inv: &'a mut [f32],
+    inv_less: &'a mut [f32],
+    coef: &'a mut [f32],
+}
+
+impl Factors<'_> {
+    /// Moves a token from topic `old` to `new`: its word's row, its document's counts, the
+    /// totals, and the reciprocals and coefficients of the two topics.
+    #[inline(always)]
+    fn move_token(self, row: &mut [u32], old: usize, new: usize, k: &Consts) {
+        row[old] -= 1;
+        row[new] += 1;
+        self.nd[old] -= 1;
+        self.nd[new] += 1;
+        self.nk[old] -= 1;
+        self.nk[new] += 1;
+        self.inv[old] = self.inv_less[old];
+        self.inv_less[old] = Kernel::reciprocal(self.nk[old] as i32 - 1, k);
+        self.inv_less[new] = self.inv[new];
+        self.inv[new] = Kernel::reciprocal(self.nk[new] as i32, k);
+        self.coef[old] = (self.nd[old] as f32 + k.alpha) * self.inv[old];
+        self.coef[new] = (self.nd[new] as f32 + k.alpha) * self.inv[new];
     }
 }
 
@@ -628,18 +668,12 @@ impl Kernel {
 
     /// Takes the topic totals of a new chunk.
     pub(crate) fn begin_chunk(&mut self, nk: &[u32], k: &Consts) {
-        for ((inv, less), &n) in self.inv.iter_mut().zip(&mut self.inv_less).zip(nk) {
-            *inv = Self::reciprocal(n as i32, k);
-            *less = Self::reciprocal(n as i32 - 1, k);
-        }
+        reciprocals(nk, &mut self.inv, &mut self.inv_less, k);
     }
 
     /// Takes the topic counts of a new document.
     pub(crate) fn begin_doc(&mut self, nd: &[u32], k: &Consts) {
-        let coef = self.coef.as_flattened_mut();
-        for ((c, &n), &inv) in coef.iter_mut().zip(nd).zip(&self.inv) {
-            *c = (n as f32 + k.alpha) * inv;
-        }
+        coefficients(nd, &self.inv, self.coef.as_flattened_mut(), k);
     }
 
     /// Draws a new topic for a token of topic `old` from p(z = j | rest) ∝ (n_wj + β)·(n_dj +
@@ -677,19 +711,14 @@ impl Kernel {
         }
         let new = search(&mut self.bsum[..nb], k.topics, u01, |b| self.weights[b]);
         if new != old {
-            let (new_block, new_lane) = (new / BLOCK, new % BLOCK);
-            row[old_block][old_lane] -= 1;
-            row[new_block][new_lane] += 1;
-            nd[old] -= 1;
-            nd[new] += 1;
-            nk[old] -= 1;
-            nk[new] += 1;
-            self.inv[old] = self.inv_less[old];
-            self.inv_less[old] = Self::reciprocal(nk[old] as i32 - 1, k);
-            self.inv_less[new] = self.inv[new];
-            self.inv[new] = Self::reciprocal(nk[new] as i32, k);
-            self.coef[old_block][old_lane] = (nd[old] as f32 + k.alpha) * self.inv[old];
-            self.coef[new_block][new_lane] = (nd[new] as f32 + k.alpha) * self.inv[new];
+            Factors {
+                nd,
+                nk,
+                inv: &mut self.inv,
+                inv_less: &mut self.inv_less,
+                coef: self.coef.as_flattened_mut(),
+            }
+            .move_token(row.as_flattened_mut(), old, new, k);
         }
         new
     }
