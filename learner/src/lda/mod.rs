@@ -39,8 +39,8 @@
 //! topics a document's counts, the topic totals and the reciprocals 1/(n_j + Wβ) are fixed-size
 //! arrays for the whole chunk (an AVX2 build of that code runs where the processor has it,
 //! with bit-identical draws, so a seed gives the same model on every x86-64 machine);
-//! reciprocals are kept for n_j and n_j − 1, so a token costs no
-//! division unless it moves. A SparseLDA bucket kernel (Yao et al. 2009) was built and
+//! reciprocals are kept for n_j and n_j − 1, so a token costs no division unless it moves.
+//! A SparseLDA bucket kernel (Yao et al. 2009) was built and
 //! measured no faster at T = 50 on the benchmark corpora — their word rows are not sparse
 //! enough to repay the bookkeeping — so it was dropped.
 
