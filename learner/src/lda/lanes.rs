@@ -122,7 +122,7 @@ impl Lanes for Portable {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use avx2::Avx2;
+pub(crate) use avx2::{Avx2, Avx512};
 
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
@@ -140,6 +140,29 @@ mod avx2 {
         /// `Some` where the processor has AVX2.
         pub(crate) fn new() -> Option<Self> {
             std::arch::is_x86_feature_detected!("avx2").then_some(Self(()))
+        }
+    }
+
+    /// Proof that the processor has AVX2 and AVX-512 F, VL, BW and DQ (every AVX-512 processor
+    /// since Skylake-SP): only [`Avx512::new`] makes one. The block operations stay
+    /// [`Avx2`]'s; code built with these features may use the wider instruction set.
+    #[derive(Clone, Copy)]
+    pub(crate) struct Avx512(Avx2);
+
+    impl Avx512 {
+        /// `Some` where the processor has AVX2 and AVX-512 F, VL, BW and DQ.
+        pub(crate) fn new() -> Option<Self> {
+            let avx2 = Avx2::new()?;
+            (std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx512bw")
+                && std::arch::is_x86_feature_detected!("avx512dq"))
+            .then_some(Self(avx2))
+        }
+
+        /// The AVX2 block operations, which the processor has too.
+        pub(crate) fn avx2(self) -> Avx2 {
+            self.0
         }
     }
 

@@ -6,7 +6,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 #[cfg(target_arch = "x86_64")]
-use super::lanes::Avx2;
+use super::lanes::{Avx2, Avx512};
 use super::lanes::{Lanes, Portable};
 use super::likelihood::collapsed_log_likelihood;
 use super::{Layout, LdaParams, uniform};
@@ -222,6 +222,8 @@ pub(crate) struct Workers {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Path {
     Best,
+    /// The AVX2 build even where AVX-512 is there (the baseline build without AVX2).
+    Avx2,
     Portable,
     General,
 }
@@ -299,6 +301,7 @@ impl Worker {
         #[cfg(test)]
         match path {
             Path::Best => run_chunk_any(args),
+            Path::Avx2 => run_chunk_no_avx512(args),
             Path::Portable => run_chunk_portable(args),
             Path::General => run_chunk::<0>(args),
         }
@@ -355,16 +358,35 @@ fn run_chunk<const NB: usize>(args: ChunkArgs<'_, '_>) {
 }
 
 /// Samples one chunk with the fixed-block sampler for up to 64 topics, the general kernel
-/// above. On x86-64 processors with AVX2 (eight lanes per instruction where the baseline has
-/// four) the fixed-block samplers run in an AVX2 build of the same code: measured 15 % faster
-/// at T = 50. Rust never fuses a multiply and an add on its own, so both builds compute the
-/// same floats and draw the same topics (a test runs both where it can).
+/// above, in the best build of the same code the processor runs. Rust never fuses a multiply
+/// and an add on its own, so every build computes the same floats and draws the same topics (a
+/// test runs each where it can):
+///
+/// - with AVX-512: the AVX2 block operations, built with AVX-512 enabled, which gives the
+///   compiler 32 vector registers and mask registers (measured 4 % faster at T = 50 and 6 % at
+///   T = 5 than the AVX2 build, 100 sweeps);
+/// - with AVX2: the AVX2 build (eight lanes per instruction where the baseline has four:
+///   measured 15 % faster at T = 50);
+/// - otherwise the baseline build.
 fn run_chunk_any(args: ChunkArgs<'_, '_>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(lanes) = Avx512::new() {
+        #[allow(unsafe_code)]
+        // SAFETY: the only requirement of a `target_feature` function is that the processor
+        // has the features, which `Avx512::new` checked.
+        unsafe {
+            return run_chunk_avx512(lanes, args);
+        }
+    }
+    run_chunk_no_avx512(args);
+}
+
+/// [`run_chunk_any`] where the processor has no AVX-512.
+fn run_chunk_no_avx512(args: ChunkArgs<'_, '_>) {
     #[cfg(target_arch = "x86_64")]
     if let Some(lanes) = Avx2::new() {
         #[allow(unsafe_code)]
-        // SAFETY: the only requirement of a `target_feature` function is that the processor
-        // has the feature, which `Avx2::new` checked.
+        // SAFETY: as above, checked by `Avx2::new`.
         unsafe {
             return run_chunk_avx2(lanes, args);
         }
@@ -382,6 +404,13 @@ fn run_chunk_portable(args: ChunkArgs<'_, '_>) {
 #[target_feature(enable = "avx2")]
 fn run_chunk_avx2(lanes: Avx2, args: ChunkArgs<'_, '_>) {
     dispatch_fixed!(lanes, args, run_chunk_fixed_avx2);
+}
+
+/// [`run_chunk_any`] with AVX-512 enabled (the AVX2 block operations).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512bw,avx512dq")]
+fn run_chunk_avx512(lanes: Avx512, args: ChunkArgs<'_, '_>) {
+    dispatch_fixed!(lanes.avx2(), args, run_chunk_fixed_avx512);
 }
 
 /// Calls the fixed-block sampler `f::<NB>` for the rows' block count, the general kernel for
@@ -412,6 +441,13 @@ fn run_chunk_fixed_portable<const NB: usize>(lanes: Portable, args: ChunkArgs<'_
 #[inline(never)]
 #[target_feature(enable = "avx2")]
 fn run_chunk_fixed_avx2<const NB: usize>(lanes: Avx2, args: ChunkArgs<'_, '_>) {
+    run_chunk_fixed::<NB, _>(lanes, args);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[inline(never)]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512bw,avx512dq")]
+fn run_chunk_fixed_avx512<const NB: usize>(lanes: Avx2, args: ChunkArgs<'_, '_>) {
     run_chunk_fixed::<NB, _>(lanes, args);
 }
 
@@ -886,7 +922,7 @@ mod tests {
     fn fixed_block_samplers_draw_what_the_general_kernel_draws() {
         use rand_xoshiro::rand_core::SeedableRng;
         // Every block count of the fixed samplers, with and without padding, several chunks.
-        for t in [1, 2, 5, 8, 9, 16, 23, 50, 64] {
+        for t in [1, 2, 5, 8, 9, 16, 23, 30, 40, 47, 50, 64] {
             let p = crate::synth::SynthParams {
                 documents: 40,
                 vocabulary: 300,
@@ -908,7 +944,7 @@ mod tests {
                 state.initialise(&layout, |n| super::super::below(&mut init, n));
                 state
             };
-            let mut states = [Path::Best, Path::Portable, Path::General].map(|path| {
+            let mut states = [Path::Best, Path::Avx2, Path::Portable, Path::General].map(|path| {
                 let mut state = State::new(&layout, w, t, &params);
                 state.z.clone_from(&start.z);
                 state.nwk.clone_from(&start.nwk);
@@ -928,8 +964,9 @@ mod tests {
                     state.nk.clone(),
                 )
             });
-            let [fixed, portable, general] = &mut states;
+            let [fixed, avx2, portable, general] = &mut states;
             assert_eq!(fixed, general, "T = {t}");
+            assert_eq!(avx2, general, "T = {t}");
             assert_eq!(portable, general, "T = {t}");
             // The chain moved: samplers that never moved a token would agree trivially.
             assert!(t == 1 || fixed.0 != start.z, "T = {t}");
