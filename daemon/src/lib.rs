@@ -3,24 +3,17 @@
 //! The binary `tiltscand` is a thin layer over this library; all protocol logic lives in
 //! `tiltscan-protocol`.
 
-/// Capture: sweeps of the hinge into scene files.
 pub mod capture;
 
-/// The `tiltscand run` configuration file.
 pub mod config;
 
-/// `tiltscand decode`: raw serial captures to readable telegram events.
 pub mod decode;
 
-/// The PowerCube hinge driver.
 pub mod hinge;
 pub mod lms;
 
-/// Crash-safe storage of scenes in a corpus directory.
 pub mod store;
 
-/// Byte and frame transports to the devices.
 pub mod transport;
 
-/// `tiltscand run`: the control socket, signals and the capture job.
 pub mod service;

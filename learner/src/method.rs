@@ -4,7 +4,7 @@
 //! every scene (and its truth, when the simulator wrote one), remove the background planes
 //! scene by scene, segment, and estimate the normals of every segment's points from that
 //! segment alone. [`bags`] then turns the prepared segments into bags of words for one
-//! spin-image setting (one document per segment, segments in scene order), and [`evaluate`]
+//! spin-image setting (one document per segment, segments in scene order), and [`evaluate()`]
 //! trains LDA and the hierarchical baseline on them and scores both against the truth.
 //!
 //! A segment's true class is the class of the object most of its points hit; segments whose

@@ -9,7 +9,7 @@
 //!
 //! Neighbourhoods are streamed: each radius query's points are folded into running sums
 //! (relative to `p`, which keeps the sums small) and never stored, so memory does not grow with
-//! the neighbourhood size. The points are sorted into pencils ([`crate::pencils`]) so that a
+//! the neighbourhood size. The points are sorted into pencils (the crate's private `pencils` module) so that a
 //! neighbourhood is read as a few contiguous runs; queries run in parallel with rayon, in that
 //! sorted order. The smallest eigenvector comes in closed form where that is accurate, else from
 //! nalgebra's iterative solver.

@@ -505,7 +505,7 @@ pub fn topic_colour(t: u16) -> [u8; 3] {
     io::segment_colour(u32::from(t))
 }
 
-/// What [`write`] wrote.
+/// What [`write()`] wrote.
 #[derive(Debug, Clone)]
 pub struct RunFiles {
     /// `run.json`.

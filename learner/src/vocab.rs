@@ -3,7 +3,7 @@
 //! Ids are dense and assigned in first-seen order while walking segments in id order and, within
 //! a segment, points in cloud order, so the same input always gives the same ids.
 //!
-//! Files written by [`write_corpus`](crate::vocab::write_corpus) into one directory:
+//! Files written by [`write_corpus`] into one directory:
 //! - `bags.ldac`: one LDA-C line per segment, in segment order (`N id:count ...`, see
 //!   [`crate::ldac`]).
 //! - `vocabulary.txt`: a header line `# tiltscan vocabulary v1 type=T support=S raster=K

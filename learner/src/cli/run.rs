@@ -18,6 +18,8 @@ pub struct Args {
     pub classes: usize,
     /// A TOML file changing the defaults ([background], [segment], [normals], [features],
     /// [lda]); see learner/examples/run.toml.
+    // The brackets are TOML section names in `--help`, not links.
+    #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// The output folder (run.json, model, labelled PLY, report/).

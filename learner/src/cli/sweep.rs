@@ -39,6 +39,8 @@ pub struct Args {
     /// The fixed settings ([background], [segment], [normals], [features]
     /// max_document_frequency, [lda] iterations/burn_in/seed/chains), as for `run`; a sweep
     /// trains one Gibbs chain per LDA run unless [lda] chains says otherwise.
+    // The brackets are TOML section names in `--help`, not links.
+    #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).

@@ -1,11 +1,11 @@
 //! Reports: the figures and tables of a run (and of a sweep, when there is one), as a
 //! self-contained `report.html` with SVG figures, PNG copies and a `summary.json`.
 //!
-//! Three steps, each usable alone: [`load`](crate::report::load) reads and checks
+//! Three steps, each usable alone: [`load`] reads and checks
 //! `DIR/run.json` and, when present, `DIR/sweep/results.jsonl`;
-//! [`render`](crate::report::render) draws everything in memory;
-//! [`Rendered::save`](crate::report::Rendered::save) writes it.
-//! [`write`](crate::report::write) does all three. The same input gives the same bytes: maps
+//! [`render`] draws everything in memory;
+//! [`Rendered::save`] writes it.
+//! [`write()`] does all three. The same input gives the same bytes: maps
 //! are ordered, floats are grouped by their bits, and the PNGs are rasterised from the SVGs
 //! with an embedded font (no system fonts), so SVG and PNG show the same thing.
 
