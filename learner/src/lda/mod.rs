@@ -617,21 +617,31 @@ pub fn train(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFit,
     if params.chains == 1 {
         return train_chain(docs, params, seed);
     }
-    let fits: Vec<LdaFit> = (0..params.chains)
+    // Reduced as the chains finish, so no more fits are held at once than the pool runs
+    // (not all of them); the pick is a maximum over a total order, so the result does not
+    // depend on the order rayon combines them in.
+    let best = (0..params.chains)
         .into_par_iter()
-        .map(|c| train_chain(docs, params, chain_seed(seed, c)))
-        .collect::<Result<_, _>>()?;
-    let mut best: Option<LdaFit> = None;
-    for fit in fits {
-        // `>` keeps the earlier chain on a tie; a NaN never beats a number.
-        if best.as_ref().is_none_or(|b| {
-            let (new, old) = (fit.log_likelihood_per_token(), b.log_likelihood_per_token());
-            new > old || (old.is_nan() && !new.is_nan())
-        }) {
-            best = Some(fit);
-        }
+        .map(|c| train_chain(docs, params, chain_seed(seed, c)).map(|fit| (c, fit)))
+        .try_reduce_with(|a, b| Ok(if beats(&b, &a) { b } else { a }))
+        .transpose()?;
+    best.map(|(_, fit)| fit)
+        .ok_or(LdaError::ZeroParameter("chains"))
+}
+
+/// Whether chain `a` is more likely than chain `b`: a higher final log-likelihood, a number
+/// over a NaN, and on a tie the lower chain.
+fn beats(a: &(usize, LdaFit), b: &(usize, LdaFit)) -> bool {
+    let (la, lb) = (
+        a.1.log_likelihood_per_token(),
+        b.1.log_likelihood_per_token(),
+    );
+    match (la.is_nan(), lb.is_nan()) {
+        (false, true) => true,
+        (true, false) => false,
+        (true, true) => a.0 < b.0,
+        (false, false) => la > lb || (la == lb && a.0 < b.0),
     }
-    best.ok_or(LdaError::ZeroParameter("chains"))
 }
 
 /// One Gibbs chain of [`train`].

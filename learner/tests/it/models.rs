@@ -114,6 +114,9 @@ fn several_chains_keep_the_most_likely_one() {
         ..one.clone()
     };
     let best = pool(2).install(|| lda::train(&c.docs, &four, 7)).unwrap();
+    // The chains are reduced as they finish; the pick must not depend on the order.
+    let serial = pool(1).install(|| lda::train(&c.docs, &four, 7)).unwrap();
+    assert_eq!(best.all_assignments(), serial.all_assignments());
     let max = lls.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(best.log_likelihood_per_token(), max);
     let k = lls.iter().position(|&l| l == max).unwrap();
