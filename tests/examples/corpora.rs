@@ -61,7 +61,9 @@ impl Class {
 }
 
 const BUILDS: [&str; 4] = ["slim", "average", "broad", "child"];
-const STANCES: [&str; 5] = ["standing", "walking", "arm_out", "reaching", "arms_raised"];
+/// Corpus two's "four different persons in slightly varied stances": the everyday standing
+/// postures ([`tiltscan_sim::world::Stance::EVERYDAY`]), each person taking all four.
+const STANCES: [&str; 4] = ["standing", "at_ease", "hands_in_front", "small_step"];
 
 /// One scene to generate: its objects' classes, and which of them are to stand partly hidden
 /// behind the object before them. (Humans take builds and stances in corpus order.)
@@ -294,7 +296,7 @@ fn draw(
                 // Person p of four, in the j-th of its stances (all different).
                 let (p, j) = (*humans % 4, *humans / 4);
                 *humans += 1;
-                let (b, s) = (BUILDS[p], STANCES[(j + 2 * p) % 5]);
+                let (b, s) = (BUILDS[p], STANCES[(j + p) % 4]);
                 // People mostly face the robot, give or take.
                 yaw = round(180.0 + rng.random_range(-100.0..100.0), 1.0);
                 (

@@ -43,11 +43,24 @@ impl Build {
 }
 
 /// One of the postures a human can hold.
+///
+/// The first four are everyday standing postures that differ only a little — arms hanging or
+/// hands held in front, weight on one leg, a short step — which is what the thesis's corpus two
+/// has: "four different persons in slightly varied stances" (§5.1.2), people upright and in
+/// view whose arms are where they happen to be ("the spin images are affected by the exact
+/// position of the arms", §5.2). The last four are wide postures for other worlds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stance {
     /// Upright, arms hanging.
     Standing,
+    /// Weight on the right leg, the left knee relaxed, arms hanging a little away from the body.
+    AtEase,
+    /// Upright, elbows bent so that the hands are held in front at waist height (as when holding
+    /// a phone or clasping them).
+    HandsInFront,
+    /// A short step (feet about a quarter of a metre apart front to back), arms swinging a little.
+    SmallStep,
     /// Both arms stretched up.
     ArmsRaised,
     /// The right arm held out sideways, level with the shoulder.
@@ -59,13 +72,24 @@ pub enum Stance {
 }
 
 impl Stance {
-    /// All five, in a fixed order (for drawing one at random).
-    pub const ALL: [Stance; 5] = [
+    /// All eight, in a fixed order (for drawing one at random).
+    pub const ALL: [Stance; 8] = [
         Stance::Standing,
+        Stance::AtEase,
+        Stance::HandsInFront,
+        Stance::SmallStep,
         Stance::ArmsRaised,
         Stance::ArmOut,
         Stance::Walking,
         Stance::Reaching,
+    ];
+
+    /// The everyday standing postures (thesis corpus two's "slightly varied stances").
+    pub const EVERYDAY: [Stance; 4] = [
+        Stance::Standing,
+        Stance::AtEase,
+        Stance::HandsInFront,
+        Stance::SmallStep,
     ];
 
     /// The joint angles of this posture.
@@ -87,6 +111,42 @@ impl Stance {
         };
         match self {
             Stance::Standing => both(hanging),
+            Stance::AtEase => Joints {
+                left_leg: Leg {
+                    flexion: 8.0,
+                    knee: 16.0,
+                },
+                ..both(Arm {
+                    flexion: 0.0,
+                    abduction: 9.0,
+                    elbow: 12.0,
+                })
+            },
+            Stance::HandsInFront => both(Arm {
+                flexion: 10.0,
+                abduction: 4.0,
+                elbow: 45.0,
+            }),
+            Stance::SmallStep => Joints {
+                left_arm: Arm {
+                    flexion: -6.0,
+                    abduction: 6.0,
+                    elbow: 10.0,
+                },
+                right_arm: Arm {
+                    flexion: 8.0,
+                    abduction: 6.0,
+                    elbow: 14.0,
+                },
+                left_leg: Leg {
+                    flexion: 10.0,
+                    knee: 2.0,
+                },
+                right_leg: Leg {
+                    flexion: -6.0,
+                    knee: 6.0,
+                },
+            },
             Stance::ArmsRaised => both(Arm {
                 flexion: 170.0,
                 abduction: 12.0,
@@ -758,6 +818,42 @@ mod tests {
             .map(|b| b.min.y)
             .fold(f64::INFINITY, f64::min);
         assert!(right < -0.8, "right hand at y = {right}");
+    }
+
+    /// The everyday stances keep the silhouette of a person standing: both feet on the floor,
+    /// the hands below the shoulders and within a forearm of the body, feet at most a short
+    /// step apart; each wide stance breaks at least one of these.
+    #[test]
+    fn everyday_stances_stay_upright_with_feet_down_and_hands_low() {
+        let upright = |stance: Stance| {
+            let h = Human {
+                build: Build::Average,
+                stance,
+                height: 1.75,
+                girth: 1.0,
+                joints: stance.joints(),
+            };
+            let parts = ShapeParams::Human(h).primitives(0.0);
+            let boxes: Vec<_> = parts.iter().filter_map(Shape::aabb).collect();
+            // Parts 4..8 are the arms (upper, fore; left then right), 8..14 the legs with feet.
+            let hands_low = [5, 7].iter().all(|&i| boxes[i].max.z < 0.815 * 1.75);
+            let reach = boxes[4..8]
+                .iter()
+                .map(|b| b.max.x.max(-b.min.x).max(b.max.y.abs()).max(b.min.y.abs()))
+                .fold(0.0, f64::max);
+            let feet = [&boxes[10], &boxes[13]];
+            let feet_down = feet.iter().all(|b| b.min.z < 0.02);
+            let step = (feet[0].min.x - feet[1].min.x).abs();
+            hands_low && reach < 0.5 && feet_down && step < 0.3
+        };
+        for stance in Stance::EVERYDAY {
+            assert!(upright(stance), "{stance:?}");
+        }
+        for stance in Stance::ALL {
+            if !Stance::EVERYDAY.contains(&stance) {
+                assert!(!upright(stance), "{stance:?}");
+            }
+        }
     }
 
     /// The nearest hit of a ray from `o` along `d` on any part: distance and normal.

@@ -44,8 +44,9 @@
 //!   down to the floor and needs `z > 0`
 //! - `cylinder = { radius = r, height = h }`, upright
 //! - `human = { build = "slim" | "average" | "broad" | "child" | "random", stance = "standing" |
-//!   "arms_raised" | "arm_out" | "walking" | "reaching" | "random", height = 1.7 }` (`stance` and
-//!   `height` optional): head, neck, torso and pelvis as ellipsoids and capsules, arms and legs
+//!   "at_ease" | "hands_in_front" | "small_step" | "arms_raised" | "arm_out" | "walking" |
+//!   "reaching" | "random", height = 1.7 }` (`stance` and `height` optional; the first four are
+//!   everyday standing postures, [`Stance::EVERYDAY`]): head, neck, torso and pelvis as ellipsoids and capsules, arms and legs
 //!   as two capsules each, feet as boxes — 14 primitives
 //! - `chair = { seat_height = 0.45, seat_width = 0.42, seat_depth = 0.42, back_height = 0.45 }`
 //!   (all optional): seat, four legs, two back posts, backrest

@@ -216,6 +216,12 @@ impl BuildChoice {
 pub enum StanceChoice {
     /// See [`Stance::Standing`].
     Standing,
+    /// See [`Stance::AtEase`].
+    AtEase,
+    /// See [`Stance::HandsInFront`].
+    HandsInFront,
+    /// See [`Stance::SmallStep`].
+    SmallStep,
     /// See [`Stance::ArmsRaised`].
     ArmsRaised,
     /// See [`Stance::ArmOut`].
@@ -224,7 +230,7 @@ pub enum StanceChoice {
     Walking,
     /// See [`Stance::Reaching`].
     Reaching,
-    /// Drawn uniformly from the five.
+    /// Drawn uniformly from all eight ([`Stance::ALL`]).
     Random,
 }
 
@@ -232,6 +238,9 @@ impl StanceChoice {
     pub(crate) fn fixed(self) -> Option<Stance> {
         match self {
             StanceChoice::Standing => Some(Stance::Standing),
+            StanceChoice::AtEase => Some(Stance::AtEase),
+            StanceChoice::HandsInFront => Some(Stance::HandsInFront),
+            StanceChoice::SmallStep => Some(Stance::SmallStep),
             StanceChoice::ArmsRaised => Some(Stance::ArmsRaised),
             StanceChoice::ArmOut => Some(Stance::ArmOut),
             StanceChoice::Walking => Some(Stance::Walking),

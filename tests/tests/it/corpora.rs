@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use tiltscan_protocol::scene::Calibration;
-use tiltscan_sim::world::{ObjectId, Point3, Ray, Scene, ShapeParams, Vector3, World};
+use tiltscan_sim::world::{ObjectId, Point3, Ray, Scene, ShapeParams, Stance, Vector3, World};
 
 /// Rays of the ½° fan every object must catch (≈ 180 points at the real 0.25° × 0.33°, above
 /// the segmenter's 150). A 1° fan (7 cm apart at 4 m) samples a chair's round 36 mm legs too
@@ -133,8 +133,15 @@ fn corpus_two_is_39_scenes_of_82_objects_in_five_classes() {
             );
         }
     }
-    // Four persons, each seen four times in four different stances.
+    // Four persons, each seen four times in four different stances, all of them everyday
+    // standing postures ("slightly varied stances").
     assert_eq!(per_build.len(), 4, "{per_build:?}");
+    let everyday: Vec<String> = Stance::EVERYDAY.iter().map(|s| format!("{s:?}")).collect();
+    for stances in per_build.values() {
+        for s in stances {
+            assert!(everyday.contains(s), "{s} is not an everyday stance");
+        }
+    }
     for (build, mut stances) in per_build {
         assert_eq!(stances.len(), 4, "{build}");
         stances.sort();

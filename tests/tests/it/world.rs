@@ -324,7 +324,7 @@ fn random_builds_and_stances_cover_all_choices() {
         stances.insert(format!("{:?}", h.stance));
     }
     assert_eq!(builds.len(), 4);
-    assert_eq!(stances.len(), 5);
+    assert_eq!(stances.len(), 8);
 }
 
 #[test]
