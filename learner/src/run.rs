@@ -117,26 +117,30 @@ impl RunConfig {
 
     /// Applies a configuration file over these settings.
     pub fn apply(&mut self, file: &RunConfigFile) -> Result<(), RunError> {
-        let bad = |e: &dyn std::fmt::Display| RunError::Parameter(e.to_string());
+        let bad = |section: &str, e: &dyn std::fmt::Display| {
+            RunError::Parameter(format!("[{section}]: {e}"))
+        };
         if let Some(b) = &file.background {
             let mut planes = PlaneParams::new(
                 b.planes.unwrap_or(self.prepare.planes.planes()),
                 b.threshold.unwrap_or(self.prepare.planes.threshold()),
                 b.iterations.unwrap_or(self.prepare.planes.iterations()),
             )
-            .map_err(|e| bad(&e))?
+            .map_err(|e| bad("background", &e))?
             .with_refinements(self.prepare.planes.refinements())
             .with_min_inliers(b.min_inliers.unwrap_or(self.prepare.planes.min_inliers()));
             let room_axes = b.room_axes.or(self.prepare.planes.room_axes());
             planes = match room_axes {
-                Some(t) if t > 0.0 => planes.with_room_axes(t).map_err(|e| bad(&e))?,
+                Some(t) if t > 0.0 => planes
+                    .with_room_axes(t)
+                    .map_err(|e| bad("background", &e))?,
                 _ => planes.without_room_axes(),
             };
             self.prepare.planes = planes;
             if b.min_range.is_some() || b.max_range.is_some() {
                 self.prepare.crop = Crop::none()
                     .with_range(b.min_range.unwrap_or(0.0), b.max_range.unwrap_or(f64::MAX))
-                    .map_err(|e| bad(&e))?;
+                    .map_err(|e| bad("background", &e))?;
             }
             if let Some(seed) = b.seed {
                 self.prepare.seed = seed;
@@ -149,7 +153,7 @@ impl RunConfig {
                 s.min_points.unwrap_or(cur.min_points()),
                 s.max_points.unwrap_or(cur.max_points()),
             )
-            .map_err(|e| bad(&e))?;
+            .map_err(|e| bad("segment", &e))?;
             if let Some(v) = s.vertical_gap {
                 self.prepare.vertical_gap = v;
             }
@@ -157,7 +161,7 @@ impl RunConfig {
         if let Some(n) = &file.normals
             && let Some(r) = n.radius
         {
-            self.prepare.normals = NormalParams::new(r).map_err(|e| bad(&e))?;
+            self.prepare.normals = NormalParams::new(r).map_err(|e| bad("normals", &e))?;
         }
         if let Some(f) = &file.features {
             let kind = match f.kind {
@@ -171,7 +175,7 @@ impl RunConfig {
                 f.raster.unwrap_or(self.spin.raster()),
                 f.levels.unwrap_or(self.spin.levels()),
             )
-            .map_err(|e| bad(&e))?;
+            .map_err(|e| bad("features", &e))?;
             if let Some(f) = f.max_document_frequency {
                 self.max_document_frequency = (f < 1.0).then_some(f);
             }
@@ -205,7 +209,7 @@ impl RunConfig {
         }
         self.lda
             .validate()
-            .map_err(|e| RunError::Parameter(e.to_string()))
+            .map_err(|e| RunError::Parameter(format!("[lda]: {e}")))
     }
 
     /// The feature parameters as the model file records them.
@@ -750,5 +754,22 @@ mod tests {
         let c = applied("[background]\nroom_axes = 0.0").unwrap();
         assert_eq!(c.prepare.planes.room_axes(), None);
         assert!(applied("[background]\nroom_axes = 50.0").is_err());
+    }
+
+    #[test]
+    fn a_bad_value_names_its_section() {
+        for (text, section) in [
+            ("[background]\nthreshold = -1", "[background]"),
+            ("[segment]\ngap = 0", "[segment]"),
+            ("[normals]\nradius = -0.1", "[normals]"),
+            ("[features]\nlevels = 0", "[features]"),
+            ("[lda]\nalpha = -1", "[lda]"),
+        ] {
+            let e = applied(text)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(e.starts_with(section), "{text:?} gave {e:?}");
+        }
     }
 }

@@ -61,7 +61,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // model's vocabulary.
     let mut config = RunConfig::thesis(classifier.model.model.topics())?;
     if let Some(path) = &args.config {
-        config.apply(&RunConfigFile::read(path)?)?;
+        config
+            .apply(&RunConfigFile::read(path)?)
+            .with_context(|| path.display().to_string())?;
     }
     let classified = classifier
         .classify(&args.scans, &config.prepare, args.seed)

@@ -34,7 +34,9 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut config = RunConfig::thesis(args.classes)?;
     if let Some(path) = &args.config {
-        config.apply(&RunConfigFile::read(path)?)?;
+        config
+            .apply(&RunConfigFile::read(path)?)
+            .with_context(|| path.display().to_string())?;
     }
     let start = Instant::now();
     let outcome = run::run(&args.corpus, &config)

@@ -105,8 +105,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         // One chain per LDA run unless the config asks for more: the thesis ran one, and with
         // `run`'s four the default grid takes about four times as long, past one night.
         config.lda.chains = SWEEP_CHAINS;
-        if let Some(f) = &file {
-            config.apply(f)?;
+        if let (Some(f), Some(path)) = (&file, &args.config) {
+            config
+                .apply(f)
+                .with_context(|| path.display().to_string())?;
         }
         Ok(config)
     };
