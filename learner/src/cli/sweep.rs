@@ -97,7 +97,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         None => Grid::thesis(),
     };
     let file = match &args.config {
-        Some(path) => Some(RunConfigFile::read(path)?),
+        Some(path) => Some((path, RunConfigFile::read(path)?)),
         None => None,
     };
     let configure = |classes: usize| -> anyhow::Result<RunConfig> {
@@ -105,7 +105,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         // One chain per LDA run unless the config asks for more: the thesis ran one, and with
         // `run`'s four the default grid takes about four times as long, past one night.
         config.lda.chains = SWEEP_CHAINS;
-        if let (Some(f), Some(path)) = (&file, &args.config) {
+        if let Some((path, f)) = &file {
             config
                 .apply(f)
                 .with_context(|| path.display().to_string())?;
