@@ -1,6 +1,11 @@
 //! Scoring a clustering against ground truth: percent correctly classified after the best
-//! one-to-one matching of clusters to classes (Hungarian method), the adjusted Rand index, the
-//! normalised mutual information and the confusion matrix.
+//! one-to-one matching of clusters to classes (Hungarian method), purity (each cluster taken as
+//! its most frequent class, so two clusters may stand for one class), the adjusted Rand index,
+//! the normalised mutual information and the confusion matrix.
+//!
+//! The one-to-one figure is the headline everywhere (`run`, the demo, `sweep`): it cannot be
+//! raised by splitting a class over several clusters. Purity is never below it, and equals it
+//! whenever the clusters' majority classes are all different.
 //!
 //! # Label files
 //! Two forms, told apart by the first line:
@@ -199,6 +204,9 @@ pub struct Score<L> {
     pub total: u64,
     /// `100 · correct / total`.
     pub percent_correct: f64,
+    /// Percent of documents in their cluster's most frequent class (each cluster taken alone,
+    /// so two clusters may stand for the same class): never below `percent_correct`.
+    pub purity: f64,
     /// Adjusted Rand index (Hubert & Arabie 1985).
     pub adjusted_rand_index: f64,
     /// Mutual information over the arithmetic mean of the two entropies (sklearn's default).
@@ -237,6 +245,10 @@ pub fn score<L: Ord + Clone>(predicted: &[L], truth: &[L]) -> Result<Score<L>, S
         .filter_map(|(i, m)| m.map(|j| confusion[i][j]))
         .sum();
     let total = predicted.len() as u64;
+    let majority: u64 = confusion
+        .iter()
+        .map(|row| row.iter().copied().max().unwrap_or(0))
+        .sum();
     Ok(Score {
         matching: clusters
             .iter()
@@ -251,6 +263,7 @@ pub fn score<L: Ord + Clone>(predicted: &[L], truth: &[L]) -> Result<Score<L>, S
         correct,
         total,
         percent_correct: 100.0 * correct as f64 / total as f64,
+        purity: 100.0 * majority as f64 / total as f64,
     })
 }
 
@@ -433,6 +446,8 @@ mod tests {
         assert_eq!(s.confusion, vec![vec![2, 0, 0], vec![1, 2, 1]]);
         assert_eq!((s.correct, s.total), (4, 6));
         assert!((s.percent_correct - 66.666_666_666_666_7).abs() < 1e-9);
+        // The majority classes (a, b) differ, so purity is the same.
+        assert!((s.purity - s.percent_correct).abs() < 1e-9);
         assert!((s.adjusted_rand_index - 0.036_697_247_706_422_02).abs() < 1e-12);
         assert!((s.normalized_mutual_information - 0.386_254).abs() < 1e-5);
         assert_eq!(
@@ -442,6 +457,20 @@ mod tests {
                 ("1".into(), Some("b".into()))
             ]
         );
+    }
+
+    #[test]
+    fn purity_lets_two_clusters_stand_for_one_class() {
+        // truth a a a a b b; pred 0 0 1 1 1 2: clusters 0 and 1 are both mostly a.
+        // One-to-one: at most 2 + 1 = 3 of 6. Purity: 2 + 2 + 1 = 5 of 6.
+        let s = score(
+            &['0', '0', '1', '1', '1', '2'],
+            &['a', 'a', 'a', 'a', 'b', 'b'],
+        )
+        .unwrap();
+        assert_eq!(s.correct, 3);
+        assert!((s.percent_correct - 50.0).abs() < 1e-9);
+        assert!((s.purity - 500.0 / 6.0).abs() < 1e-9);
     }
 
     #[test]

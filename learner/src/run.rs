@@ -708,14 +708,14 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
     let scored = outcome.prepared.scored().len();
     let _ = writeln!(
         out,
-        "{:<22} {:>9} {:>7} {:>7}",
-        "method", "accuracy", "ARI", "NMI"
+        "{:<22} {:>9} {:>7} {:>7} {:>7}",
+        "method", "accuracy", "purity", "ARI", "NMI"
     );
     let mut row = |name: &str, s: &Score<String>| {
         let _ = writeln!(
             out,
-            "{name:<22} {:>8.1}% {:>7.3} {:>7.3}",
-            s.percent_correct, s.adjusted_rand_index, s.normalized_mutual_information
+            "{name:<22} {:>8.1}% {:>6.1}% {:>7.3} {:>7.3}",
+            s.percent_correct, s.purity, s.adjusted_rand_index, s.normalized_mutual_information
         );
     };
     row("LDA", lda);

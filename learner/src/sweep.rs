@@ -585,6 +585,7 @@ impl Job {
             alpha,
             beta,
             accuracy: 0.0,
+            purity: None,
             intra: None,
             inter: None,
             ratio: None,
@@ -782,7 +783,8 @@ fn run_job(
             };
             let fit = lda::train(docs, &params, base.seed).map_err(MethodError::from)?;
             let score = method::score_labels(prepared, &fit.doc_topic())?;
-            rows[0].accuracy = score.map_or(0.0, |s| s.percent_correct / 100.0);
+            rows[0].accuracy = score.as_ref().map_or(0.0, |s| s.percent_correct / 100.0);
+            rows[0].purity = score.map(|s| s.purity / 100.0);
             rows[0].seconds = start.elapsed().as_secs_f64();
         }
         Job::Linkages => {
@@ -791,7 +793,8 @@ fn run_job(
                 let start = Instant::now();
                 let labels = hclust::cluster(docs, linkage, k).map_err(MethodError::from)?;
                 let score = method::score_labels(prepared, &labels)?;
-                row.accuracy = score.map_or(0.0, |s| s.percent_correct / 100.0);
+                row.accuracy = score.as_ref().map_or(0.0, |s| s.percent_correct / 100.0);
+                row.purity = score.map(|s| s.purity / 100.0);
                 row.seconds = start.elapsed().as_secs_f64();
             }
         }
@@ -1026,6 +1029,7 @@ mod tests {
             alpha,
             beta: alpha,
             accuracy: 0.5,
+            purity: None,
             intra: None,
             inter: None,
             ratio: None,

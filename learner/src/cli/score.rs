@@ -34,6 +34,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         "{:.2} % correct ({} of {}) after matching clusters to classes",
         s.percent_correct, s.correct, s.total
     );
+    println!(
+        "{:.2} % purity (each cluster taken as its most frequent class)",
+        s.purity
+    );
     println!("adjusted Rand index {:.4}", s.adjusted_rand_index);
     println!(
         "normalised mutual information {:.4} (arithmetic mean of the entropies)",

@@ -127,8 +127,12 @@ pub struct SweepRow {
     pub alpha: Option<f64>,
     /// LDA's beta; `None` for the baseline.
     pub beta: Option<f64>,
-    /// Accuracy, a fraction in 0..1.
+    /// Accuracy, a fraction in 0..1 (the best one-to-one matching of clusters to classes).
     pub accuracy: f64,
+    /// Purity, a fraction in 0..1: each cluster taken as its most frequent class. Absent in
+    /// results written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub purity: Option<f64>,
     /// Mean intra-class intersection of this feature set (the same for every method on it).
     pub intra: Option<f64>,
     /// Inter-class intersection of the most similar pair of classes of this feature set.
