@@ -166,7 +166,7 @@ impl RunConfig {
         if let Some(f) = &file.features {
             let kind = match f.kind {
                 Some(k) => SpinKind::from_number(k)
-                    .ok_or_else(|| RunError::Parameter(format!("features.type {k}: 1 or 2")))?,
+                    .ok_or_else(|| bad("features", &format!("type {k}: must be 1 or 2")))?,
                 None => self.spin.kind(),
             };
             self.spin = SpinParams::new(
@@ -198,13 +198,13 @@ impl RunConfig {
             && !(f > 0.0 && f <= 1.0)
         {
             return Err(RunError::Parameter(format!(
-                "features.max_document_frequency {f}: must be in (0, 1]"
+                "[features]: max_document_frequency {f}: must be in (0, 1]"
             )));
         }
         let v = self.prepare.vertical_gap;
         if !(v.is_finite() && v > 0.0) {
             return Err(RunError::Parameter(format!(
-                "segment.vertical_gap {v}: must be a positive number of metres"
+                "[segment]: vertical_gap {v}: must be a positive number of metres"
             )));
         }
         self.lda
@@ -763,6 +763,12 @@ mod tests {
             ("[segment]\ngap = 0", "[segment]"),
             ("[normals]\nradius = -0.1", "[normals]"),
             ("[features]\nlevels = 0", "[features]"),
+            ("[features]\ntype = 3", "[features]: type 3"),
+            (
+                "[features]\nmax_document_frequency = 0",
+                "[features]: max_document_frequency 0",
+            ),
+            ("[segment]\nvertical_gap = 0", "[segment]: vertical_gap 0"),
             ("[lda]\nalpha = -1", "[lda]"),
         ] {
             let e = applied(text)
