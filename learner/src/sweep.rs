@@ -10,7 +10,9 @@
 //!   setting are computed once and cached in `sweep/features/` as LDA-C, so a resumed sweep
 //!   does not compute them again.
 //! - Runs go in parallel over the rayon pool (each LDA run single-threaded, seeded with the
-//!   run's seed, so a row does not depend on the order or the number of threads).
+//!   run's seed, so a row does not depend on the order or the number of threads). A grid's
+//!   `seeds` repeats every LDA run once per seed (the rows record theirs); without it each
+//!   run takes the `--config` seed.
 //! - Every finished run is appended to `sweep/results.jsonl` as one [`SweepRow`] and flushed;
 //!   a sweep started again on the same folder skips the rows already there. A last line cut
 //!   off by a kill is dropped and redone.
@@ -129,6 +131,10 @@ pub struct Grid {
     pub betas: Vec<f64>,
     /// Also cluster each feature setting hierarchically (single, average, complete).
     pub linkages: bool,
+    /// LDA seeds: every LDA run is repeated once per seed. Empty (the default): one run per
+    /// prior pair, with the `--config` seed, and rows without a seed.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub seeds: Vec<u64>,
 }
 
 impl Default for Grid {
@@ -152,6 +158,7 @@ impl Grid {
             alphas: priors.clone(),
             betas: priors,
             linkages: true,
+            seeds: Vec::new(),
         }
     }
 
@@ -210,6 +217,10 @@ impl Grid {
             ),
             ("alphas", distinct(&self.alphas) != self.alphas.len()),
             ("betas", distinct(&self.betas) != self.betas.len()),
+            (
+                "seeds",
+                self.seeds.iter().collect::<BTreeSet<_>>().len() != self.seeds.len(),
+            ),
         ];
         if let Some((name, _)) = repeated.iter().find(|(_, r)| *r) {
             return Err(format!("{name}: a value is repeated"));
@@ -237,14 +248,28 @@ impl Grid {
         sets
     }
 
-    /// Runs per feature setting: the prior pairs, plus the linkages.
+    /// Runs per feature setting: the prior pairs (times the seeds), plus the linkages.
     pub fn runs_per_set(&self) -> usize {
-        self.alphas.len() * self.betas.len() + if self.linkages { LINKAGES.len() } else { 0 }
+        self.lda_runs_per_set() + if self.linkages { LINKAGES.len() } else { 0 }
+    }
+
+    /// LDA runs per feature setting: the prior pairs, times the seeds when there are any.
+    pub fn lda_runs_per_set(&self) -> usize {
+        self.alphas.len() * self.betas.len() * self.seeds.len().max(1)
     }
 
     /// LDA runs in the whole grid.
     pub fn lda_runs(&self) -> usize {
-        self.feature_sets().len() * self.alphas.len() * self.betas.len()
+        self.feature_sets().len() * self.lda_runs_per_set()
+    }
+
+    /// The seeds of each LDA run: the grid's, or `[None]` (the `--config` seed).
+    fn run_seeds(&self) -> Vec<Option<u64>> {
+        if self.seeds.is_empty() {
+            vec![None]
+        } else {
+            self.seeds.iter().copied().map(Some).collect()
+        }
     }
 }
 
@@ -440,6 +465,7 @@ fn key(row: &SweepRow) -> RowKey {
         row.method.clone(),
         row.alpha.map(f64::to_bits),
         row.beta.map(f64::to_bits),
+        row.seed,
     )
 }
 
@@ -495,8 +521,8 @@ fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepE
     Ok((rows, good))
 }
 
-/// Sorts rows in grid order: type, support, raster, levels, then LDA by (alpha, beta) and the
-/// linkages by name.
+/// Sorts rows in grid order: type, support, raster, levels, then LDA by (alpha, beta, seed)
+/// and the linkages by name.
 pub fn sort_rows(rows: &mut [SweepRow]) {
     rows.sort_by(|a, b| {
         let fa = |r: &SweepRow| (r.kind, r.raster, r.levels);
@@ -508,6 +534,7 @@ pub fn sort_rows(rows: &mut [SweepRow]) {
             .then(a.method.cmp(&b.method))
             .then(a.alpha.unwrap_or(0.0).total_cmp(&b.alpha.unwrap_or(0.0)))
             .then(a.beta.unwrap_or(0.0).total_cmp(&b.beta.unwrap_or(0.0)))
+            .then(a.seed.cmp(&b.seed))
     });
 }
 
@@ -546,7 +573,9 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
         let mut jobs = Vec::new();
         for &alpha in &grid.alphas {
             for &beta in &grid.betas {
-                jobs.push(Job::Lda { alpha, beta });
+                for seed in grid.run_seeds() {
+                    jobs.push(Job::Lda { alpha, beta, seed });
+                }
             }
         }
         if grid.linkages {
@@ -560,7 +589,16 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
     out
 }
 
-type RowKey = (u8, u64, usize, usize, String, Option<u64>, Option<u64>);
+type RowKey = (
+    u8,
+    u64,
+    usize,
+    usize,
+    String,
+    Option<u64>,
+    Option<u64>,
+    Option<u64>,
+);
 
 /// One unit of work on a feature setting.
 #[derive(Debug, Clone, Copy)]
@@ -568,6 +606,8 @@ enum Job {
     Lda {
         alpha: f64,
         beta: f64,
+        /// The grid's seed; `None`: the `--config` seed, not recorded in the row.
+        seed: Option<u64>,
     },
     /// The three linkages at once (they share the distance matrix).
     Linkages,
@@ -576,7 +616,7 @@ enum Job {
 impl Job {
     /// The rows the job writes, with empty results (for their keys).
     fn rows(&self, set: &FeatureSet) -> Vec<SweepRow> {
-        let row = |method: &str, alpha, beta| SweepRow {
+        let row = |method: &str, alpha, beta, seed| SweepRow {
             kind: set.kind,
             support: set.support,
             raster: set.raster,
@@ -584,6 +624,7 @@ impl Job {
             method: method.to_owned(),
             alpha,
             beta,
+            seed,
             accuracy: 0.0,
             purity: None,
             intra: None,
@@ -592,8 +633,11 @@ impl Job {
             seconds: 0.0,
         };
         match *self {
-            Job::Lda { alpha, beta } => vec![row("lda", Some(alpha), Some(beta))],
-            Job::Linkages => LINKAGES.iter().map(|(n, _)| row(n, None, None)).collect(),
+            Job::Lda { alpha, beta, seed } => vec![row("lda", Some(alpha), Some(beta), seed)],
+            Job::Linkages => LINKAGES
+                .iter()
+                .map(|(n, _)| row(n, None, None, None))
+                .collect(),
         }
     }
 }
@@ -770,7 +814,7 @@ fn run_job(
 ) -> Result<Vec<SweepRow>, SweepError> {
     let mut rows = job.rows(set);
     match job {
-        Job::Lda { alpha, beta } => {
+        Job::Lda { alpha, beta, seed } => {
             let start = Instant::now();
             let params = LdaParams {
                 alpha,
@@ -781,7 +825,8 @@ fn run_job(
                 trace_every: base.lda.iterations.max(1),
                 ..base.lda.clone()
             };
-            let fit = lda::train(docs, &params, base.seed).map_err(MethodError::from)?;
+            let fit =
+                lda::train(docs, &params, seed.unwrap_or(base.seed)).map_err(MethodError::from)?;
             let score = method::score_labels(prepared, &fit.doc_topic())?;
             rows[0].accuracy = score.as_ref().map_or(0.0, |s| s.percent_correct / 100.0);
             rows[0].purity = score.map(|s| s.purity / 100.0);
@@ -1029,6 +1074,7 @@ mod tests {
             alpha,
             beta: alpha,
             accuracy: 0.5,
+            seed: None,
             purity: None,
             intra: None,
             inter: None,

@@ -29,8 +29,9 @@ pub struct Args {
     /// sweep/features/ and report/. Running again on it resumes.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
-    /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages; each optional,
-    /// defaulting to the thesis's grid of 21,560 LDA runs); see learner/examples/grid.toml.
+    /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages, seeds; each
+    /// optional, defaulting to the thesis's grid of 21,560 LDA runs with the --config seed);
+    /// see learner/examples/grid.toml.
     #[arg(long)]
     pub grid: Option<PathBuf>,
     /// The number of object classes K (default: the classes in the truth).
@@ -266,10 +267,13 @@ fn print_summary(rows: &[SweepRow]) {
         let Some(best) = rs.iter().max_by(|a, b| a.accuracy.total_cmp(&b.accuracy)) else {
             continue;
         };
-        let priors = match (best.alpha, best.beta) {
+        let mut priors = match (best.alpha, best.beta) {
             (Some(a), Some(b)) => format!(" alpha {a} beta {b}"),
             _ => String::new(),
         };
+        if let Some(seed) = best.seed {
+            priors.push_str(&format!(" seed {seed}"));
+        }
         println!(
             "{method:<10} {kind:>4} {:>7} {:>7.1}% {:>7.1}%  support {} raster {} levels {}{priors}",
             rs.len(),

@@ -127,6 +127,10 @@ pub struct SweepRow {
     pub alpha: Option<f64>,
     /// LDA's beta; `None` for the baseline.
     pub beta: Option<f64>,
+    /// The LDA seed, when the sweep's grid lists `seeds`; `None` for the baseline and for a
+    /// grid without seeds (every run then took the sweep's one seed, in `sweep.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     /// Accuracy, a fraction in 0..1 (the best one-to-one matching of clusters to classes).
     pub accuracy: f64,
     /// Purity, a fraction in 0..1: each cluster taken as its most frequent class. Absent in

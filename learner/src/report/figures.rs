@@ -924,6 +924,7 @@ mod tests {
                     alpha: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
                     beta: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
                     accuracy: rng.random::<f64>(),
+                    seed: None,
                     purity: None,
                     intra: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
                     inter: Some(rng.random::<f64>()),

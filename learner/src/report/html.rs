@@ -158,6 +158,9 @@ fn stats_row(out: &mut String, method: &str, kind: &str, st: &SweepStats) {
     if let (Some(a), Some(be)) = (b.alpha, b.beta) {
         let _ = write!(params, ", α {a}, β {be}");
     }
+    if let Some(seed) = b.seed {
+        let _ = write!(params, ", seed {seed}");
+    }
     let _ = writeln!(
         out,
         "<tr><th class=\"l\">{}</th><td>{kind}</td><td>{}</td><td>{}</td><td>{}</td>\

@@ -1,5 +1,5 @@
-//! `sweep` over a small simulated corpus: shards merged equal one unsharded sweep, and an
-//! interrupted sweep resumes to the same rows.
+//! `sweep` over a small simulated corpus: shards merged equal one unsharded sweep, an
+//! interrupted sweep resumes to the same rows, and a grid's seeds repeat each LDA run.
 
 use std::path::{Path, PathBuf};
 
@@ -44,6 +44,7 @@ fn small_grid() -> Grid {
         alphas: vec![0.025, 0.2],
         betas: vec![0.05],
         linkages: true,
+        seeds: Vec::new(),
     }
 }
 
@@ -131,4 +132,77 @@ fn two_shards_merged_equal_one_unsharded_sweep_and_a_cut_sweep_resumes() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("another sweep") && e.contains("grid"), "{e}");
+}
+
+#[test]
+fn a_grid_with_seeds_repeats_each_lda_run_as_a_sweep_with_that_seed_would() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared_corpus(tmp.path());
+    let mut base = RunConfig::thesis(2).unwrap();
+    // Chains too short to converge, so that the seed shows in the accuracy.
+    base.lda.iterations = 2;
+    base.lda.burn_in = 1;
+    base.lda.chains = 1;
+    let grid = Grid {
+        types: vec![2],
+        levels: vec![5],
+        seeds: vec![1, 7],
+        ..small_grid()
+    };
+    assert_eq!((grid.lda_runs(), grid.runs_per_set()), (4, 7));
+    let seeded = tmp.path().join("seeded");
+    let outcome = sweep::sweep("corpus", &prepared, &base, &grid, None, &seeded, &|_| {}).unwrap();
+    // 2 alphas × 2 seeds, and the linkages once (they use no seed).
+    assert_eq!(outcome.added, 7);
+    let seeded = rows(&seeded);
+    let seeds: Vec<Option<u64>> = seeded.iter().map(|r| r.seed).collect();
+    assert_eq!(
+        seeds,
+        [Some(1), Some(7), Some(1), Some(7), None, None, None],
+        "grid order: alpha, then seed; the linkages without one"
+    );
+    for r in &seeded {
+        let purity = r.purity.expect("new rows record purity");
+        assert!(purity >= r.accuracy - 1e-12, "{r:?}");
+    }
+    let accuracies = |seed| -> Vec<f64> {
+        seeded
+            .iter()
+            .filter(|r| r.seed == Some(seed))
+            .map(|r| r.accuracy)
+            .collect()
+    };
+    assert_ne!(accuracies(1), accuracies(7), "the seeds gave the same runs");
+
+    // Each seed's rows are what a grid without seeds gives with that seed in --config.
+    for seed in [1, 7] {
+        let plain = tmp.path().join(format!("plain{seed}"));
+        let config = RunConfig {
+            seed,
+            ..base.clone()
+        };
+        let grid = Grid {
+            seeds: Vec::new(),
+            linkages: false,
+            ..grid.clone()
+        };
+        sweep::sweep("corpus", &prepared, &config, &grid, None, &plain, &|_| {}).unwrap();
+        let plain = rows(&plain);
+        assert!(plain.iter().all(|r| r.seed.is_none()));
+        let mine: Vec<SweepRow> = seeded
+            .iter()
+            .filter(|r| r.seed == Some(seed))
+            .map(|r| SweepRow {
+                seed: None,
+                ..r.clone()
+            })
+            .collect();
+        assert_eq!(mine, plain, "seed {seed}");
+    }
+
+    let bad = Grid {
+        seeds: vec![3, 3],
+        ..grid
+    };
+    assert!(bad.validate().unwrap_err().contains("seeds"));
 }
