@@ -131,6 +131,12 @@ pub struct Grid {
     pub betas: Vec<f64>,
     /// Also cluster each feature setting hierarchically (single, average, complete).
     pub linkages: bool,
+    /// Stop-word thresholds (`[features] max_document_frequency` of `run`): each feature
+    /// setting is taken once per value, dropping the words found in more than that fraction
+    /// of the segments; 1 keeps every word (the thesis). Empty (the default): the `--config`
+    /// value (0.7 unless set), and rows without a threshold.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub max_document_frequencies: Vec<f64>,
     /// LDA seeds: every LDA run is repeated once per seed. Empty (the default): one run per
     /// prior pair, with the `--config` seed, and rows without a seed.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -158,6 +164,7 @@ impl Grid {
             alphas: priors.clone(),
             betas: priors,
             linkages: true,
+            max_document_frequencies: Vec::new(),
             seeds: Vec::new(),
         }
     }
@@ -200,6 +207,15 @@ impl Grid {
                 return Err(format!("{name}: {v} is not a positive number"));
             }
         }
+        if let Some(v) = self
+            .max_document_frequencies
+            .iter()
+            .find(|v| !(**v > 0.0 && **v <= 1.0))
+        {
+            return Err(format!(
+                "max_document_frequencies: {v} is not in (0, 1] (1 keeps every word)"
+            ));
+        }
         let distinct = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<HashSet<_>>().len();
         let repeated = [
             (
@@ -218,6 +234,10 @@ impl Grid {
             ("alphas", distinct(&self.alphas) != self.alphas.len()),
             ("betas", distinct(&self.betas) != self.betas.len()),
             (
+                "max_document_frequencies",
+                distinct(&self.max_document_frequencies) != self.max_document_frequencies.len(),
+            ),
+            (
                 "seeds",
                 self.seeds.iter().collect::<BTreeSet<_>>().len() != self.seeds.len(),
             ),
@@ -228,19 +248,32 @@ impl Grid {
         Ok(())
     }
 
-    /// The feature settings in grid order (type, support, raster, levels; last varies fastest).
+    /// The feature settings in grid order (type, support, raster, levels, stop-word threshold;
+    /// last varies fastest).
     pub fn feature_sets(&self) -> Vec<FeatureSet> {
+        let thresholds: Vec<Option<f64>> = if self.max_document_frequencies.is_empty() {
+            vec![None]
+        } else {
+            self.max_document_frequencies
+                .iter()
+                .copied()
+                .map(Some)
+                .collect()
+        };
         let mut sets = Vec::new();
         for &kind in &self.types {
             for &support in &self.supports {
                 for &raster in &self.rasters {
                     for &levels in &self.levels {
-                        sets.push(FeatureSet {
-                            kind,
-                            support,
-                            raster,
-                            levels,
-                        });
+                        for &max_document_frequency in &thresholds {
+                            sets.push(FeatureSet {
+                                kind,
+                                support,
+                                raster,
+                                levels,
+                                max_document_frequency,
+                            });
+                        }
                     }
                 }
             }
@@ -284,6 +317,8 @@ pub struct FeatureSet {
     pub raster: usize,
     /// Discretisation levels.
     pub levels: usize,
+    /// The grid's stop-word threshold (1: none); `None`: the `--config` one.
+    pub max_document_frequency: Option<f64>,
 }
 
 impl std::fmt::Display for FeatureSet {
@@ -292,7 +327,11 @@ impl std::fmt::Display for FeatureSet {
             f,
             "type {} support {} raster {} levels {}",
             self.kind, self.support, self.raster, self.levels
-        )
+        )?;
+        match self.max_document_frequency {
+            Some(m) => write!(f, " max df {m}"),
+            None => Ok(()),
+        }
     }
 }
 
@@ -306,10 +345,22 @@ impl FeatureSet {
 
     /// The name of its cache file.
     pub fn cache_name(&self) -> String {
+        let stop = self
+            .max_document_frequency
+            .map_or_else(String::new, |m| format!("-m{m}"));
         format!(
-            "t{}-s{}-r{}-v{}.ldac",
+            "t{}-s{}-r{}-v{}{stop}.ldac",
             self.kind, self.support, self.raster, self.levels
         )
+    }
+
+    /// The stop-word threshold its words are cut at, given the `--config` one (`None`: keep
+    /// every word).
+    pub fn stop_words(&self, base: Option<f64>) -> Option<f64> {
+        match self.max_document_frequency {
+            Some(m) => (m < 1.0).then_some(m),
+            None => base,
+        }
     }
 
     fn of_row(row: &SweepRow) -> Self {
@@ -318,6 +369,7 @@ impl FeatureSet {
             support: row.support,
             raster: row.raster,
             levels: row.levels,
+            max_document_frequency: row.max_document_frequency,
         }
     }
 
@@ -326,6 +378,8 @@ impl FeatureSet {
             && self.support.to_bits() == other.support.to_bits()
             && self.raster == other.raster
             && self.levels == other.levels
+            && self.max_document_frequency.map(f64::to_bits)
+                == other.max_document_frequency.map(f64::to_bits)
     }
 }
 
@@ -462,6 +516,7 @@ fn key(row: &SweepRow) -> RowKey {
         row.support.to_bits(),
         row.raster,
         row.levels,
+        row.max_document_frequency.map(f64::to_bits),
         row.method.clone(),
         row.alpha.map(f64::to_bits),
         row.beta.map(f64::to_bits),
@@ -521,8 +576,8 @@ fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepE
     Ok((rows, good))
 }
 
-/// Sorts rows in grid order: type, support, raster, levels, then LDA by (alpha, beta, seed)
-/// and the linkages by name.
+/// Sorts rows in grid order: type, support, raster, levels, stop-word threshold, then LDA by
+/// (alpha, beta, seed) and the linkages by name.
 pub fn sort_rows(rows: &mut [SweepRow]) {
     rows.sort_by(|a, b| {
         let fa = |r: &SweepRow| (r.kind, r.raster, r.levels);
@@ -530,6 +585,11 @@ pub fn sort_rows(rows: &mut [SweepRow]) {
             .cmp(&b.kind)
             .then(a.support.total_cmp(&b.support))
             .then(fa(a).cmp(&fa(b)))
+            .then(
+                a.max_document_frequency
+                    .unwrap_or(0.0)
+                    .total_cmp(&b.max_document_frequency.unwrap_or(0.0)),
+            )
             .then((a.method != "lda").cmp(&(b.method != "lda")))
             .then(a.method.cmp(&b.method))
             .then(a.alpha.unwrap_or(0.0).total_cmp(&b.alpha.unwrap_or(0.0)))
@@ -594,6 +654,7 @@ type RowKey = (
     u64,
     usize,
     usize,
+    Option<u64>,
     String,
     Option<u64>,
     Option<u64>,
@@ -621,6 +682,7 @@ impl Job {
             support: set.support,
             raster: set.raster,
             levels: set.levels,
+            max_document_frequency: set.max_document_frequency,
             method: method.to_owned(),
             alpha,
             beta,
@@ -798,7 +860,7 @@ fn feature_documents(
         path: PathBuf::from("grid"),
         message: format!("{set}: {message}"),
     })?;
-    let bags = method::bags(prepared, &spin, base.max_document_frequency)?;
+    let bags = method::bags(prepared, &spin, set.stop_words(base.max_document_frequency))?;
     let mut bytes = Vec::new();
     ldac::write(&mut bytes, &bags.documents).map_err(io_err(&path))?;
     write_atomically(&path, &bytes)?;
@@ -1074,6 +1136,7 @@ mod tests {
             alpha,
             beta: alpha,
             accuracy: 0.5,
+            max_document_frequency: None,
             seed: None,
             purity: None,
             intra: None,

@@ -29,9 +29,9 @@ pub struct Args {
     /// sweep/features/ and report/. Running again on it resumes.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
-    /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages, seeds; each
-    /// optional, defaulting to the thesis's grid of 21,560 LDA runs with the --config seed);
-    /// see learner/examples/grid.toml.
+    /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
+    /// max_document_frequencies, seeds; each optional, defaulting to the thesis's grid of
+    /// 21,560 LDA runs with the --config stop words and seed); see learner/examples/grid.toml.
     #[arg(long)]
     pub grid: Option<PathBuf>,
     /// The number of object classes K (default: the classes in the truth).
@@ -271,6 +271,9 @@ fn print_summary(rows: &[SweepRow]) {
             (Some(a), Some(b)) => format!(" alpha {a} beta {b}"),
             _ => String::new(),
         };
+        if let Some(m) = best.max_document_frequency {
+            priors = format!(" max df {m}{priors}");
+        }
         if let Some(seed) = best.seed {
             priors.push_str(&format!(" seed {seed}"));
         }

@@ -121,6 +121,11 @@ pub struct SweepRow {
     pub raster: usize,
     /// Discretisation levels v.
     pub levels: usize,
+    /// The stop-word threshold, when the sweep's grid lists `max_document_frequencies` (1:
+    /// every word kept); `None` for a grid without them (every row then used the sweep's one
+    /// threshold, in `sweep.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_document_frequency: Option<f64>,
     /// "lda", or the linkage "single", "average" or "complete".
     pub method: String,
     /// LDA's alpha; `None` for the baseline.

@@ -600,8 +600,13 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         12.0,
         Anchor::Middle,
         &format!(
-            "feature setting ({} in all): by support s, then raster k, then levels v, ascending",
-            sets.len()
+            "feature setting ({} in all), ascending by support s, raster k, levels v{}",
+            sets.len(),
+            if sets.iter().any(|s| s.max_document_frequency.is_some()) {
+                ", stop words"
+            } else {
+                ""
+            }
         ),
     );
     let entries: Vec<(String, String)> = per_kind
@@ -924,6 +929,7 @@ mod tests {
                     alpha: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
                     beta: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),
                     accuracy: rng.random::<f64>(),
+                    max_document_frequency: None,
                     seed: None,
                     purity: None,
                     intra: (rng.random::<f64>() < 0.8).then(|| odd[rng.random_range(0..odd.len())]),

@@ -158,6 +158,9 @@ fn stats_row(out: &mut String, method: &str, kind: &str, st: &SweepStats) {
     if let (Some(a), Some(be)) = (b.alpha, b.beta) {
         let _ = write!(params, ", α {a}, β {be}");
     }
+    if let Some(m) = b.max_document_frequency {
+        let _ = write!(params, ", stop words in > {m} of the segments");
+    }
     if let Some(seed) = b.seed {
         let _ = write!(params, ", seed {seed}");
     }

@@ -146,8 +146,8 @@ pub fn sweep_stats_by_type(rows: &[SweepRow]) -> BTreeMap<String, BTreeMap<u8, S
     out
 }
 
-/// A feature setting: support distance, raster, levels. Ordered by support (numerically),
-/// then raster, then levels.
+/// A feature setting: support distance, raster, levels and, when the sweep varied it, the
+/// stop-word threshold. Ordered by support (numerically), then raster, levels, threshold.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FeatureSet {
     /// Support distance in metres.
@@ -156,6 +156,8 @@ pub struct FeatureSet {
     pub raster: usize,
     /// Discretisation levels.
     pub levels: usize,
+    /// The stop-word threshold of the row ([`SweepRow::max_document_frequency`]).
+    pub max_document_frequency: Option<f64>,
 }
 
 impl FeatureSet {
@@ -164,6 +166,11 @@ impl FeatureSet {
             .total_cmp(&other.support)
             .then(self.raster.cmp(&other.raster))
             .then(self.levels.cmp(&other.levels))
+            .then(
+                self.max_document_frequency
+                    .unwrap_or(0.0)
+                    .total_cmp(&other.max_document_frequency.unwrap_or(0.0)),
+            )
     }
 }
 
@@ -193,6 +200,7 @@ pub fn class_separation(
                     support: r.support,
                     raster: r.raster,
                     levels: r.levels,
+                    max_document_frequency: r.max_document_frequency,
                 },
                 ClassSeparation {
                     intra: r.intra?,
@@ -322,6 +330,7 @@ mod tests {
             alpha,
             beta: alpha.map(|_| 0.05),
             accuracy,
+            max_document_frequency: None,
             seed: None,
             purity: None,
             intra: Some(0.6),
@@ -478,6 +487,21 @@ mod tests {
         assert_eq!(per_kind[&2][0], None);
         assert!(per_kind[&2][1].is_some());
     }
+
+    #[test]
+    fn separation_keeps_stop_word_thresholds_apart() {
+        let mut cut = row(2, "lda", Some(0.1), 0.5);
+        cut.max_document_frequency = Some(0.5);
+        cut.intra = Some(0.4);
+        let mut all = cut.clone();
+        all.max_document_frequency = Some(1.0);
+        all.intra = Some(0.9);
+        let (sets, per_kind) = class_separation(&[all, cut]);
+        let thresholds: Vec<Option<f64>> = sets.iter().map(|s| s.max_document_frequency).collect();
+        assert_eq!(thresholds, [Some(0.5), Some(1.0)]);
+        let intra: Vec<f64> = per_kind[&2].iter().flatten().map(|c| c.intra).collect();
+        assert_eq!(intra, [0.4, 0.9]);
+    }
 }
 
 #[cfg(test)]
@@ -511,6 +535,7 @@ mod props {
                     alpha,
                     beta: alpha.map(|a| a * 2.0),
                     accuracy,
+                    max_document_frequency: None,
                     seed: None,
                     purity: None,
                     intra: alpha.map(|_| 0.5),
@@ -610,6 +635,7 @@ mod props {
                         alpha: lda.then(|| values[rng.random_range(0..7)]),
                         beta: lda.then(|| values[rng.random_range(0..7)]),
                         accuracy: rng.random::<f64>(),
+                        max_document_frequency: None,
                         seed: None,
                         purity: None,
                         intra: None,

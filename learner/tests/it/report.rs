@@ -157,6 +157,7 @@ fn synthetic_sweep(seed: u64) -> Vec<SweepRow> {
                         alpha,
                         beta,
                         accuracy: accuracy.clamp(0.0, 1.0),
+                        max_document_frequency: None,
                         seed: None,
                         purity: None,
                         intra: Some(intra),

@@ -1,5 +1,6 @@
 //! `sweep` over a small simulated corpus: shards merged equal one unsharded sweep, an
-//! interrupted sweep resumes to the same rows, and a grid's seeds repeat each LDA run.
+//! interrupted sweep resumes to the same rows, and a grid's seeds and stop-word thresholds
+//! repeat each run as a sweep with that `--config` would.
 
 use std::path::{Path, PathBuf};
 
@@ -44,6 +45,7 @@ fn small_grid() -> Grid {
         alphas: vec![0.025, 0.2],
         betas: vec![0.05],
         linkages: true,
+        max_document_frequencies: Vec::new(),
         seeds: Vec::new(),
     }
 }
@@ -205,4 +207,79 @@ fn a_grid_with_seeds_repeats_each_lda_run_as_a_sweep_with_that_seed_would() {
         ..grid
     };
     assert!(bad.validate().unwrap_err().contains("seeds"));
+}
+
+#[test]
+fn a_grid_with_stop_word_thresholds_takes_each_as_a_sweep_with_that_config_would() {
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared_corpus(tmp.path());
+    let mut base = RunConfig::thesis(2).unwrap();
+    base.lda.iterations = 60;
+    base.lda.burn_in = 30;
+    let grid = Grid {
+        types: vec![2],
+        levels: vec![5],
+        alphas: vec![0.025],
+        max_document_frequencies: vec![0.3, 1.0],
+        ..small_grid()
+    };
+    assert_eq!(grid.feature_sets().len(), 2);
+    let varied = tmp.path().join("varied");
+    let outcome = sweep::sweep("corpus", &prepared, &base, &grid, None, &varied, &|_| {}).unwrap();
+    // Two thresholds × (1 LDA run + 3 linkages), the words computed once per threshold.
+    assert_eq!((outcome.added, outcome.features_computed), (8, 2));
+    let cache = |dir: &Path, name: &str| {
+        std::fs::read(
+            dir.join(sweep::SWEEP_DIR)
+                .join(sweep::FEATURES_DIR)
+                .join(name),
+        )
+        .unwrap()
+    };
+    let (cut, all) = (
+        cache(&varied, "t2-s0.2-r3-v5-m0.3.ldac"),
+        cache(&varied, "t2-s0.2-r3-v5-m1.ldac"),
+    );
+    assert!(cut.len() < all.len(), "0.3 dropped no word");
+    let varied = rows(&varied);
+    assert_eq!(varied.len(), 8);
+
+    // Each threshold's rows are what a grid without thresholds gives with it in --config
+    // (1 there means every word kept, as in `run`).
+    for (threshold, config) in [(0.3, Some(0.3)), (1.0, None)] {
+        let plain = tmp.path().join(format!("plain{threshold}"));
+        let config = RunConfig {
+            max_document_frequency: config,
+            ..base.clone()
+        };
+        let grid = Grid {
+            max_document_frequencies: Vec::new(),
+            ..grid.clone()
+        };
+        sweep::sweep("corpus", &prepared, &config, &grid, None, &plain, &|_| {}).unwrap();
+        let plain = rows(&plain);
+        assert!(plain.iter().all(|r| r.max_document_frequency.is_none()));
+        let mine: Vec<SweepRow> = varied
+            .iter()
+            .filter(|r| r.max_document_frequency == Some(threshold))
+            .map(|r| SweepRow {
+                max_document_frequency: None,
+                ..r.clone()
+            })
+            .collect();
+        assert_eq!(mine, plain, "threshold {threshold}");
+    }
+
+    for (bad, what) in [(vec![0.0], "(0, 1]"), (vec![0.5, 0.5], "repeated")] {
+        let e = Grid {
+            max_document_frequencies: bad,
+            ..grid.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            e.contains("max_document_frequencies") && e.contains(what),
+            "{e}"
+        );
+    }
 }
