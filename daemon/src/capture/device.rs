@@ -5,9 +5,12 @@
 //! adapters.
 
 use std::future::Future;
+use std::time::Duration;
 
 use tiltscan_protocol::scene::{HingeInfo, RangeUnit, ScanField, ScannerInfo};
 use tokio::time::Instant;
+
+use super::plan;
 
 /// A device problem as the engine sees it: did the driver get the device back?
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -60,6 +63,19 @@ pub enum ScannerEvent {
 pub trait ScannerDevice: Send {
     /// The scanner as configured.
     fn info(&self) -> ScannerInfo;
+    /// The time between consecutive complete scans as they reach the host. The scan period
+    /// ([`plan::scan_period_ns`]) when the line carries every scan; longer when it cannot:
+    /// the LMS then sends only every n-th scan (TL Table 10-17; at 38,400 Bd and 0.25°, one in
+    /// five). Sweeps are paced by it, so consecutive scans stay a pitch step apart.
+    fn scan_interval(&self) -> Duration {
+        let info = self.info();
+        Duration::from_nanos(plan::scan_period_ns(&info.field, info.mirror_turn_ns))
+    }
+    /// Drops the events queued since the last scene: between scenes a streaming scanner's
+    /// scans, re-initialisations and faults belong to no scene, and a stale "re-initialised"
+    /// would otherwise end the next scene before it began. A fault that still stands shows
+    /// again when the stream is started.
+    fn discard_queued(&mut self) {}
     /// Makes the scanner stream complete scans (idempotent).
     fn start_streaming(&mut self) -> impl Future<Output = Result<(), DeviceFault>> + Send;
     /// Waits for the next event of the stream. Must be cancel-safe: the engine races it against

@@ -7,6 +7,8 @@
 //!   each reading can be judged by the driver's robust "finished" rule, and turns a retryable
 //!   driver error into a recovery (reset, re-home) reported as [`DeviceFault::Recovered`].
 
+use std::time::Duration;
+
 use tiltscan_protocol::scene::{self, RangeUnit, ScanField, ScannerInfo};
 use tiltscan_protocol::sick::Units;
 use tokio::sync::{mpsc, oneshot};
@@ -36,6 +38,7 @@ fn lms_fault(e: &LmsError) -> DeviceFault {
 #[derive(Debug)]
 pub struct LmsScanner {
     info: ScannerInfo,
+    scan_interval: Duration,
     commands: mpsc::Sender<Command>,
     events: mpsc::Receiver<Result<ScannerEvent, DeviceFault>>,
 }
@@ -69,6 +72,21 @@ pub fn scanner_info<L: SerialLink>(driver: &LmsDriver<L>) -> ScannerInfo {
     }
 }
 
+/// The time between complete scans as they reach the host at the driver's line rate. In
+/// interlaced mode every mirror turn sends a partial scan, and a complete scan is the field's
+/// turns of them.
+pub fn delivered_scan_interval<L: SerialLink>(driver: &LmsDriver<L>) -> Duration {
+    let info = driver.info();
+    let config = driver.config();
+    let one = lms::expected_scan_interval(info.variant, config.interlaced, info.baud);
+    if config.interlaced {
+        let turns = lms::scan_field(info.variant, None).map_or(1, |f| f.turns());
+        one * u32::from(turns)
+    } else {
+        one
+    }
+}
+
 fn range_unit(units: Units) -> RangeUnit {
     match units {
         Units::Millimetres => RangeUnit::Millimetre,
@@ -81,11 +99,13 @@ impl LmsScanner {
     /// Moves a connected driver into its own task.
     pub fn spawn<L: SerialLink + 'static>(driver: LmsDriver<L>) -> Self {
         let info = scanner_info(&driver);
+        let scan_interval = delivered_scan_interval(&driver);
         let (commands, command_rx) = mpsc::channel(4);
         let (event_tx, events) = mpsc::channel(SCAN_BUFFER);
         tokio::spawn(scanner_task(driver, command_rx, event_tx));
         Self {
             info,
+            scan_interval,
             commands,
             events,
         }
@@ -181,6 +201,27 @@ async fn scanner_task<L: SerialLink>(
 impl ScannerDevice for LmsScanner {
     fn info(&self) -> ScannerInfo {
         self.info.clone()
+    }
+
+    fn scan_interval(&self) -> Duration {
+        self.scan_interval
+    }
+
+    fn discard_queued(&mut self) {
+        let mut dropped = 0usize;
+        while let Ok(event) = self.events.try_recv() {
+            dropped += 1;
+            match event {
+                Ok(ScannerEvent::Scan(_)) => {}
+                Ok(ScannerEvent::Reinitialised { reason }) => {
+                    debug!(%reason, "dropping a re-initialisation from between scenes");
+                }
+                Err(e) => debug!(%e, "dropping a scanner fault from between scenes"),
+            }
+        }
+        if dropped > 0 {
+            debug!(dropped, "events from between scenes dropped");
+        }
     }
 
     async fn start_streaming(&mut self) -> Result<(), DeviceFault> {

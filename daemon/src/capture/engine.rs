@@ -113,7 +113,8 @@ pub struct SceneReport {
     /// Scans the scanner did not deliver (CRC errors, a busy host), counted from the gaps
     /// between consecutive acquisition times of a continuous sweep.
     pub missing_scans: u32,
-    /// From the first move to the close.
+    /// From the scene's start to its close: starting the stream (setting up a scanner that was
+    /// power-cycled, too), the moves and the scans.
     pub duration: Duration,
     /// Time spent moving to the start pitch, the part of the duration no strategy can save.
     pub travel: Duration,
@@ -250,6 +251,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             missing: 0,
             travel: Duration::ZERO,
         };
+        self.scanner.discard_queued();
         let ending = match self.scanner.start_streaming().await {
             Err(DeviceFault::Fatal(e)) => Ending::Failed(
                 CaptureError::Scanner(DeviceFault::Fatal(e.clone())),
@@ -512,8 +514,13 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
     ) -> Ending {
         let s = self.options.settings;
         let info = self.scanner.info();
-        let period_ns = plan::scan_period_ns(&info.field, info.mirror_turn_ns);
-        let velocity = plan::sweep_velocity(s.pitch_step_rad, period_ns);
+        // Paced by the scans as they arrive, not by the mirror: at a low line rate the LMS
+        // sends only every n-th scan, and a sweep at the mirror's pace would be n times
+        // sparser than the step asked for.
+        let interval_ns = u64::try_from(self.scanner.scan_interval().as_nanos())
+            .unwrap_or(u64::MAX)
+            .max(plan::scan_period_ns(&info.field, info.mirror_turn_ns));
+        let velocity = plan::sweep_velocity(s.pitch_step_rad, interval_ns);
         let acceleration = self.hinge.ramp_limits().1;
         let limits = self.hinge.info();
         let (start, end) = plan::sweep_span(
@@ -620,7 +627,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                         if let Some(prev) = last_acquired {
                             let gap =
                                 scan.acquired.saturating_duration_since(prev).as_nanos() as f64;
-                            let lost = (gap / period_ns as f64).round() - 1.0;
+                            let lost = (gap / interval_ns as f64).round() - 1.0;
                             if lost >= 1.0 {
                                 run.missing += lost as u32;
                                 debug!(lost, "scans missing from the stream");

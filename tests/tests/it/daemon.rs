@@ -438,6 +438,20 @@ fn scanner_at_an_unknown_baud_rate() {
 }
 
 #[test]
+fn a_sweep_at_38400_baud_keeps_its_pitch_step() {
+    // At 38,400 Bd the line carries one 1° scan in six (TL Table 10-17): the sweep must slow
+    // down to match, or its scans come out six times the step apart.
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(6, &["--lms-baud", "38400"]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = sweep_args();
+    args.extend(["--baud", "38400"]);
+    let out = capture(&sim, &dir.path().join("c"), &args);
+    assert_ok(&out);
+    check_scenes(&dir.path().join("c"), 6, 2, -3.0, 3.0, 0.33);
+}
+
+#[test]
 fn hinge_error_mid_move_and_lost_frames() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(
