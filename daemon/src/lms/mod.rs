@@ -171,6 +171,9 @@ pub struct LmsDriver<L: SerialLink> {
 
 const DETECT_ORDER: [BaudRate; 4] = BaudRate::ALL;
 
+/// The pause between two tries at setting a lost scanner up again.
+pub const REINIT_PAUSE: Duration = Duration::from_millis(500);
+
 impl<L: SerialLink> LmsDriver<L> {
     /// Finds the scanner's rate, switches to the configured one and runs the init sequence.
     pub async fn connect(mut link: L, config: LmsConfig) -> Result<Self, LmsError> {
@@ -214,9 +217,18 @@ impl<L: SerialLink> LmsDriver<L> {
         self.link
     }
 
-    /// Starts continuous output (complete scans, or interlaced partial scans).
+    /// Starts continuous output (complete scans, or interlaced partial scans). A scanner that
+    /// does not answer is looked for and set up again first, as after a break mid-stream: one
+    /// power-cycled while the driver was idle is back at 9600 Bd with its settings lost.
     pub async fn start_streaming(&mut self) -> Result<(), LmsError> {
-        start(&mut self.link, &mut self.rx, &self.config).await?;
+        match start(&mut self.link, &mut self.rx, &self.config).await {
+            Ok(()) => {}
+            Err(e) if e.is_retryable() => {
+                tracing::warn!(error = %e, port = self.link.name(), "the LMS did not answer the start; re-initialising");
+                self.set_up_again().await?;
+            }
+            Err(e) => return Err(e),
+        }
         self.clock.reset();
         self.streaming = true;
         self.last_activity = Instant::now();
@@ -306,6 +318,24 @@ impl<L: SerialLink> LmsDriver<L> {
 
     async fn reinitialise(&mut self, cause: ReinitCause) -> Result<ScanEvent, LmsError> {
         tracing::warn!(?cause, port = self.link.name(), "re-initialising the LMS");
+        if let Err(e) = self.set_up_again().await {
+            self.streaming = false;
+            return Err(e);
+        }
+        self.clock.reset();
+        let now = Instant::now();
+        self.last_activity = now;
+        Ok(ScanEvent::Reinitialised {
+            cause,
+            last_scan_at: self.last_scan_at,
+            resumed_at: now,
+        })
+    }
+
+    /// Detection, switching, init and the start of the stream, tried again every
+    /// [`REINIT_PAUSE`] while the failures are retryable, for up to
+    /// [`LmsConfig::power_on_wait`] (the LMS takes up to a minute to boot).
+    async fn set_up_again(&mut self) -> Result<(), LmsError> {
         let give_up = Instant::now() + self.config.power_on_wait;
         loop {
             self.rx.reset();
@@ -318,22 +348,15 @@ impl<L: SerialLink> LmsDriver<L> {
             match attempt {
                 Ok(info) => {
                     self.info = info;
-                    self.clock.reset();
-                    let now = Instant::now();
-                    self.last_activity = now;
-                    return Ok(ScanEvent::Reinitialised {
-                        cause,
-                        last_scan_at: self.last_scan_at,
-                        resumed_at: now,
-                    });
+                    return Ok(());
                 }
-                Err(e) if e.is_retryable() && Instant::now() < give_up => {
+                // A pause between tries: a failure that comes back at once (an adapter that
+                // refuses every rate) must not spin the runtime for a minute.
+                Err(e) if e.is_retryable() && Instant::now() + REINIT_PAUSE < give_up => {
                     tracing::debug!(error = %e, "LMS not back yet");
+                    sleep(REINIT_PAUSE).await;
                 }
-                Err(e) => {
-                    self.streaming = false;
-                    return Err(e);
-                }
+                Err(e) => return Err(e),
             }
         }
     }
@@ -382,10 +405,12 @@ async fn detect<L: SerialLink>(
     let mut order = vec![c.baud];
     order.extend(DETECT_ORDER.into_iter().filter(|b| *b != c.baud));
     let mut tried = Vec::new();
+    let mut host_error = None;
     for b in order {
         if let Err(e) = set_host_baud(link, rx, b).await {
             // An adapter without custom rates cannot probe 500 kBd; the others may still work.
             tracing::warn!(baud = b.bits_per_second(), error = %e, "cannot probe this rate");
+            host_error = Some(e);
             continue;
         }
         tried.push(b.bits_per_second());
@@ -421,10 +446,14 @@ async fn detect<L: SerialLink>(
             Err(e) => return Err(e),
         }
     }
-    Err(LmsError::NoAnswerAtAnyBaud {
-        port: link.name().to_string(),
-        tried,
-    })
+    match host_error {
+        // Not one rate could be set: the adapter is the problem, not the scanner.
+        Some(e) if tried.is_empty() => Err(e),
+        _ => Err(LmsError::NoAnswerAtAnyBaud {
+            port: link.name().to_string(),
+            tried,
+        }),
+    }
 }
 
 async fn switch_baud<L: SerialLink>(
@@ -434,6 +463,10 @@ async fn switch_baud<L: SerialLink>(
     from: BaudRate,
 ) -> Result<BaudRate, LmsError> {
     let to = c.baud;
+    // The host must be able to follow before the LMS is told to switch: a scanner switched to
+    // a rate the adapter cannot set stays out of reach until it is power-cycled.
+    set_host_baud(link, rx, to).await?;
+    set_host_baud(link, rx, from).await?;
     // The A0 comes at the old rate; only then does the host switch.
     expect_mode_accepted(link, rx, c, Request::SetBaud(to)).await?;
     set_host_baud(link, rx, to).await?;

@@ -860,3 +860,226 @@ async fn driver_stops_the_stream_at_once_wherever_the_request_cuts_a_scan() {
     let cut = dev.truth.len() - 60;
     assert!(cut >= 10, "only {cut} stops cut a scan");
 }
+
+/// The daemon's scanner device and capture engine over the driver, with a module on an
+/// in-process bus, as `tiltscand run` holds them between control-socket requests.
+async fn service_rig(
+    config: Lms291Config,
+) -> (
+    tiltscan_daemon::capture::Capturer<
+        tiltscan_daemon::capture::drivers::LmsScanner,
+        tiltscan_daemon::capture::drivers::PowerCubeHinge<tiltscan_daemon::transport::can::BusNode>,
+    >,
+    Lms291Handle,
+) {
+    use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
+    use tiltscan_daemon::capture::{CaptureOptions, Capturer};
+    use tiltscan_daemon::hinge::{Hinge, HingeConfig};
+    use tiltscan_protocol::powercube::ModuleId;
+    use tiltscan_protocol::scene::{CaptureSettings, Strategy};
+    use tiltscan_sim::powercube::{HingeFaults, ModuleParams, SimModule};
+
+    let id = ModuleId::new(11).unwrap();
+    let bus = tiltscan_daemon::transport::InProcessBus::new();
+    let module = SimModule::new(ModuleParams {
+        id,
+        ..Default::default()
+    });
+    module.spawn(bus.node("powercube"), HingeFaults::none(), 3);
+    let (host, device) = SimLine::pair(9600, 9600, config.seed);
+    let lms = Lms291Handle::spawn(device, scene(), Arc::new(module.clone()), config);
+    let hinge = Hinge::connect(bus.node("daemon"), HingeConfig::new(id))
+        .await
+        .unwrap();
+    let driver = LmsDriver::connect(host, driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    let settings = CaptureSettings {
+        strategy: Strategy::ContinuousSweep,
+        pitch_from_rad: (-3.0f64).to_radians(),
+        pitch_to_rad: 3.0f64.to_radians(),
+        pitch_step_rad: 0.33f64.to_radians(),
+    };
+    let capturer = Capturer::new(
+        LmsScanner::spawn(driver),
+        PowerCubeHinge::new(hinge),
+        CaptureOptions::new(settings),
+        Instant::now(),
+    );
+    (capturer, lms)
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_scanner_power_cycled_between_captures_is_set_up_again_and_the_next_scene_is_whole() {
+    use tiltscan_daemon::capture::{HingeDevice, ScannerDevice};
+    use tiltscan_daemon::store::{Corpus, StoreOptions};
+    use tiltscan_protocol::corpus::CorpusInfo;
+    use tiltscan_protocol::scene::SceneOutcome;
+
+    let _serial = ONE_AT_A_TIME.lock().await;
+    let power_cycle = |at_s: u64| Fault {
+        when: Trigger::At(Duration::from_secs(at_s)),
+        kind: FaultKind::PowerCycle {
+            off: Duration::from_secs(1),
+        },
+    };
+    // Two power cycles while no capture runs: at 5 s, before the first capture, when the
+    // stream has not been started yet, so only the start finds out (the unit is back at
+    // 9600 Bd with its settings lost); and at 20 s, between captures, when the driver is
+    // streaming: it re-initialises on the silence and queues the news for no scene.
+    let config = Lms291Config {
+        faults: vec![power_cycle(5), power_cycle(20)],
+        ..quick_config()
+    };
+    let t0 = Instant::now();
+    let (mut capturer, _lms) = service_rig(config).await;
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "set up before the first power cycle"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let info = CorpusInfo::new(
+        "test",
+        capturer.scanner().info(),
+        capturer.hinge().info(),
+        capturer.options().settings,
+        capturer.options().calibration,
+    );
+    let corpus = Corpus::open_or_create(dir.path(), &info, StoreOptions::default()).unwrap();
+    let (_stop_tx, mut stop) = tokio::sync::watch::channel(false);
+
+    tokio::time::sleep_until(t0 + Duration::from_secs(8)).await;
+    let first = capturer
+        .capture_scene(&corpus, &mut stop, &mut |_| {})
+        .await
+        .unwrap();
+    assert_eq!(first.outcome, SceneOutcome::Complete, "{first:?}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(20),
+        "done before the second"
+    );
+
+    tokio::time::sleep_until(t0 + Duration::from_secs(25)).await;
+    let second = capturer
+        .capture_scene(&corpus, &mut stop, &mut |_| {})
+        .await
+        .unwrap();
+    assert_eq!(second.outcome, SceneOutcome::Complete, "{second:?}");
+    // -3°..3° swept at 0.33° a scan: 18 scans.
+    for r in [&first, &second] {
+        assert!(r.scans >= 18, "{r:?}");
+    }
+}
+
+/// A host port whose adapter cannot set rates above `max` (as a USB adapter without custom
+/// rates cannot set 500 kBd), over a line the test keeps so it can connect again.
+#[derive(Debug)]
+struct CappedPort {
+    inner: Arc<tokio::sync::Mutex<SimHostPort>>,
+    max: u32,
+    baud: u32,
+    name: String,
+}
+
+impl CappedPort {
+    fn new(inner: &Arc<tokio::sync::Mutex<SimHostPort>>, max: u32) -> Self {
+        Self {
+            inner: Arc::clone(inner),
+            max,
+            baud: 9600,
+            name: format!("capped-at-{max}"),
+        }
+    }
+}
+
+impl SerialLink for CappedPort {
+    async fn send(&mut self, bytes: &[u8]) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        self.inner.lock().await.send(bytes).await
+    }
+
+    async fn recv(
+        &mut self,
+    ) -> Result<tiltscan_daemon::transport::RxChunk, tiltscan_daemon::transport::SerialError> {
+        self.inner.lock().await.recv().await
+    }
+
+    async fn set_baud(&mut self, baud: u32) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        if baud > self.max {
+            return Err(tiltscan_daemon::transport::SerialError::BaudRejected {
+                path: self.name.clone(),
+                requested: baud,
+                detail: format!("this adapter goes up to {} Bd", self.max),
+            });
+        }
+        self.inner.lock().await.set_baud(baud).await?;
+        self.baud = baud;
+        Ok(())
+    }
+
+    fn baud(&self) -> u32 {
+        self.baud
+    }
+
+    async fn clear_input(&mut self) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        self.inner.lock().await.clear_input().await
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_rate_the_adapter_cannot_set_is_refused_before_the_scanner_is_told_to_switch() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    let (host, _dev) = sim(quick_config());
+    let line = Arc::new(tokio::sync::Mutex::new(host));
+    let err = LmsDriver::connect(
+        CappedPort::new(&line, 38_400),
+        driver_config(BaudRate::B500k),
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            LmsError::Serial(tiltscan_daemon::transport::SerialError::BaudRejected {
+                requested: 500_000,
+                ..
+            })
+        ),
+        "{err}"
+    );
+    // The scanner was never told to switch: it still answers at the rate it was found at.
+    // Told to go to 500 kBd first, it would now be out of this adapter's reach until
+    // power-cycled.
+    let d = LmsDriver::connect(
+        CappedPort::new(&line, 38_400),
+        driver_config(BaudRate::B38400),
+    )
+    .await
+    .unwrap();
+    assert_eq!(d.info().found_at, BaudRate::B9600);
+    assert_eq!(d.info().baud, BaudRate::B38400);
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_adapter_that_can_set_no_rate_is_named_as_the_problem() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    let (host, _dev) = sim(quick_config());
+    let line = Arc::new(tokio::sync::Mutex::new(host));
+    // Detection starts at the configured rate and then tries the rest: none can be set.
+    let err = LmsDriver::connect(
+        CappedPort::new(&line, 4_800),
+        driver_config(BaudRate::B9600),
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            LmsError::Serial(tiltscan_daemon::transport::SerialError::BaudRejected { .. })
+        ),
+        "the adapter's refusal, not 'no answer at any rate': {err}"
+    );
+}
