@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use tiltscan_protocol::scene::{CaptureSettings, ScanField, Strategy};
+use tiltscan_protocol::scene::{CaptureSettings, HingeInfo, ScanField, Strategy};
 
 use crate::capture::plan::{self, PlanError};
 use crate::store::StoreOptions;
@@ -53,7 +53,8 @@ pub struct HingeConfig {
     /// The module's CAN id (1..=31).
     #[serde(default = "default_module_id")]
     pub module_id: u8,
-    /// Where the hinge rests between scenes, degrees.
+    /// Where the hinge rests between scenes, degrees: a finite number, within the module's
+    /// soft limits (checked once the module is up, [`Config::check_hinge_limits`]).
     #[serde(default)]
     pub park_deg: f64,
 }
@@ -266,6 +267,16 @@ impl Config {
             .can
             .parse::<CanUrl>()
             .map_err(|e| invalid("hinge.can", e.to_string()))?;
+        // Like the capture range: a number here, the module's limits once it is up.
+        if !config.hinge.park_deg.is_finite() {
+            return Err(invalid(
+                "hinge.park_deg",
+                format!(
+                    "{} must be a finite number of degrees",
+                    config.hinge.park_deg
+                ),
+            ));
+        }
         if !(1..=31).contains(&config.hinge.module_id) {
             return Err(invalid(
                 "hinge.module_id",
@@ -276,6 +287,24 @@ impl Config {
             ));
         }
         Ok(config)
+    }
+
+    /// Checks the keys that depend on the module against its soft limits, once it is up:
+    /// `hinge.park_deg` must lie within them. `path` names the config file in the error.
+    pub fn check_hinge_limits(&self, path: &Path, hinge: &HingeInfo) -> Result<(), ConfigError> {
+        let park = self.hinge.park_deg;
+        let (min, max) = (hinge.min_rad.to_degrees(), hinge.max_rad.to_degrees());
+        if !(park >= min && park <= max) {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field: "hinge.park_deg",
+                message: format!(
+                    "{park}° is outside the hinge's limits {min:.2}°..{max:.2}°; park within \
+                     them or widen the module's soft limits"
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// The store options.

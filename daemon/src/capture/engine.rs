@@ -332,7 +332,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             Ok(r) => r.position_rad,
             Err(_) => self.options.park_rad,
         };
-        Duration::from_secs_f64(2.0 * plan::travel_time_s(target - from, v, a) + 2.0)
+        plan::move_budget(target - from, v, a)
     }
 
     /// Moves to `target` (at `velocity` or the ramp velocity) and polls until the move is

@@ -2,6 +2,8 @@
 //! and how long a sweep takes at the least. No devices, no clocks: everything is a function of
 //! its arguments, so it is tested by hand-computed cases.
 
+use std::time::Duration;
+
 use tiltscan_protocol::scene::{PitchSample, ScanField};
 
 /// The LMS2xx mirror period: 75 Hz nominal, 13.32 ms measured.
@@ -89,6 +91,19 @@ pub fn travel_time_s(distance_rad: f64, v_max: f64, a_max: f64) -> f64 {
     } else {
         2.0 * v_max / a_max + (d - d_ramp) / v_max
     }
+}
+
+/// The longest a single move may be given before it counts as stuck: well beyond a whole turn
+/// at the driver's default ramp (2π rad at 0.5 rad/s, 1 rad/s² takes 13 s, a budget of 30 s).
+pub const MAX_MOVE_BUDGET: Duration = Duration::from_secs(120);
+
+/// How long a move of `distance_rad` may take before it counts as stuck: twice its ramp time
+/// plus two seconds, at most [`MAX_MOVE_BUDGET`]. A distance that is not a number (a NaN
+/// reading) or absurdly long gets the cap instead of a panic, and the cap keeps
+/// `Instant + budget` from overflowing.
+pub fn move_budget(distance_rad: f64, v_max: f64, a_max: f64) -> Duration {
+    let secs = 2.0 * travel_time_s(distance_rad, v_max, a_max) + 2.0;
+    Duration::try_from_secs_f64(secs).map_or(MAX_MOVE_BUDGET, |d| d.min(MAX_MOVE_BUDGET))
 }
 
 /// The least time a sweep can take, in seconds: the scanner delivers one scan per period, so

@@ -44,7 +44,7 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
         let listener = bind_socket(&config.service.socket)
             .await
             .with_context(|| format!("control socket {}", config.service.socket.display()))?;
-        let code = start_and_serve(&config, settings, baud, variant, listener, epoch).await;
+        let code = start_and_serve(path, &config, settings, baud, variant, listener, epoch).await;
         let _ = std::fs::remove_file(&config.service.socket);
         code
     })
@@ -52,6 +52,7 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
 
 /// Brings the devices up, opens the corpus and serves until a signal or a fatal device error.
 async fn start_and_serve(
+    path: &Path,
     config: &Config,
     settings: tiltscan_protocol::scene::CaptureSettings,
     baud: tiltscan_protocol::sick::BaudRate,
@@ -72,6 +73,7 @@ async fn start_and_serve(
     options.poll_interval = std::time::Duration::from_secs_f64(1.0 / config.capture.poll_hz);
     let capturer = Capturer::new(scanner, hinge, options, epoch);
     capturer.check()?;
+    config.check_hinge_limits(path, &capturer.hinge().info())?;
     let corpus = open_corpus(config, &capturer)?;
     info!(
         socket = %config.service.socket.display(),

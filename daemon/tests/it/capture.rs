@@ -91,6 +91,15 @@ fn travel_time_and_physical_limit_by_hand() {
     // Triangle: 0.25 rad at 1 rad/s, 1 rad/s²: 2·sqrt(0.25) = 1 s.
     assert!((plan::travel_time_s(-0.25, 1.0, 1.0) - 1.0).abs() < 1e-12);
     assert_eq!(plan::travel_time_s(0.0, 1.0, 1.0), 0.0);
+    // A move's budget: twice the travel plus 2 s (2.5 s of travel: 7 s), capped, and never a
+    // panic for a distance that is not a number or too long for a Duration.
+    assert_eq!(plan::move_budget(1.0, 0.5, 1.0), Duration::from_secs(7));
+    assert_eq!(plan::move_budget(1e300, 0.5, 1.0), plan::MAX_MOVE_BUDGET);
+    assert_eq!(plan::move_budget(f64::NAN, 0.5, 1.0), plan::MAX_MOVE_BUDGET);
+    assert_eq!(
+        plan::move_budget(f64::INFINITY, 0.5, 1.0),
+        plan::MAX_MOVE_BUDGET
+    );
     // 182 scans at 53.28 ms = 9.69696 s, plus 2 s of travel.
     let limit = plan::physical_limit_s(182, 53_280_000, 2.0);
     assert!((limit - 11.696_96).abs() < 1e-9, "{limit}");
@@ -666,6 +675,25 @@ async fn a_stop_request_finishes_the_scan_in_flight_and_closes_the_scene() {
     c.park().await.unwrap();
     let r = c.hinge().rig.lock().unwrap().ramp;
     assert_eq!(r.to, 0.0);
+}
+
+#[tokio::test(start_paused = true)]
+async fn parking_at_an_impossible_pitch_gives_up_instead_of_panicking() {
+    for park in [f64::NAN, 1e300] {
+        let rig = rig(Faults::default());
+        let s = settings(Strategy::StepAndScan, -5.0, 5.0, 1.0);
+        let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+        let mut options = c.options().clone();
+        options.park_rad = park;
+        let (scanner, hinge) = c.into_devices();
+        c = Capturer::new(scanner, hinge, options, Instant::now());
+        let t0 = Instant::now();
+        c.park().await.unwrap();
+        assert!(
+            t0.elapsed() <= plan::MAX_MOVE_BUDGET + Duration::from_secs(1),
+            "{park}"
+        );
+    }
 }
 
 #[tokio::test(start_paused = true)]

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use tiltscan_daemon::config::{Config, ConfigError, LogFormat, StrategyName, parse_variant};
-use tiltscan_protocol::scene::ScanField;
+use tiltscan_protocol::scene::{HingeInfo, ScanField};
 
 fn example_path() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/tiltscand.toml")
@@ -94,6 +94,47 @@ fn bad_values_name_their_key() {
         .unwrap_err()
         .to_string();
     assert!(msg.contains("nod") && msg.contains("line"), "{msg}");
+}
+
+#[test]
+fn a_park_pitch_that_is_not_a_number_is_refused_at_load() {
+    for bad in ["nan", "inf", "-inf"] {
+        let text = example().replace("park_deg = 0.0", &format!("park_deg = {bad}"));
+        assert_ne!(text, example());
+        let err = Config::parse(&text, Path::new("my.toml")).unwrap_err();
+        assert!(matches!(err, ConfigError::Invalid { .. }), "{bad}: {err}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("my.toml") && msg.contains("hinge.park_deg:"),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn a_park_pitch_outside_the_modules_limits_is_refused_once_it_is_up() {
+    let limits = HingeInfo {
+        module_id: 11,
+        description: "test".into(),
+        min_rad: (-90.0f64).to_radians(),
+        max_rad: 90.0f64.to_radians(),
+    };
+    let park = |deg: &str| {
+        let text = example().replace("park_deg = 0.0", &format!("park_deg = {deg}"));
+        Config::parse(&text, Path::new("my.toml"))
+            .unwrap()
+            .check_hinge_limits(Path::new("my.toml"), &limits)
+    };
+    park("0.0").unwrap();
+    park("-90.0").unwrap();
+    park("45.5").unwrap();
+    for bad in ["90.5", "-120.0", "1e300"] {
+        let msg = park(bad).unwrap_err().to_string();
+        assert!(
+            msg.contains("my.toml") && msg.contains("hinge.park_deg:") && msg.contains("limits"),
+            "{bad}: {msg}"
+        );
+    }
 }
 
 #[test]
