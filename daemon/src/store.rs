@@ -12,19 +12,23 @@
 //! 3. Closing writes the footer, fsyncs, renames `.partial` to `.scan` and fsyncs the directory.
 //!    Only a closed scene has the `.scan` name.
 //! 4. On start-up, [`Corpus::recover`] turns every `.partial` left by a crash into a closed scene
-//!    marked *interrupted* (cut back to its last intact record), or removes it when not even its
-//!    header survived.
+//!    marked *interrupted* (cut back to its last intact record), or removes it when its header
+//!    is torn, the only thing a crash while writing it can leave (an empty file, part of the
+//!    magic, the preamble and part of the header record). A `.partial` it cannot read for any
+//!    other reason (not a scene file, a newer format version, a damaged header) is never
+//!    deleted: it is renamed to `NNNNNN.scan.partial.unreadable` (`.unreadable.2`, `.3`, ...
+//!    if that name is taken), a name nothing writes to, and its number stays in use.
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::corpus::{
     self, CORPUS_FILE, CorpusInfo, SCENES_DIR, SceneFileName, parse_scene_file_name,
 };
 use tiltscan_protocol::scene::{
-    Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader, SceneWriteError,
-    SceneWriter, Tail,
+    MAGIC, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader, SceneWriteError,
+    SceneWriter, Tail, Truncation,
 };
 
 /// A storage error, naming the file it concerns.
@@ -153,11 +157,62 @@ pub enum Recovered {
         /// The scans kept.
         scans: u32,
     },
-    /// Removed: not even the header had reached the disk.
+    /// Removed: its header was torn, so not even that had reached the disk.
     Removed {
         /// The removed file.
         path: PathBuf,
     },
+    /// Unreadable for another reason than a crash (not a scene file, a newer format version, a
+    /// damaged header): renamed, never deleted, its number kept in use.
+    SetAside {
+        /// The `.partial` file as it was found.
+        path: PathBuf,
+        /// Its new name, `NNNNNN.scan.partial.unreadable[.K]`.
+        to: PathBuf,
+        /// Why it cannot be read.
+        reason: String,
+    },
+}
+
+/// What a `.partial` that cannot be read is renamed to (then `.2`, `.3`, ... if taken).
+pub const UNREADABLE_SUFFIX: &str = ".unreadable";
+
+/// The scene number of a `NNNNNN.scan.partial.unreadable[.K]` name.
+fn parse_unreadable_name(name: &str) -> Option<u64> {
+    let (stem, rest) = name.split_once(UNREADABLE_SUFFIX)?;
+    if !(rest.is_empty()
+        || rest
+            .strip_prefix('.')
+            .is_some_and(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit())))
+    {
+        return None;
+    }
+    match parse_scene_file_name(stem)? {
+        SceneFileName::Partial(n) => Some(n),
+        SceneFileName::Closed(_) => None,
+    }
+}
+
+/// Whether a header that cannot be read is what a crash while writing it leaves: the file ends
+/// before the header does (nothing, part of the magic, the preamble, part of the header
+/// record). Anything else was not written by a crashed writer of this format and is kept.
+fn torn_header(e: &SceneError, path: &Path) -> Result<bool, StoreError> {
+    Ok(match e {
+        SceneError::BadHeader {
+            reason: Truncation::Torn,
+            ..
+        } => true,
+        // The reader says bad magic for a file shorter than the magic, too: torn only if what
+        // is there is the start of the magic.
+        SceneError::BadMagic => {
+            let mut head = Vec::new();
+            File::open(path)
+                .and_then(|f| f.take(MAGIC.len() as u64).read_to_end(&mut head))
+                .map_err(io_err(path))?;
+            head.len() < MAGIC.len() && MAGIC.starts_with(&head)
+        }
+        _ => false,
+    })
 }
 
 /// A corpus directory opened for writing.
@@ -229,12 +284,27 @@ impl Corpus {
         Ok(out)
     }
 
-    /// The number the next scene gets: one past the highest number in use, closed or partial.
+    /// The numbers of the `.partial` files set aside as unreadable.
+    fn unreadable_numbers(&self) -> Result<Vec<u64>, StoreError> {
+        let mut out = Vec::new();
+        for entry in fs::read_dir(&self.scenes).map_err(io_err(&self.scenes))? {
+            let entry = entry.map_err(io_err(&self.scenes))?;
+            if let Some(n) = entry.file_name().to_str().and_then(parse_unreadable_name) {
+                out.push(n);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The number the next scene gets: one past the highest number in use, closed, partial or
+    /// set aside as unreadable.
     pub fn next_scene_number(&self) -> Result<u64, StoreError> {
-        Ok(self
-            .scene_files()?
+        let files = self.scene_files()?;
+        Ok(files
             .iter()
-            .map(|(n, _)| n.number() + 1)
+            .map(|(n, _)| n.number())
+            .chain(self.unreadable_numbers()?)
+            .map(|n| n.saturating_add(1))
             .max()
             .unwrap_or(0))
     }
@@ -255,11 +325,19 @@ impl Corpus {
         let mut reader = match SceneReader::new(io::BufReader::new(file)) {
             Ok(r) => r,
             Err(SceneError::Io { source, .. }) => return Err(io_err(path)(source)),
-            Err(_) => {
+            Err(e) if torn_header(&e, path)? => {
                 fs::remove_file(path).map_err(io_err(path))?;
                 sync_dir(&self.scenes)?;
                 return Ok(Recovered::Removed {
                     path: path.to_path_buf(),
+                });
+            }
+            Err(e) => {
+                let to = self.set_aside(path)?;
+                return Ok(Recovered::SetAside {
+                    path: path.to_path_buf(),
+                    to,
+                    reason: e.to_string(),
                 });
             }
         };
@@ -303,6 +381,30 @@ impl Corpus {
             path: closed,
             scans,
         })
+    }
+
+    /// Renames an unreadable `.partial` to the first free `.unreadable[.K]` name beside it.
+    fn set_aside(&self, path: &Path) -> Result<PathBuf, StoreError> {
+        let mut base = path.file_name().unwrap_or_default().to_os_string();
+        base.push(UNREADABLE_SUFFIX);
+        let mut k = 1u32;
+        let to = loop {
+            let mut name = base.clone();
+            if k > 1 {
+                name.push(format!(".{k}"));
+            }
+            let to = self.scenes.join(name);
+            // One daemon writes a corpus, so nothing creates the name between this look and the
+            // rename; never overwriting what an earlier recovery set aside is what matters.
+            match fs::symlink_metadata(&to) {
+                Err(e) if e.kind() == io::ErrorKind::NotFound => break to,
+                Err(e) => return Err(io_err(&to)(e)),
+                Ok(_) => k += 1,
+            }
+        };
+        fs::rename(path, &to).map_err(io_err(&to))?;
+        sync_dir(&self.scenes)?;
+        Ok(to)
     }
 
     /// Starts scene `header.scene` as a `.partial` file and writes its header.

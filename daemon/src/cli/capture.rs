@@ -112,8 +112,16 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
                     path.display()
                 ),
                 Recovered::Removed { path } => {
-                    eprintln!("tiltscand: removed {} (empty, left by a crash)", path.display());
+                    eprintln!(
+                        "tiltscand: removed {} (its header torn by a crash)",
+                        path.display()
+                    );
                 }
+                Recovered::SetAside { path, to, reason } => eprintln!(
+                    "tiltscand: warning: cannot read {}: {reason}; kept as {}, its scene number is not reused",
+                    path.display(),
+                    to.display()
+                ),
             }
         }
         let (stop_tx, mut stop) = watch::channel(false);

@@ -101,7 +101,15 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
                 warn!(path = %path.display(), scans, "recovered a scene left by a crash");
             }
             Recovered::Removed { path } => {
-                warn!(path = %path.display(), "removed an empty scene left by a crash");
+                warn!(path = %path.display(), "removed a scene whose header a crash tore");
+            }
+            Recovered::SetAside { path, to, reason } => {
+                warn!(
+                    path = %path.display(),
+                    to = %to.display(),
+                    %reason,
+                    "cannot read a scene left behind; kept under another name, its number is not reused"
+                );
             }
         }
     }

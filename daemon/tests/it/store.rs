@@ -7,7 +7,7 @@ use std::path::Path;
 use tiltscan_daemon::store::{Corpus, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::{
-    Calibration, CaptureSettings, HingeInfo, RangeUnit, ScanField, ScanRecord, ScannerInfo,
+    Calibration, CaptureSettings, HingeInfo, MAGIC, RangeUnit, ScanField, ScanRecord, ScannerInfo,
     SceneHeader, SceneOutcome, Strategy, Tail, read_scene,
 };
 
@@ -186,6 +186,102 @@ fn recovery_removes_a_partial_without_a_header() {
     let done = corpus.recover().unwrap();
     assert_eq!(done, [Recovered::Removed { path: partial }]);
     assert!(names(tmp.path()).is_empty());
+}
+
+#[test]
+fn recovery_removes_every_torn_header_a_crash_can_leave() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
+    let scene = corpus.begin_scene(&header(0)).unwrap();
+    let partial = scene.path().to_path_buf();
+    drop(scene);
+    let whole = fs::read(&partial).unwrap();
+    fs::remove_file(&partial).unwrap();
+    // Empty, part of the magic, the magic alone, the whole preamble, all but the header's
+    // last byte.
+    for len in [0, 3, 8, 12, whole.len() - 1] {
+        fs::write(&partial, &whole[..len]).unwrap();
+        let done = corpus.recover().unwrap();
+        assert_eq!(
+            done,
+            [Recovered::Removed {
+                path: partial.clone()
+            }],
+            "{len} bytes"
+        );
+        assert!(names(tmp.path()).is_empty(), "{len} bytes");
+    }
+}
+
+/// A `.partial` of scene 4 holding `bytes`, beside a closed scene 2.
+fn corpus_with_unreadable(tmp: &Path, bytes: &[u8]) -> (Corpus, std::path::PathBuf) {
+    let corpus = Corpus::open_or_create(tmp, &info(), StoreOptions::default()).unwrap();
+    corpus
+        .begin_scene(&header(2))
+        .unwrap()
+        .close(SceneOutcome::Complete)
+        .unwrap();
+    let partial = tmp.join("scenes/000004.scan.partial");
+    fs::write(&partial, bytes).unwrap();
+    (corpus, partial)
+}
+
+#[test]
+fn recovery_keeps_a_partial_of_a_newer_format_version_and_never_reuses_its_number() {
+    let tmp = tempfile::tempdir().unwrap();
+    // What a newer tiltscan (format 2.0) left, with scans after its header.
+    let mut bytes = MAGIC.to_vec();
+    bytes.extend_from_slice(&2u16.to_le_bytes());
+    bytes.extend_from_slice(&0u16.to_le_bytes());
+    bytes.extend_from_slice(&[7; 300]);
+    let (corpus, partial) = corpus_with_unreadable(tmp.path(), &bytes);
+    let done = corpus.recover().unwrap();
+    let aside = tmp.path().join("scenes/000004.scan.partial.unreadable");
+    match done.as_slice() {
+        [Recovered::SetAside { path, to, reason }] => {
+            assert_eq!((path, to), (&partial, &aside));
+            assert!(reason.contains("version 2.0"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(fs::read(&aside).unwrap(), bytes, "kept byte for byte");
+    assert_eq!(
+        names(tmp.path()),
+        ["000002.scan", "000004.scan.partial.unreadable"]
+    );
+    // Its number stays taken, also across a restart, and recovering again leaves it alone.
+    assert_eq!(corpus.next_scene_number().unwrap(), 5);
+    let again = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
+    assert_eq!(again.recover().unwrap(), []);
+    assert_eq!(again.next_scene_number().unwrap(), 5);
+}
+
+#[test]
+fn recovery_keeps_a_partial_that_is_not_a_scene_and_never_overwrites_an_earlier_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (corpus, partial) = corpus_with_unreadable(tmp.path(), b"not a scene file at all");
+    let first = corpus.recover().unwrap();
+    assert!(
+        matches!(&first[..], [Recovered::SetAside { reason, .. }] if reason.contains("magic")),
+        "{first:?}"
+    );
+    // Another unreadable file of the same number (written by someone else) goes beside it.
+    // A damaged header record (bad checksum) is not what a crash leaves either.
+    let mut damaged = fs::read(tmp.path().join("scenes/000002.scan")).unwrap();
+    damaged[20] ^= 0xFF;
+    fs::write(&partial, &damaged).unwrap();
+    let second = corpus.recover().unwrap();
+    let aside2 = tmp.path().join("scenes/000004.scan.partial.unreadable.2");
+    assert!(
+        matches!(&second[..], [Recovered::SetAside { to, .. }] if *to == aside2),
+        "{second:?}"
+    );
+    assert_eq!(
+        fs::read(tmp.path().join("scenes/000004.scan.partial.unreadable")).unwrap(),
+        b"not a scene file at all"
+    );
+    assert_eq!(fs::read(&aside2).unwrap(), damaged);
+    assert_eq!(corpus.next_scene_number().unwrap(), 5);
 }
 
 #[test]
