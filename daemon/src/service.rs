@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use serde::{Deserialize, Serialize};
 use tiltscan_protocol::scene::SceneOutcome;
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{mpsc, watch};
 use tracing::{error, info, warn};
@@ -24,8 +24,14 @@ use tracing::{error, info, warn};
 use crate::capture::{CaptureError, Capturer, HingeDevice, ScannerDevice};
 use crate::store::Corpus;
 
-/// The longest request line accepted; longer lines are answered with an error and skipped.
+/// The longest request line accepted; longer lines are answered with an error and skipped,
+/// read and dropped a buffer at a time so that they cost no memory.
 pub const MAX_REQUEST_LEN: usize = 4096;
+
+/// The longest over-long line skipped to its newline: a client still sending without one after
+/// this many bytes is answered with an error and disconnected, so it cannot keep the service
+/// (whose one thread also runs the capture) reading forever.
+pub const MAX_SKIPPED_LEN: usize = 1 << 20;
 
 /// The most scenes one request may ask for.
 pub const MAX_SCENES: u32 = 10_000;
@@ -258,24 +264,73 @@ pub async fn serve_client(stream: UnixStream, control: &dyn Control) -> io::Resu
         if n == 0 {
             return Ok(());
         }
-        let answer = if line.last() != Some(&b'\n') && n > MAX_REQUEST_LEN {
-            // Skip the rest of the over-long line before answering.
-            let mut rest = Vec::new();
-            reader.read_until(b'\n', &mut rest).await?;
-            serde_json::to_string(&Response::error(format!(
-                "bad request: longer than {MAX_REQUEST_LEN} bytes"
-            )))
-            .unwrap_or_default()
+        let (answer, hang_up) = if line.last() != Some(&b'\n') && n > MAX_REQUEST_LEN {
+            match skip_line(&mut reader, n).await? {
+                Skipped::ToNewline => (too_long(""), false),
+                Skipped::ToEnd => (too_long(""), true),
+                Skipped::OverLimit => (
+                    too_long(&format!(
+                        "; no end of line within {MAX_SKIPPED_LEN} bytes, closing the connection"
+                    )),
+                    true,
+                ),
+            }
         } else {
             let text = line.strip_suffix(b"\n").unwrap_or(&line);
             let text = text.strip_suffix(b"\r").unwrap_or(text);
             if text.iter().all(u8::is_ascii_whitespace) {
                 continue;
             }
-            handle_line(text, control)
+            (handle_line(text, control), false)
         };
         write.write_all(answer.as_bytes()).await?;
         write.write_all(b"\n").await?;
+        if hang_up {
+            return Ok(());
+        }
+    }
+}
+
+/// The answer to an over-long line.
+fn too_long(more: &str) -> String {
+    serde_json::to_string(&Response::error(format!(
+        "bad request: longer than {MAX_REQUEST_LEN} bytes{more}"
+    )))
+    .unwrap_or_default()
+}
+
+/// How the rest of an over-long line was skipped.
+enum Skipped {
+    /// Up to and with its newline: the next line can be read.
+    ToNewline,
+    /// The client stopped sending (end of file) before a newline.
+    ToEnd,
+    /// More than [`MAX_SKIPPED_LEN`] bytes without a newline.
+    OverLimit,
+}
+
+/// Reads and drops the rest of a line of which `read` bytes are gone already, one buffer at a
+/// time (never more memory than the reader's buffer), up to its newline, the end of the
+/// stream or [`MAX_SKIPPED_LEN`] bytes of line in all.
+async fn skip_line<R: AsyncBufRead + Unpin>(reader: &mut R, read: usize) -> io::Result<Skipped> {
+    let mut total = read;
+    loop {
+        let buf = reader.fill_buf().await?;
+        if buf.is_empty() {
+            return Ok(Skipped::ToEnd);
+        }
+        let (used, found) = match buf.iter().position(|&b| b == b'\n') {
+            Some(i) => (i + 1, true),
+            None => (buf.len(), false),
+        };
+        reader.consume(used);
+        if found {
+            return Ok(Skipped::ToNewline);
+        }
+        total = total.saturating_add(used);
+        if total > MAX_SKIPPED_LEN {
+            return Ok(Skipped::OverLimit);
+        }
     }
 }
 

@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use serde_json::Value;
 use tiltscan_daemon::service::{
-    Busy, Control, State, Status, bind_socket, capture_job, handle_line, run_job, serve,
+    Busy, Control, MAX_REQUEST_LEN, MAX_SKIPPED_LEN, State, Status, bind_socket, capture_job,
+    handle_line, run_job, serve,
 };
 use tiltscan_protocol::scene::{ScanField, SceneOutcome, Strategy};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -159,6 +160,54 @@ impl Client {
         }
         panic!("the service never went idle");
     }
+}
+
+#[tokio::test]
+async fn an_over_long_line_is_skipped_a_buffer_at_a_time_and_a_runaway_one_cut_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("control.sock");
+    let recorder = Arc::new(Recorder::default());
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let listener = bind_socket(&socket).await.unwrap();
+    let server = tokio::spawn(serve(
+        listener,
+        Arc::clone(&recorder) as Arc<dyn Control>,
+        shutdown,
+    ));
+    let limit = format!("bad request: longer than {MAX_REQUEST_LEN} bytes");
+
+    // Far over the limit but with a newline: an error, and the connection goes on.
+    let mut a = Client::connect(&socket).await;
+    let long = format!(r#"{{"cmd":"status","pad":"{}"}}"#, "x".repeat(100_000));
+    assert_eq!(a.ask(&long).await["error"], limit.as_str());
+    assert_eq!(a.ask(r#"{"cmd":"status"}"#).await["ok"], true);
+
+    // Still no newline past MAX_SKIPPED_LEN: the service stops reading, answers and hangs up
+    // instead of reading (and, before, keeping) whatever the client sends.
+    let mut b = Client::connect(&socket).await;
+    b.write
+        .write_all(&vec![b'{'; MAX_SKIPPED_LEN + 1])
+        .await
+        .unwrap();
+    let text = tokio::time::timeout(Duration::from_secs(10), b.lines.next_line())
+        .await
+        .expect("an answer before the newline that never comes")
+        .unwrap()
+        .unwrap();
+    let answer: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(answer["ok"], false);
+    assert_eq!(
+        answer["error"],
+        format!("{limit}; no end of line within {MAX_SKIPPED_LEN} bytes, closing the connection")
+            .as_str()
+    );
+    assert!(b.lines.next_line().await.unwrap().is_none(), "hung up");
+
+    // The other client is still served, and neither over-long line reached the control.
+    assert_eq!(a.ask(r#"{"cmd":"stop"}"#).await["stopping"], false);
+    assert_eq!(*recorder.calls.lock().unwrap(), ["status", "stop"]);
+    shutdown_tx.send_replace(true);
+    server.await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
