@@ -6,12 +6,22 @@
 //! 1. A scene is written to `scenes/NNNNNN.scan.partial`, created exclusively, one whole record
 //!    per `write` call. The scene format checksums every record, so a record torn by the kill is
 //!    recognised and dropped by every reader.
-//! 2. Records reach the OS at once (a killed process loses nothing the kernel has); the file is
-//!    fsynced every [`StoreOptions::sync_every_scans`] scans, which bounds what a power cut can
-//!    take, and always when the scene is closed.
-//! 3. Closing writes the footer, fsyncs, renames `.partial` to `.scan` and fsyncs the directory.
-//!    Only a closed scene has the `.scan` name.
-//! 4. On start-up, [`Corpus::recover`] turns every `.partial` left by a crash into a closed scene
+//! 2. Records reach the OS at once, in order, written by the caller (a killed process loses
+//!    nothing the kernel has). The file is fsynced every [`StoreOptions::sync_every_scans`]
+//!    scans, which bounds what a power cut can take, on a thread of the scene's own: an fsync
+//!    on an SD card can take hundreds of milliseconds, and the caller (the capture engine, on
+//!    the one thread of the service's runtime) must go on reading the scanner and polling the
+//!    hinge meanwhile. A sync that falls due while the last one still runs starts with the
+//!    first scan written after that one ends.
+//! 3. A failed write or sync fails the scene: the error is returned by the next
+//!    [`SceneFile::append`] or by [`SceneFile::close`] (a sync's error arrives after the scans
+//!    written while it ran), and the scene is left as it is, a `.partial` without a footer, for
+//!    recovery to close as interrupted. Nothing written before the failure is removed.
+//! 4. Closing waits for the sync in flight, then writes the footer, fsyncs, renames `.partial`
+//!    to `.scan` and fsyncs the directory. Only a closed scene has the `.scan` name.
+//!    [`Corpus::begin_scene`] (which fsyncs the directory) and [`SceneFile::close`] block until
+//!    the disk is done: async callers run them on a blocking thread, as the engine does.
+//! 5. On start-up, [`Corpus::recover`] turns every `.partial` left by a crash into a closed scene
 //!    marked *interrupted* (cut back to its last intact record), or removes it when its header
 //!    is torn, the only thing a crash while writing it can leave (an empty file, part of the
 //!    magic, the preamble and part of the header record). A `.partial` it cannot read for any
@@ -19,9 +29,12 @@
 //!    deleted: it is renamed to `NNNNNN.scan.partial.unreadable` (`.unreadable.2`, `.3`, ...
 //!    if that name is taken), a name nothing writes to, and its number stays in use.
 
+use std::fmt;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, mpsc};
+use std::thread;
 
 use tiltscan_protocol::corpus::{
     self, CORPUS_FILE, CorpusInfo, SCENES_DIR, SceneFileName, parse_scene_file_name,
@@ -215,12 +228,46 @@ fn torn_header(e: &SceneError, path: &Path) -> Result<bool, StoreError> {
     })
 }
 
+/// What [`Corpus::with_sync_hook`] runs before each fsync of a scene file.
+type SyncHook = Arc<dyn Fn(&Path) -> io::Result<()> + Send + Sync>;
+
+#[derive(Clone, Default)]
+struct Hook(Option<SyncHook>);
+
+impl fmt::Debug for Hook {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(if self.0.is_some() { "Hook(..)" } else { "None" })
+    }
+}
+
+impl Hook {
+    /// Runs the hook, then syncs `file` (its data only, or `all` of it).
+    fn sync(&self, path: &Path, file: &File, all: bool) -> Result<(), StoreError> {
+        let synced = match &self.0 {
+            Some(hook) => hook(path),
+            None => Ok(()),
+        }
+        .and_then(|()| {
+            if all {
+                file.sync_all()
+            } else {
+                file.sync_data()
+            }
+        });
+        synced.map_err(|e| StoreError::Io {
+            path: path.to_path_buf(),
+            source: io::Error::new(e.kind(), format!("fsync: {e}")),
+        })
+    }
+}
+
 /// A corpus directory opened for writing.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Corpus {
     root: PathBuf,
     scenes: PathBuf,
     options: StoreOptions,
+    hook: Hook,
 }
 
 impl Corpus {
@@ -264,7 +311,19 @@ impl Corpus {
             root: root.to_path_buf(),
             scenes,
             options,
+            hook: Hook::default(),
         })
+    }
+
+    /// Runs `hook` with the file's path before every fsync of a scene file, on the thread that
+    /// syncs (the scene's sync thread, or the one closing it); an error it returns is the
+    /// fsync's. For tests: a card whose fsyncs hang or fail.
+    pub fn with_sync_hook(
+        mut self,
+        hook: impl Fn(&Path) -> io::Result<()> + Send + Sync + 'static,
+    ) -> Self {
+        self.hook = Hook(Some(Arc::new(hook)));
+        self
     }
 
     /// The corpus directory.
@@ -407,7 +466,8 @@ impl Corpus {
         Ok(to)
     }
 
-    /// Starts scene `header.scene` as a `.partial` file and writes its header.
+    /// Starts scene `header.scene` as a `.partial` file, writes its header and fsyncs the
+    /// directory (blocking: see the module's point 4), and starts its sync thread.
     pub fn begin_scene(&self, header: &SceneHeader) -> Result<SceneFile, StoreError> {
         let partial = self.scenes.join(corpus::partial_file_name(header.scene));
         let closed = self.scenes.join(corpus::scene_file_name(header.scene));
@@ -421,6 +481,10 @@ impl Corpus {
             .write(true)
             .create_new(true)
             .open(&partial)
+            .map_err(io_err(&partial))?;
+        let syncer = file
+            .try_clone()
+            .and_then(|f| Syncer::spawn(f, partial.clone(), self.hook.clone()))
             .map_err(io_err(&partial))?;
         let writer = SceneWriter::new(Flushing(BufWriter::new(file)), header).map_err(|e| {
             StoreError::Encode {
@@ -436,6 +500,9 @@ impl Corpus {
             dir: self.scenes.clone(),
             sync_every: self.options.sync_every_scans,
             since_sync: 0,
+            syncer,
+            hook: self.hook.clone(),
+            failed: false,
         })
     }
 }
@@ -467,6 +534,88 @@ pub fn now_wall_ns() -> u64 {
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
+/// The thread that fsyncs a scene file while it is written, through a file handle of its own
+/// (a duplicate of the writer's), so that the writer never waits for the disk.
+#[derive(Debug)]
+struct Syncer {
+    /// One request at a time; dropped to end the thread.
+    requests: Option<mpsc::SyncSender<()>>,
+    results: mpsc::Receiver<Result<(), StoreError>>,
+    thread: Option<thread::JoinHandle<()>>,
+    in_flight: bool,
+}
+
+fn sync_thread_gone(path: &Path) -> StoreError {
+    io_err(path)(io::Error::other("fsync: the scene's sync thread stopped"))
+}
+
+impl Syncer {
+    fn spawn(file: File, path: PathBuf, hook: Hook) -> io::Result<Self> {
+        let (requests, wanted) = mpsc::sync_channel::<()>(1);
+        let (done, results) = mpsc::channel();
+        let thread = thread::Builder::new()
+            .name("scene-sync".into())
+            .spawn(move || {
+                for () in wanted {
+                    let synced = hook.sync(&path, &file, false);
+                    let failed = synced.is_err();
+                    if done.send(synced).is_err() || failed {
+                        return;
+                    }
+                }
+            })?;
+        Ok(Self {
+            requests: Some(requests),
+            results,
+            thread: Some(thread),
+            in_flight: false,
+        })
+    }
+
+    /// Whether a sync is still running; the error of the one that ran, if it failed.
+    fn busy(&mut self, path: &Path) -> Result<bool, StoreError> {
+        if self.in_flight {
+            match self.results.try_recv() {
+                Ok(synced) => {
+                    self.in_flight = false;
+                    synced?;
+                }
+                Err(mpsc::TryRecvError::Empty) => {}
+                Err(mpsc::TryRecvError::Disconnected) => return Err(sync_thread_gone(path)),
+            }
+        }
+        Ok(self.in_flight)
+    }
+
+    /// Starts a sync of everything written so far; only when none is running.
+    fn start(&mut self, path: &Path) -> Result<(), StoreError> {
+        match self.requests.as_ref().map(|r| r.try_send(())) {
+            Some(Ok(())) => {
+                self.in_flight = true;
+                Ok(())
+            }
+            _ => Err(sync_thread_gone(path)),
+        }
+    }
+
+    /// Waits for the sync in flight and ends the thread; the sync's error, if it failed.
+    fn finish(mut self, path: &Path) -> Result<(), StoreError> {
+        self.requests = None;
+        let synced = if self.in_flight {
+            self.results
+                .recv()
+                .unwrap_or_else(|_| Err(sync_thread_gone(path)))
+        } else {
+            Ok(())
+        };
+        let ended = match self.thread.take().map(thread::JoinHandle::join) {
+            Some(Err(_)) => Err(sync_thread_gone(path)),
+            _ => Ok(()),
+        };
+        synced.and(ended)
+    }
+}
+
 /// A scene being written.
 #[derive(Debug)]
 pub struct SceneFile {
@@ -476,28 +625,45 @@ pub struct SceneFile {
     dir: PathBuf,
     sync_every: u32,
     since_sync: u32,
+    syncer: Syncer,
+    hook: Hook,
+    /// A write or sync failed: the scene takes nothing more and is never closed.
+    failed: bool,
 }
 
 impl SceneFile {
-    /// Appends one scan.
+    /// Appends one scan: written to the OS before this returns, fsynced in the background. An
+    /// error (this write's, or a background sync's that failed since the last call) fails the
+    /// scene for good; see the module's point 3.
     pub fn append(&mut self, scan: &ScanRecord) -> Result<(), StoreError> {
+        if self.failed {
+            return Err(self.earlier_failure());
+        }
+        let appended = self.write_and_sync(scan);
+        self.failed = appended.is_err();
+        appended
+    }
+
+    fn write_and_sync(&mut self, scan: &ScanRecord) -> Result<(), StoreError> {
+        let busy = self.syncer.busy(&self.partial)?;
         self.writer
             .write_scan(scan)
             .map_err(|source| StoreError::Encode {
                 path: self.partial.clone(),
                 source,
             })?;
-        self.since_sync += 1;
-        if self.sync_every > 0 && self.since_sync >= self.sync_every {
-            self.writer
-                .get_mut()
-                .0
-                .get_ref()
-                .sync_data()
-                .map_err(io_err(&self.partial))?;
+        self.since_sync = self.since_sync.saturating_add(1);
+        if self.sync_every > 0 && self.since_sync >= self.sync_every && !busy {
+            self.syncer.start(&self.partial)?;
             self.since_sync = 0;
         }
         Ok(())
+    }
+
+    fn earlier_failure(&self) -> StoreError {
+        io_err(&self.partial)(io::Error::other(
+            "an earlier write or fsync of this scene failed; it is left as .partial",
+        ))
     }
 
     /// The number of scans written.
@@ -510,15 +676,24 @@ impl SceneFile {
         &self.partial
     }
 
-    /// Writes the footer, syncs, and gives the scene its final name; returns that name.
+    /// Waits for the sync in flight, writes the footer, syncs, and gives the scene its final
+    /// name; returns that name. Blocks until the disk is done. After a failed write or sync
+    /// (this close's or an earlier one's) the scene is left as `.partial`, and if the failure
+    /// came before the footer, without one.
     pub fn close(self, outcome: SceneOutcome) -> Result<PathBuf, StoreError> {
+        if self.failed {
+            return Err(self.earlier_failure());
+        }
         let Self {
             writer,
             partial,
             closed,
             dir,
+            syncer,
+            hook,
             ..
         } = self;
+        syncer.finish(&partial)?;
         let sink = writer
             .finish(now_wall_ns(), outcome)
             .map_err(|source| StoreError::Encode {
@@ -529,7 +704,7 @@ impl SceneFile {
             .0
             .into_inner()
             .map_err(|e| io_err(&partial)(e.into_error()))?;
-        file.sync_all().map_err(io_err(&partial))?;
+        hook.sync(&partial, &file, true)?;
         drop(file);
         fs::rename(&partial, &closed).map_err(io_err(&closed))?;
         sync_dir(&dir)?;

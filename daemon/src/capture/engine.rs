@@ -3,10 +3,14 @@
 //! The engine owns neither device's protocol: it asks the scanner for scans and the hinge for
 //! moves and readings, polls the hinge on its own clock (≥ 150 Hz) while the scan stream runs,
 //! and writes every scan through [`crate::store`] the moment its pitch is known, so a kill at
-//! any instant loses at most the scan in flight.
+//! any instant loses at most the scan in flight. Nothing it does waits for the disk: the store
+//! fsyncs on a thread of the scene's own, and the engine begins and closes scenes (which fsync
+//! there and then) on tokio's blocking threads, so a slow card never stalls the runtime that
+//! reads the scanner and polls the hinge.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::path::PathBuf;
+use std::io;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use tiltscan_protocol::scene::{
@@ -94,7 +98,8 @@ pub enum CaptureError {
     /// A stop was requested before the scene began.
     #[error("stopped before the scene began")]
     Stopped,
-    /// The corpus could not be written.
+    /// The corpus could not be written; the scene in flight is left as `.partial`, for
+    /// recovery to close as interrupted at the next start.
     #[error(transparent)]
     Store(#[from] StoreError),
 }
@@ -146,6 +151,8 @@ enum Ending {
     Done,
     Interrupted(String),
     Failed(CaptureError, String),
+    /// The scene could not be written: it is not closed.
+    Unwritten(StoreError),
 }
 
 impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
@@ -241,7 +248,8 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             software: self.options.software.clone(),
             notes: self.options.notes.clone(),
         };
-        let mut file = corpus.begin_scene(&header)?;
+        let begin = corpus.clone();
+        let mut file = off_runtime(corpus.root(), move || begin.begin_scene(&header)).await?;
         info!(scene = number, path = %file.path().display(), strategy = ?self.options.settings.strategy, "scene started");
         let mut run = Run {
             number,
@@ -268,8 +276,14 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             Ending::Done => (SceneOutcome::Complete, None),
             Ending::Interrupted(reason) => (SceneOutcome::Interrupted { reason }, None),
             Ending::Failed(e, reason) => (SceneOutcome::Interrupted { reason }, Some(e)),
+            Ending::Unwritten(e) => {
+                warn!(scene = number, scans, path = %file.path().display(), %e, "cannot write the scene; left as .partial");
+                return Err(CaptureError::Store(e));
+            }
         };
-        let path = file.close(outcome.clone())?;
+        let partial = file.path().to_path_buf();
+        let closing = outcome.clone();
+        let path = off_runtime(&partial, move || file.close(closing)).await?;
         let report = SceneReport {
             path,
             scans,
@@ -488,7 +502,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             let sequence = file.scans();
             let rec = self.record(scan, sequence, settled.position_rad, vec![sample]);
             if let Err(e) = file.append(&rec) {
-                return Ending::Failed(CaptureError::Store(e), "could not write the scene".into());
+                return Ending::Unwritten(e);
             }
             progress(Progress {
                 scene: run.number,
@@ -632,10 +646,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                         };
                         let rec = self.record(scan, file.scans(), ip.pitch_rad, ip.samples);
                         if let Err(e) = file.append(&rec) {
-                            return Ending::Failed(
-                                CaptureError::Store(e),
-                                "could not write the scene".into(),
-                            );
+                            return Ending::Unwritten(e);
                         }
                         progress(Progress {
                             scene: run.number,
@@ -658,6 +669,19 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             }
         }
     }
+}
+
+/// Runs a store operation that waits for the disk on one of tokio's blocking threads.
+async fn off_runtime<T: Send + 'static>(
+    path: &Path,
+    op: impl FnOnce() -> Result<T, StoreError> + Send + 'static,
+) -> Result<T, StoreError> {
+    tokio::task::spawn_blocking(op).await.unwrap_or_else(|e| {
+        Err(StoreError::Io {
+            path: path.to_path_buf(),
+            source: io::Error::other(format!("the thread writing it failed: {e}")),
+        })
+    })
 }
 
 /// A hinge fault that ends a sweep: a recovered module lost its velocity move, so the scene

@@ -3,8 +3,10 @@
 //! that writes the true pitch at each scan's acquisition time into its first value, so every
 //! pitch the engine assigns can be checked against the truth.
 
+use std::io;
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
 use proptest::prelude::*;
@@ -13,7 +15,7 @@ use tiltscan_daemon::capture::{
     CaptureError, CaptureOptions, Capturer, DeviceFault, HingeDevice, HingeReading, Progress, Scan,
     ScannerDevice, ScannerEvent,
 };
-use tiltscan_daemon::store::{Corpus, StoreOptions};
+use tiltscan_daemon::store::{Corpus, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::{
     Calibration, CaptureSettings, HingeInfo, PitchSample, RangeUnit, ScanField, ScannerInfo, Scene,
@@ -435,6 +437,10 @@ pub(crate) fn capturer(
 }
 
 pub(crate) fn corpus(dir: &Path, c: &Capturer<TestScanner, TestHinge>) -> Corpus {
+    corpus_with(dir, c, StoreOptions::default())
+}
+
+fn corpus_with(dir: &Path, c: &Capturer<TestScanner, TestHinge>, options: StoreOptions) -> Corpus {
     let info = CorpusInfo::new(
         "test",
         c.scanner().info(),
@@ -442,7 +448,7 @@ pub(crate) fn corpus(dir: &Path, c: &Capturer<TestScanner, TestHinge>) -> Corpus
         c.options().settings,
         Calibration::default(),
     );
-    Corpus::open_or_create(dir, &info, StoreOptions::default()).unwrap()
+    Corpus::open_or_create(dir, &info, options).unwrap()
 }
 
 pub(crate) fn read(path: &Path) -> Scene {
@@ -717,5 +723,139 @@ async fn a_range_outside_the_hinge_limits_is_refused_before_any_file() {
             .unwrap()
             .count(),
         0
+    );
+}
+
+/// A sweep's scans: every one written, in order, each at its true pitch.
+fn assert_whole_sweep(scene: &Scene, scans: u32) {
+    assert_eq!(scene.scans.len() as u32, scans);
+    for (k, scan) in scene.scans.iter().enumerate() {
+        assert_eq!(scan.sequence as usize, k);
+        let truth = decode_pitch(scan.ranges[0]);
+        assert!((scan.pitch_rad - truth).abs().to_degrees() < 0.006);
+    }
+    for w in scene.scans.windows(2) {
+        let d = (w[1].pitch_rad - w[0].pitch_rad).to_degrees();
+        assert!((d - 0.33).abs() < 0.01, "spacing {d}°");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_hanging_fsync_does_not_hold_up_the_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(Faults::default());
+    let s = settings(Strategy::ContinuousSweep, -3.0, 3.0, 0.33);
+    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    // The first fsync (after scan 4) hangs, as on a slow SD card, until the engine has written
+    // eight more scans. The engine runs on one thread, as in the service: if the fsync ran on
+    // it, those scans could never come (the wait below gives up after 20 s only so that such
+    // a failure ends).
+    let (entered_tx, entered_rx) = mpsc::channel::<()>();
+    let (release_tx, release_rx) = mpsc::channel::<()>();
+    let release_rx = Mutex::new(release_rx);
+    let released = Arc::new(AtomicBool::new(false));
+    let syncs = Arc::new(AtomicU32::new(0));
+    let (hook_released, hook_syncs) = (Arc::clone(&released), Arc::clone(&syncs));
+    let corpus = corpus_with(
+        dir.path(),
+        &c,
+        StoreOptions {
+            sync_every_scans: 4,
+        },
+    )
+    .with_sync_hook(move |_| {
+        if hook_syncs.fetch_add(1, Ordering::SeqCst) == 0 {
+            entered_tx.send(()).unwrap();
+            let r = release_rx
+                .lock()
+                .unwrap()
+                .recv_timeout(Duration::from_secs(20));
+            hook_released.store(r.is_ok(), Ordering::SeqCst);
+        }
+        Ok(())
+    });
+    let mut during = 0;
+    let mut progress = move |p: Progress| {
+        if p.scans == 4 {
+            // The sync is under way: wait until it hangs.
+            entered_rx.recv_timeout(Duration::from_secs(20)).unwrap();
+        } else if p.scans > 4 && during < 8 {
+            during += 1;
+            if during == 8 {
+                release_tx.send(()).unwrap();
+            }
+        }
+    };
+    let (_tx, mut stop) = watch::channel(false);
+    let report = c
+        .capture_scene(&corpus, &mut stop, &mut progress)
+        .await
+        .unwrap();
+    assert!(
+        released.load(Ordering::SeqCst),
+        "the scans written while the fsync hung released it"
+    );
+    assert_eq!(report.outcome, SceneOutcome::Complete);
+    assert!((18..=19).contains(&report.scans), "{} scans", report.scans);
+    assert_eq!(report.missing_scans, 0);
+    assert_eq!(report.wide_brackets, 0, "the hinge was polled meanwhile");
+    // Synced again at the close, and nothing written meanwhile lost.
+    assert!(syncs.load(Ordering::SeqCst) >= 2);
+    let scene = read(&report.path);
+    assert!(scene.is_complete());
+    assert_whole_sweep(&scene, report.scans);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_failed_fsync_fails_the_capture_and_leaves_the_scene_for_recovery() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(Faults::default());
+    let s = settings(Strategy::ContinuousSweep, -3.0, 3.0, 0.33);
+    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let syncs = Arc::new(AtomicU32::new(0));
+    let hook_syncs = Arc::clone(&syncs);
+    let corpus = corpus_with(
+        dir.path(),
+        &c,
+        StoreOptions {
+            sync_every_scans: 4,
+        },
+    )
+    .with_sync_hook(move |_| {
+        if hook_syncs.fetch_add(1, Ordering::SeqCst) == 0 {
+            Err(io::Error::other("I/O error from the card"))
+        } else {
+            Ok(())
+        }
+    });
+    let (_tx, mut stop) = watch::channel(false);
+    let err = c
+        .capture_scene(&corpus, &mut stop, &mut no_progress())
+        .await
+        .unwrap_err();
+    assert!(matches!(err, CaptureError::Store(_)), "{err}");
+    let partial = dir.path().join("scenes/000000.scan.partial");
+    let text = err.to_string();
+    assert!(text.contains(&partial.display().to_string()), "{text}");
+    assert!(text.contains("I/O error from the card"), "{text}");
+    // Not closed: no footer, no `.scan` name, for recovery to close as interrupted.
+    let names: Vec<_> = std::fs::read_dir(dir.path().join("scenes"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(names, ["000000.scan.partial"]);
+    let left = read(&partial);
+    assert!(left.footer.is_none());
+    let kept = left.scans.len() as u32;
+    assert!(kept >= 4, "{kept} scans");
+    for (k, scan) in left.scans.iter().enumerate() {
+        assert_eq!(scan.sequence as usize, k);
+    }
+    assert_eq!(
+        corpus.recover().unwrap(),
+        [Recovered::Closed {
+            path: dir.path().join("scenes/000000.scan"),
+            scans: kept
+        }]
     );
 }

@@ -300,3 +300,26 @@ fn an_existing_corpus_description_is_kept_and_checked() {
     let err = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap_err();
     assert!(err.to_string().contains("corpus.toml"), "{err}");
 }
+
+#[test]
+fn a_failed_sync_is_reported_and_leaves_the_scene_partial_without_a_footer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let options = StoreOptions {
+        sync_every_scans: 2,
+    };
+    let corpus = Corpus::open_or_create(tmp.path(), &info(), options)
+        .unwrap()
+        .with_sync_hook(|_| Err(std::io::Error::other("I/O error from the card")));
+    let mut scene = corpus.begin_scene(&header(0)).unwrap();
+    // The second scan starts a sync, which fails away from the writer: the close reports it.
+    scene.append(&scan(0)).unwrap();
+    scene.append(&scan(1)).unwrap();
+    let partial = scene.path().to_path_buf();
+    let err = scene.close(SceneOutcome::Complete).unwrap_err().to_string();
+    assert!(err.contains(&partial.display().to_string()), "{err}");
+    assert!(err.contains("I/O error from the card"), "{err}");
+    assert_eq!(names(tmp.path()), ["000000.scan.partial"]);
+    let s = read_scene(fs::File::open(&partial).unwrap()).unwrap();
+    assert_eq!(s.scans, [scan(0), scan(1)]);
+    assert!(s.footer.is_none(), "never closed as complete");
+}
