@@ -285,7 +285,18 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         };
         let partial = file.path().to_path_buf();
         let closing = outcome.clone();
-        let path = off_runtime(&partial, move || file.close(closing)).await?;
+        let path = match off_runtime(&partial, move || file.close(closing)).await {
+            Ok(path) => path,
+            // The device's failure decides what the service does next (a fatal one ends it
+            // for systemd to restart); the store's comes second and is only logged.
+            Err(store) => {
+                if let Some(device) = error {
+                    warn!(scene = number, path = %partial.display(), %store, "cannot close the scene after a device failure; left as .partial");
+                    return Err(device);
+                }
+                return Err(CaptureError::Store(store));
+            }
+        };
         let report = SceneReport {
             path,
             scans,

@@ -596,6 +596,44 @@ async fn an_estop_ends_the_capture_with_the_scene_closed() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn an_estop_stays_the_error_when_the_scene_cannot_be_closed_either() {
+    // The E-stop is what makes the service exit for systemd to restart it; a card that fails
+    // the close's fsync as well must not turn it into a store error the service goes on after.
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(Faults {
+        hinge_poll: Some((
+            120,
+            DeviceFault::Fatal("E-stop: motor voltage below minimum".into()),
+        )),
+        ..Faults::default()
+    });
+    let s = settings(Strategy::ContinuousSweep, -5.0, 5.0, 0.33);
+    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let corpus = corpus_with(
+        dir.path(),
+        &c,
+        StoreOptions {
+            sync_every_scans: 0,
+        },
+    )
+    .with_sync_hook(|_| Err(io::Error::other("I/O error from the card")));
+    let (_tx, mut stop) = watch::channel(false);
+    let err = c
+        .capture_scene(&corpus, &mut stop, &mut no_progress())
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(err, CaptureError::Hinge(DeviceFault::Fatal(_))),
+        "{err}"
+    );
+    let names: Vec<String> = std::fs::read_dir(dir.path().join("scenes"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["000000.scan.partial"], "left for recovery");
+}
+
+#[tokio::test(start_paused = true)]
 async fn a_scanner_power_cycle_mid_sweep_interrupts_the_scene() {
     let dir = tempfile::tempdir().unwrap();
     let rig = rig(Faults {
