@@ -664,6 +664,11 @@ impl Crop {
         Ok(self)
     }
 
+    /// The range limits `(min, max)` in metres, if the crop has them.
+    pub fn range(&self) -> Option<(f64, f64)> {
+        self.range
+    }
+
     /// Whether point `i` of `cloud` survives the crop.
     pub fn keeps(&self, cloud: &Cloud, i: usize) -> bool {
         let p = cloud.positions()[i];

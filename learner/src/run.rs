@@ -138,8 +138,10 @@ impl RunConfig {
             };
             self.prepare.planes = planes;
             if b.min_range.is_some() || b.max_range.is_some() {
+                // One limit given keeps the other as it was.
+                let (min, max) = self.prepare.crop.range().unwrap_or((0.0, f64::MAX));
                 self.prepare.crop = Crop::none()
-                    .with_range(b.min_range.unwrap_or(0.0), b.max_range.unwrap_or(f64::MAX))
+                    .with_range(b.min_range.unwrap_or(min), b.max_range.unwrap_or(max))
                     .map_err(|e| bad("background", &e))?;
             }
             if let Some(seed) = b.seed {
@@ -220,8 +222,43 @@ impl RunConfig {
             self.max_document_frequency
                 .map_or_else(|| "none".to_owned(), |f| f.to_string()),
         );
+        record.extend(preparation_record(&self.prepare));
         record
     }
+}
+
+/// The background and segmentation settings as a model file records them, under the
+/// `--config` file's own names (`background.planes`, `segment.gap`, ...), so that `classify`
+/// can prepare unseen scans the way the training's were ([`RunConfigFile::from_record`]).
+pub fn preparation_record(prepare: &PrepareParams) -> BTreeMap<String, String> {
+    let p = &prepare.planes;
+    let mut record = BTreeMap::new();
+    let mut put = |key: &str, value: String| {
+        record.insert(key.to_owned(), value);
+    };
+    put("background.planes", p.planes().to_string());
+    put("background.threshold", p.threshold().to_string());
+    put("background.iterations", p.iterations().to_string());
+    put("background.min_inliers", p.min_inliers().to_string());
+    put(
+        "background.room_axes",
+        p.room_axes().unwrap_or(0.0).to_string(),
+    );
+    if let Some((min, max)) = prepare.crop.range() {
+        put("background.min_range", min.to_string());
+        put("background.max_range", max.to_string());
+    }
+    put("segment.gap", prepare.segment.gap().to_string());
+    put("segment.vertical_gap", prepare.vertical_gap.to_string());
+    put(
+        "segment.min_points",
+        prepare.segment.min_points().to_string(),
+    );
+    put(
+        "segment.max_points",
+        prepare.segment.max_points().to_string(),
+    );
+    record
 }
 
 /// The feature parameters that make words comparable, as a model file records them: the
@@ -343,6 +380,56 @@ impl RunConfigFile {
         toml::from_str(&text).map_err(|e| RunError::Config {
             path: path.to_path_buf(),
             message: e.to_string().trim_end().replace('\n', " "),
+        })
+    }
+}
+
+impl RunConfigFile {
+    /// The background, segmentation and normals sections a model file recorded
+    /// ([`preparation_record`], [`feature_record`]); `path` names the model in errors. Keys it lacks (a model
+    /// from before they were recorded) stay unset.
+    pub fn from_record(path: &Path, record: &BTreeMap<String, String>) -> Result<Self, RunError> {
+        fn get<T: std::str::FromStr>(
+            path: &Path,
+            record: &BTreeMap<String, String>,
+            key: &str,
+        ) -> Result<Option<T>, RunError> {
+            record
+                .get(key)
+                .map(|v| {
+                    v.parse().map_err(|_| RunError::Config {
+                        path: path.to_path_buf(),
+                        message: format!(
+                            "the model records {key} = {v:?}, which is not a valid value"
+                        ),
+                    })
+                })
+                .transpose()
+        }
+        let background = BackgroundSection {
+            planes: get(path, record, "background.planes")?,
+            threshold: get(path, record, "background.threshold")?,
+            iterations: get(path, record, "background.iterations")?,
+            min_inliers: get(path, record, "background.min_inliers")?,
+            room_axes: get(path, record, "background.room_axes")?,
+            min_range: get(path, record, "background.min_range")?,
+            max_range: get(path, record, "background.max_range")?,
+            seed: None,
+        };
+        let segment = SegmentSection {
+            gap: get(path, record, "segment.gap")?,
+            vertical_gap: get(path, record, "segment.vertical_gap")?,
+            min_points: get(path, record, "segment.min_points")?,
+            max_points: get(path, record, "segment.max_points")?,
+        };
+        let normals = NormalsSection {
+            radius: get(path, record, "normals.radius")?,
+        };
+        Ok(Self {
+            background: Some(background),
+            segment: Some(segment),
+            normals: Some(normals),
+            ..Self::default()
         })
     }
 }
@@ -738,6 +825,43 @@ mod tests {
         let mut config = RunConfig::thesis(5)?;
         config.apply(&toml::from_str(text).unwrap())?;
         Ok(config)
+    }
+
+    #[test]
+    fn a_models_record_gives_back_the_preparation_it_was_trained_with() {
+        let trained = applied(
+            "[background]\nplanes = 2\nthreshold = 0.05\nroom_axes = 0\nmin_range = 0.5\n\
+             [segment]\ngap = 0.1\nvertical_gap = 0.3\nmin_points = 200\n\
+             [normals]\nradius = 0.04",
+        )
+        .unwrap();
+        let record = trained.feature_record();
+        assert_eq!(record["segment.gap"], "0.1");
+        assert_eq!(record["background.room_axes"], "0");
+        // The crop's upper limit stays the default when only the lower one is set.
+        assert_eq!(record["background.max_range"], "8");
+        let mut classify = RunConfig::thesis(5).unwrap();
+        assert_ne!(classify.prepare, trained.prepare);
+        classify
+            .apply(&RunConfigFile::from_record(Path::new("m.tslda"), &record).unwrap())
+            .unwrap();
+        assert_eq!(classify.prepare, trained.prepare);
+
+        // A model from before the keys were recorded changes nothing.
+        let mut old = RunConfig::thesis(5).unwrap();
+        old.apply(&RunConfigFile::from_record(Path::new("m.tslda"), &BTreeMap::new()).unwrap())
+            .unwrap();
+        assert_eq!(old, RunConfig::thesis(5).unwrap());
+
+        let mut bad = record.clone();
+        bad.insert("segment.min_points".into(), "many".into());
+        let e = RunConfigFile::from_record(Path::new("m.tslda"), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.tslda") && e.contains("segment.min_points"),
+            "{e}"
+        );
     }
 
     #[test]

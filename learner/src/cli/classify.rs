@@ -18,7 +18,9 @@ pub struct Args {
     /// Scene files (.scan) to classify; a scene's truth is read from ../truth/ when present.
     #[arg(required = true)]
     pub scans: Vec<PathBuf>,
-    /// The same --config the model was trained with (background and segmentation settings).
+    /// Settings over the training's: scans are prepared with the background, segmentation and
+    /// normals settings the model records (those `run` trained it with); a --config file
+    /// changes some of them ([background], [segment]; the words' settings cannot change).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Write each scan's points with their labels as PLY into this folder.
@@ -58,8 +60,15 @@ struct Output {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let classifier = Classifier::load(&args.model)?;
     // Only background, segmentation and normals come from the settings; the words follow the
-    // model's vocabulary.
+    // model's vocabulary. They default to the training's, as the model records them; a
+    // --config goes over those.
     let mut config = RunConfig::thesis(classifier.model.model.topics())?;
+    config
+        .apply(&RunConfigFile::from_record(
+            &args.model,
+            &classifier.model.features,
+        )?)
+        .with_context(|| format!("{}: the training's settings", args.model.display()))?;
     if let Some(path) = &args.config {
         config
             .apply(&RunConfigFile::read(path)?)
