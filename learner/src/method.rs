@@ -26,10 +26,11 @@ use crate::cloud::{Cloud, centroid};
 use crate::evaluate::{self, Score, ScoreError};
 use crate::hclust::{self, HclustError, Linkage};
 use crate::io::ReadError;
-use crate::io::scene::{corpus_scene_files, read as read_scene_cloud};
+use crate::io::scene::{Damage, corpus_scene_files, read_file as read_scene_file};
 use crate::lda::{self, LdaError, LdaFit, LdaParams};
 use crate::ldac::Document;
 use crate::normals::{self, NormalError, NormalParams};
+use crate::report::data::DamagedScene;
 use crate::segment::{SegmentError, SegmentParams, euclidean};
 use crate::similarity::{self, ClassSimilarity, SimilarityError};
 use crate::spin::{self, SpinError, SpinParams};
@@ -168,6 +169,11 @@ pub struct PreparedScene {
     pub cloud: Cloud,
     /// Whether the scene file was whole.
     pub complete: bool,
+    /// The intact scans read from it.
+    pub scans: usize,
+    /// Where the file is damaged or cut off (its intact scans before that are used); `None`
+    /// for a whole file, also one closed as interrupted.
+    pub damage: Option<Damage>,
     /// The planes removed.
     pub planes: Vec<Plane>,
     /// Segments larger than the maximum, reported rather than used (their sizes).
@@ -176,6 +182,18 @@ pub struct PreparedScene {
     pub point_objects: Option<Vec<Option<u32>>>,
     /// The scene's truth, if the corpus has one.
     pub truth: Option<SceneTruth>,
+}
+
+impl PreparedScene {
+    /// Its damage as the outputs record it, named by its file name; `None` for a whole file.
+    pub fn damaged_scene(&self) -> Option<DamagedScene> {
+        self.damage.as_ref().map(|d| DamagedScene {
+            scene: self.name.clone(),
+            offset: d.offset,
+            scans: self.scans,
+            reason: d.reason.clone(),
+        })
+    }
 }
 
 /// One segment: a document.
@@ -229,6 +247,33 @@ impl Prepared {
             .enumerate()
             .filter(|(_, s)| s.truth.is_some() && !s.background)
             .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// The damaged or cut-off scene files, named by their file names ([`PreparedScene::name`]).
+    pub fn damaged_scenes(&self) -> Vec<DamagedScene> {
+        self.scenes
+            .iter()
+            .filter_map(PreparedScene::damaged_scene)
+            .collect()
+    }
+
+    /// One warning per damaged or cut-off scene file: the file, the byte offset of the damage,
+    /// why, and the scans before it, which are used.
+    pub fn damage_warnings(&self) -> Vec<String> {
+        self.scenes
+            .iter()
+            .filter_map(|s| {
+                s.damage.as_ref().map(|d| {
+                    format!(
+                        "{}: damaged at byte {}: {}; its {} intact scans before it are used",
+                        s.path.display(),
+                        d.offset,
+                        d.reason,
+                        s.scans
+                    )
+                })
+            })
             .collect()
     }
 
@@ -299,7 +344,8 @@ fn prepare_scene(
     params: &PrepareParams,
     seed: u64,
 ) -> Result<(PreparedScene, Vec<Vec<usize>>), MethodError> {
-    let scene = read_scene_cloud(path)?;
+    let file = read_scene_file(path)?;
+    let scene = file.scene;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -341,6 +387,8 @@ fn prepare_scene(
             name,
             cloud: scene.cloud,
             complete: scene.complete,
+            scans: scene.scans,
+            damage: file.damage,
             planes: removal.planes,
             oversized: segmentation.oversized.iter().map(Vec::len).collect(),
             point_objects,

@@ -501,6 +501,7 @@ fn run_data(
         class_similarity,
         accuracy,
         scenes,
+        damaged_scenes: prepared.damaged_scenes(),
     })
 }
 

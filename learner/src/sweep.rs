@@ -37,7 +37,7 @@ use crate::hclust;
 use crate::lda::{self, LdaParams};
 use crate::ldac::{self, Document};
 use crate::method::{self, LINKAGES, MethodError, Prepared};
-use crate::report::data::SweepRow;
+use crate::report::data::{DamagedScene, SweepRow};
 use crate::run::RunConfig;
 use crate::spin::{SpinKind, SpinParams};
 
@@ -444,6 +444,10 @@ pub struct SweepSpec {
     pub segments: usize,
     /// The share of the grid; `None` for the whole of it.
     pub shard: Option<Shard>,
+    /// The scene files that were damaged or cut off (only their intact scans were used);
+    /// absent when there were none. Not compared when a sweep is resumed: the segments are.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub damaged_scenes: Vec<DamagedScene>,
 }
 
 fn one_chain() -> usize {
@@ -470,6 +474,7 @@ impl SweepSpec {
             max_document_frequency: base.max_document_frequency,
             segments: prepared.segments.len(),
             shard,
+            damaged_scenes: prepared.damaged_scenes(),
         }
     }
 
@@ -478,10 +483,12 @@ impl SweepSpec {
     fn difference(&self, other: &Self) -> Option<String> {
         let a = Self {
             corpus: String::new(),
+            damaged_scenes: Vec::new(),
             ..self.clone()
         };
         let b = Self {
             corpus: String::new(),
+            damaged_scenes: Vec::new(),
             ..other.clone()
         };
         if a == b {

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use serde::Serialize;
 use tiltscan_learner::classify::Classifier;
+use tiltscan_learner::report::data::DamagedScene;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 
 /// Arguments of `classify`.
@@ -15,7 +16,9 @@ pub struct Args {
     /// The model `run` wrote (RUN/model.tslda, with vocabulary.txt beside it).
     #[arg(long)]
     pub model: PathBuf,
-    /// Scene files (.scan) to classify; a scene's truth is read from ../truth/ when present.
+    /// Scene files (.scan) to classify; a scene's truth is read from ../truth/ when present. A
+    /// damaged or cut-off file is classified up to the damage, with a warning (in --json, in
+    /// damaged_scenes).
     #[arg(required = true)]
     pub scans: Vec<PathBuf>,
     /// The same --config the model was trained with (background and segmentation settings).
@@ -52,6 +55,9 @@ struct Output {
     /// Fraction correct after the best matching of topics to classes on these scans.
     matched_accuracy: Option<f64>,
     scored: usize,
+    /// The scene files that were damaged or cut off (only their intact scans were classified),
+    /// named by their paths.
+    damaged_scenes: Vec<DamagedScene>,
 }
 
 /// Runs `classify`.
@@ -68,6 +74,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let classified = classifier
         .classify(&args.scans, &config.prepare, args.seed)
         .context("classify")?;
+    for warning in classified.prepared.damage_warnings() {
+        eprintln!("warning: {warning}");
+    }
+    // Named by their paths: unseen scans may come from several folders.
+    let damaged_scenes: Vec<DamagedScene> = classified
+        .prepared
+        .scenes
+        .iter()
+        .filter_map(|s| {
+            s.damaged_scene().map(|d| DamagedScene {
+                scene: s.path.display().to_string(),
+                ..d
+            })
+        })
+        .collect();
     let topics = classified.inference.doc_topic();
     let segments: Vec<SegmentLine> = classified
         .prepared
@@ -102,6 +123,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         matched_accuracy: classified.score.as_ref().map(|s| s.percent_correct / 100.0),
         scored: classified.prepared.scored().len(),
         segments,
+        damaged_scenes,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&output)?);
@@ -131,6 +153,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         output.segments.len(),
         output.unknown_words
     )?;
+    match output.damaged_scenes.len() {
+        0 => {}
+        1 => writeln!(
+            text,
+            "1 scene file was damaged or cut off (see the warning): only its intact scans were \
+             classified"
+        )?,
+        n => writeln!(
+            text,
+            "{n} scene files were damaged or cut off (see the warnings): only their intact scans \
+             were classified"
+        )?,
+    }
     if let Some(a) = output.accuracy {
         writeln!(
             text,

@@ -5,13 +5,14 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use tiltscan_learner::report;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_learner::{method, report};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A corpus folder (corpus.toml, scenes/, optional truth/).
+    /// A corpus folder (corpus.toml, scenes/, optional truth/). A damaged or cut-off scene
+    /// file is used up to the damage, with a warning; run.json lists it in damaged_scenes.
     pub corpus: PathBuf,
     /// The number of object classes K (LDA topics and baseline clusters).
     #[arg(long)]
@@ -38,9 +39,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .apply(&RunConfigFile::read(path)?)
             .with_context(|| path.display().to_string())?;
     }
+    config.validate()?;
     let start = Instant::now();
-    let outcome = run::run(&args.corpus, &config)
-        .with_context(|| format!("run on {}", args.corpus.display()))?;
+    let context = || format!("run on {}", args.corpus.display());
+    let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
+    for warning in prepared.damage_warnings() {
+        eprintln!("warning: {warning}");
+    }
+    let outcome = run::run_prepared(prepared, &config).with_context(context)?;
     let files = run::write(&args.out, &outcome)?;
     let written = report::write(&args.out, &args.out.join("report"))?;
     if args.json {

@@ -22,7 +22,9 @@ use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
 pub struct Args {
     #[command(subcommand)]
     pub merge: Option<MergeCommand>,
-    /// A corpus folder with ground truth (corpus.toml, scenes/, truth/).
+    /// A corpus folder with ground truth (corpus.toml, scenes/, truth/). A damaged or cut-off
+    /// scene file is used up to the damage, with a warning; sweep/sweep.json and run.json list
+    /// it in damaged_scenes.
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
@@ -117,6 +119,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
         .with_context(|| format!("prepare {}", corpus.display()))?;
+    for warning in prepared.damage_warnings() {
+        eprintln!("warning: {warning}");
+    }
     let classes = match args.classes {
         Some(k) => k,
         None => {

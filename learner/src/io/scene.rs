@@ -153,9 +153,56 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
     })
 }
 
+/// Where a scene file is damaged or cut off. A scene closed as interrupted (a capture stopped
+/// early, with a footer saying so) is not damaged: its scans are all there.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// The byte offset of the damage: the first record that could not be used, or the end of
+    /// the file when only the footer is missing. Everything before it is intact and used.
+    pub offset: u64,
+    /// Why reading stopped there.
+    pub reason: String,
+}
+
+/// Why a file without its footer (and nothing torn) is damage.
+pub const NO_FOOTER: &str = "the file ends without the footer that closes a scene (cut off, or a \
+                             capture still writing it)";
+
+/// A scene file as read: its cloud, and whether the file is damaged.
+#[derive(Debug, Clone)]
+pub struct SceneFile {
+    /// The scene's points and what it held.
+    pub scene: SceneCloud,
+    /// Where the file is damaged or cut off: a torn or corrupt record (the
+    /// [`SceneCloud::stopped`] one), or a file that ends at a record boundary without a footer.
+    /// `None` for a whole file, also when it was closed as interrupted.
+    pub damage: Option<Damage>,
+}
+
+/// The damage of a scene read from a file of `len` bytes.
+fn damage(scene: &Scene, len: u64) -> Option<Damage> {
+    match &scene.tail {
+        Tail::Truncated { offset, reason } => Some(Damage {
+            offset: *offset,
+            reason: reason.to_string(),
+        }),
+        // A clean tail ends at the end of the file, after the last intact record.
+        Tail::Clean if scene.footer.is_none() => Some(Damage {
+            offset: len,
+            reason: NO_FOOTER.to_owned(),
+        }),
+        Tail::Clean => None,
+    }
+}
+
 /// Reads a `.scan` file. A torn tail is not an error: the intact scans are used and
 /// [`SceneCloud::complete`] is false.
 pub fn read(path: &Path) -> Result<SceneCloud, ReadError> {
+    Ok(read_file(path)?.scene)
+}
+
+/// [`read`], also saying where the file is damaged ([`SceneFile::damage`]).
+pub fn read_file(path: &Path) -> Result<SceneFile, ReadError> {
     let bytes = super::read_bytes(path)?;
     let scene = read_scene(bytes.as_slice()).map_err(|e| {
         let location = match &e {
@@ -167,7 +214,10 @@ pub fn read(path: &Path) -> Result<SceneCloud, ReadError> {
         };
         ReadError::malformed(path, location, e.to_string())
     })?;
-    scene_cloud(&scene).map_err(|e| ReadError::cloud(path, e))
+    Ok(SceneFile {
+        scene: scene_cloud(&scene).map_err(|e| ReadError::cloud(path, e))?,
+        damage: damage(&scene, bytes.len() as u64),
+    })
 }
 
 /// A scene read as an [`Import`] (for [`super::read`]).

@@ -28,6 +28,27 @@ pub struct RunData {
     pub accuracy: Option<Accuracy>,
     /// Each scene's points with their topic, for the per-scene images.
     pub scenes: Vec<ScenePoints>,
+    /// The scene files that were damaged or cut off (only their intact scans were used);
+    /// absent when there were none, and in runs written before it was recorded.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub damaged_scenes: Vec<DamagedScene>,
+}
+
+/// A scene file that was damaged or cut off: reading stopped at a torn or corrupt record, or
+/// the file ends without the footer that closes a scene. The intact scans before the damage
+/// were used. (A scene closed as interrupted is not damaged.)
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq, Eq)]
+pub struct DamagedScene {
+    /// The scene's file name (as in [`SegmentRow::scene`]), or its path where scenes come from
+    /// several folders (`classify`).
+    pub scene: String,
+    /// The byte offset of the damage: the first record not used, or the end of the file when
+    /// only the footer is missing.
+    pub offset: u64,
+    /// The intact scans before it, which were used.
+    pub scans: usize,
+    /// Why reading stopped there.
+    pub reason: String,
 }
 
 /// The parameters of one run.

@@ -915,6 +915,7 @@ mod tests {
                 class_similarity: None,
                 accuracy: None,
                 scenes: vec![scene.clone()],
+                damaged_scenes: vec![],
             };
             parses(&similarity_figure(&run));
             parses(&topics_figure(&run));

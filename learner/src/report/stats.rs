@@ -373,6 +373,7 @@ mod tests {
             class_similarity: None,
             accuracy: None,
             scenes: vec![],
+            damaged_scenes: vec![],
         }
     }
 
@@ -574,6 +575,7 @@ mod props {
                     hclust: BTreeMap::new(),
                 }).collect(),
                 similarity: vec![], class_similarity: None, accuracy: None, scenes: vec![],
+                damaged_scenes: vec![],
             };
             let (order, groups) = class_order(&run);
             let mut sorted = order.clone();

@@ -133,6 +133,7 @@ fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
                 .collect(),
         }),
         scenes: points_of,
+        damaged_scenes: Vec::new(),
     }
 }
 

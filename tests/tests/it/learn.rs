@@ -38,13 +38,13 @@ const CORPUS_ONE_OBJECTS: usize = 31;
 const VISIBLE: usize = 200;
 
 /// The captured corpus, kept for the whole test binary.
-struct Captured {
+pub(crate) struct Captured {
     _dir: tempfile::TempDir,
-    corpus: PathBuf,
+    pub(crate) corpus: PathBuf,
     /// The world file of each scene, in scene order.
     worlds: Vec<PathBuf>,
     /// The scene files, in order.
-    scenes: Vec<PathBuf>,
+    pub(crate) scenes: Vec<PathBuf>,
 }
 
 fn corpus_one(scene: usize) -> PathBuf {
@@ -71,7 +71,7 @@ fn capture_seed_7(worlds: &[PathBuf], corpus: &Path) -> Vec<CapturedScene> {
 }
 
 /// Corpus one, captured on first use (each test can run alone).
-fn captured() -> &'static Captured {
+pub(crate) fn captured() -> &'static Captured {
     static CAPTURED: OnceLock<Captured> = OnceLock::new();
     CAPTURED.get_or_init(|| {
         let worlds: Vec<PathBuf> = (1..=12).map(corpus_one).collect();
@@ -347,18 +347,18 @@ fn learn_segments_are_the_worlds_objects_one_each() {
 }
 
 /// A run on half of the corpus, its files, and the other half's scene files.
-struct Trained {
-    dir: tempfile::TempDir,
-    train: PathBuf,
-    unseen: Vec<PathBuf>,
-    run: PathBuf,
+pub(crate) struct Trained {
+    pub(crate) dir: tempfile::TempDir,
+    pub(crate) train: PathBuf,
+    pub(crate) unseen: Vec<PathBuf>,
+    pub(crate) run: PathBuf,
     config: RunConfig,
     outcome: RunOutcome,
 }
 
 /// Copies the corpus's `corpus.toml` and the scenes (with their truth) into a new corpus at
 /// `to`; returns the copied scene files.
-fn sub_corpus(from: &Path, to: &Path, scenes: &[PathBuf]) -> Vec<PathBuf> {
+pub(crate) fn sub_corpus(from: &Path, to: &Path, scenes: &[PathBuf]) -> Vec<PathBuf> {
     std::fs::create_dir_all(to.join(SCENES_DIR)).unwrap();
     std::fs::create_dir_all(to.join(TRUTH_DIR)).unwrap();
     for e in std::fs::read_dir(from).unwrap() {
@@ -381,7 +381,7 @@ fn sub_corpus(from: &Path, to: &Path, scenes: &[PathBuf]) -> Vec<PathBuf> {
 
 /// `tiltscan-learn run` with the thesis's settings for two classes (seed 1) on scenes 2, 4, …,
 /// 12; scenes 1, 3, …, 11 stay unseen.
-fn trained() -> &'static Trained {
+pub(crate) fn trained() -> &'static Trained {
     static TRAINED: OnceLock<Trained> = OnceLock::new();
     TRAINED.get_or_init(|| {
         let captured = captured();
@@ -613,7 +613,7 @@ fn learn_binary() -> PathBuf {
     .clone()
 }
 
-fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
+pub(crate) fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
     let out = Command::new(learn_binary()).args(args).output().unwrap();
     eprintln!(
         "tiltscan-learn {:?}: {}\n{}{}",

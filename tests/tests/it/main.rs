@@ -15,6 +15,7 @@ mod corpora;
 mod daemon;
 mod hinge;
 mod learn;
+mod learn_checks;
 mod lms;
 mod sweep;
 mod world;

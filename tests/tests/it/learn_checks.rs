@@ -1,0 +1,172 @@
+//! What `tiltscan-learn run`, `sweep` and `classify` tell a user about their inputs and output
+//! folders: damaged scene files are warned about and recorded.
+//!
+//! These run the learner, so they hold [`crate::REAL_TIME`] like the tests in `learn.rs`.
+
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+
+use tiltscan_protocol::scene::{SceneOutcome, SceneWriter, Tail, read_scene};
+
+use crate::learn::{captured, learn, sub_corpus, trained};
+
+/// A grid of one feature setting and one prior pair, without the linkages.
+const TINY_GRID: &str = "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [9]\n\
+                         alphas = [0.05]\nbetas = [0.05]\nlinkages = false\n";
+/// Short Gibbs chains for sweeps.
+const FAST_LDA: &str = "[lda]\niterations = 60\nburn_in = 30\n";
+
+/// Writes `text` to `dir/name` and returns the path.
+fn file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The `tiltscan-learn` command line of `args`.
+fn cli(args: &[&dyn AsRef<OsStr>]) -> std::process::Output {
+    let args: Vec<&OsStr> = args.iter().map(|a| a.as_ref()).collect();
+    learn(&args)
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// A damaged scene as the outputs record it: (scene, byte offset, scans used).
+type Damage = (String, u64, usize);
+
+/// The `damaged_scenes` of a JSON output.
+fn recorded(v: &serde_json::Value) -> Vec<Damage> {
+    v["damaged_scenes"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no damaged_scenes in {v}"))
+        .iter()
+        .map(|d| {
+            (
+                d["scene"].as_str().unwrap().to_owned(),
+                d["offset"].as_u64().unwrap(),
+                d["scans"].as_u64().unwrap() as usize,
+            )
+        })
+        .collect()
+}
+
+/// Each damaged file is warned about exactly once, with its offset and the scans used, and
+/// nothing else is.
+fn assert_warned(stderr: &str, damaged: &[(PathBuf, u64, usize)]) {
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("warning:"))
+        .collect();
+    assert_eq!(warnings.len(), damaged.len(), "{stderr}");
+    for (path, offset, scans) in damaged {
+        let about: Vec<&&str> = warnings
+            .iter()
+            .filter(|w| w.contains(&path.display().to_string()))
+            .collect();
+        assert_eq!(about.len(), 1, "{path:?} in {stderr}");
+        assert!(
+            about[0].contains(&format!("byte {offset}"))
+                && about[0].contains(&format!("{scans} intact scans")),
+            "{}",
+            about[0]
+        );
+    }
+}
+
+/// A cut-off scene file and one with a corrupt record mid-file are used up to the damage,
+/// warned about once each (file, byte offset, scans used) and recorded in run.json, in the
+/// sweep's sweep.json and in classify's output; a scene closed as interrupted is not damage.
+#[test]
+fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
+    let _cores = crate::real_time_blocking();
+    let captured = captured();
+    let model = trained().run.join("model.tslda");
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = dir.path().join("damaged");
+    let files = sub_corpus(&captured.corpus, &corpus, &captured.scenes[..4]);
+
+    // Cut off inside a record, as a full disk or a copy interrupted would leave it.
+    let bytes = std::fs::read(&files[0]).unwrap();
+    std::fs::write(&files[0], &bytes[..bytes.len() * 3 / 5]).unwrap();
+    // One flipped byte mid-file: that record's checksum fails.
+    let mut bytes = std::fs::read(&files[1]).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0xff;
+    std::fs::write(&files[1], &bytes).unwrap();
+    // Closed as interrupted after half its scans: a normal file.
+    let scene = read_scene(std::fs::read(&files[2]).unwrap().as_slice()).unwrap();
+    let mut w = SceneWriter::new(Vec::new(), &scene.header).unwrap();
+    for s in &scene.scans[..scene.scans.len() / 2] {
+        w.write_scan(s).unwrap();
+    }
+    let interrupted = SceneOutcome::Interrupted {
+        reason: "test: the hinge stopped".into(),
+    };
+    std::fs::write(&files[2], w.finish(1, interrupted).unwrap()).unwrap();
+
+    let damaged: Vec<(PathBuf, u64, usize)> = files[..2]
+        .iter()
+        .map(|f| {
+            let scene = read_scene(std::fs::read(f).unwrap().as_slice()).unwrap();
+            let Tail::Truncated { offset, .. } = scene.tail else {
+                panic!("{f:?} is not damaged");
+            };
+            (f.clone(), offset, scene.scans.len())
+        })
+        .collect();
+    let by_name: Vec<Damage> = damaged
+        .iter()
+        .map(|(f, offset, scans)| {
+            let name = f.file_name().unwrap().to_string_lossy().into_owned();
+            (name, *offset, *scans)
+        })
+        .collect();
+
+    let run_out = dir.path().join("run");
+    let o = cli(&[&"run", &corpus, &"--classes", &"2", &"--out", &run_out]);
+    assert!(o.status.success());
+    assert_warned(&stderr(&o), &damaged);
+    assert_eq!(recorded(&json(&run_out.join("run.json"))), by_name);
+
+    let grid = file(dir.path(), "grid.toml", TINY_GRID);
+    let fast = file(dir.path(), "fast.toml", FAST_LDA);
+    let sweep_out = dir.path().join("sweep");
+    let o = cli(&[
+        &"sweep",
+        &corpus,
+        &"--classes",
+        &"2",
+        &"--grid",
+        &grid,
+        &"--config",
+        &fast,
+        &"--out",
+        &sweep_out,
+    ]);
+    assert!(o.status.success());
+    // Once each, although the sweep also writes its default run.
+    assert_warned(&stderr(&o), &damaged);
+    assert_eq!(
+        recorded(&json(&sweep_out.join("sweep/sweep.json"))),
+        by_name
+    );
+    assert_eq!(recorded(&json(&sweep_out.join("run.json"))), by_name);
+
+    let mut args: Vec<&dyn AsRef<OsStr>> = vec![&"classify", &"--json", &"--model", &model];
+    args.extend(files.iter().map(|f| f as &dyn AsRef<OsStr>));
+    let o = cli(&args);
+    assert!(o.status.success());
+    assert_warned(&stderr(&o), &damaged);
+    let output: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let by_path: Vec<Damage> = damaged
+        .iter()
+        .map(|(f, offset, scans)| (f.display().to_string(), *offset, *scans))
+        .collect();
+    assert_eq!(recorded(&output), by_path);
+}
