@@ -174,6 +174,8 @@ pub struct PreparedScene {
     /// Where the file is damaged or cut off (its intact scans before that are used); `None`
     /// for a whole file, also one closed as interrupted.
     pub damage: Option<Damage>,
+    /// CRC-32 of the scene file's bytes.
+    pub checksum: u32,
     /// The planes removed.
     pub planes: Vec<Plane>,
     /// Segments larger than the maximum, reported rather than used (their sizes).
@@ -248,6 +250,23 @@ impl Prepared {
             .filter(|(_, s)| s.truth.is_some() && !s.background)
             .map(|(i, _)| i)
             .collect()
+    }
+
+    /// What tells this corpus from another: the number of scenes and a CRC-32 over every
+    /// scene's file name and the CRC-32 of its bytes, in order (`12 scenes, crc 0123abcd`). Not
+    /// the folder's path, so a corpus copied or mounted elsewhere is the same corpus.
+    pub fn fingerprint(&self) -> String {
+        let mut hasher = crc32fast::Hasher::new();
+        for s in &self.scenes {
+            hasher.update(s.name.as_bytes());
+            hasher.update(&[0]);
+            hasher.update(&s.checksum.to_le_bytes());
+        }
+        format!(
+            "{} scenes, crc {:08x}",
+            self.scenes.len(),
+            hasher.finalize()
+        )
     }
 
     /// The damaged or cut-off scene files, named by their file names ([`PreparedScene::name`]).
@@ -389,6 +408,7 @@ fn prepare_scene(
             complete: scene.complete,
             scans: scene.scans,
             damage: file.damage,
+            checksum: file.checksum,
             planes: removal.planes,
             oversized: segmentation.oversized.iter().map(Vec::len).collect(),
             point_objects,

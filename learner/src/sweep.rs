@@ -20,8 +20,9 @@
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
 //!
-//! `sweep/sweep.json` records the grid, the fixed settings and the shard: a folder is resumed
-//! only by the same sweep.
+//! `sweep/sweep.json` records the corpus (a fingerprint of its scene files), the grid, the fixed
+//! settings and the shard: a folder is resumed only by the same sweep, and a `run.json` in it
+//! must be a run of the same segments ([`check_out`]).
 
 use std::collections::{BTreeSet, HashSet};
 use std::fs::{File, OpenOptions};
@@ -37,7 +38,7 @@ use crate::hclust;
 use crate::lda::{self, LdaParams};
 use crate::ldac::{self, Document};
 use crate::method::{self, LINKAGES, MethodError, Prepared};
-use crate::report::data::{DamagedScene, SweepRow};
+use crate::report::data::{DamagedScene, RunData, SweepRow};
 use crate::run::RunConfig;
 use crate::spin::{SpinKind, SpinParams};
 
@@ -47,6 +48,8 @@ pub const SWEEP_DIR: &str = "sweep";
 pub const RESULTS_FILE: &str = "results.jsonl";
 /// The record of what the sweep is, in [`SWEEP_DIR`].
 pub const SPEC_FILE: &str = "sweep.json";
+/// The run beside the sweep (written by `run`, or by `sweep` as its default run).
+pub const RUN_FILE: &str = "run.json";
 /// The cached words of each feature setting, in [`SWEEP_DIR`].
 pub const FEATURES_DIR: &str = "features";
 
@@ -90,6 +93,19 @@ pub enum SweepError {
     )]
     OtherSweep {
         /// The spec file.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
+    /// The folder holds a run (`run.json`) of other segments: another corpus, or other
+    /// background, segmentation or normal settings.
+    #[error(
+        "{}: this folder holds a run of another corpus or of other [background]/[segment] \
+         settings ({message}); use a new --out or remove the folder",
+        path.display()
+    )]
+    OtherRun {
+        /// The run file.
         path: PathBuf,
         /// What differs.
         message: String,
@@ -424,6 +440,10 @@ impl Shard {
 pub struct SweepSpec {
     /// The corpus, as given.
     pub corpus: String,
+    /// What tells the corpus from another ([`Prepared::fingerprint`]); absent in sweeps
+    /// written before it was recorded, which are told apart by their segments only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corpus_fingerprint: Option<String>,
     /// The grid.
     pub grid: Grid,
     /// Classes K (topics and clusters).
@@ -465,6 +485,7 @@ impl SweepSpec {
     ) -> Self {
         Self {
             corpus: corpus.to_owned(),
+            corpus_fingerprint: Some(prepared.fingerprint()),
             grid: grid.clone(),
             classes: base.classes,
             iterations: base.lda.iterations,
@@ -479,15 +500,20 @@ impl SweepSpec {
     }
 
     /// The first difference from `other` that makes them different sweeps (the corpus path
-    /// may differ).
+    /// may differ; its scene files may not).
     fn difference(&self, other: &Self) -> Option<String> {
+        if let Some(message) = self.other_corpus(other) {
+            return Some(message);
+        }
         let a = Self {
             corpus: String::new(),
+            corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
             ..self.clone()
         };
         let b = Self {
             corpus: String::new(),
+            corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
             ..other.clone()
         };
@@ -513,6 +539,108 @@ impl SweepSpec {
             .find(|(_, d)| *d)
             .map_or("settings", |(n, _)| *n);
         Some(format!("its {name} differ"))
+    }
+}
+
+impl SweepSpec {
+    /// Whether `other` is of another corpus than this sweep (both fingerprints known, and
+    /// different), and which.
+    fn other_corpus(&self, other: &Self) -> Option<String> {
+        match (&self.corpus_fingerprint, &other.corpus_fingerprint) {
+            (Some(a), Some(b)) if a != b => Some(format!(
+                "of the corpus {} ({a}); this one is {} ({b})",
+                self.corpus, other.corpus
+            )),
+            _ => None,
+        }
+    }
+
+    /// Reads `path`, a `sweep.json`; `None` when there is none.
+    fn read(path: &Path) -> Result<Option<Self>, SweepError> {
+        match std::fs::read_to_string(path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| SweepError::OtherSweep {
+                    path: path.to_path_buf(),
+                    message: format!("unreadable: {e}"),
+                }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(io_err(path)(e)),
+        }
+    }
+}
+
+/// Checks that the output folder `out` holds nothing of another sweep or corpus before the
+/// sweep `spec` writes there: its `sweep/sweep.json`, if any, must be this sweep's (the same
+/// corpus, grid and fixed settings; see [`SweepError::OtherSweep`]), and its `run.json`, if
+/// any, a run of the same segments ([`SweepError::OtherRun`]). Otherwise the report would mix
+/// them.
+pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
+    let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
+    if let Some(theirs) = SweepSpec::read(&spec_path)?
+        && let Some(message) = theirs.difference(spec)
+    {
+        return Err(SweepError::OtherSweep {
+            path: spec_path,
+            message,
+        });
+    }
+    let run_path = out.join(RUN_FILE);
+    let text = match std::fs::read_to_string(&run_path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(io_err(&run_path)(e)),
+    };
+    let other = |message| SweepError::OtherRun {
+        path: run_path.clone(),
+        message,
+    };
+    let run: RunData =
+        serde_json::from_str(&text).map_err(|e| other(format!("unreadable: {e}")))?;
+    if run.segments.len() != prepared.segments.len() {
+        return Err(other(format!(
+            "it has {} segments, this corpus {}",
+            run.segments.len(),
+            prepared.segments.len()
+        )));
+    }
+    for (d, (row, segment)) in run.segments.iter().zip(&prepared.segments).enumerate() {
+        let scene = &prepared.scenes[segment.scene].name;
+        if row.scene != *scene || row.index != segment.index || row.points != segment.members.len()
+        {
+            return Err(other(format!(
+                "its segment {d} is {} #{} of {} points, this corpus's is {scene} #{} of {} \
+                 points",
+                row.scene,
+                row.index,
+                row.points,
+                segment.index,
+                segment.members.len()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the output folder `out` holds no sweep of another corpus than `prepared`
+/// before `run` writes there (a sweep of the same corpus with other settings is fine: the
+/// report shows the run beside it).
+pub fn check_corpus(prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
+    let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
+    let Some(theirs) = SweepSpec::read(&spec_path)? else {
+        return Ok(());
+    };
+    let ours = SweepSpec {
+        corpus: prepared.corpus.display().to_string(),
+        corpus_fingerprint: Some(prepared.fingerprint()),
+        ..theirs.clone()
+    };
+    match theirs.other_corpus(&ours) {
+        Some(message) => Err(SweepError::OtherSweep {
+            path: spec_path,
+            message,
+        }),
+        None => Ok(()),
     }
 }
 
@@ -730,34 +858,18 @@ pub fn sweep(
         path: PathBuf::from("grid"),
         message,
     })?;
+    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
+    check_out(&spec, prepared, out)?;
     let dir = out.join(SWEEP_DIR);
     let features_dir = dir.join(FEATURES_DIR);
     std::fs::create_dir_all(&features_dir).map_err(io_err(&features_dir))?;
-
-    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
     let spec_path = dir.join(SPEC_FILE);
-    match std::fs::read_to_string(&spec_path) {
-        Ok(text) => {
-            let theirs: SweepSpec =
-                serde_json::from_str(&text).map_err(|e| SweepError::OtherSweep {
-                    path: spec_path.clone(),
-                    message: format!("unreadable: {e}"),
-                })?;
-            if let Some(message) = theirs.difference(&spec) {
-                return Err(SweepError::OtherSweep {
-                    path: spec_path,
-                    message,
-                });
-            }
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let text = serde_json::to_string_pretty(&spec).map_err(|e| SweepError::Io {
-                path: spec_path.clone(),
-                message: e.to_string(),
-            })?;
-            write_atomically(&spec_path, text.as_bytes())?;
-        }
-        Err(e) => return Err(io_err(&spec_path)(e)),
+    if !spec_path.is_file() {
+        let text = serde_json::to_string_pretty(&spec).map_err(|e| SweepError::Io {
+            path: spec_path.clone(),
+            message: e.to_string(),
+        })?;
+        write_atomically(&spec_path, text.as_bytes())?;
     }
 
     let results = dir.join(RESULTS_FILE);

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
-use tiltscan_learner::{method, report};
+use tiltscan_learner::{method, report, sweep};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
@@ -23,7 +23,8 @@ pub struct Args {
     #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// The output folder (run.json, model, labelled PLY, report/).
+    /// The output folder (run.json, model, labelled PLY, report/). A folder holding a sweep of
+    /// another corpus is refused.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the summary as JSON.
@@ -46,6 +47,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for warning in prepared.damage_warnings() {
         eprintln!("warning: {warning}");
     }
+    // A sweep of another corpus in --out would mix into the report.
+    sweep::check_corpus(&prepared, &args.out)?;
     let outcome = run::run_prepared(prepared, &config).with_context(context)?;
     let files = run::write(&args.out, &outcome)?;
     let written = report::write(&args.out, &args.out.join("report"))?;

@@ -28,7 +28,9 @@ pub struct Args {
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
-    /// sweep/features/ and report/. Running again on it resumes.
+    /// sweep/features/ and report/. Running again on it resumes; a folder holding another
+    /// sweep (another corpus, grid or fixed settings) or a run of other segments (another
+    /// corpus, or other [background]/[segment] settings) is refused.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -144,8 +146,18 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         start.elapsed().as_secs_f64()
     );
 
+    // Before writing anything: the folder holds nothing of another corpus or sweep.
+    let spec = sweep::SweepSpec::new(
+        &corpus.display().to_string(),
+        &grid,
+        &config,
+        &prepared,
+        args.shard,
+    );
+    sweep::check_out(&spec, &prepared, out)?;
+
     // The default run beside the sweep, so the report has its figures.
-    if !out.join("run.json").is_file() {
+    if !out.join(sweep::RUN_FILE).is_file() {
         let outcome = run::run_prepared(prepared.clone(), &config)?;
         run::write(out, &outcome)?;
         eprintln!(

@@ -177,6 +177,8 @@ pub struct SceneFile {
     /// [`SceneCloud::stopped`] one), or a file that ends at a record boundary without a footer.
     /// `None` for a whole file, also when it was closed as interrupted.
     pub damage: Option<Damage>,
+    /// CRC-32 of the file's bytes: tells another capture from this one.
+    pub checksum: u32,
 }
 
 /// The damage of a scene read from a file of `len` bytes.
@@ -217,6 +219,7 @@ pub fn read_file(path: &Path) -> Result<SceneFile, ReadError> {
     Ok(SceneFile {
         scene: scene_cloud(&scene).map_err(|e| ReadError::cloud(path, e))?,
         damage: damage(&scene, bytes.len() as u64),
+        checksum: crc32fast::hash(&bytes),
     })
 }
 

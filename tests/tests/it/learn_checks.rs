@@ -1,5 +1,6 @@
 //! What `tiltscan-learn run`, `sweep` and `classify` tell a user about their inputs and output
-//! folders: damaged scene files are warned about and recorded.
+//! folders: damaged scene files are warned about and recorded; an output folder holding a
+//! sweep or run of another corpus is refused.
 //!
 //! These run the learner, so they hold [`crate::REAL_TIME`] like the tests in `learn.rs`.
 
@@ -7,8 +8,33 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::scene::{SceneOutcome, SceneWriter, Tail, read_scene};
+use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
 
 use crate::learn::{captured, learn, sub_corpus, trained};
+
+/// Scenes 1 to `n` of corpus one captured again into `corpus` with another scanner-noise seed
+/// than [`captured`]'s: the same room, another corpus.
+fn recapture(n: usize, corpus: &Path) {
+    let worlds: Vec<PathBuf> = (1..=n)
+        .map(|i| {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../fixtures/worlds/corpus_one")
+                .join(format!("scene{i:02}.toml"))
+        })
+        .collect();
+    let options = SimCaptureOptions {
+        seed: 107,
+        ..SimCaptureOptions::default()
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .unwrap();
+    runtime
+        .block_on(capture_worlds(&worlds, corpus, &options, &mut |_, _| {}))
+        .unwrap();
+}
 
 /// A grid of one feature setting and one prior pair, without the linkages.
 const TINY_GRID: &str = "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [9]\n\
@@ -169,4 +195,88 @@ fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
         .map(|(f, offset, scans)| (f.display().to_string(), *offset, *scans))
         .collect();
     assert_eq!(recorded(&output), by_path);
+}
+
+/// The number N of "prepared S scenes into N segments" in a sweep's stderr.
+fn prepared_segments(stderr: &str) -> usize {
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("prepared "))
+        .unwrap_or_else(|| panic!("{stderr}"));
+    let words: Vec<&str> = line.split_whitespace().collect();
+    words[4].parse().unwrap()
+}
+
+/// `sweep` into a folder that holds a sweep or a run of another corpus — here the same room
+/// captured again, with as many segments — is refused before anything is written, and so is
+/// `run` into a folder holding a sweep of another corpus; the same corpus resumes.
+#[test]
+fn learn_cli_sweep_refuses_a_folder_of_another_corpus() {
+    let _cores = crate::real_time_blocking();
+    let captured = captured();
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    sub_corpus(&captured.corpus, &a, &captured.scenes[..3]);
+    let b = dir.path().join("b");
+    recapture(3, &b);
+    let grid = file(dir.path(), "grid.toml", TINY_GRID);
+    let fast = file(dir.path(), "fast.toml", FAST_LDA);
+    let sweep = |corpus: &Path, out: &Path| {
+        cli(&[
+            &"sweep",
+            &corpus,
+            &"--classes",
+            &"2",
+            &"--grid",
+            &grid,
+            &"--config",
+            &fast,
+            &"--out",
+            &out,
+        ])
+    };
+    let refused = |o: &std::process::Output, file: &str, what: &str| {
+        assert_eq!(o.status.code(), Some(1));
+        let e = stderr(o);
+        assert!(e.contains(file) && e.contains(what), "{e}");
+    };
+
+    let swept = dir.path().join("swept");
+    let o = sweep(&a, &swept);
+    assert!(o.status.success());
+    let a_segments = prepared_segments(&stderr(&o));
+    let files = |out: &Path| {
+        ["run.json", "sweep/sweep.json", "sweep/results.jsonl"]
+            .map(|f| std::fs::read(out.join(f)).unwrap_or_default())
+    };
+    let before = files(&swept);
+
+    // The old check compared the segment count only: this corpus has as many.
+    let o = sweep(&b, &swept);
+    assert_eq!(prepared_segments(&stderr(&o)), a_segments);
+    refused(&o, "sweep.json", "holds another sweep (of the corpus");
+    assert!(
+        stderr(&o).contains(&a.display().to_string()),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(files(&swept), before, "the refused sweep wrote");
+    // `run` of the other corpus into the sweep's folder.
+    let o = cli(&[&"run", &b, &"--classes", &"2", &"--out", &swept]);
+    refused(&o, "sweep.json", "holds another sweep (of the corpus");
+    assert_eq!(files(&swept), before, "the refused run wrote");
+
+    // A folder with a `run` of corpus a, swept with corpus b.
+    let ran = dir.path().join("ran");
+    let o = cli(&[&"run", &a, &"--classes", &"2", &"--out", &ran]);
+    assert!(o.status.success());
+    let run_json = std::fs::read(ran.join("run.json")).unwrap();
+    let o = sweep(&b, &ran);
+    refused(&o, "run.json", "holds a run of another corpus");
+    assert!(!ran.join("sweep").exists());
+    assert_eq!(std::fs::read(ran.join("run.json")).unwrap(), run_json);
+    // The same corpus: the sweep goes beside the run.
+    let o = sweep(&a, &ran);
+    assert!(o.status.success());
+    assert!(ran.join("sweep/results.jsonl").is_file());
 }
