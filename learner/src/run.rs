@@ -528,10 +528,54 @@ fn write_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> RunError + '_ {
     }
 }
 
-/// Writes the run's files into `out` (created if missing); the report is written separately
+/// Removes what an earlier run wrote into `out` and a new one may not write again: the files
+/// named after the scenes of the `run.json` there (`ply/NAME.ply`, and the report's
+/// `report/scene_NAME.svg`, `.png` and `.ply`) and `topic_classes.tsv` (written only with
+/// truth). Every other file a run writes has a fixed name and is replaced; files a run never
+/// writes are left alone. Returns the files removed.
+pub fn clear(out: &Path) -> Result<Vec<PathBuf>, RunError> {
+    let mut stale = vec![out.join(TOPIC_CLASSES_FILE)];
+    let run_json = out.join("run.json");
+    match std::fs::read_to_string(&run_json) {
+        Ok(text) => {
+            // A run.json that does not parse was not written by a run of this version: then
+            // only the fixed names are known.
+            if let Ok(old) = serde_json::from_str::<RunData>(&text) {
+                let mut taken = Vec::new();
+                for scene in &old.scenes {
+                    stale.push(out.join("ply").join(ply_name(&scene.scene)));
+                    let figure = crate::report::figures::scene_name(&scene.scene, &mut taken);
+                    for ext in ["svg", "png", "ply"] {
+                        stale.push(out.join("report").join(format!("{figure}.{ext}")));
+                    }
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(write_err(&run_json)(&e)),
+    }
+    let mut removed = Vec::new();
+    for path in stale {
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(write_err(&path)(&e)),
+        }
+    }
+    Ok(removed)
+}
+
+/// The labelled PLY file name of a scene file name (`000012.scan` → `000012.ply`).
+fn ply_name(scene: &str) -> PathBuf {
+    Path::new(scene).with_extension("ply")
+}
+
+/// Writes the run's files into `out` (created if missing), first removing what an earlier run
+/// there wrote and this one would not replace ([`clear`]); the report is written separately
 /// by [`crate::report::write`].
 pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
     std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
+    clear(out)?;
 
     let run_json = out.join("run.json");
     let text = serde_json::to_string(&outcome.data).map_err(|e| write_err(&run_json)(&e))?;
@@ -665,7 +709,7 @@ pub fn write_labelled_ply(
     std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(&e))?;
     let mut written = Vec::new();
     for (s_index, (scene, topic)) in prepared.scenes.iter().zip(topics).enumerate() {
-        let path = dir.join(Path::new(&scene.name).with_extension("ply"));
+        let path = dir.join(ply_name(&scene.name));
         let mut segment = vec![None; scene.cloud.len()];
         for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
             for &i in &s.members {

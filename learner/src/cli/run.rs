@@ -23,8 +23,11 @@ pub struct Args {
     #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// The output folder (run.json, model, labelled PLY, report/). A folder holding a sweep of
-    /// another corpus is refused.
+    /// The output folder (run.json, model, labelled PLY, report/). Running again into it
+    /// replaces the earlier run: the files it wrote for scenes this run does not have
+    /// (ply/NAME.ply, report/scene_NAME.*, named by the old run.json) and topic_classes.tsv
+    /// are removed first; files a run does not write are left alone. A folder holding a sweep
+    /// of another corpus is refused.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the summary as JSON.

@@ -280,3 +280,65 @@ fn learn_cli_sweep_refuses_a_folder_of_another_corpus() {
     assert!(o.status.success());
     assert!(ran.join("sweep/results.jsonl").is_file());
 }
+
+/// The names of the files in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// `run` again into a folder of an earlier run replaces it: the labelled PLY files and report
+/// scene files of scenes it no longer has, and the topic classes of a corpus with truth, are
+/// gone; files a run does not write stay.
+#[test]
+fn learn_cli_run_again_replaces_the_earlier_runs_files_only() {
+    let _cores = crate::real_time_blocking();
+    let captured = captured();
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    sub_corpus(&captured.corpus, &a, &captured.scenes[..3]);
+    // Two other scenes, without truth.
+    let b = dir.path().join("b");
+    sub_corpus(&captured.corpus, &b, &captured.scenes[3..5]);
+    std::fs::remove_dir_all(b.join("truth")).unwrap();
+
+    let out = dir.path().join("out");
+    let o = cli(&[&"run", &a, &"--classes", &"2", &"--out", &out]);
+    assert!(o.status.success());
+    assert!(out.join("topic_classes.tsv").is_file());
+    assert!(out.join("report/scene_000000.png").is_file());
+    // The user's own files, beside the run's.
+    let mine = [
+        out.join("notes.txt"),
+        out.join("ply/mine.ply"),
+        out.join("report/mine.png"),
+    ];
+    for f in &mine {
+        std::fs::write(f, "mine").unwrap();
+    }
+
+    let o = cli(&[&"run", &b, &"--classes", &"2", &"--out", &out]);
+    assert!(o.status.success());
+    assert_eq!(
+        names(&out.join("ply")),
+        ["000003.ply", "000004.ply", "mine.ply"]
+    );
+    let report = names(&out.join("report"));
+    let scene_files: Vec<&String> = report.iter().filter(|n| n.starts_with("scene_")).collect();
+    for n in &scene_files {
+        assert!(
+            n.starts_with("scene_000003.") || n.starts_with("scene_000004."),
+            "stale {n} in {report:?}"
+        );
+    }
+    assert_eq!(scene_files.len(), 6, "{report:?}");
+    // Without truth there are no topic classes: the old ones would name the new topics.
+    assert!(!out.join("topic_classes.tsv").exists());
+    for f in &mine {
+        assert_eq!(std::fs::read_to_string(f).unwrap(), "mine", "{f:?}");
+    }
+}
