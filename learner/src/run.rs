@@ -131,10 +131,16 @@ impl RunConfig {
             .with_min_inliers(b.min_inliers.unwrap_or(self.prepare.planes.min_inliers()));
             let room_axes = b.room_axes.or(self.prepare.planes.room_axes());
             planes = match room_axes {
-                Some(t) if t > 0.0 => planes
-                    .with_room_axes(t)
-                    .map_err(|e| bad("background", &e))?,
-                _ => planes.without_room_axes(),
+                Some(0.0) | None => planes.without_room_axes(),
+                Some(t) => planes.with_room_axes(t).map_err(|_| {
+                    bad(
+                        "background",
+                        &format!(
+                            "room_axes {t}: must be 0 (remove planes of any orientation) or an \
+                             angle in degrees above 0 and below 45"
+                        ),
+                    )
+                })?,
             };
             self.prepare.planes = planes;
             if b.min_range.is_some() || b.max_range.is_some() {
@@ -177,6 +183,10 @@ impl RunConfig {
             )
             .map_err(|e| bad("features", &e))?;
             if let Some(f) = f.max_document_frequency {
+                // Checked here: 1 and above would all read as "keep every word".
+                if !(f > 0.0 && f <= 1.0) {
+                    return Err(bad("features", &max_document_frequency_error(f)));
+                }
                 self.max_document_frequency = (f < 1.0).then_some(f);
             }
         }
@@ -198,7 +208,8 @@ impl RunConfig {
             && !(f > 0.0 && f <= 1.0)
         {
             return Err(RunError::Parameter(format!(
-                "[features]: max_document_frequency {f}: must be in (0, 1]"
+                "[features]: {}",
+                max_document_frequency_error(f)
             )));
         }
         let v = self.prepare.vertical_gap;
@@ -222,6 +233,10 @@ impl RunConfig {
         );
         record
     }
+}
+
+fn max_document_frequency_error(f: f64) -> String {
+    format!("max_document_frequency {f}: must be in (0, 1] (1 keeps every word)")
 }
 
 /// The feature parameters that make words comparable, as a model file records them: the
@@ -798,7 +813,19 @@ mod tests {
         assert_eq!(c.prepare.planes.min_inliers(), 500);
         let c = applied("[background]\nroom_axes = 0.0").unwrap();
         assert_eq!(c.prepare.planes.room_axes(), None);
-        assert!(applied("[background]\nroom_axes = 50.0").is_err());
+        let c = applied("[background]\nroom_axes = 0").unwrap();
+        assert_eq!(c.prepare.planes.room_axes(), None);
+        for bad in ["50.0", "45", "-5", "nan"] {
+            let e = applied(&format!("[background]\nroom_axes = {bad}"))
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            // The message says what is accepted: 0 too.
+            assert!(
+                e.starts_with("[background]: room_axes ") && e.contains("must be 0 (remove planes"),
+                "{bad}: {e:?}"
+            );
+        }
     }
 
     #[test]
@@ -812,6 +839,10 @@ mod tests {
             (
                 "[features]\nmax_document_frequency = 0",
                 "[features]: max_document_frequency 0",
+            ),
+            (
+                "[features]\nmax_document_frequency = 1.5",
+                "[features]: max_document_frequency 1.5: must be in (0, 1]",
             ),
             ("[segment]\nvertical_gap = 0", "[segment]: vertical_gap 0"),
             ("[lda]\nalpha = -1", "[lda]"),

@@ -342,3 +342,75 @@ fn learn_cli_run_again_replaces_the_earlier_runs_files_only() {
         assert_eq!(std::fs::read_to_string(f).unwrap(), "mine", "{f:?}");
     }
 }
+
+/// `[features] max_document_frequency` above 1 (which read as "keep every word") is refused
+/// by every command that takes a `--config`, and in a sweep grid's `max_document_frequencies`;
+/// `[background] room_axes` is refused outside what its message says it accepts, and 0 (which
+/// it accepts) is not refused.
+#[test]
+fn learn_cli_config_values_out_of_range_are_refused_by_every_command() {
+    let _cores = crate::real_time_blocking();
+    let model = trained().run.join("model.tslda");
+    let scan = &trained().unseen[0];
+    let dir = tempfile::tempdir().unwrap();
+    // Settings are checked before the corpus is read: none is needed.
+    let corpus = dir.path().join("no-corpus");
+    let out = dir.path().join("out");
+    let with_config = |config: &Path| {
+        [
+            cli(&[
+                &"run",
+                &corpus,
+                &"--classes",
+                &"2",
+                &"--config",
+                &config,
+                &"--out",
+                &out,
+            ]),
+            cli(&[&"sweep", &corpus, &"--config", &config, &"--out", &out]),
+            cli(&[&"classify", &"--model", &model, &"--config", &config, &scan]),
+        ]
+    };
+    for (text, message) in [
+        (
+            "[features]\nmax_document_frequency = 1.5\n",
+            "[features]: max_document_frequency 1.5: must be in (0, 1]",
+        ),
+        (
+            "[background]\nroom_axes = 50\n",
+            "[background]: room_axes 50: must be 0 (remove planes of any orientation) or an \
+             angle in degrees above 0 and below 45",
+        ),
+        (
+            "[background]\nroom_axes = -5\n",
+            "[background]: room_axes -5: must be 0",
+        ),
+    ] {
+        let config = file(dir.path(), "config.toml", text);
+        for o in with_config(&config) {
+            assert_eq!(o.status.code(), Some(1), "{text}");
+            assert!(stderr(&o).contains(message), "{text}: {}", stderr(&o));
+        }
+    }
+    let grid = file(
+        dir.path(),
+        "grid.toml",
+        "max_document_frequencies = [1.5]\n",
+    );
+    let o = cli(&[&"sweep", &corpus, &"--grid", &grid, &"--out", &out]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(
+        e.contains("max_document_frequencies: 1.5 is not in (0, 1]"),
+        "{e}"
+    );
+
+    // 0 turns the room axes off: accepted, so run and sweep go on to the missing corpus.
+    let config = file(dir.path(), "config.toml", "[background]\nroom_axes = 0\n");
+    let [run, sweep, _] = with_config(&config);
+    for o in [run, sweep] {
+        let e = stderr(&o);
+        assert!(!e.contains("room_axes") && e.contains("no-corpus"), "{e}");
+    }
+}
