@@ -84,6 +84,17 @@ pub enum MethodError {
     /// No segment survived segmentation.
     #[error("no segments in the corpus: check the background and segmentation settings")]
     NoSegments,
+    /// More classes were asked for than there are segments to put in them.
+    #[error(
+        "--classes {classes}: the corpus has only {segments} segments, and every class needs at \
+         least one; give --classes {segments} or fewer"
+    )]
+    TooManyClasses {
+        /// The classes asked for (K).
+        classes: usize,
+        /// The segments of the corpus.
+        segments: usize,
+    },
     /// Spin images failed.
     #[error("spin images: {0}")]
     Spin(#[from] SpinError),
@@ -513,6 +524,16 @@ pub fn prepare_files(
         background_segments,
         without_normal,
     })
+}
+
+/// Checks that `classes` (K: LDA topics by default, and the baseline's clusters) is at most the
+/// number of segments, before any training.
+pub fn check_classes(prepared: &Prepared, classes: usize) -> Result<(), MethodError> {
+    let segments = prepared.segments.len();
+    if classes > segments {
+        return Err(MethodError::TooManyClasses { classes, segments });
+    }
+    Ok(())
 }
 
 /// Bags of words for one spin-image setting.

@@ -386,6 +386,7 @@ pub fn run(corpus: &Path, config: &RunConfig) -> Result<RunOutcome, RunError> {
 
 /// Runs features, LDA and the baseline on an already prepared corpus.
 pub fn run_prepared(prepared: Prepared, config: &RunConfig) -> Result<RunOutcome, RunError> {
+    method::check_classes(&prepared, config.classes)?;
     let bags = method::bags(&prepared, &config.spin, config.max_document_frequency)?;
     let evaluation = method::evaluate(
         &prepared,

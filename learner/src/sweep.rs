@@ -858,6 +858,7 @@ pub fn sweep(
         path: PathBuf::from("grid"),
         message,
     })?;
+    method::check_classes(prepared, base.classes)?;
     let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
     check_out(&spec, prepared, out)?;
     let dir = out.join(SWEEP_DIR);

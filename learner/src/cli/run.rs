@@ -14,7 +14,8 @@ pub struct Args {
     /// A corpus folder (corpus.toml, scenes/, optional truth/). A damaged or cut-off scene
     /// file is used up to the damage, with a warning; run.json lists it in damaged_scenes.
     pub corpus: PathBuf,
-    /// The number of object classes K (LDA topics and baseline clusters).
+    /// The number of object classes K (LDA topics and baseline clusters), at most the number
+    /// of segments.
     #[arg(long)]
     pub classes: usize,
     /// A TOML file changing the defaults ([background], [segment], [normals], [features],

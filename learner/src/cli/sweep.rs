@@ -38,7 +38,8 @@ pub struct Args {
     /// 21,560 LDA runs with the --config stop words and seed); see learner/examples/grid.toml.
     #[arg(long)]
     pub grid: Option<PathBuf>,
-    /// The number of object classes K (default: the classes in the truth).
+    /// The number of object classes K (default: the classes in the truth), at most the number
+    /// of segments.
     #[arg(long)]
     pub classes: Option<usize>,
     /// The fixed settings ([background], [segment], [normals], [features]
@@ -145,6 +146,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         prepared.segments.len(),
         start.elapsed().as_secs_f64()
     );
+    method::check_classes(&prepared, classes)?;
 
     // Before writing anything: the folder holds nothing of another corpus or sweep.
     let spec = sweep::SweepSpec::new(

@@ -414,3 +414,40 @@ fn learn_cli_config_values_out_of_range_are_refused_by_every_command() {
         assert!(!e.contains("room_axes") && e.contains("no-corpus"), "{e}");
     }
 }
+
+/// `--classes K` above the number of segments is refused by `run` and `sweep` before any
+/// training, naming K and the segment count, and nothing is written.
+#[test]
+fn learn_cli_more_classes_than_segments_are_refused() {
+    let _cores = crate::real_time_blocking();
+    let captured = captured();
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = dir.path().join("c");
+    sub_corpus(&captured.corpus, &corpus, &captured.scenes[..3]);
+    let grid = file(dir.path(), "grid.toml", TINY_GRID);
+    let out = dir.path().join("out");
+    let o = cli(&[
+        &"sweep",
+        &corpus,
+        &"--classes",
+        &"40",
+        &"--grid",
+        &grid,
+        &"--out",
+        &out,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let segments = prepared_segments(&stderr(&o));
+    assert!(segments < 40);
+    let message = format!("--classes 40: the corpus has only {segments} segments");
+    assert!(stderr(&o).contains(&message), "{}", stderr(&o));
+    assert!(!out.exists(), "the refused sweep wrote into {out:?}");
+    let o = cli(&[&"run", &corpus, &"--classes", &"40", &"--out", &out]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains(&message), "{}", stderr(&o));
+    assert!(!out.exists(), "the refused run wrote into {out:?}");
+    // As many classes as segments is fine.
+    let k = segments.to_string();
+    let o = cli(&[&"run", &corpus, &"--classes", &k, &"--out", &out]);
+    assert!(o.status.success());
+}
