@@ -66,6 +66,17 @@ pub enum RunError {
 
 /// Gibbs chains a run trains, keeping the one of highest log-likelihood.
 pub const DEFAULT_CHAINS: usize = 4;
+/// Gibbs sweeps per chain (the thesis's).
+pub const DEFAULT_ITERATIONS: usize = 500;
+/// Burn-in sweeps of [`DEFAULT_ITERATIONS`] (the thesis's).
+pub const DEFAULT_BURN_IN: usize = 300;
+
+/// The burn-in when `[lda] iterations` is set and `burn_in` is not: the thesis's
+/// [`DEFAULT_BURN_IN`], or the same share of the iterations (3/5) when they are fewer than
+/// [`DEFAULT_ITERATIONS`], so that a shorter chain alone is valid (100 iterations: 60 burn-in).
+pub fn default_burn_in(iterations: usize) -> usize {
+    DEFAULT_BURN_IN.min(iterations * DEFAULT_BURN_IN / DEFAULT_ITERATIONS)
+}
 
 /// Everything a run needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,8 +110,8 @@ impl RunConfig {
         let mut lda = LdaParams::new(classes);
         lda.alpha = 0.025;
         lda.beta = 0.05;
-        lda.iterations = 500;
-        lda.burn_in = 300;
+        lda.iterations = DEFAULT_ITERATIONS;
+        lda.burn_in = DEFAULT_BURN_IN;
         // Not the thesis's (it ran one chain): four chains, the most likely one kept, which
         // uses no labels and measured +4 points on corpus two (lda::train, RESULTS.md).
         lda.chains = DEFAULT_CHAINS;
@@ -195,7 +206,22 @@ impl RunConfig {
             self.lda.beta = l.beta.unwrap_or(self.lda.beta);
             self.lda.topics = l.topics.unwrap_or(self.lda.topics);
             self.lda.iterations = l.iterations.unwrap_or(self.lda.iterations);
-            self.lda.burn_in = l.burn_in.unwrap_or(self.lda.burn_in);
+            self.lda.burn_in = match (l.burn_in, l.iterations) {
+                (Some(b), _) => b,
+                // The default burn-in follows the iterations the file sets.
+                (None, Some(n)) => default_burn_in(n),
+                (None, None) => self.lda.burn_in,
+            };
+            if l.iterations.is_none() && self.lda.burn_in >= self.lda.iterations {
+                return Err(bad(
+                    "lda",
+                    &format!(
+                        "burn_in {}: must be below iterations, which is {} unless set; set \
+                         [lda] iterations too",
+                        self.lda.burn_in, self.lda.iterations
+                    ),
+                ));
+            }
             self.seed = l.seed.unwrap_or(self.seed);
             self.lda.chains = l.chains.unwrap_or(self.lda.chains);
         }
@@ -827,6 +853,39 @@ mod tests {
                 "{bad}: {e:?}"
             );
         }
+    }
+
+    #[test]
+    fn the_default_burn_in_follows_the_iterations_a_file_sets() {
+        let thesis = RunConfig::thesis(5).unwrap();
+        assert_eq!((thesis.lda.iterations, thesis.lda.burn_in), (500, 300));
+        for (text, iterations, burn_in) in [
+            ("[lda]\nalpha = 0.1", 500, 300),
+            ("[lda]\niterations = 100", 100, 60),
+            ("[lda]\niterations = 500", 500, 300),
+            ("[lda]\niterations = 2000", 2000, 300),
+            ("[lda]\niterations = 1", 1, 0),
+            ("[lda]\niterations = 100\nburn_in = 10", 100, 10),
+            ("[lda]\nburn_in = 100", 500, 100),
+        ] {
+            let c = applied(text).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            assert_eq!(
+                (c.lda.iterations, c.lda.burn_in),
+                (iterations, burn_in),
+                "{text:?}"
+            );
+        }
+        let e = applied("[lda]\nburn_in = 600").err().map(|e| e.to_string());
+        assert!(
+            e.as_deref()
+                .is_some_and(|e| e.starts_with("[lda]: burn_in 600")
+                    && e.contains("which is 500 unless set")),
+            "{e:?}"
+        );
+        let e = applied("[lda]\niterations = 100\nburn_in = 100")
+            .err()
+            .map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.starts_with("[lda]")));
     }
 
     #[test]

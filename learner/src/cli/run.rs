@@ -19,7 +19,8 @@ pub struct Args {
     #[arg(long)]
     pub classes: usize,
     /// A TOML file changing the defaults ([background], [segment], [normals], [features],
-    /// [lda]); see learner/examples/run.toml.
+    /// [lda]); see learner/examples/run.toml. Without [lda] burn_in, the burn-in is 300 of
+    /// the 500 iterations, or 3/5 of [lda] iterations when fewer.
     // The brackets are TOML section names in `--help`, not links.
     #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]

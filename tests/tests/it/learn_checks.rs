@@ -451,3 +451,35 @@ fn learn_cli_more_classes_than_segments_are_refused() {
     let o = cli(&[&"run", &corpus, &"--classes", &k, &"--out", &out]);
     assert!(o.status.success());
 }
+
+/// `[lda] iterations = 100` alone is a valid config: the default burn-in follows it (60, the
+/// thesis's 300 of 500 in proportion) instead of staying at 300 and failing.
+#[test]
+fn learn_cli_iterations_alone_take_a_burn_in_that_fits() {
+    let _cores = crate::real_time_blocking();
+    let captured = captured();
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = dir.path().join("c");
+    sub_corpus(&captured.corpus, &corpus, &captured.scenes[..3]);
+    let grid = file(dir.path(), "grid.toml", TINY_GRID);
+    let config = file(dir.path(), "config.toml", "[lda]\niterations = 100\n");
+    let out = dir.path().join("out");
+    let o = cli(&[
+        &"sweep",
+        &corpus,
+        &"--classes",
+        &"2",
+        &"--grid",
+        &grid,
+        &"--config",
+        &config,
+        &"--out",
+        &out,
+    ]);
+    assert!(o.status.success());
+    let spec = json(&out.join("sweep/sweep.json"));
+    assert_eq!(
+        (&spec["iterations"], &spec["burn_in"]),
+        (&100.into(), &60.into())
+    );
+}
