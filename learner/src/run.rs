@@ -66,6 +66,17 @@ pub enum RunError {
 
 /// Gibbs chains a run trains, keeping the one of highest log-likelihood.
 pub const DEFAULT_CHAINS: usize = 4;
+/// Gibbs sweeps per chain (the thesis's).
+pub const DEFAULT_ITERATIONS: usize = 500;
+/// Burn-in sweeps of [`DEFAULT_ITERATIONS`] (the thesis's).
+pub const DEFAULT_BURN_IN: usize = 300;
+
+/// The burn-in when `[lda] iterations` is set and `burn_in` is not: the thesis's
+/// [`DEFAULT_BURN_IN`], or the same share of the iterations (3/5) when they are fewer than
+/// [`DEFAULT_ITERATIONS`], so that a shorter chain alone is valid (100 iterations: 60 burn-in).
+pub fn default_burn_in(iterations: usize) -> usize {
+    DEFAULT_BURN_IN.min(iterations * DEFAULT_BURN_IN / DEFAULT_ITERATIONS)
+}
 
 /// Everything a run needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,8 +110,8 @@ impl RunConfig {
         let mut lda = LdaParams::new(classes);
         lda.alpha = 0.025;
         lda.beta = 0.05;
-        lda.iterations = 500;
-        lda.burn_in = 300;
+        lda.iterations = DEFAULT_ITERATIONS;
+        lda.burn_in = DEFAULT_BURN_IN;
         // Not the thesis's (it ran one chain): four chains, the most likely one kept, which
         // uses no labels and measured +4 points on corpus two (lda::train, RESULTS.md).
         lda.chains = DEFAULT_CHAINS;
@@ -131,10 +142,16 @@ impl RunConfig {
             .with_min_inliers(b.min_inliers.unwrap_or(self.prepare.planes.min_inliers()));
             let room_axes = b.room_axes.or(self.prepare.planes.room_axes());
             planes = match room_axes {
-                Some(t) if t > 0.0 => planes
-                    .with_room_axes(t)
-                    .map_err(|e| bad("background", &e))?,
-                _ => planes.without_room_axes(),
+                Some(0.0) | None => planes.without_room_axes(),
+                Some(t) => planes.with_room_axes(t).map_err(|_| {
+                    bad(
+                        "background",
+                        &format!(
+                            "room_axes {t}: must be 0 (remove planes of any orientation) or an \
+                             angle in degrees above 0 and below 45"
+                        ),
+                    )
+                })?,
             };
             self.prepare.planes = planes;
             if b.min_range.is_some() || b.max_range.is_some() {
@@ -179,6 +196,10 @@ impl RunConfig {
             )
             .map_err(|e| bad("features", &e))?;
             if let Some(f) = f.max_document_frequency {
+                // Checked here: 1 and above would all read as "keep every word".
+                if !(f > 0.0 && f <= 1.0) {
+                    return Err(bad("features", &max_document_frequency_error(f)));
+                }
                 self.max_document_frequency = (f < 1.0).then_some(f);
             }
         }
@@ -187,7 +208,22 @@ impl RunConfig {
             self.lda.beta = l.beta.unwrap_or(self.lda.beta);
             self.lda.topics = l.topics.unwrap_or(self.lda.topics);
             self.lda.iterations = l.iterations.unwrap_or(self.lda.iterations);
-            self.lda.burn_in = l.burn_in.unwrap_or(self.lda.burn_in);
+            self.lda.burn_in = match (l.burn_in, l.iterations) {
+                (Some(b), _) => b,
+                // The default burn-in follows the iterations the file sets.
+                (None, Some(n)) => default_burn_in(n),
+                (None, None) => self.lda.burn_in,
+            };
+            if l.iterations.is_none() && self.lda.burn_in >= self.lda.iterations {
+                return Err(bad(
+                    "lda",
+                    &format!(
+                        "burn_in {}: must be below iterations, which is {} unless set; set \
+                         [lda] iterations too",
+                        self.lda.burn_in, self.lda.iterations
+                    ),
+                ));
+            }
             self.seed = l.seed.unwrap_or(self.seed);
             self.lda.chains = l.chains.unwrap_or(self.lda.chains);
         }
@@ -200,7 +236,8 @@ impl RunConfig {
             && !(f > 0.0 && f <= 1.0)
         {
             return Err(RunError::Parameter(format!(
-                "[features]: max_document_frequency {f}: must be in (0, 1]"
+                "[features]: {}",
+                max_document_frequency_error(f)
             )));
         }
         let v = self.prepare.vertical_gap;
@@ -259,6 +296,10 @@ pub fn preparation_record(prepare: &PrepareParams) -> BTreeMap<String, String> {
         prepare.segment.max_points().to_string(),
     );
     record
+}
+
+fn max_document_frequency_error(f: f64) -> String {
+    format!("max_document_frequency {f}: must be in (0, 1] (1 keeps every word)")
 }
 
 /// The feature parameters that make words comparable, as a model file records them: the
@@ -458,6 +499,7 @@ pub fn run(corpus: &Path, config: &RunConfig) -> Result<RunOutcome, RunError> {
 
 /// Runs features, LDA and the baseline on an already prepared corpus.
 pub fn run_prepared(prepared: Prepared, config: &RunConfig) -> Result<RunOutcome, RunError> {
+    method::check_classes(&prepared, config.classes)?;
     let bags = method::bags(&prepared, &config.spin, config.max_document_frequency)?;
     let evaluation = method::evaluate(
         &prepared,
@@ -588,6 +630,7 @@ fn run_data(
         class_similarity,
         accuracy,
         scenes,
+        damaged_scenes: prepared.damaged_scenes(),
     })
 }
 
@@ -614,10 +657,54 @@ fn write_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> RunError + '_ {
     }
 }
 
-/// Writes the run's files into `out` (created if missing); the report is written separately
+/// Removes what an earlier run wrote into `out` and a new one may not write again: the files
+/// named after the scenes of the `run.json` there (`ply/NAME.ply`, and the report's
+/// `report/scene_NAME.svg`, `.png` and `.ply`) and `topic_classes.tsv` (written only with
+/// truth). Every other file a run writes has a fixed name and is replaced; files a run never
+/// writes are left alone. Returns the files removed.
+pub fn clear(out: &Path) -> Result<Vec<PathBuf>, RunError> {
+    let mut stale = vec![out.join(TOPIC_CLASSES_FILE)];
+    let run_json = out.join("run.json");
+    match std::fs::read_to_string(&run_json) {
+        Ok(text) => {
+            // A run.json that does not parse was not written by a run of this version: then
+            // only the fixed names are known.
+            if let Ok(old) = serde_json::from_str::<RunData>(&text) {
+                let mut taken = Vec::new();
+                for scene in &old.scenes {
+                    stale.push(out.join("ply").join(ply_name(&scene.scene)));
+                    let figure = crate::report::figures::scene_name(&scene.scene, &mut taken);
+                    for ext in ["svg", "png", "ply"] {
+                        stale.push(out.join("report").join(format!("{figure}.{ext}")));
+                    }
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(write_err(&run_json)(&e)),
+    }
+    let mut removed = Vec::new();
+    for path in stale {
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(write_err(&path)(&e)),
+        }
+    }
+    Ok(removed)
+}
+
+/// The labelled PLY file name of a scene file name (`000012.scan` → `000012.ply`).
+fn ply_name(scene: &str) -> PathBuf {
+    Path::new(scene).with_extension("ply")
+}
+
+/// Writes the run's files into `out` (created if missing), first removing what an earlier run
+/// there wrote and this one would not replace ([`clear`]); the report is written separately
 /// by [`crate::report::write`].
 pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
     std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
+    clear(out)?;
 
     let run_json = out.join("run.json");
     let text = serde_json::to_string(&outcome.data).map_err(|e| write_err(&run_json)(&e))?;
@@ -751,7 +838,7 @@ pub fn write_labelled_ply(
     std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(&e))?;
     let mut written = Vec::new();
     for (s_index, (scene, topic)) in prepared.scenes.iter().zip(topics).enumerate() {
-        let path = dir.join(Path::new(&scene.name).with_extension("ply"));
+        let path = dir.join(ply_name(&scene.name));
         let mut segment = vec![None; scene.cloud.len()];
         for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
             for &i in &s.members {
@@ -877,7 +964,52 @@ mod tests {
         assert_eq!(c.prepare.planes.min_inliers(), 500);
         let c = applied("[background]\nroom_axes = 0.0").unwrap();
         assert_eq!(c.prepare.planes.room_axes(), None);
-        assert!(applied("[background]\nroom_axes = 50.0").is_err());
+        let c = applied("[background]\nroom_axes = 0").unwrap();
+        assert_eq!(c.prepare.planes.room_axes(), None);
+        for bad in ["50.0", "45", "-5", "nan"] {
+            let e = applied(&format!("[background]\nroom_axes = {bad}"))
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            // The message says what is accepted: 0 too.
+            assert!(
+                e.starts_with("[background]: room_axes ") && e.contains("must be 0 (remove planes"),
+                "{bad}: {e:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_default_burn_in_follows_the_iterations_a_file_sets() {
+        let thesis = RunConfig::thesis(5).unwrap();
+        assert_eq!((thesis.lda.iterations, thesis.lda.burn_in), (500, 300));
+        for (text, iterations, burn_in) in [
+            ("[lda]\nalpha = 0.1", 500, 300),
+            ("[lda]\niterations = 100", 100, 60),
+            ("[lda]\niterations = 500", 500, 300),
+            ("[lda]\niterations = 2000", 2000, 300),
+            ("[lda]\niterations = 1", 1, 0),
+            ("[lda]\niterations = 100\nburn_in = 10", 100, 10),
+            ("[lda]\nburn_in = 100", 500, 100),
+        ] {
+            let c = applied(text).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            assert_eq!(
+                (c.lda.iterations, c.lda.burn_in),
+                (iterations, burn_in),
+                "{text:?}"
+            );
+        }
+        let e = applied("[lda]\nburn_in = 600").err().map(|e| e.to_string());
+        assert!(
+            e.as_deref()
+                .is_some_and(|e| e.starts_with("[lda]: burn_in 600")
+                    && e.contains("which is 500 unless set")),
+            "{e:?}"
+        );
+        let e = applied("[lda]\niterations = 100\nburn_in = 100")
+            .err()
+            .map(|e| e.to_string());
+        assert!(e.is_some_and(|e| e.starts_with("[lda]")));
     }
 
     #[test]
@@ -891,6 +1023,10 @@ mod tests {
             (
                 "[features]\nmax_document_frequency = 0",
                 "[features]: max_document_frequency 0",
+            ),
+            (
+                "[features]\nmax_document_frequency = 1.5",
+                "[features]: max_document_frequency 1.5: must be in (0, 1]",
             ),
             ("[segment]\nvertical_gap = 0", "[segment]: vertical_gap 0"),
             ("[lda]\nalpha = -1", "[lda]"),

@@ -5,24 +5,31 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use tiltscan_learner::report;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_learner::{method, report, sweep};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A corpus folder (corpus.toml, scenes/, optional truth/).
+    /// A corpus folder (corpus.toml, scenes/, optional truth/). A damaged or cut-off scene
+    /// file is used up to the damage, with a warning; run.json lists it in damaged_scenes.
     pub corpus: PathBuf,
-    /// The number of object classes K (LDA topics and baseline clusters).
+    /// The number of object classes K (LDA topics and baseline clusters), at most the number
+    /// of segments.
     #[arg(long)]
     pub classes: usize,
     /// A TOML file changing the defaults ([background], [segment], [normals], [features],
-    /// [lda]); see learner/examples/run.toml.
+    /// [lda]); see learner/examples/run.toml. Without [lda] burn_in, the burn-in is 300 of
+    /// the 500 iterations, or 3/5 of [lda] iterations when fewer.
     // The brackets are TOML section names in `--help`, not links.
     #[allow(rustdoc::broken_intra_doc_links)]
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// The output folder (run.json, model, labelled PLY, report/).
+    /// The output folder (run.json, model, labelled PLY, report/). Running again into it
+    /// replaces the earlier run: the files it wrote for scenes this run does not have
+    /// (ply/NAME.ply, report/scene_NAME.*, named by the old run.json) and topic_classes.tsv
+    /// are removed first; files a run does not write are left alone. A folder holding a sweep
+    /// of another corpus is refused.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the summary as JSON.
@@ -38,9 +45,16 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .apply(&RunConfigFile::read(path)?)
             .with_context(|| path.display().to_string())?;
     }
+    config.validate()?;
     let start = Instant::now();
-    let outcome = run::run(&args.corpus, &config)
-        .with_context(|| format!("run on {}", args.corpus.display()))?;
+    let context = || format!("run on {}", args.corpus.display());
+    let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
+    for warning in prepared.damage_warnings() {
+        eprintln!("warning: {warning}");
+    }
+    // A sweep of another corpus in --out would mix into the report.
+    sweep::check_corpus(&prepared, &args.out)?;
+    let outcome = run::run_prepared(prepared, &config).with_context(context)?;
     let files = run::write(&args.out, &outcome)?;
     let written = report::write(&args.out, &args.out.join("report"))?;
     if args.json {

@@ -22,11 +22,15 @@ use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
 pub struct Args {
     #[command(subcommand)]
     pub merge: Option<MergeCommand>,
-    /// A corpus folder with ground truth (corpus.toml, scenes/, truth/).
+    /// A corpus folder with ground truth (corpus.toml, scenes/, truth/). A damaged or cut-off
+    /// scene file is used up to the damage, with a warning; sweep/sweep.json and run.json list
+    /// it in damaged_scenes.
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
-    /// sweep/features/ and report/. Running again on it resumes.
+    /// sweep/features/ and report/. Running again on it resumes; a folder holding another
+    /// sweep (another corpus, grid or fixed settings) or a run of other segments (another
+    /// corpus, or other [background]/[segment] settings) is refused.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -34,7 +38,8 @@ pub struct Args {
     /// 21,560 LDA runs with the --config stop words and seed); see learner/examples/grid.toml.
     #[arg(long)]
     pub grid: Option<PathBuf>,
-    /// The number of object classes K (default: the classes in the truth).
+    /// The number of object classes K (default: the classes in the truth), at most the number
+    /// of segments.
     #[arg(long)]
     pub classes: Option<usize>,
     /// The fixed settings ([background], [segment], [normals], [features]
@@ -117,6 +122,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
         .with_context(|| format!("prepare {}", corpus.display()))?;
+    for warning in prepared.damage_warnings() {
+        eprintln!("warning: {warning}");
+    }
     let classes = match args.classes {
         Some(k) => k,
         None => {
@@ -138,9 +146,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         prepared.segments.len(),
         start.elapsed().as_secs_f64()
     );
+    method::check_classes(&prepared, classes)?;
+
+    // Before writing anything: the folder holds nothing of another corpus or sweep.
+    let spec = sweep::SweepSpec::new(
+        &corpus.display().to_string(),
+        &grid,
+        &config,
+        &prepared,
+        args.shard,
+    );
+    sweep::check_out(&spec, &prepared, out)?;
 
     // The default run beside the sweep, so the report has its figures.
-    if !out.join("run.json").is_file() {
+    if !out.join(sweep::RUN_FILE).is_file() {
         let outcome = run::run_prepared(prepared.clone(), &config)?;
         run::write(out, &outcome)?;
         eprintln!(
