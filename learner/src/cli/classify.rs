@@ -23,7 +23,7 @@ pub struct Args {
     pub scans: Vec<PathBuf>,
     /// Settings over the training's: scans are prepared with the background, segmentation and
     /// normals settings the model records (those `run` trained it with); a --config file
-    /// changes some of them ([background], [segment]; the words' settings cannot change).
+    /// changes some of them (`[background]`, `[segment]`; the words' settings cannot change).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Write each scan's points with their labels as PLY into this folder.

@@ -30,7 +30,7 @@ pub struct Args {
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
     /// sweep/features/ and report/. Running again on it resumes; a folder holding another
     /// sweep (another corpus, grid or fixed settings) or a run of other segments (another
-    /// corpus, or other [background]/[segment] settings) is refused.
+    /// corpus, or other `[background]`/`[segment]` settings) is refused.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
