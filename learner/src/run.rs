@@ -342,9 +342,16 @@ impl RunConfigFile {
         })?;
         toml::from_str(&text).map_err(|e| RunError::Config {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: toml_message(&e),
         })
     }
+}
+
+/// A TOML parse error as the toml crate writes it: the line and column, then the line itself
+/// with a caret under the bad part and what is wrong, on lines of their own (joined into one
+/// line, the caret no longer points at anything).
+pub(crate) fn toml_message(e: &toml::de::Error) -> String {
+    e.to_string().trim_end().to_owned()
 }
 
 /// A finished run in memory.
@@ -777,5 +784,24 @@ mod tests {
                 .unwrap_or_default();
             assert!(e.starts_with(section), "{text:?} gave {e:?}");
         }
+    }
+
+    #[test]
+    fn a_toml_error_keeps_its_lines_and_caret() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.toml");
+        std::fs::write(&path, "[lda]\niterations = \"x\"\n").unwrap();
+        let e = RunConfigFile::read(&path).unwrap_err().to_string();
+        let lines: Vec<&str> = e.lines().collect();
+        assert!(
+            lines[0].contains("run.toml") && lines[0].contains("line 2"),
+            "{e}"
+        );
+        // The caret stands under the bad value, on the line below the quoted line.
+        let quoted = lines.iter().position(|l| l.ends_with("iterations = \"x\""));
+        let caret = lines.iter().position(|l| l.trim_end().ends_with("^^^"));
+        assert!(quoted.is_some() && caret == quoted.map(|q| q + 1), "{e}");
+        let (q, c) = (lines[quoted.unwrap()], lines[caret.unwrap()]);
+        assert_eq!(c.find('^'), q.find('"'), "{e}");
     }
 }

@@ -177,7 +177,7 @@ impl Grid {
         })?;
         let grid: Self = toml::from_str(&text).map_err(|e| SweepError::Grid {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: crate::run::toml_message(&e),
         })?;
         grid.validate().map_err(|message| SweepError::Grid {
             path: path.to_path_buf(),
@@ -1110,6 +1110,17 @@ mod tests {
         std::fs::write(&path, "types = [2]\nsuport = [0.2]\n").unwrap();
         let e = Grid::read(&path).unwrap_err().to_string();
         assert!(e.contains("grid.toml") && e.contains("suport"), "{e}");
+        // The toml crate's lines stay lines: the quoted line, then a caret under the key.
+        let lines: Vec<&str> = e.lines().collect();
+        assert!(
+            lines[0].starts_with(&format!("{}: ", path.display())),
+            "{e}"
+        );
+        let quoted = lines.iter().position(|l| l.ends_with("suport = [0.2]"));
+        assert!(
+            quoted.is_some_and(|q| lines[q + 1].trim_end().ends_with("^^^^^^")),
+            "{e}"
+        );
         std::fs::write(&path, "types = [3]\n").unwrap();
         let e = Grid::read(&path).unwrap_err().to_string();
         assert!(e.contains("type 3"), "{e}");
