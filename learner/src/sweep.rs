@@ -603,8 +603,11 @@ pub fn sort_rows(rows: &mut [SweepRow]) {
 pub struct Progress {
     /// Runs (result rows) finished by this invocation.
     pub done: usize,
-    /// Runs (result rows) this invocation has to do.
+    /// Runs (result rows) this invocation has to do; 0 when every run of the sweep (or its
+    /// shard) is already in the results file.
     pub todo: usize,
+    /// Runs of the sweep (or its shard) that were already in the results file.
+    pub resumed: usize,
 }
 
 /// What a sweep did.
@@ -647,6 +650,13 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
         }
     }
     out
+}
+
+/// The result rows the jobs of [`todo`] write.
+fn rows_of(work: &[(FeatureSet, Vec<Job>)]) -> usize {
+    work.iter()
+        .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
+        .sum()
 }
 
 type RowKey = (
@@ -776,15 +786,14 @@ pub fn sweep(
     let writer = Mutex::new(writer);
 
     let work = todo(grid, shard, &done);
-    let total: usize = work
-        .iter()
-        .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
-        .sum();
+    let total = rows_of(&work);
+    let resumed = rows_of(&todo(grid, shard, &HashSet::new())).saturating_sub(total);
     let finished = std::sync::atomic::AtomicUsize::new(0);
     let computed = std::sync::atomic::AtomicUsize::new(0);
     progress(Progress {
         done: 0,
         todo: total,
+        resumed,
     });
 
     let append = |new: &[SweepRow]| -> Result<(), SweepError> {
@@ -824,7 +833,11 @@ pub fn sweep(
             append(&rows)?;
             let done =
                 finished.fetch_add(rows.len(), std::sync::atomic::Ordering::Relaxed) + rows.len();
-            progress(Progress { done, todo: total });
+            progress(Progress {
+                done,
+                todo: total,
+                resumed,
+            });
             Ok::<(), SweepError>(())
         })
     })?;
@@ -975,10 +988,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         }
         let results = input.join(SWEEP_DIR).join(RESULTS_FILE);
         let (mut shard_rows, _) = read_results(&results)?;
-        let expected: usize = todo(&theirs.grid, Some(shard), &HashSet::new())
-            .iter()
-            .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
-            .sum();
+        let expected = rows_of(&todo(&theirs.grid, Some(shard), &HashSet::new()));
         let mut keys = HashSet::new();
         shard_rows.retain(|r| keys.insert(key(r)));
         let sets = theirs.grid.feature_sets();

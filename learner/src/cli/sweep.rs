@@ -26,7 +26,8 @@ pub struct Args {
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
-    /// sweep/features/ and report/. Running again on it resumes.
+    /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
+    /// run, the report is drawn again).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -216,6 +217,14 @@ impl ProgressDisplay {
     }
 
     fn update(&self, p: Progress) {
+        if p.todo == 0 {
+            // Nothing to run (a finished sweep started again): no bar, no rate, no ETA.
+            if let Some(bar) = &self.bar {
+                bar.finish_and_clear();
+            }
+            eprintln!("{}", progress_line(p, 0.0));
+            return;
+        }
         if let Some(bar) = &self.bar {
             bar.set_length(p.todo as u64);
             bar.set_position(p.done as u64);
@@ -228,16 +237,7 @@ impl ProgressDisplay {
         if p.done != p.todo && printed.elapsed() < Duration::from_secs(60) {
             return;
         }
-        let elapsed = start.elapsed().as_secs_f64();
-        let eta = if p.done > 0 {
-            elapsed / p.done as f64 * (p.todo - p.done) as f64
-        } else {
-            f64::NAN
-        };
-        eprintln!(
-            "{}/{} runs, {:.0} s elapsed, ETA {:.0} s",
-            p.done, p.todo, elapsed, eta
-        );
+        eprintln!("{}", progress_line(p, start.elapsed().as_secs_f64()));
         last.1 = Instant::now();
     }
 
@@ -246,6 +246,32 @@ impl ProgressDisplay {
             bar.finish();
         }
     }
+}
+
+/// The progress line of a batch log: runs done of those to do, seconds elapsed and the ETA
+/// (once a run has finished to estimate it from); when nothing is left to do, says so.
+fn progress_line(p: Progress, elapsed: f64) -> String {
+    if p.todo == 0 {
+        return format!(
+            "nothing to run: every run of this sweep ({}) is already done, in its results.jsonl",
+            p.resumed
+        );
+    }
+    let eta = if p.done > 0 {
+        let left = elapsed / p.done as f64 * p.todo.saturating_sub(p.done) as f64;
+        format!("ETA {left:.0} s")
+    } else {
+        "no ETA before the first run ends".to_owned()
+    };
+    let resumed = if p.resumed > 0 {
+        format!(" ({} were done before)", p.resumed)
+    } else {
+        String::new()
+    };
+    format!(
+        "{}/{} runs{resumed}, {elapsed:.0} s elapsed, {eta}",
+        p.done, p.todo
+    )
 }
 
 /// Mean and best accuracy per method and feature type.
@@ -286,5 +312,41 @@ fn print_summary(rows: &[SweepRow]) {
             best.raster,
             best.levels
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(done: usize, todo: usize, resumed: usize, elapsed: f64) -> String {
+        progress_line(
+            Progress {
+                done,
+                todo,
+                resumed,
+            },
+            elapsed,
+        )
+    }
+
+    #[test]
+    fn the_progress_line_never_shows_nan() {
+        // A finished sweep started again: nothing to do, said so, and no ETA.
+        let done = line(0, 0, 20, 0.0);
+        assert_eq!(
+            done,
+            "nothing to run: every run of this sweep (20) is already done, in its results.jsonl"
+        );
+        let start = line(0, 8, 12, 0.0);
+        assert_eq!(
+            start,
+            "0/8 runs (12 were done before), 0 s elapsed, no ETA before the first run ends"
+        );
+        assert_eq!(line(2, 8, 0, 10.0), "2/8 runs, 10 s elapsed, ETA 30 s");
+        assert_eq!(line(8, 8, 0, 40.0), "8/8 runs, 40 s elapsed, ETA 0 s");
+        for l in [done, start] {
+            assert!(!l.contains("NaN") && !l.contains("0/0"), "{l}");
+        }
     }
 }

@@ -564,7 +564,7 @@ fn newest(dir: &Path) -> std::time::SystemTime {
 /// sources (after `cargo test -p tiltscan-sim`), it is built here. It is not built every time:
 /// `cargo build -p tiltscan-learner` unifies the dependencies' features differently from the
 /// workspace's tests and would rebuild them.
-fn learn_binary() -> PathBuf {
+pub(crate) fn learn_binary() -> PathBuf {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
         // target/<profile>/deps/it-<hash>
@@ -613,7 +613,7 @@ fn learn_binary() -> PathBuf {
     .clone()
 }
 
-fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
+pub(crate) fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
     let out = Command::new(learn_binary()).args(args).output().unwrap();
     eprintln!(
         "tiltscan-learn {:?}: {}\n{}{}",

@@ -10,8 +10,9 @@ use tiltscan_learner::run::RunConfig;
 use tiltscan_learner::sweep::{self, Grid, Shard};
 use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
 
-/// Four scenes of corpus one (boxes and balloons) at a 1° pitch step.
-fn prepared_corpus(dir: &Path) -> Prepared {
+/// Four scenes of corpus one (boxes and balloons) at a 1° pitch step, captured into
+/// `dir/corpus`.
+fn captured_corpus(dir: &Path) -> PathBuf {
     let worlds: Vec<PathBuf> = (1..=4)
         .map(|i| {
             Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -33,6 +34,12 @@ fn prepared_corpus(dir: &Path) -> Prepared {
     runtime
         .block_on(capture_worlds(&worlds, &corpus, &options, &mut |_, _| {}))
         .unwrap();
+    corpus
+}
+
+/// [`captured_corpus`], prepared.
+fn prepared_corpus(dir: &Path) -> Prepared {
+    let corpus = captured_corpus(dir);
     method::prepare(&corpus, &PrepareParams::for_rooms().unwrap()).unwrap()
 }
 
@@ -282,4 +289,54 @@ fn a_grid_with_stop_word_thresholds_takes_each_as_a_sweep_with_that_config_would
             "{e}"
         );
     }
+}
+
+/// `tiltscan-learn sweep` started again on a finished sweep (in a batch log, not a terminal)
+/// says that every run is already done, instead of a progress line of "0/0 runs" with an ETA
+/// of NaN seconds.
+#[test]
+fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
+    let _cores = crate::real_time_blocking();
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = captured_corpus(tmp.path());
+    let grid = tmp.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025, 0.2]\n\
+         betas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let config = tmp.path().join("fast.toml");
+    std::fs::write(
+        &config,
+        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let sweep = || {
+        let o = crate::learn::learn(&[
+            "sweep".as_ref(),
+            corpus.as_os_str(),
+            "--grid".as_ref(),
+            grid.as_os_str(),
+            "--config".as_ref(),
+            config.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(o.status.success());
+        String::from_utf8(o.stderr).unwrap()
+    };
+    let first = sweep();
+    assert!(first.contains("2/2 runs, "), "{first}");
+    let again = sweep();
+    assert!(
+        again.contains("nothing to run: every run of this sweep (2) is already done"),
+        "{again}"
+    );
+    assert!(
+        !again.contains("NaN") && !again.contains("0/0 runs"),
+        "{again}"
+    );
+    assert!(again.contains("0 runs added (2 were there)"), "{again}");
 }
