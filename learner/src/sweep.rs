@@ -510,7 +510,7 @@ impl SweepSpec {
 }
 
 /// A row's identity: which run it is (everything but the results).
-fn key(row: &SweepRow) -> RowKey {
+pub(crate) fn key(row: &SweepRow) -> RowKey {
     (
         row.kind,
         row.support.to_bits(),
@@ -659,7 +659,8 @@ fn rows_of(work: &[(FeatureSet, Vec<Job>)]) -> usize {
         .sum()
 }
 
-type RowKey = (
+/// The identity of a run: [`key`].
+pub(crate) type RowKey = (
     u8,
     u64,
     usize,

@@ -9,7 +9,8 @@ use tiltscan_learner::report;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The run folder: `run.json` from `tiltscan-learn run`, and `sweep/results.jsonl` if a
-    /// sweep wrote one.
+    /// sweep wrote one (a line of an unknown method, or a second line for one run, is refused
+    /// with its line number).
     dir: PathBuf,
     /// Where to write the report [default: DIR/report].
     #[arg(long)]

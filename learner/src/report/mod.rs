@@ -234,10 +234,37 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
     Ok(())
 }
 
+/// The run a sweep row is of, for messages: its feature setting and method.
+fn describe_run(row: &SweepRow) -> String {
+    let mut s = format!(
+        "type {}, support {}, raster {}, levels {}",
+        row.kind, row.support, row.raster, row.levels
+    );
+    if let Some(m) = row.max_document_frequency {
+        s.push_str(&format!(", max df {m}"));
+    }
+    s.push_str(&format!(", {}", row.method));
+    if let Some(a) = row.alpha {
+        s.push_str(&format!(" alpha {a}"));
+    }
+    if let Some(b) = row.beta {
+        s.push_str(&format!(" beta {b}"));
+    }
+    if let Some(seed) = row.seed {
+        s.push_str(&format!(" seed {seed}"));
+    }
+    s
+}
+
 /// Parses the sweep's JSON lines. Lines of only whitespace carry nothing and are passed over;
-/// every other line must be a [`SweepRow`] with an accuracy in 0..1.
+/// every other line must be a [`SweepRow`] with an accuracy in 0..1 and a method `tiltscan-learn
+/// sweep` runs: "lda" with alpha and beta, or a linkage ("single", "average", "complete")
+/// without them. Two rows of one run (the same feature setting, method, priors and seed) are
+/// refused rather than both counted.
 pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError> {
     let mut rows = Vec::new();
+    let mut seen: std::collections::HashMap<crate::sweep::RowKey, usize> =
+        std::collections::HashMap::new();
     for (k, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -252,6 +279,33 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError
             return Err(bad(format!(
                 "accuracy {} is not a fraction in 0..1",
                 row.accuracy
+            )));
+        }
+        let linkage = crate::method::LINKAGES
+            .iter()
+            .any(|(name, _)| *name == row.method);
+        if row.method == "lda" {
+            if row.alpha.is_none() || row.beta.is_none() {
+                return Err(bad("an lda row needs its alpha and beta".into()));
+            }
+        } else if linkage {
+            if row.alpha.is_some() || row.beta.is_some() || row.seed.is_some() {
+                return Err(bad(format!(
+                    "a {} linkage row has no alpha, beta or seed",
+                    row.method
+                )));
+            }
+        } else {
+            return Err(bad(format!(
+                "unknown method {:?} (a sweep writes lda, single, average or complete)",
+                row.method
+            )));
+        }
+        if let Some(first) = seen.insert(crate::sweep::key(&row), k + 1) {
+            return Err(bad(format!(
+                "a second row for the run of line {first} ({}); a run is counted once, so \
+                 remove one of them",
+                describe_run(&row)
             )));
         }
         rows.push(row);

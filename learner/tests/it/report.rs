@@ -505,6 +505,52 @@ fn bad_input_is_named_with_file_field_and_line() {
     let e = error_of(tmp.path());
     assert!(e.to_string().contains("line 2"), "{e}");
     assert!(e.to_string().contains("87.5"), "{e}");
+
+    // A method no sweep runs, and two rows of one run, are refused with the file and the line,
+    // not counted.
+    let mut other = rows[0].clone();
+    other.method = "ward".into();
+    write_inputs(
+        tmp.path(),
+        &run,
+        Some(&[rows[0].clone(), rows[1].clone(), other]),
+    );
+    let e = error_of(tmp.path()).to_string();
+    assert!(
+        e.contains("results.jsonl line 3") && e.contains("unknown method \"ward\""),
+        "{e}"
+    );
+    let lda = rows.iter().find(|r| r.method == "lda").unwrap();
+    let mut again = lda.clone();
+    again.accuracy = 0.1;
+    write_inputs(
+        tmp.path(),
+        &run,
+        Some(&[lda.clone(), rows[0].clone(), rows[1].clone(), again]),
+    );
+    let e = error_of(tmp.path());
+    assert!(matches!(e, ReportError::SweepLine { line: 4, .. }), "{e:?}");
+    let e = e.to_string();
+    assert!(
+        e.contains(&sweep.display().to_string()) && e.contains("the run of line 1"),
+        "{e}"
+    );
+    // The same feature setting and priors with another seed is another run.
+    let mut seeded = lda.clone();
+    seeded.seed = Some(9);
+    write_inputs(tmp.path(), &run, Some(&[lda.clone(), seeded]));
+    report::load(tmp.path()).unwrap();
+    // An lda row without its priors, or a linkage with them, is no run of a sweep.
+    let mut bare = lda.clone();
+    bare.beta = None;
+    write_inputs(tmp.path(), &run, Some(&[bare]));
+    let e = error_of(tmp.path()).to_string();
+    assert!(e.contains("line 1") && e.contains("alpha and beta"), "{e}");
+    let mut linkage = rows[0].clone();
+    linkage.alpha = Some(0.1);
+    write_inputs(tmp.path(), &run, Some(&[linkage]));
+    let e = error_of(tmp.path()).to_string();
+    assert!(e.contains("line 1") && e.contains("linkage row"), "{e}");
 }
 
 fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
