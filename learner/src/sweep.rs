@@ -473,6 +473,29 @@ impl SweepSpec {
         }
     }
 
+    /// Reads a `sweep.json`.
+    pub fn read(path: &Path) -> Result<Self, SweepError> {
+        let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+        serde_json::from_str(&text).map_err(|e| SweepError::Io {
+            path: path.to_path_buf(),
+            message: format!("not a sweep's {SPEC_FILE}: {e}"),
+        })
+    }
+
+    /// The result rows the whole sweep writes: every run of its grid, or of its shard.
+    pub fn runs(&self) -> usize {
+        rows_of(&todo(&self.grid, self.shard, &HashSet::new()))
+    }
+
+    /// The identities of those rows.
+    pub(crate) fn run_keys(&self) -> HashSet<RowKey> {
+        todo(&self.grid, self.shard, &HashSet::new())
+            .iter()
+            .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+            .map(|r| key(&r))
+            .collect()
+    }
+
     /// The first difference from `other` that makes them different sweeps (the corpus path
     /// may differ).
     fn difference(&self, other: &Self) -> Option<String> {
@@ -788,7 +811,7 @@ pub fn sweep(
 
     let work = todo(grid, shard, &done);
     let total = rows_of(&work);
-    let resumed = rows_of(&todo(grid, shard, &HashSet::new())).saturating_sub(total);
+    let resumed = spec.runs().saturating_sub(total);
     let finished = std::sync::atomic::AtomicUsize::new(0);
     let computed = std::sync::atomic::AtomicUsize::new(0);
     progress(Progress {
@@ -1095,6 +1118,29 @@ mod tests {
         assert_eq!(g.lda_runs(), 21_560);
         assert_eq!(g.runs_per_set(), 52);
         assert!(g.validate().is_ok());
+    }
+
+    #[test]
+    fn a_spec_counts_the_runs_of_its_grid_or_shard() {
+        let spec = |shard| SweepSpec {
+            corpus: "c".into(),
+            grid: Grid::thesis(),
+            classes: 2,
+            iterations: 10,
+            burn_in: 5,
+            seed: 1,
+            chains: 1,
+            max_document_frequency: None,
+            segments: 3,
+            shard,
+        };
+        assert_eq!(spec(None).runs(), 440 * 52);
+        assert_eq!(spec(None).run_keys().len(), 440 * 52);
+        let shards: usize = (1..=3)
+            .map(|index| spec(Some(Shard { index, count: 3 })).runs())
+            .sum();
+        assert_eq!(shards, 440 * 52);
+        assert_eq!(spec(Some(Shard { index: 1, count: 3 })).runs(), 147 * 52);
     }
 
     #[test]

@@ -10,7 +10,8 @@ use tiltscan_learner::report;
 pub struct Args {
     /// The run folder: `run.json` from `tiltscan-learn run`, and `sweep/results.jsonl` if a
     /// sweep wrote one (a line of an unknown method, or a second line for one run, is refused
-    /// with its line number).
+    /// with its line number), with `sweep/sweep.json`, whose grid says how many runs the sweep
+    /// has in all: the report of an unfinished one says "N of M runs".
     dir: PathBuf,
     /// Where to write the report [default: DIR/report].
     #[arg(long)]
@@ -21,12 +22,22 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
     let written = report::write(&args.dir, &out)?;
-    match written.sweep_rows {
-        Some(n) => println!(
-            "read {} and {n} sweep runs",
-            args.dir.join("run.json").display()
+    let run_json = args.dir.join("run.json");
+    match (written.sweep_rows, written.sweep_grid_runs) {
+        (Some(n), Some(m)) if n < m => println!(
+            "read {} and {n} of {m} sweep runs: the sweep is unfinished, so its figures and \
+             statistics cover only the runs done (run the sweep again to resume it)",
+            run_json.display()
         ),
-        None => println!(
+        (Some(n), Some(m)) => println!(
+            "read {} and {n} of {m} sweep runs (the whole grid)",
+            run_json.display()
+        ),
+        (Some(n), None) => println!(
+            "read {} and {n} sweep runs (no sweep/sweep.json: the size of the grid is unknown)",
+            run_json.display()
+        ),
+        (None, _) => println!(
             "read {} (no sweep/results.jsonl: no sweep figures)",
             args.dir.join("run.json").display()
         ),

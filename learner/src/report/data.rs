@@ -173,6 +173,14 @@ pub struct Summary {
     pub ratio: Option<f64>,
     /// The run's parameters.
     pub settings: RunSettings,
+    /// The sweep's runs read (rows of `sweep/results.jsonl`); `None` when there is no sweep.
+    #[serde(default)]
+    pub sweep_runs: Option<usize>,
+    /// The runs of the sweep's whole grid (or of the shard the folder holds), from
+    /// `sweep/sweep.json`: more than `sweep_runs` while the sweep is unfinished, when every
+    /// statistic below covers only the runs done. `None` without a sweep or that file.
+    #[serde(default)]
+    pub sweep_grid_runs: Option<usize>,
     /// The sweep's statistics per method; `None` when there is no sweep.
     pub sweep: Option<BTreeMap<String, SweepStats>>,
     /// The sweep's statistics per method and spin-image type (method → type → stats); `None`

@@ -636,17 +636,33 @@ fn method_title(method: &str) -> String {
 }
 
 /// Figure 3 (thesis 5.14, 5.18, 5.23, 5.26): histograms of accuracy over the sweep, one panel
-/// per method (rows) and feature type (columns). `None` for an empty sweep.
-pub fn accuracy_histograms(rows: &[SweepRow]) -> Option<Figure> {
+/// per method (rows) and feature type (columns). `grid_runs`: the runs of the sweep's whole
+/// grid, when known; with fewer rows than that (an unfinished sweep) a line at the top says
+/// "N of M runs". `None` for an empty sweep.
+pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Option<Figure> {
     let methods = stats::methods(rows);
     let kinds = stats::kinds(rows);
     if methods.is_empty() {
         return None;
     }
-    let (left, top, pw, ph, gx, gy) = (70.0, 40.0, 280.0, 140.0, 80.0, 80.0);
+    let unfinished = grid_runs.filter(|m| rows.len() < *m);
+    let (left, pw, ph, gx, gy) = (70.0, 280.0, 140.0, 80.0, 80.0);
+    let top = if unfinished.is_some() { 64.0 } else { 40.0 };
     let width = (left + kinds.len() as f64 * (pw + gx)) as u32;
     let height = (top + methods.len() as f64 * (ph + gy) + 10.0) as u32;
     let mut svg = Svg::new(width, height);
+    if let Some(m) = unfinished {
+        svg.text_styled(
+            left,
+            18.0,
+            12.0,
+            Anchor::Start,
+            &format!("unfinished sweep: {} of {m} runs", rows.len()),
+            "#b00000",
+            true,
+            0.0,
+        );
+    }
     for (mi, method) in methods.iter().enumerate() {
         for (ki, kind) in kinds.iter().enumerate() {
             let mine: Vec<f64> = rows
@@ -940,7 +956,7 @@ mod tests {
                 .collect();
             for f in [
                 class_similarity(&rows),
-                accuracy_histograms(&rows),
+                accuracy_histograms(&rows, Some(40)),
                 alpha_beta(&rows),
             ]
             .into_iter()

@@ -120,15 +120,39 @@ fn confusion(out: &mut String, inputs: &Inputs) {
     out.push_str("</table>\n");
 }
 
+/// How many of the grid's runs the sweep has done: "N of M runs" (of a shard's M, for a shard),
+/// and a warning when it is unfinished.
+fn sweep_progress(out: &mut String, inputs: &Inputs, rows: &[SweepRow]) {
+    let n = rows.len();
+    let Some(grid) = inputs.grid else {
+        let _ = writeln!(
+            out,
+            "<p>{n} runs (the folder has no sweep/sweep.json, so the size of the grid is not \
+             known).</p>"
+        );
+        return;
+    };
+    let m = grid.runs;
+    let of = match grid.shard {
+        Some(shard) => format!("{n} of the {m} runs of shard {shard}"),
+        None => format!("{n} of {m} runs"),
+    };
+    if n < m {
+        let _ = writeln!(
+            out,
+            "<p><b>Unfinished sweep: {of}.</b> The table and the figures below cover only the \
+             runs done; <code>tiltscan-learn sweep</code> on the same folder resumes it.</p>"
+        );
+    } else {
+        let _ = writeln!(out, "<p>{of}: the sweep is complete.</p>");
+    }
+}
+
 fn sweep_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
     let (Some(stats), Some(by_type)) = (&s.sweep, &s.sweep_by_type) else {
         return;
     };
-    let _ = writeln!(
-        out,
-        "<p>{} runs. Accuracy per method, over the whole sweep and per spin-image type:</p>",
-        rows.len()
-    );
+    out.push_str("<p>Accuracy per method, over the whole sweep and per spin-image type:</p>\n");
     out.push_str(
         "<table>\n<tr><th class=\"l\">method</th><th>type</th><th>runs</th><th>mean</th>\
          <th>best</th><th class=\"l\">best parameters</th></tr>\n",
@@ -200,6 +224,7 @@ pub fn page(
     out.push_str("<h2>Parameter sweep</h2>\n");
     match (sweep, inputs.sweep.as_deref()) {
         (Some(figs), Some(rows)) => {
+            sweep_progress(&mut out, inputs, rows);
             sweep_table(&mut out, summary, rows);
             for f in figs {
                 figure(&mut out, f, false);

@@ -77,6 +77,14 @@ pub enum ReportError {
         /// What is wrong with it.
         problem: String,
     },
+    /// `sweep/sweep.json` (what the sweep is: its grid) is not a sweep's.
+    #[error("{path}: {problem}")]
+    SweepSpec {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// A file or folder could not be written.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -117,10 +125,24 @@ pub struct Inputs {
     pub sweep: Option<Vec<SweepRow>>,
     /// Where the sweep was (or would have been).
     pub sweep_path: PathBuf,
+    /// The size of the sweep's grid, from `sweep/sweep.json`; `None` without a sweep or without
+    /// that file.
+    pub grid: Option<SweepGrid>,
 }
 
-/// Reads `dir/run.json` and, when it exists, `dir/sweep/results.jsonl`, and checks that the
-/// run's parts agree (matrix size, distributions, point/topic lengths).
+/// How many runs a sweep has in all, so that a report of an unfinished one can say "N of M".
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SweepGrid {
+    /// The result rows of the whole grid, or of the shard the folder holds.
+    pub runs: usize,
+    /// That shard; `None` for a whole sweep.
+    pub shard: Option<crate::sweep::Shard>,
+}
+
+/// Reads `dir/run.json` and, when it exists, `dir/sweep/results.jsonl` (with
+/// `dir/sweep/sweep.json`, when there is one, for the size of its grid), and checks that the
+/// run's parts agree (matrix size, distributions, point/topic lengths) and that every sweep row
+/// is a run of the grid.
 pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
     let run_path = dir.join("run.json");
     let text = std::fs::read_to_string(&run_path).map_err(|source| ReportError::Read {
@@ -132,23 +154,53 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
         source,
     })?;
     check_run(&run, &run_path)?;
-    let sweep_path = dir.join("sweep").join("results.jsonl");
-    let sweep = match std::fs::read_to_string(&sweep_path) {
-        Ok(text) => Some(parse_sweep(&text, &sweep_path)?),
-        Err(e) if e.kind() == io::ErrorKind::NotFound => None,
-        Err(source) => {
-            return Err(ReportError::Read {
-                path: sweep_path,
-                source,
-            });
-        }
+    let sweep_dir = dir.join(crate::sweep::SWEEP_DIR);
+    let sweep_path = sweep_dir.join(crate::sweep::RESULTS_FILE);
+    let Some(text) = read_if_there(&sweep_path)? else {
+        return Ok(Inputs {
+            run,
+            run_path,
+            sweep: None,
+            sweep_path,
+            grid: None,
+        });
     };
+    let spec_path = sweep_dir.join(crate::sweep::SPEC_FILE);
+    let spec = match read_if_there(&spec_path)? {
+        Some(spec) => Some(
+            serde_json::from_str::<crate::sweep::SweepSpec>(&spec).map_err(|e| {
+                ReportError::SweepSpec {
+                    path: spec_path.clone(),
+                    problem: format!("not the record of a sweep: {e}"),
+                }
+            })?,
+        ),
+        None => None,
+    };
+    let keys = spec.as_ref().map(crate::sweep::SweepSpec::run_keys);
+    let sweep = parse_rows(&text, &sweep_path, keys.as_ref())?;
     Ok(Inputs {
         run,
         run_path,
-        sweep,
+        sweep: Some(sweep),
         sweep_path,
+        grid: spec.map(|s| SweepGrid {
+            runs: s.runs(),
+            shard: s.shard,
+        }),
     })
+}
+
+/// The text of `path`; `None` when there is no such file.
+fn read_if_there(path: &Path) -> Result<Option<String>, ReportError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(text)),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+        Err(source) => Err(ReportError::Read {
+            path: path.to_path_buf(),
+            source,
+        }),
+    }
 }
 
 fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
@@ -262,6 +314,16 @@ fn describe_run(row: &SweepRow) -> String {
 /// without them. Two rows of one run (the same feature setting, method, priors and seed) are
 /// refused rather than both counted.
 pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError> {
+    parse_rows(text, path, None)
+}
+
+/// [`parse_sweep`], and with the run identities of the sweep's grid, each row must be one of
+/// them.
+fn parse_rows(
+    text: &str,
+    path: &Path,
+    grid: Option<&std::collections::HashSet<crate::sweep::RowKey>>,
+) -> Result<Vec<SweepRow>, ReportError> {
     let mut rows = Vec::new();
     let mut seen: std::collections::HashMap<crate::sweep::RowKey, usize> =
         std::collections::HashMap::new();
@@ -301,7 +363,15 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError
                 row.method
             )));
         }
-        if let Some(first) = seen.insert(crate::sweep::key(&row), k + 1) {
+        let key = crate::sweep::key(&row);
+        if grid.is_some_and(|g| !g.contains(&key)) {
+            return Err(bad(format!(
+                "a run the sweep's grid (in {}) does not have: {}",
+                crate::sweep::SPEC_FILE,
+                describe_run(&row)
+            )));
+        }
+        if let Some(first) = seen.insert(key, k + 1) {
             return Err(bad(format!(
                 "a second row for the run of line {first} ({}); a run is counted once, so \
                  remove one of them",
@@ -340,6 +410,8 @@ pub fn summary(inputs: &Inputs) -> Summary {
         inter: run.class_similarity.map(|c| c.inter),
         ratio: run.class_similarity.map(|c| c.ratio),
         settings: run.settings.clone(),
+        sweep_runs: inputs.sweep.as_ref().map(Vec::len),
+        sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
         sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
     }
@@ -374,6 +446,9 @@ pub struct Rendered {
     pub clouds: Vec<(String, Vec<u8>)>,
     /// The number of sweep rows drawn; `None` when there was no sweep.
     pub sweep_rows: Option<usize>,
+    /// The runs of the sweep's whole grid (or shard); `None` without a sweep or its
+    /// `sweep.json`.
+    pub sweep_grid_runs: Option<usize>,
 }
 
 /// A scene's points as a labelled, coloured binary PLY.
@@ -407,30 +482,43 @@ fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
     Ok(bytes)
 }
 
-/// The sweep's figures (2–4), in order; each one only when the sweep has data for it.
-fn sweep_figures(rows: &[SweepRow]) -> Vec<Figure> {
-    [
+/// The sweep's figures (2–4), in order; each one only when the sweep has data for it. Of an
+/// unfinished sweep (fewer rows than the grid's `grid_runs`), each caption says how far it got.
+fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
+    let mut figures: Vec<Figure> = [
         figures::class_similarity(rows),
-        figures::accuracy_histograms(rows),
+        figures::accuracy_histograms(rows, grid_runs),
         figures::alpha_beta(rows),
     ]
     .into_iter()
     .flatten()
-    .collect()
+    .collect();
+    if let Some(m) = grid_runs.filter(|m| rows.len() < *m) {
+        for f in &mut figures {
+            f.caption.push_str(&format!(
+                " Unfinished sweep: {} of {m} runs, so this shows only those.",
+                rows.len()
+            ));
+        }
+    }
+    figures
 }
 
 /// Draws every figure, rasterises it and builds the HTML page and the summary.
 pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
     let run = &inputs.run;
     let main = vec![figures::similarity(run), figures::topics(run)];
-    let sweep = inputs.sweep.as_deref().map(sweep_figures);
+    let summary = summary(inputs);
+    let sweep = inputs
+        .sweep
+        .as_deref()
+        .map(|rows| sweep_figures(rows, summary.sweep_grid_runs));
     let mut taken = Vec::new();
     let scenes: Vec<Figure> = run
         .scenes
         .iter()
         .map(|sc| figures::scene(run, sc, figures::scene_name(&sc.scene, &mut taken)))
         .collect();
-    let summary = summary(inputs);
     let summary_json = serde_json::to_string_pretty(&summary).map_err(ReportError::Summary)? + "\n";
     let mut fontdb = usvg::fontdb::Database::new();
     fontdb.load_font_data(FONT.to_vec());
@@ -461,6 +549,7 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         figures: rendered,
         clouds,
         sweep_rows: inputs.sweep.as_ref().map(Vec::len),
+        sweep_grid_runs: summary.sweep_grid_runs,
     })
 }
 
@@ -508,6 +597,9 @@ pub struct Written {
     pub clouds: Vec<PathBuf>,
     /// The number of sweep rows read; `None` when there was no sweep.
     pub sweep_rows: Option<usize>,
+    /// The runs of the sweep's whole grid (or shard), from `sweep/sweep.json`; more than
+    /// `sweep_rows` while the sweep is unfinished. `None` without a sweep or that file.
+    pub sweep_grid_runs: Option<usize>,
 }
 
 impl Rendered {
@@ -543,6 +635,7 @@ impl Rendered {
             figures,
             clouds,
             sweep_rows: self.sweep_rows,
+            sweep_grid_runs: self.sweep_grid_runs,
         })
     }
 }

@@ -12,6 +12,7 @@ use tiltscan_learner::report::data::{
     Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow, SweepRow,
 };
 use tiltscan_learner::report::{self, PNG_SCALE, ReportError};
+use tiltscan_learner::sweep::{Grid, Shard, SweepSpec};
 
 const CLASSES: [&str; 3] = ["balloon", "box", "chair"];
 const LINKAGES: [&str; 3] = ["single", "average", "complete"];
@@ -551,6 +552,149 @@ fn bad_input_is_named_with_file_field_and_line() {
     write_inputs(tmp.path(), &run, Some(&[linkage]));
     let e = error_of(tmp.path()).to_string();
     assert!(e.contains("line 1") && e.contains("linkage row"), "{e}");
+}
+
+/// The `sweep/sweep.json` of [`synthetic_sweep`]'s grid (360 runs), or of one of its shards.
+fn synthetic_spec(shard: Option<Shard>) -> SweepSpec {
+    SweepSpec {
+        corpus: "synthetic".into(),
+        grid: Grid {
+            types: vec![1, 2],
+            supports: vec![0.1, 0.2, 0.3],
+            rasters: vec![3, 5],
+            levels: vec![5, 13],
+            alphas: vec![0.012, 0.025, 0.05, 0.1],
+            betas: vec![0.05, 0.1, 0.2],
+            linkages: true,
+            max_document_frequencies: vec![],
+            seeds: vec![],
+        },
+        classes: 3,
+        iterations: 200,
+        burn_in: 100,
+        seed: 1,
+        chains: 1,
+        max_document_frequency: Some(0.7),
+        segments: 20,
+        shard,
+    }
+}
+
+fn write_spec(dir: &Path, spec: &SweepSpec) {
+    std::fs::write(
+        dir.join("sweep/sweep.json"),
+        serde_json::to_string_pretty(spec).unwrap(),
+    )
+    .unwrap();
+}
+
+/// A report of an unfinished sweep says "N of M runs" (from the grid in sweep/sweep.json) in
+/// report.html, the sweep figures' captions, summary.json and the command's output, so that no
+/// one takes its histograms for the whole grid's.
+#[test]
+fn an_unfinished_sweep_is_reported_as_n_of_m_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(2, 3, true);
+    let rows = synthetic_sweep(4);
+    assert_eq!(rows.len(), 360);
+    assert_eq!(synthetic_spec(None).runs(), 360);
+    write_inputs(tmp.path(), &run, Some(&rows[..100]));
+    write_spec(tmp.path(), &synthetic_spec(None));
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        stdout.contains("100 of 360 sweep runs: the sweep is unfinished"),
+        "{stdout}"
+    );
+    let dir = tmp.path().join("report");
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(
+        html.contains("Unfinished sweep: 100 of 360 runs."),
+        "no N of M in the page"
+    );
+    for name in SWEEP_FIGURES {
+        let svg = std::fs::read_to_string(dir.join(format!("{name}.svg"))).unwrap();
+        let at = html.find(&svg).unwrap() + svg.len();
+        let caption = &html[at..at + html[at..].find("</figcaption>").unwrap()];
+        assert!(
+            caption.contains("Unfinished sweep: 100 of 360 runs"),
+            "{name}: {caption}"
+        );
+    }
+    let histograms = std::fs::read_to_string(dir.join("accuracy_histograms.svg")).unwrap();
+    assert!(
+        histograms.contains("100 of 360 runs"),
+        "the figure itself says so"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        (v["sweep_runs"].as_u64(), v["sweep_grid_runs"].as_u64()),
+        (Some(100), Some(360))
+    );
+
+    // Finished: "360 of 360", no warning.
+    write_inputs(tmp.path(), &run, Some(&rows));
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        stdout.contains("360 of 360 sweep runs (the whole grid)"),
+        "{stdout}"
+    );
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("360 of 360 runs: the sweep is complete"));
+    assert!(!html.contains("Unfinished"));
+    let histograms = std::fs::read_to_string(dir.join("accuracy_histograms.svg")).unwrap();
+    assert!(!histograms.contains("unfinished"));
+
+    // A shard's folder counts the shard's runs (12 of the 24 feature settings, 15 runs each).
+    let shard = Shard { index: 1, count: 2 };
+    let spec = synthetic_spec(Some(shard));
+    assert_eq!(spec.runs(), 180);
+    write_inputs(tmp.path(), &run, Some(&rows[..15]));
+    write_spec(tmp.path(), &spec);
+    let inputs = report::load(tmp.path()).unwrap();
+    assert_eq!(
+        inputs.grid.map(|g| (g.runs, g.shard)),
+        Some((180, Some(shard)))
+    );
+    let html = report::render(&inputs).unwrap().html;
+    assert!(html.contains("Unfinished sweep: 15 of the 180 runs of shard 1/2."));
+
+    // A row the grid does not have is refused with its line; so is a sweep.json that is none.
+    write_spec(tmp.path(), &synthetic_spec(None));
+    let mut stray = rows[3].clone();
+    stray.alpha = Some(0.4);
+    write_inputs(tmp.path(), &run, Some(&[rows[0].clone(), stray]));
+    let e = error_of(tmp.path()).to_string();
+    assert!(
+        e.contains("results.jsonl line 2") && e.contains("alpha 0.4"),
+        "{e}"
+    );
+    assert!(e.contains("grid (in sweep.json) does not have"), "{e}");
+    std::fs::write(tmp.path().join("sweep/sweep.json"), "{\"corpus\": 1}").unwrap();
+    let e = error_of(tmp.path());
+    assert!(matches!(e, ReportError::SweepSpec { .. }), "{e:?}");
+    assert!(e.to_string().contains("sweep.json"), "{e}");
+
+    // Without sweep.json the size of the grid is unknown, and the report says that.
+    std::fs::remove_file(tmp.path().join("sweep/sweep.json")).unwrap();
+    write_inputs(tmp.path(), &run, Some(&rows[..100]));
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        stdout.contains("100 sweep runs (no sweep/sweep.json"),
+        "{stdout}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(v["sweep_runs"], 100);
+    assert!(v["sweep_grid_runs"].is_null());
 }
 
 fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
