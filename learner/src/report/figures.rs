@@ -757,22 +757,36 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
     } else {
         (lo, hi)
     };
-    let (cw, ch) = (52.0, 30.0);
-    let (left, top, gx) = (70.0, 44.0, 60.0);
+    let title = |kind: u8, runs: usize| format!("LDA · type {kind} · {runs} runs");
+    // A panel is as wide as its title (bold, a little wider than `text_width`), so that a sweep
+    // of one α, a single column, does not run the titles of two types into each other.
+    let widest_title = grids
+        .iter()
+        .map(|(k, g)| text_width(&title(*k, g.runs), 13.0) * 1.1)
+        .fold(0.0, f64::max);
+    let cw = (52.0f64).max((widest_title + 8.0) / alphas.len() as f64);
+    let ch = 30.0;
+    let widest_beta = betas
+        .iter()
+        .map(|b| text_width(&format!("{b}"), 11.0))
+        .fold(0.0, f64::max);
+    let (left, top, gx) = ((widest_beta + 36.0).max(70.0), 44.0, 60.0);
     let pw = cw * alphas.len() as f64;
     let ph = ch * betas.len() as f64;
+    // The colour bar is at least 120 px tall (its label is about that long): with one β, a
+    // single row, it reaches below the map, and the canvas must too.
+    let bar_h = ph.max(120.0);
     let width = (left + grids.len() as f64 * (pw + gx) + 90.0) as u32;
-    let height = (top + ph + 60.0) as u32;
+    let height = (top + (ph + 60.0).max(bar_h + 16.0)) as u32;
     let mut svg = Svg::new(width, height);
     for (gi, (kind, grid)) in grids.iter().enumerate() {
         let x0 = left + gi as f64 * (pw + gx);
-        let runs = grid.runs;
         svg.text_styled(
             x0 + pw / 2.0,
             top - 10.0,
             13.0,
             Anchor::Middle,
-            &format!("LDA · type {kind} · {runs} runs"),
+            &title(*kind, grid.runs),
             "#000000",
             true,
             0.0,
@@ -827,7 +841,13 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
                     &format!("{b}"),
                 );
             }
-            svg.text(x0 - 50.0, top + ph / 2.0, 12.0, Anchor::Middle, "β");
+            svg.text(
+                x0 - widest_beta - 18.0,
+                top + ph / 2.0 + 4.0,
+                12.0,
+                Anchor::Middle,
+                "β",
+            );
         }
     }
     colour_bar(
@@ -835,7 +855,7 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
         left + grids.len() as f64 * (pw + gx) - gx + 20.0,
         top,
         14.0,
-        ph.max(120.0),
+        bar_h,
         lo,
         hi,
         "mean accuracy (%)",
@@ -968,6 +988,107 @@ mod tests {
     }
 
     use super::{similarity as similarity_figure, topics as topics_figure};
+
+    /// The figure as resvg lays it out, text shaped with the report's embedded font.
+    fn laid_out(f: &Figure) -> resvg::usvg::Tree {
+        let mut fontdb = resvg::usvg::fontdb::Database::new();
+        fontdb.load_font_data(crate::report::FONT.to_vec());
+        let options = resvg::usvg::Options {
+            font_family: crate::report::svg::FONT_FAMILY.into(),
+            fontdb: std::sync::Arc::new(fontdb),
+            ..resvg::usvg::Options::default()
+        };
+        resvg::usvg::Tree::from_str(&f.svg.finish(), &options).unwrap()
+    }
+
+    /// Every text of a group, with its box on the canvas.
+    fn texts(group: &resvg::usvg::Group, out: &mut Vec<(String, resvg::usvg::Rect)>) {
+        for node in group.children() {
+            match node {
+                resvg::usvg::Node::Group(g) => texts(g, out),
+                resvg::usvg::Node::Text(t) => out.push((
+                    t.chunks().iter().map(|c| c.text()).collect(),
+                    t.abs_bounding_box(),
+                )),
+                _ => {}
+            }
+        }
+    }
+
+    /// Everything drawn lies on the canvas (nothing cut off), and no two texts overlap.
+    fn assert_laid_out(f: &Figure, what: &str) {
+        let tree = laid_out(f);
+        let size = tree.size();
+        let all = tree.root().abs_stroke_bounding_box();
+        assert!(
+            all.left() >= -0.5
+                && all.top() >= -0.5
+                && all.right() <= size.width() + 0.5
+                && all.bottom() <= size.height() + 0.5,
+            "{what}: {} draws {all:?}, past its {size:?} canvas",
+            f.name
+        );
+        let mut boxes = Vec::new();
+        texts(tree.root(), &mut boxes);
+        for (i, (a, ra)) in boxes.iter().enumerate() {
+            for (b, rb) in &boxes[i + 1..] {
+                let x = ra.right().min(rb.right()) - ra.left().max(rb.left());
+                let y = ra.bottom().min(rb.bottom()) - ra.top().max(rb.top());
+                assert!(
+                    x <= 0.5 || y <= 0.5,
+                    "{what}: {} has {a:?} ({ra:?}) over {b:?} ({rb:?})",
+                    f.name
+                );
+            }
+        }
+    }
+
+    fn lda_rows(kinds: &[u8], alphas: &[f64], betas: &[f64]) -> Vec<SweepRow> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut rows = Vec::new();
+        for &kind in kinds {
+            for &alpha in alphas {
+                for &beta in betas {
+                    rows.push(SweepRow {
+                        kind,
+                        support: 0.2,
+                        raster: 3,
+                        levels: 13,
+                        method: "lda".into(),
+                        alpha: Some(alpha),
+                        beta: Some(beta),
+                        accuracy: rng.random_range(0.4..1.0),
+                        max_document_frequency: None,
+                        seed: None,
+                        purity: None,
+                        intra: None,
+                        inter: None,
+                        ratio: None,
+                        seconds: 1.0,
+                    });
+                }
+            }
+        }
+        rows
+    }
+
+    /// The α–β figure of a sweep with one β (or one α, or one of each) is a row (a column, a
+    /// cell) of the heat map with everything on the canvas: titles, labels and the colour bar.
+    #[test]
+    fn alpha_beta_of_a_single_alpha_or_beta_is_drawn_whole() {
+        let seven = [0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        for (what, kinds, alphas, betas) in [
+            ("the thesis's 7 × 7", &[1u8, 2][..], &seven[..], &seven[..]),
+            ("one beta", &[1, 2], &[0.025, 0.2], &[0.05]),
+            ("one alpha", &[1, 2], &[0.025], &seven[..]),
+            ("one alpha and one beta", &[1, 2], &[0.025], &[0.05]),
+            ("one type, one alpha and beta", &[2], &[0.025], &[0.05]),
+            ("one type, one beta", &[2], &seven[..], &[0.05]),
+        ] {
+            let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
+            assert_laid_out(&figure, what);
+        }
+    }
 
     #[test]
     fn scene_names_are_clean_and_unique() {
