@@ -463,17 +463,65 @@ pub fn scene_name(scene: &str, taken: &mut Vec<String>) -> String {
     name
 }
 
+/// The font size of the feature settings' tick labels in [`class_similarity`].
+const SETTING_LABEL_SIZE: f64 = 9.0;
+
+/// The tick label of each feature setting of [`class_similarity`] (its levels v, and its
+/// stop-word threshold when the sweep varied that), or `None` where there is no room for one:
+/// where the labels are wider than a setting's `slot` (pixels), only every few settings within
+/// a raster group have one, the first of each group among them, and never two that would
+/// overlap.
+fn setting_labels(sets: &[stats::FeatureSet], slot: f64) -> Vec<Option<String>> {
+    let thresholds = stats::distinct(sets.iter().filter_map(|s| s.max_document_frequency));
+    let label = |s: &stats::FeatureSet| match s.max_document_frequency {
+        Some(m) if thresholds.len() > 1 => format!("{}/{m}", s.levels),
+        _ => s.levels.to_string(),
+    };
+    let labels: Vec<String> = sets.iter().map(label).collect();
+    let widest = labels
+        .iter()
+        .map(|l| text_width(l, SETTING_LABEL_SIZE))
+        .fold(0.0, f64::max);
+    let every = (((widest + 3.0) / slot.max(1e-9)).ceil() as usize).max(1);
+    let group = |a: &stats::FeatureSet, b: &stats::FeatureSet| {
+        a.raster == b.raster && a.support.total_cmp(&b.support).is_eq()
+    };
+    let mut out = vec![None; sets.len()];
+    let (mut start, mut last_right) = (0, f64::NEG_INFINITY);
+    for i in 0..sets.len() {
+        if i > 0 && !group(&sets[i], &sets[i - 1]) {
+            start = i;
+        }
+        let end = (i..sets.len())
+            .find(|&j| !group(&sets[j], &sets[i]))
+            .unwrap_or(sets.len());
+        let half = text_width(&labels[i], SETTING_LABEL_SIZE) / 2.0;
+        let centre = (i as f64 + 0.5) * slot;
+        // Within a group every `every`-th, but not so near the end that the next group's first
+        // label would run into it.
+        let wanted = (i - start) % every == 0 && (i == start || i + every <= end);
+        if wanted && centre - half > last_right + 2.0 {
+            out[i] = Some(labels[i].clone());
+            last_right = centre + half;
+        }
+    }
+    out
+}
+
 /// Figure 2 (thesis 5.9–5.13): intra-class and inter-class similarity and their ratio for each
-/// feature setting of the sweep, one line per feature type. `None` without such values.
+/// feature setting of the sweep, one line per feature type; under each panel every setting's
+/// tick is labelled with its levels v (where there is room), and the raster k and support s
+/// groups are named. `None` without such values.
 pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
     let (sets, per_kind) = stats::class_separation(rows);
     if per_kind.is_empty() {
         return None;
     }
-    let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 60.0);
+    let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 66.0);
     let plot_w = (sets.len() as f64 * 6.0).clamp(480.0, 1000.0);
     let width = (left + plot_w + 120.0) as u32;
-    let height = (top + 3.0 * panel_h + 2.0 * gap + 56.0) as u32;
+    let height = (top + 3.0 * panel_h + 2.0 * gap + 66.0) as u32;
+    let labels = setting_labels(&sets, plot_w / sets.len().max(1) as f64);
     let mut svg = Svg::new(width, height);
     let xs = Scale::new(-0.5, sets.len() as f64 - 0.5, left, left + plot_w);
     let ratio_max = per_kind
@@ -518,6 +566,23 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         };
         axes.draw(&mut svg);
         let ys = axes.y_scale();
+        // Each setting's tick, and its levels where there is room.
+        for (i, label) in labels.iter().enumerate() {
+            let x = xs.at(i as f64);
+            svg.line(x, y + panel_h, x, y + panel_h + 3.0, "#333333", 1.0);
+            if let Some(label) = label {
+                svg.text_styled(
+                    x,
+                    y + panel_h + 13.0,
+                    SETTING_LABEL_SIZE,
+                    Anchor::Middle,
+                    label,
+                    "#333333",
+                    false,
+                    0.0,
+                );
+            }
+        }
         // Support boundaries: the thesis's main grouping of the feature settings.
         let mut start = 0;
         for i in 1..=sets.len() {
@@ -528,7 +593,7 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
                 }
                 svg.text(
                     (xs.at(start as f64 - 0.5) + xs.at(i as f64 - 0.5)) / 2.0,
-                    y + panel_h + 14.0,
+                    y + panel_h + 28.0,
                     11.0,
                     Anchor::Middle,
                     &format!("s = {} m", sets[start].support),
@@ -600,10 +665,10 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         12.0,
         Anchor::Middle,
         &format!(
-            "feature setting ({} in all), ascending by support s, raster k, levels v{}",
+            "feature setting ({} in all): levels v{} at the ticks, by raster k and support s",
             sets.len(),
-            if sets.iter().any(|s| s.max_document_frequency.is_some()) {
-                ", stop words"
+            if stats::distinct(sets.iter().filter_map(|s| s.max_document_frequency)).len() > 1 {
+                " / stop-word threshold"
             } else {
                 ""
             }
@@ -1070,6 +1135,100 @@ mod tests {
             }
         }
         rows
+    }
+
+    fn separation_rows(
+        supports: &[f64],
+        rasters: &[usize],
+        levels: &[usize],
+        thresholds: &[Option<f64>],
+    ) -> Vec<SweepRow> {
+        let mut rows = lda_rows(&[1, 2], &[0.025], &[0.05]);
+        let template = rows.remove(0);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        for kind in [1u8, 2] {
+            for &support in supports {
+                for &raster in rasters {
+                    for &levels in levels {
+                        for &max_document_frequency in thresholds {
+                            let intra = rng.random_range(0.4..0.9);
+                            let inter = rng.random_range(0.1..0.4);
+                            rows.push(SweepRow {
+                                kind,
+                                support,
+                                raster,
+                                levels,
+                                max_document_frequency,
+                                intra: Some(intra),
+                                inter: Some(inter),
+                                ratio: Some(inter / intra),
+                                ..template.clone()
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        rows
+    }
+
+    /// Under every panel of the class-similarity figure each setting's tick carries its levels
+    /// v, centred on the setting's points.
+    #[test]
+    fn class_similarity_labels_each_setting_with_its_levels() {
+        let figure =
+            class_similarity(&separation_rows(&[0.2, 0.3], &[3], &[5, 13, 27], &[None])).unwrap();
+        assert_laid_out(&figure, "2 supports × 3 levels");
+        let mut boxes = Vec::new();
+        texts(laid_out(&figure).root(), &mut boxes);
+        // Six settings over a 480-pixel plot from x = 70.
+        for (i, levels) in ["5", "13", "27", "5", "13", "27"].iter().enumerate() {
+            let x = 70.0 + (i as f64 + 0.5) * 80.0;
+            let under = boxes
+                .iter()
+                .filter(|(t, r)| {
+                    t == levels && ((r.left() + r.right()) / 2.0 - x as f32).abs() < 2.0
+                })
+                .count();
+            assert_eq!(under, 3, "setting {i} (levels {levels}): {boxes:?}");
+        }
+        // A sweep of several stop-word thresholds names them beside the levels.
+        let figure = class_similarity(&separation_rows(
+            &[0.2],
+            &[3],
+            &[13],
+            &[Some(0.5), Some(1.0)],
+        ))
+        .unwrap();
+        assert_laid_out(&figure, "two thresholds");
+        let mut boxes = Vec::new();
+        texts(laid_out(&figure).root(), &mut boxes);
+        for label in ["13/0.5", "13/1"] {
+            assert_eq!(
+                boxes.iter().filter(|(t, _)| t == label).count(),
+                3,
+                "{label}"
+            );
+        }
+    }
+
+    /// On the thesis's 220 settings per type there is no room for every label: the first of
+    /// each raster group is labelled, some within it, and none overlap or leave the canvas.
+    #[test]
+    fn class_similarity_of_the_thesis_grid_labels_what_fits() {
+        let levels = [2, 3, 4, 6, 9, 13, 19, 27, 42, 63, 94];
+        let rows = separation_rows(&[0.1, 0.2, 0.3, 0.4, 0.5], &[3, 4, 5, 7], &levels, &[None]);
+        let figure = class_similarity(&rows).unwrap();
+        assert_laid_out(&figure, "the thesis grid");
+        let (sets, _) = stats::class_separation(&rows);
+        let labels = setting_labels(&sets, 1000.0 / 220.0);
+        for (i, label) in labels.iter().enumerate() {
+            if i % levels.len() == 0 {
+                assert_eq!(label.as_deref(), Some("2"), "setting {i}");
+            }
+        }
+        let labelled = labels.iter().flatten().count();
+        assert!((40..220).contains(&labelled), "{labelled} labels");
     }
 
     /// The α–β figure of a sweep with one β (or one α, or one of each) is a row (a column, a
