@@ -43,6 +43,13 @@ enum Command {
     /// Labels unseen scans with a model that `run` trained.
     Classify(cli::classify::Args),
     /// Show what a corpus, scene file or point-cloud file holds.
+    ///
+    /// For a corpus folder (or a folder of .scan files) or a scene file: how many scenes and
+    /// how many of them are incomplete (not closed, or torn: where reading stopped), scans,
+    /// points and the values dropped (no echo, dazzled), the pitch range, the bounding box and
+    /// the sensor origins; scenes without a single scan are named. For a point-cloud file: its
+    /// format, points, fields, scan lines (range images), bounding box and sensor origins.
+    /// With --json, the same as one JSON object, whose `kind` says which PATH was.
     Inspect(cli::inspect::Args),
     /// Remove background planes and print the segments.
     Segment(cli::segment::Args),

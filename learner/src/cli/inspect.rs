@@ -1,33 +1,58 @@
-//! `tiltscan-learn inspect`: what a point-cloud file holds.
+//! `tiltscan-learn inspect`: what a corpus, scene file or point-cloud file holds.
 //!
-//! PATH is a corpus directory (its `scenes/*.scan`, partial files included), one `.scan` file,
-//! or a point-cloud file. The JSON keys `scenes`, `scans`, `points`, `pitch_min_deg`,
-//! `pitch_max_deg` and `incomplete` (the number of incomplete scenes) describe scenes; for a
-//! plain point-cloud file `scenes` and the pitch range are `null` and `incomplete` is 0, and
-//! `scans` is the number of scan lines when the file is a range image (3DTK scans), else `null`.
-//! `stopped` lists the scene files whose reading stopped at a torn or damaged record (file, byte
-//! offset, reason).
+//! PATH is a corpus folder (its `scenes/*.scan`, partial files included), a folder of scene
+//! files (a corpus's `scenes/` itself), one `.scan` file, or a point-cloud file. The JSON key
+//! `kind` says which it read: `corpus`, `scene folder`, `scene file` or `point-cloud file`. The
+//! keys `scenes`, `scans`, `points`, `pitch_min_deg`, `pitch_max_deg` and `incomplete` (the
+//! number of incomplete scenes) describe scenes; for a plain point-cloud file `scenes` and the
+//! pitch range are `null` and `incomplete` is 0, and `scans` is the number of scan lines when
+//! the file is a range image (3DTK scans), else `null`. `no_scans` lists the scene files that
+//! hold no scan (a capture stopped before its first one), which add no points and no sensor
+//! origin. `stopped` lists the scene files whose reading stopped at a torn or damaged record
+//! (file, byte offset, reason).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::bail;
 use serde::Serialize;
 use tiltscan_learner::io::{self, scene};
+use tiltscan_protocol::corpus::SCENES_DIR;
 
 /// Arguments of `inspect`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A point-cloud file (.pcd, .ply, .xyz/.txt/.pts, 3DTK .3d).
+    /// A corpus folder (its scenes/*.scan, partial scenes included), a folder of .scan files,
+    /// one scene file (.scan, .scan.partial), or a point-cloud file (.pcd, .ply,
+    /// .xyz/.txt/.pts, 3DTK .3d).
     pub path: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
 }
 
+/// What PATH is.
+#[derive(Serialize, Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// A corpus folder: `scenes/` in it.
+    #[serde(rename = "corpus")]
+    Corpus,
+    /// A folder of scene files without `scenes/` (e.g. a corpus's `scenes/` itself).
+    #[serde(rename = "scene folder")]
+    SceneFolder,
+    /// One `.scan` file.
+    #[serde(rename = "scene file")]
+    SceneFile,
+    /// Any other point-cloud file.
+    #[serde(rename = "point-cloud file")]
+    Cloud,
+}
+
 #[derive(Serialize)]
 struct Inspection {
     path: PathBuf,
+    kind: Kind,
     format: String,
     scenes: Option<usize>,
     scans: Option<usize>,
@@ -36,6 +61,8 @@ struct Inspection {
     pitch_min_deg: Option<f64>,
     pitch_max_deg: Option<f64>,
     incomplete: usize,
+    /// Scene files that hold no scan.
+    no_scans: Vec<PathBuf>,
     /// Scenes whose reading stopped early: file, byte offset of the first unused record, why.
     stopped: Vec<Stopped>,
     units: &'static str,
@@ -56,10 +83,11 @@ struct Stopped {
     reason: String,
 }
 
-/// What the scene files of a corpus (or one `.scan` file) hold, summed.
-fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> {
+/// What the scene files of a corpus (or a folder, or one `.scan` file) hold, summed.
+fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<Inspection> {
     let mut info = Inspection {
         path: path.to_path_buf(),
+        kind,
         format: "scene".into(),
         scenes: Some(files.len()),
         scans: Some(0),
@@ -68,6 +96,7 @@ fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> 
         pitch_min_deg: None,
         pitch_max_deg: None,
         incomplete: 0,
+        no_scans: Vec::new(),
         stopped: Vec::new(),
         units: "m",
         fields: vec!["range".into(), "pitch".into()],
@@ -85,6 +114,9 @@ fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> 
         info.points += s.cloud.len();
         info.dropped += s.dropped;
         info.incomplete += usize::from(!s.complete);
+        if s.scans == 0 {
+            info.no_scans.push(f.clone());
+        }
         if let Some((offset, reason)) = s.stopped {
             info.stopped.push(Stopped {
                 file: f.clone(),
@@ -92,7 +124,11 @@ fn inspect_scenes(path: &Path, files: &[PathBuf]) -> anyhow::Result<Inspection> 
                 reason,
             });
         }
-        info.origins += s.cloud.origins().len();
+        // A scene without points has no origin it was seen from (the reader gives its cloud a
+        // placeholder one).
+        if !s.cloud.is_empty() {
+            info.origins += s.cloud.origins().len();
+        }
         if let Some((lo, hi)) = s.pitch_range_rad {
             let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
             info.pitch_min_deg = Some(info.pitch_min_deg.map_or(lo, |v| v.min(lo)));
@@ -122,6 +158,7 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
     let bbox = c.bounding_box();
     Ok(Inspection {
         path: path.to_path_buf(),
+        kind: Kind::Cloud,
         format: imp.format.to_string(),
         scenes: None,
         scans,
@@ -130,10 +167,11 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
         pitch_min_deg: None,
         pitch_max_deg: None,
         incomplete: 0,
+        no_scans: Vec::new(),
         stopped: Vec::new(),
         units: "m",
         fields: imp.fields.clone(),
-        origins: c.origins().len(),
+        origins: if c.is_empty() { 0 } else { c.origins().len() },
         bbox_min: bbox.map(|b| b.0),
         bbox_max: bbox.map(|b| b.1),
         normals: c.normals().is_some(),
@@ -143,31 +181,101 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
     })
 }
 
-/// Runs `inspect`.
-pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
-    let info = if args.path.is_dir() {
-        inspect_scenes(&args.path, &scene::corpus_scene_files(&args.path)?)?
-    } else if io::Format::from_path(&args.path) == Some(io::Format::Scene) {
-        inspect_scenes(&args.path, std::slice::from_ref(&args.path))?
-    } else {
-        inspect_cloud(&args.path)?
+/// The `.scan` (and `.scan.partial`) files directly in `dir`, in name order.
+fn scene_files_in(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            p.is_file() && (name.ends_with(".scan") || name.ends_with(".scan.partial"))
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Reads PATH as what it is: a corpus folder, a folder of scene files, a scene file or a
+/// point-cloud file.
+fn inspect(path: &Path) -> anyhow::Result<Inspection> {
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            bail!("{}: no such file or folder", path.display())
+        }
+        Err(e) => bail!("{}: {e}", path.display()),
     };
-    let mut out = String::new();
-    if args.json {
-        writeln!(out, "{}", serde_json::to_string_pretty(&info)?)?;
-        super::segment::emit(&out)?;
-        return Ok(ExitCode::SUCCESS);
+    if meta.is_dir() {
+        if path.join(SCENES_DIR).is_dir() {
+            return inspect_scenes(path, Kind::Corpus, &scene::corpus_scene_files(path)?);
+        }
+        let files = scene_files_in(path)?;
+        if files.is_empty() {
+            bail!(
+                "{}: a folder, but not a corpus (no {SCENES_DIR}/ folder in it) and no .scan \
+                 files in it; give a corpus folder, a scene file or a point-cloud file",
+                path.display()
+            );
+        }
+        return inspect_scenes(path, Kind::SceneFolder, &files);
     }
-    writeln!(
-        out,
-        "{}: {} file, {} points ({} dropped), metres",
-        info.path.display(),
-        info.format,
-        info.points,
-        info.dropped
-    )?;
-    if let Some(n) = info.scenes {
-        writeln!(out, "{n} scenes, {} incomplete", info.incomplete)?;
+    if io::Format::from_path(path) == Some(io::Format::Scene) {
+        inspect_scenes(
+            path,
+            Kind::SceneFile,
+            std::slice::from_ref(&path.to_path_buf()),
+        )
+    } else {
+        inspect_cloud(path)
+    }
+}
+
+fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
+/// The text `inspect` prints.
+fn text(info: &Inspection) -> anyhow::Result<String> {
+    let mut out = String::new();
+    let path = info.path.display();
+    let scenes = info.scenes.unwrap_or(0);
+    let incomplete = |n: usize| match n {
+        0 if scenes == 1 => "complete".to_owned(),
+        0 => "all complete".to_owned(),
+        n => format!("{n} incomplete"),
+    };
+    match info.kind {
+        Kind::Corpus | Kind::SceneFolder => {
+            let what = if info.kind == Kind::Corpus {
+                format!(
+                    "corpus folder, {} in {SCENES_DIR}/",
+                    plural(scenes, "scene", "scenes")
+                )
+            } else {
+                format!(
+                    "folder of scene files (not a corpus: no {SCENES_DIR}/ in it), {}",
+                    plural(scenes, "scene", "scenes")
+                )
+            };
+            if scenes == 0 {
+                writeln!(out, "{path}: {what}: nothing to inspect")?;
+                return Ok(out);
+            }
+            writeln!(out, "{path}: {what} ({})", incomplete(info.incomplete))?;
+        }
+        Kind::SceneFile if info.incomplete > 0 => writeln!(
+            out,
+            "{path}: scene file, incomplete (not closed: its capture stopped early or is still \
+             running)"
+        )?,
+        Kind::SceneFile => writeln!(out, "{path}: scene file, complete")?,
+        Kind::Cloud => writeln!(
+            out,
+            "{path}: {} file, {} ({} dropped), metres",
+            info.format,
+            plural(info.points, "point", "points"),
+            info.dropped
+        )?,
     }
     for s in &info.stopped {
         writeln!(
@@ -178,8 +286,34 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             s.reason
         )?;
     }
-    if let Some(s) = info.scans {
-        writeln!(out, "{s} scans (scan lines)")?;
+    if info.kind != Kind::Cloud {
+        let scans = info.scans.unwrap_or(0);
+        if scans == 0 {
+            writeln!(out, "no scans, so no points")?;
+        } else {
+            writeln!(
+                out,
+                "{} (scan lines), {} ({} values dropped: no echo, dazzled or undecodable), metres",
+                plural(scans, "scan", "scans"),
+                plural(info.points, "point", "points"),
+                info.dropped
+            )?;
+        }
+        if !info.no_scans.is_empty() && (scans > 0 || info.no_scans.len() > 1) {
+            let names: Vec<String> = info
+                .no_scans
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
+            writeln!(
+                out,
+                "{} without a scan: {}",
+                plural(info.no_scans.len(), "scene", "scenes"),
+                names.join(", ")
+            )?;
+        }
+    } else if let Some(s) = info.scans {
+        writeln!(out, "{} (scan lines)", plural(s, "scan", "scans"))?;
     }
     if let (Some(lo), Some(hi)) = (info.pitch_min_deg, info.pitch_max_deg) {
         writeln!(out, "pitch {lo:.2}° .. {hi:.2}°")?;
@@ -192,7 +326,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
         )?;
     }
-    writeln!(out, "sensor origins: {}", info.origins)?;
+    if info.points > 0 {
+        writeln!(out, "sensor origins: {}", info.origins)?;
+    }
+    Ok(out)
+}
+
+/// Runs `inspect`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    let info = inspect(&args.path)?;
+    let out = if args.json {
+        format!("{}\n", serde_json::to_string_pretty(&info)?)
+    } else {
+        text(&info)?
+    };
     super::segment::emit(&out)?;
     Ok(ExitCode::SUCCESS)
 }

@@ -882,4 +882,166 @@ mod scenes {
         assert!(v["pitch_min_deg"].as_f64().unwrap() < -10.0);
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    fn inspect(args: &[&std::ffi::OsStr]) -> (bool, String, String) {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
+            .arg("inspect")
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8(out.stdout).unwrap(),
+            String::from_utf8(out.stderr).unwrap(),
+        )
+    }
+
+    fn inspect_json(path: &std::path::Path) -> serde_json::Value {
+        let (ok, stdout, stderr) = inspect(&[path.as_os_str(), "--json".as_ref()]);
+        assert!(ok, "{stderr}");
+        serde_json::from_str(&stdout).unwrap()
+    }
+
+    /// `inspect` says what it read (a corpus folder, a folder of scene files, a scene file),
+    /// names a path that is not there and a folder that is no corpus, and takes scenes without a
+    /// single scan (a capture stopped before its first) without inventing a sensor origin.
+    #[test]
+    fn inspect_tells_corpus_folder_from_scene_file_and_takes_scenes_without_scans() {
+        let field = ScanField::variant(180, 50).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let corpus = tmp.path().join("corpus");
+        let scenes = corpus.join("scenes");
+        std::fs::create_dir_all(&scenes).unwrap();
+        let whole_path = scenes.join("000000.scan");
+        std::fs::write(&whole_path, wall_scene(Strategy::StepAndScan, field)).unwrap();
+        let h = header(Strategy::StepAndScan, field);
+        // Closed as complete before its first scan, and cut after its header.
+        let closed = SceneWriter::new(Vec::new(), &h)
+            .unwrap()
+            .finish(1, SceneOutcome::Complete)
+            .unwrap();
+        let closed_path = scenes.join("000001.scan");
+        std::fs::write(&closed_path, closed).unwrap();
+        let mut open = SceneWriter::new(Vec::new(), &h).unwrap();
+        let open_path = scenes.join("000002.scan.partial");
+        std::fs::write(&open_path, open.get_mut().clone()).unwrap();
+        let whole = scene::read(&whole_path).unwrap();
+
+        let (ok, text, stderr) = inspect(&[corpus.as_os_str()]);
+        assert!(ok, "{stderr}");
+        let first = text.lines().next().unwrap();
+        assert_eq!(
+            first,
+            format!(
+                "{}: corpus folder, 3 scenes in scenes/ (1 incomplete)",
+                corpus.display()
+            )
+        );
+        assert!(!text.contains("scene file"), "{text}");
+        assert!(
+            text.contains(&format!(
+                "2 scenes without a scan: {}, {}",
+                closed_path.display(),
+                open_path.display()
+            )),
+            "{text}"
+        );
+        assert!(
+            text.contains(&format!(
+                "sensor origins: {}\n",
+                whole.cloud.origins().len()
+            )),
+            "{text}"
+        );
+        let v = inspect_json(&corpus);
+        assert_eq!(v["kind"], "corpus");
+        assert_eq!(
+            (v["scenes"].as_u64(), v["incomplete"].as_u64()),
+            (Some(3), Some(1))
+        );
+        assert_eq!(v["scans"].as_u64(), Some(whole.scans as u64));
+        assert_eq!(
+            v["origins"].as_u64(),
+            Some(whole.cloud.origins().len() as u64)
+        );
+        assert_eq!(v["no_scans"].as_array().unwrap().len(), 2);
+
+        // A corpus's scenes/ folder itself is a folder of scene files, said so.
+        let (ok, text, _) = inspect(&[scenes.as_os_str()]);
+        assert!(ok);
+        assert!(
+            text.starts_with(&format!(
+                "{}: folder of scene files (not a corpus: no scenes/ in it), 3 scenes",
+                scenes.display()
+            )),
+            "{text}"
+        );
+        assert_eq!(inspect_json(&scenes)["kind"], "scene folder");
+
+        // One scene file of no scans: no points, no origin, no zeros dressed up as data.
+        for (path, state) in [(&closed_path, "complete"), (&open_path, "incomplete")] {
+            let (ok, text, stderr) = inspect(&[path.as_os_str()]);
+            assert!(ok, "{stderr}");
+            assert!(
+                text.starts_with(&format!("{}: scene file, {state}", path.display())),
+                "{text}"
+            );
+            assert!(text.contains("no scans, so no points"), "{text}");
+            for nonsense in ["sensor origins", "0 scans", "bounding box", "°"] {
+                assert!(!text.contains(nonsense), "{nonsense}: {text}");
+            }
+            let v = inspect_json(path);
+            assert_eq!(v["kind"], "scene file");
+            assert_eq!(
+                (
+                    v["scans"].as_u64(),
+                    v["points"].as_u64(),
+                    v["origins"].as_u64()
+                ),
+                (Some(0), Some(0), Some(0))
+            );
+        }
+        let (ok, text, _) = inspect(&[whole_path.as_os_str()]);
+        assert!(ok);
+        assert!(text.starts_with(&format!("{}: scene file, complete\n", whole_path.display())));
+
+        // A path that is not there, with or without an extension, is named as missing.
+        for missing in ["nosuch", "nosuch.ply", "nosuch.scan"] {
+            let path = tmp.path().join(missing);
+            let (ok, _, stderr) = inspect(&[path.as_os_str()]);
+            assert!(!ok);
+            assert_eq!(
+                stderr.trim_end(),
+                format!("tiltscan-learn: {}: no such file or folder", path.display())
+            );
+        }
+        // A folder that is no corpus and holds no scene file, and an empty corpus.
+        let other = tmp.path().join("other");
+        std::fs::create_dir_all(&other).unwrap();
+        std::fs::write(other.join("notes.txt"), "x").unwrap();
+        let (ok, _, stderr) = inspect(&[other.as_os_str()]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!("{}: a folder, but not a corpus", other.display())),
+            "{stderr}"
+        );
+        let empty = tmp.path().join("empty");
+        std::fs::create_dir_all(empty.join("scenes")).unwrap();
+        let (ok, text, _) = inspect(&[empty.as_os_str()]);
+        assert!(ok);
+        assert_eq!(
+            text,
+            format!(
+                "{}: corpus folder, 0 scenes in scenes/: nothing to inspect\n",
+                empty.display()
+            )
+        );
+
+        // --help says what it prints.
+        let (ok, help, _) = inspect(&["--help".as_ref()]);
+        assert!(ok);
+        for what in ["corpus folder", "incomplete", "sensor origins", "kind"] {
+            assert!(help.contains(what), "{what}: {help}");
+        }
+    }
 }
