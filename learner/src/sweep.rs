@@ -193,7 +193,7 @@ impl Grid {
         })?;
         let grid: Self = toml::from_str(&text).map_err(|e| SweepError::Grid {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: crate::run::toml_message(&e),
         })?;
         grid.validate().map_err(|message| SweepError::Grid {
             path: path.to_path_buf(),
@@ -499,6 +499,29 @@ impl SweepSpec {
         }
     }
 
+    /// Reads a `sweep.json`.
+    pub fn read(path: &Path) -> Result<Self, SweepError> {
+        let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+        serde_json::from_str(&text).map_err(|e| SweepError::Io {
+            path: path.to_path_buf(),
+            message: format!("not a sweep's {SPEC_FILE}: {e}"),
+        })
+    }
+
+    /// The result rows the whole sweep writes: every run of its grid, or of its shard.
+    pub fn runs(&self) -> usize {
+        rows_of(&todo(&self.grid, self.shard, &HashSet::new()))
+    }
+
+    /// The identities of those rows.
+    pub(crate) fn run_keys(&self) -> HashSet<RowKey> {
+        todo(&self.grid, self.shard, &HashSet::new())
+            .iter()
+            .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+            .map(|r| key(&r))
+            .collect()
+    }
+
     /// The first difference from `other` that makes them different sweeps (the corpus path
     /// may differ; its scene files may not).
     fn difference(&self, other: &Self) -> Option<String> {
@@ -556,7 +579,7 @@ impl SweepSpec {
     }
 
     /// Reads `path`, a `sweep.json`; `None` when there is none.
-    fn read(path: &Path) -> Result<Option<Self>, SweepError> {
+    fn read_if_present(path: &Path) -> Result<Option<Self>, SweepError> {
         match std::fs::read_to_string(path) {
             Ok(text) => serde_json::from_str(&text)
                 .map(Some)
@@ -577,7 +600,7 @@ impl SweepSpec {
 /// them.
 pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
-    if let Some(theirs) = SweepSpec::read(&spec_path)?
+    if let Some(theirs) = SweepSpec::read_if_present(&spec_path)?
         && let Some(message) = theirs.difference(spec)
     {
         return Err(SweepError::OtherSweep {
@@ -627,7 +650,7 @@ pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<()
 /// report shows the run beside it).
 pub fn check_corpus(prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
-    let Some(theirs) = SweepSpec::read(&spec_path)? else {
+    let Some(theirs) = SweepSpec::read_if_present(&spec_path)? else {
         return Ok(());
     };
     let ours = SweepSpec {
@@ -645,7 +668,7 @@ pub fn check_corpus(prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
 }
 
 /// A row's identity: which run it is (everything but the results).
-fn key(row: &SweepRow) -> RowKey {
+pub(crate) fn key(row: &SweepRow) -> RowKey {
     (
         row.kind,
         row.support.to_bits(),
@@ -738,8 +761,11 @@ pub fn sort_rows(rows: &mut [SweepRow]) {
 pub struct Progress {
     /// Runs (result rows) finished by this invocation.
     pub done: usize,
-    /// Runs (result rows) this invocation has to do.
+    /// Runs (result rows) this invocation has to do; 0 when every run of the sweep (or its
+    /// shard) is already in the results file.
     pub todo: usize,
+    /// Runs of the sweep (or its shard) that were already in the results file.
+    pub resumed: usize,
 }
 
 /// What a sweep did.
@@ -784,7 +810,15 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
     out
 }
 
-type RowKey = (
+/// The result rows the jobs of [`todo`] write.
+fn rows_of(work: &[(FeatureSet, Vec<Job>)]) -> usize {
+    work.iter()
+        .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
+        .sum()
+}
+
+/// The identity of a run: [`key`].
+pub(crate) type RowKey = (
     u8,
     u64,
     usize,
@@ -896,15 +930,14 @@ pub fn sweep(
     let writer = Mutex::new(writer);
 
     let work = todo(grid, shard, &done);
-    let total: usize = work
-        .iter()
-        .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
-        .sum();
+    let total = rows_of(&work);
+    let resumed = spec.runs().saturating_sub(total);
     let finished = std::sync::atomic::AtomicUsize::new(0);
     let computed = std::sync::atomic::AtomicUsize::new(0);
     progress(Progress {
         done: 0,
         todo: total,
+        resumed,
     });
 
     let append = |new: &[SweepRow]| -> Result<(), SweepError> {
@@ -944,7 +977,11 @@ pub fn sweep(
             append(&rows)?;
             let done =
                 finished.fetch_add(rows.len(), std::sync::atomic::Ordering::Relaxed) + rows.len();
-            progress(Progress { done, todo: total });
+            progress(Progress {
+                done,
+                todo: total,
+                resumed,
+            });
             Ok::<(), SweepError>(())
         })
     })?;
@@ -1095,10 +1132,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         }
         let results = input.join(SWEEP_DIR).join(RESULTS_FILE);
         let (mut shard_rows, _) = read_results(&results)?;
-        let expected: usize = todo(&theirs.grid, Some(shard), &HashSet::new())
-            .iter()
-            .map(|(set, jobs)| jobs.iter().map(|j| j.rows(set).len()).sum::<usize>())
-            .sum();
+        let expected = rows_of(&todo(&theirs.grid, Some(shard), &HashSet::new()));
         let mut keys = HashSet::new();
         shard_rows.retain(|r| keys.insert(key(r)));
         let sets = theirs.grid.feature_sets();
@@ -1207,6 +1241,31 @@ mod tests {
     }
 
     #[test]
+    fn a_spec_counts_the_runs_of_its_grid_or_shard() {
+        let spec = |shard| SweepSpec {
+            corpus: "c".into(),
+            grid: Grid::thesis(),
+            classes: 2,
+            iterations: 10,
+            burn_in: 5,
+            seed: 1,
+            chains: 1,
+            max_document_frequency: None,
+            segments: 3,
+            shard,
+            corpus_fingerprint: None,
+            damaged_scenes: Vec::new(),
+        };
+        assert_eq!(spec(None).runs(), 440 * 52);
+        assert_eq!(spec(None).run_keys().len(), 440 * 52);
+        let shards: usize = (1..=3)
+            .map(|index| spec(Some(Shard { index, count: 3 })).runs())
+            .sum();
+        assert_eq!(shards, 440 * 52);
+        assert_eq!(spec(Some(Shard { index: 1, count: 3 })).runs(), 147 * 52);
+    }
+
+    #[test]
     fn shards_partition_the_feature_sets() {
         let g = Grid::thesis();
         let n = g.feature_sets().len();
@@ -1230,6 +1289,17 @@ mod tests {
         std::fs::write(&path, "types = [2]\nsuport = [0.2]\n").unwrap();
         let e = Grid::read(&path).unwrap_err().to_string();
         assert!(e.contains("grid.toml") && e.contains("suport"), "{e}");
+        // The toml crate's lines stay lines: the quoted line, then a caret under the key.
+        let lines: Vec<&str> = e.lines().collect();
+        assert!(
+            lines[0].starts_with(&format!("{}: ", path.display())),
+            "{e}"
+        );
+        let quoted = lines.iter().position(|l| l.ends_with("suport = [0.2]"));
+        assert!(
+            quoted.is_some_and(|q| lines[q + 1].trim_end().ends_with("^^^^^^")),
+            "{e}"
+        );
         std::fs::write(&path, "types = [3]\n").unwrap();
         let e = Grid::read(&path).unwrap_err().to_string();
         assert!(e.contains("type 3"), "{e}");

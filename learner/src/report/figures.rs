@@ -463,17 +463,65 @@ pub fn scene_name(scene: &str, taken: &mut Vec<String>) -> String {
     name
 }
 
+/// The font size of the feature settings' tick labels in [`class_similarity`].
+const SETTING_LABEL_SIZE: f64 = 9.0;
+
+/// The tick label of each feature setting of [`class_similarity`] (its levels v, and its
+/// stop-word threshold when the sweep varied that), or `None` where there is no room for one:
+/// where the labels are wider than a setting's `slot` (pixels), only every few settings within
+/// a raster group have one, the first of each group among them, and never two that would
+/// overlap.
+fn setting_labels(sets: &[stats::FeatureSet], slot: f64) -> Vec<Option<String>> {
+    let thresholds = stats::distinct(sets.iter().filter_map(|s| s.max_document_frequency));
+    let label = |s: &stats::FeatureSet| match s.max_document_frequency {
+        Some(m) if thresholds.len() > 1 => format!("{}/{m}", s.levels),
+        _ => s.levels.to_string(),
+    };
+    let labels: Vec<String> = sets.iter().map(label).collect();
+    let widest = labels
+        .iter()
+        .map(|l| text_width(l, SETTING_LABEL_SIZE))
+        .fold(0.0, f64::max);
+    let every = (((widest + 3.0) / slot.max(1e-9)).ceil() as usize).max(1);
+    let group = |a: &stats::FeatureSet, b: &stats::FeatureSet| {
+        a.raster == b.raster && a.support.total_cmp(&b.support).is_eq()
+    };
+    let mut out = vec![None; sets.len()];
+    let (mut start, mut last_right) = (0, f64::NEG_INFINITY);
+    for i in 0..sets.len() {
+        if i > 0 && !group(&sets[i], &sets[i - 1]) {
+            start = i;
+        }
+        let end = (i..sets.len())
+            .find(|&j| !group(&sets[j], &sets[i]))
+            .unwrap_or(sets.len());
+        let half = text_width(&labels[i], SETTING_LABEL_SIZE) / 2.0;
+        let centre = (i as f64 + 0.5) * slot;
+        // Within a group every `every`-th, but not so near the end that the next group's first
+        // label would run into it.
+        let wanted = (i - start) % every == 0 && (i == start || i + every <= end);
+        if wanted && centre - half > last_right + 2.0 {
+            out[i] = Some(labels[i].clone());
+            last_right = centre + half;
+        }
+    }
+    out
+}
+
 /// Figure 2 (thesis 5.9–5.13): intra-class and inter-class similarity and their ratio for each
-/// feature setting of the sweep, one line per feature type. `None` without such values.
+/// feature setting of the sweep, one line per feature type; under each panel every setting's
+/// tick is labelled with its levels v (where there is room), and the raster k and support s
+/// groups are named. `None` without such values.
 pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
     let (sets, per_kind) = stats::class_separation(rows);
     if per_kind.is_empty() {
         return None;
     }
-    let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 60.0);
+    let (left, top, panel_h, gap) = (70.0, 40.0, 150.0, 66.0);
     let plot_w = (sets.len() as f64 * 6.0).clamp(480.0, 1000.0);
     let width = (left + plot_w + 120.0) as u32;
-    let height = (top + 3.0 * panel_h + 2.0 * gap + 56.0) as u32;
+    let height = (top + 3.0 * panel_h + 2.0 * gap + 66.0) as u32;
+    let labels = setting_labels(&sets, plot_w / sets.len().max(1) as f64);
     let mut svg = Svg::new(width, height);
     let xs = Scale::new(-0.5, sets.len() as f64 - 0.5, left, left + plot_w);
     let ratio_max = per_kind
@@ -518,6 +566,23 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         };
         axes.draw(&mut svg);
         let ys = axes.y_scale();
+        // Each setting's tick, and its levels where there is room.
+        for (i, label) in labels.iter().enumerate() {
+            let x = xs.at(i as f64);
+            svg.line(x, y + panel_h, x, y + panel_h + 3.0, "#333333", 1.0);
+            if let Some(label) = label {
+                svg.text_styled(
+                    x,
+                    y + panel_h + 13.0,
+                    SETTING_LABEL_SIZE,
+                    Anchor::Middle,
+                    label,
+                    "#333333",
+                    false,
+                    0.0,
+                );
+            }
+        }
         // Support boundaries: the thesis's main grouping of the feature settings.
         let mut start = 0;
         for i in 1..=sets.len() {
@@ -528,7 +593,7 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
                 }
                 svg.text(
                     (xs.at(start as f64 - 0.5) + xs.at(i as f64 - 0.5)) / 2.0,
-                    y + panel_h + 14.0,
+                    y + panel_h + 28.0,
                     11.0,
                     Anchor::Middle,
                     &format!("s = {} m", sets[start].support),
@@ -600,10 +665,10 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         12.0,
         Anchor::Middle,
         &format!(
-            "feature setting ({} in all), ascending by support s, raster k, levels v{}",
+            "feature setting ({} in all): levels v{} at the ticks, by raster k and support s",
             sets.len(),
-            if sets.iter().any(|s| s.max_document_frequency.is_some()) {
-                ", stop words"
+            if stats::distinct(sets.iter().filter_map(|s| s.max_document_frequency)).len() > 1 {
+                " / stop-word threshold"
             } else {
                 ""
             }
@@ -636,17 +701,33 @@ fn method_title(method: &str) -> String {
 }
 
 /// Figure 3 (thesis 5.14, 5.18, 5.23, 5.26): histograms of accuracy over the sweep, one panel
-/// per method (rows) and feature type (columns). `None` for an empty sweep.
-pub fn accuracy_histograms(rows: &[SweepRow]) -> Option<Figure> {
+/// per method (rows) and feature type (columns). `grid_runs`: the runs of the sweep's whole
+/// grid, when known; with fewer rows than that (an unfinished sweep) a line at the top says
+/// "N of M runs". `None` for an empty sweep.
+pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Option<Figure> {
     let methods = stats::methods(rows);
     let kinds = stats::kinds(rows);
     if methods.is_empty() {
         return None;
     }
-    let (left, top, pw, ph, gx, gy) = (70.0, 40.0, 280.0, 140.0, 80.0, 80.0);
+    let unfinished = grid_runs.filter(|m| rows.len() < *m);
+    let (left, pw, ph, gx, gy) = (70.0, 280.0, 140.0, 80.0, 80.0);
+    let top = if unfinished.is_some() { 64.0 } else { 40.0 };
     let width = (left + kinds.len() as f64 * (pw + gx)) as u32;
     let height = (top + methods.len() as f64 * (ph + gy) + 10.0) as u32;
     let mut svg = Svg::new(width, height);
+    if let Some(m) = unfinished {
+        svg.text_styled(
+            left,
+            18.0,
+            12.0,
+            Anchor::Start,
+            &format!("unfinished sweep: {} of {m} runs", rows.len()),
+            "#b00000",
+            true,
+            0.0,
+        );
+    }
     for (mi, method) in methods.iter().enumerate() {
         for (ki, kind) in kinds.iter().enumerate() {
             let mine: Vec<f64> = rows
@@ -741,22 +822,36 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
     } else {
         (lo, hi)
     };
-    let (cw, ch) = (52.0, 30.0);
-    let (left, top, gx) = (70.0, 44.0, 60.0);
+    let title = |kind: u8, runs: usize| format!("LDA · type {kind} · {runs} runs");
+    // A panel is as wide as its title (bold, a little wider than `text_width`), so that a sweep
+    // of one α, a single column, does not run the titles of two types into each other.
+    let widest_title = grids
+        .iter()
+        .map(|(k, g)| text_width(&title(*k, g.runs), 13.0) * 1.1)
+        .fold(0.0, f64::max);
+    let cw = (52.0f64).max((widest_title + 8.0) / alphas.len() as f64);
+    let ch = 30.0;
+    let widest_beta = betas
+        .iter()
+        .map(|b| text_width(&format!("{b}"), 11.0))
+        .fold(0.0, f64::max);
+    let (left, top, gx) = ((widest_beta + 36.0).max(70.0), 44.0, 60.0);
     let pw = cw * alphas.len() as f64;
     let ph = ch * betas.len() as f64;
+    // The colour bar is at least 120 px tall (its label is about that long): with one β, a
+    // single row, it reaches below the map, and the canvas must too.
+    let bar_h = ph.max(120.0);
     let width = (left + grids.len() as f64 * (pw + gx) + 90.0) as u32;
-    let height = (top + ph + 60.0) as u32;
+    let height = (top + (ph + 60.0).max(bar_h + 16.0)) as u32;
     let mut svg = Svg::new(width, height);
     for (gi, (kind, grid)) in grids.iter().enumerate() {
         let x0 = left + gi as f64 * (pw + gx);
-        let runs = grid.runs;
         svg.text_styled(
             x0 + pw / 2.0,
             top - 10.0,
             13.0,
             Anchor::Middle,
-            &format!("LDA · type {kind} · {runs} runs"),
+            &title(*kind, grid.runs),
             "#000000",
             true,
             0.0,
@@ -811,7 +906,13 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
                     &format!("{b}"),
                 );
             }
-            svg.text(x0 - 50.0, top + ph / 2.0, 12.0, Anchor::Middle, "β");
+            svg.text(
+                x0 - widest_beta - 18.0,
+                top + ph / 2.0 + 4.0,
+                12.0,
+                Anchor::Middle,
+                "β",
+            );
         }
     }
     colour_bar(
@@ -819,7 +920,7 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
         left + grids.len() as f64 * (pw + gx) - gx + 20.0,
         top,
         14.0,
-        ph.max(120.0),
+        bar_h,
         lo,
         hi,
         "mean accuracy (%)",
@@ -941,7 +1042,7 @@ mod tests {
                 .collect();
             for f in [
                 class_similarity(&rows),
-                accuracy_histograms(&rows),
+                accuracy_histograms(&rows, Some(40)),
                 alpha_beta(&rows),
             ]
             .into_iter()
@@ -953,6 +1054,201 @@ mod tests {
     }
 
     use super::{similarity as similarity_figure, topics as topics_figure};
+
+    /// The figure as resvg lays it out, text shaped with the report's embedded font.
+    fn laid_out(f: &Figure) -> resvg::usvg::Tree {
+        let mut fontdb = resvg::usvg::fontdb::Database::new();
+        fontdb.load_font_data(crate::report::FONT.to_vec());
+        let options = resvg::usvg::Options {
+            font_family: crate::report::svg::FONT_FAMILY.into(),
+            fontdb: std::sync::Arc::new(fontdb),
+            ..resvg::usvg::Options::default()
+        };
+        resvg::usvg::Tree::from_str(&f.svg.finish(), &options).unwrap()
+    }
+
+    /// Every text of a group, with its box on the canvas.
+    fn texts(group: &resvg::usvg::Group, out: &mut Vec<(String, resvg::usvg::Rect)>) {
+        for node in group.children() {
+            match node {
+                resvg::usvg::Node::Group(g) => texts(g, out),
+                resvg::usvg::Node::Text(t) => out.push((
+                    t.chunks().iter().map(|c| c.text()).collect(),
+                    t.abs_bounding_box(),
+                )),
+                _ => {}
+            }
+        }
+    }
+
+    /// Everything drawn lies on the canvas (nothing cut off), and no two texts overlap.
+    fn assert_laid_out(f: &Figure, what: &str) {
+        let tree = laid_out(f);
+        let size = tree.size();
+        let all = tree.root().abs_stroke_bounding_box();
+        assert!(
+            all.left() >= -0.5
+                && all.top() >= -0.5
+                && all.right() <= size.width() + 0.5
+                && all.bottom() <= size.height() + 0.5,
+            "{what}: {} draws {all:?}, past its {size:?} canvas",
+            f.name
+        );
+        let mut boxes = Vec::new();
+        texts(tree.root(), &mut boxes);
+        for (i, (a, ra)) in boxes.iter().enumerate() {
+            for (b, rb) in &boxes[i + 1..] {
+                let x = ra.right().min(rb.right()) - ra.left().max(rb.left());
+                let y = ra.bottom().min(rb.bottom()) - ra.top().max(rb.top());
+                assert!(
+                    x <= 0.5 || y <= 0.5,
+                    "{what}: {} has {a:?} ({ra:?}) over {b:?} ({rb:?})",
+                    f.name
+                );
+            }
+        }
+    }
+
+    fn lda_rows(kinds: &[u8], alphas: &[f64], betas: &[f64]) -> Vec<SweepRow> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut rows = Vec::new();
+        for &kind in kinds {
+            for &alpha in alphas {
+                for &beta in betas {
+                    rows.push(SweepRow {
+                        kind,
+                        support: 0.2,
+                        raster: 3,
+                        levels: 13,
+                        method: "lda".into(),
+                        alpha: Some(alpha),
+                        beta: Some(beta),
+                        accuracy: rng.random_range(0.4..1.0),
+                        max_document_frequency: None,
+                        seed: None,
+                        purity: None,
+                        intra: None,
+                        inter: None,
+                        ratio: None,
+                        seconds: 1.0,
+                    });
+                }
+            }
+        }
+        rows
+    }
+
+    fn separation_rows(
+        supports: &[f64],
+        rasters: &[usize],
+        levels: &[usize],
+        thresholds: &[Option<f64>],
+    ) -> Vec<SweepRow> {
+        let mut rows = lda_rows(&[1, 2], &[0.025], &[0.05]);
+        let template = rows.remove(0);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(4);
+        for kind in [1u8, 2] {
+            for &support in supports {
+                for &raster in rasters {
+                    for &levels in levels {
+                        for &max_document_frequency in thresholds {
+                            let intra = rng.random_range(0.4..0.9);
+                            let inter = rng.random_range(0.1..0.4);
+                            rows.push(SweepRow {
+                                kind,
+                                support,
+                                raster,
+                                levels,
+                                max_document_frequency,
+                                intra: Some(intra),
+                                inter: Some(inter),
+                                ratio: Some(inter / intra),
+                                ..template.clone()
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        rows
+    }
+
+    /// Under every panel of the class-similarity figure each setting's tick carries its levels
+    /// v, centred on the setting's points.
+    #[test]
+    fn class_similarity_labels_each_setting_with_its_levels() {
+        let figure =
+            class_similarity(&separation_rows(&[0.2, 0.3], &[3], &[5, 13, 27], &[None])).unwrap();
+        assert_laid_out(&figure, "2 supports × 3 levels");
+        let mut boxes = Vec::new();
+        texts(laid_out(&figure).root(), &mut boxes);
+        // Six settings over a 480-pixel plot from x = 70.
+        for (i, levels) in ["5", "13", "27", "5", "13", "27"].iter().enumerate() {
+            let x = 70.0 + (i as f64 + 0.5) * 80.0;
+            let under = boxes
+                .iter()
+                .filter(|(t, r)| {
+                    t == levels && ((r.left() + r.right()) / 2.0 - x as f32).abs() < 2.0
+                })
+                .count();
+            assert_eq!(under, 3, "setting {i} (levels {levels}): {boxes:?}");
+        }
+        // A sweep of several stop-word thresholds names them beside the levels.
+        let figure = class_similarity(&separation_rows(
+            &[0.2],
+            &[3],
+            &[13],
+            &[Some(0.5), Some(1.0)],
+        ))
+        .unwrap();
+        assert_laid_out(&figure, "two thresholds");
+        let mut boxes = Vec::new();
+        texts(laid_out(&figure).root(), &mut boxes);
+        for label in ["13/0.5", "13/1"] {
+            assert_eq!(
+                boxes.iter().filter(|(t, _)| t == label).count(),
+                3,
+                "{label}"
+            );
+        }
+    }
+
+    /// On the thesis's 220 settings per type there is no room for every label: the first of
+    /// each raster group is labelled, some within it, and none overlap or leave the canvas.
+    #[test]
+    fn class_similarity_of_the_thesis_grid_labels_what_fits() {
+        let levels = [2, 3, 4, 6, 9, 13, 19, 27, 42, 63, 94];
+        let rows = separation_rows(&[0.1, 0.2, 0.3, 0.4, 0.5], &[3, 4, 5, 7], &levels, &[None]);
+        let figure = class_similarity(&rows).unwrap();
+        assert_laid_out(&figure, "the thesis grid");
+        let (sets, _) = stats::class_separation(&rows);
+        let labels = setting_labels(&sets, 1000.0 / 220.0);
+        for (i, label) in labels.iter().enumerate() {
+            if i % levels.len() == 0 {
+                assert_eq!(label.as_deref(), Some("2"), "setting {i}");
+            }
+        }
+        let labelled = labels.iter().flatten().count();
+        assert!((40..220).contains(&labelled), "{labelled} labels");
+    }
+
+    /// The α–β figure of a sweep with one β (or one α, or one of each) is a row (a column, a
+    /// cell) of the heat map with everything on the canvas: titles, labels and the colour bar.
+    #[test]
+    fn alpha_beta_of_a_single_alpha_or_beta_is_drawn_whole() {
+        let seven = [0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        for (what, kinds, alphas, betas) in [
+            ("the thesis's 7 × 7", &[1u8, 2][..], &seven[..], &seven[..]),
+            ("one beta", &[1, 2], &[0.025, 0.2], &[0.05]),
+            ("one alpha", &[1, 2], &[0.025], &seven[..]),
+            ("one alpha and one beta", &[1, 2], &[0.025], &[0.05]),
+            ("one type, one alpha and beta", &[2], &[0.025], &[0.05]),
+            ("one type, one beta", &[2], &seven[..], &[0.05]),
+        ] {
+            let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
+            assert_laid_out(&figure, what);
+        }
+    }
 
     #[test]
     fn scene_names_are_clean_and_unique() {
