@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use super::Inputs;
-use super::data::{Summary, SweepRow, SweepStats};
+use super::data::{DamagedScene, Summary, SweepRow, SweepStats};
 use super::figures::Figure;
 use super::stats;
 use super::svg::escape;
@@ -90,6 +90,33 @@ fn headline(out: &mut String, s: &Summary) {
              similarity.</p>\n",
         );
     }
+}
+
+/// The scene files that were damaged or cut off, if any: the numbers above rest on their
+/// intact scans only.
+fn damaged(out: &mut String, scenes: &[DamagedScene]) {
+    if scenes.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        out,
+        "<p class=\"note\">{} scene file{} damaged or cut off; only the intact scans before \
+         the damage were used:</p>\n<ul class=\"note\">",
+        scenes.len(),
+        if scenes.len() == 1 { " was" } else { "s were" }
+    );
+    for d in scenes {
+        let _ = writeln!(
+            out,
+            "<li>{}: at byte {}, {} intact scan{} used ({})</li>",
+            escape(&d.scene),
+            d.offset,
+            d.scans,
+            if d.scans == 1 { "" } else { "s" },
+            escape(&d.reason)
+        );
+    }
+    out.push_str("</ul>\n");
 }
 
 fn confusion(out: &mut String, inputs: &Inputs) {
@@ -216,6 +243,7 @@ pub fn page(
          <title>{title}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>{title}</h1>\n"
     );
     headline(&mut out, summary);
+    damaged(&mut out, &inputs.run.damaged_scenes);
     confusion(&mut out, inputs);
     out.push_str("<h2>Similarity and topics</h2>\n");
     for f in main {

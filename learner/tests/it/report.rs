@@ -9,7 +9,8 @@ use std::process::Command;
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use tiltscan_learner::report::data::{
-    Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow, SweepRow,
+    Accuracy, ClassSimilarityRow, DamagedScene, RunData, RunSettings, ScenePoints, SegmentRow,
+    SweepRow,
 };
 use tiltscan_learner::report::{self, PNG_SCALE, ReportError};
 use tiltscan_learner::sweep::{Grid, Shard, SweepSpec};
@@ -738,4 +739,36 @@ fn the_command_writes_the_report_and_names_what_is_wrong() {
     assert!(!out.status.success());
     let stderr = String::from_utf8(out.stderr).unwrap();
     assert!(stderr.contains("run.json"), "{stderr}");
+}
+
+/// A run that used damaged scene files says so on the page, by file, offset and scans kept.
+#[test]
+fn a_run_on_damaged_scene_files_names_them_on_the_page() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut run = synthetic_run(3, 7, true);
+    run.damaged_scenes = vec![DamagedScene {
+        scene: "000002.scan".into(),
+        offset: 18_432,
+        scans: 41,
+        reason: "record checksum mismatch <scan 42>".into(),
+    }];
+    write_inputs(tmp.path(), &run, None);
+    let out = tmp.path().join("report");
+    let written = report::write(tmp.path(), &out).unwrap();
+    let html = std::fs::read_to_string(&written.html).unwrap();
+    assert!(
+        html.contains("1 scene file was damaged or cut off"),
+        "{html}"
+    );
+    assert!(
+        html.contains("000002.scan: at byte 18432, 41 intact scans used (record checksum mismatch &lt;scan 42&gt;)"),
+        "{html}"
+    );
+    // And a run without damage says nothing of it.
+    let clean = tmp.path().join("clean");
+    std::fs::create_dir(&clean).unwrap();
+    write_inputs(&clean, &synthetic_run(3, 7, true), None);
+    let written = report::write(&clean, &clean.join("report")).unwrap();
+    let html = std::fs::read_to_string(&written.html).unwrap();
+    assert!(!html.contains("damaged"), "{html}");
 }
