@@ -679,7 +679,16 @@ pub fn clear(out: &Path) -> Result<Vec<PathBuf>, RunError> {
             if let Ok(old) = serde_json::from_str::<RunData>(&text) {
                 let mut taken = Vec::new();
                 for scene in &old.scenes {
-                    stale.push(out.join("ply").join(ply_name(&scene.scene)));
+                    // Only a plain file name stands for a file in ply/: an edited run.json
+                    // naming `../x` or `/x` must not remove anything outside it.
+                    let plain = Path::new(&scene.scene)
+                        .components()
+                        .map(|c| matches!(c, std::path::Component::Normal(_)))
+                        .collect::<Vec<_>>()
+                        == [true];
+                    if plain {
+                        stale.push(out.join("ply").join(ply_name(&scene.scene)));
+                    }
                     let figure = crate::report::figures::scene_name(&scene.scene, &mut taken);
                     for ext in ["svg", "png", "ply"] {
                         stale.push(out.join("report").join(format!("{figure}.{ext}")));

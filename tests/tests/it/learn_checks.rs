@@ -320,6 +320,23 @@ fn learn_cli_run_again_replaces_the_earlier_runs_files_only() {
     for f in &mine {
         std::fs::write(f, "mine").unwrap();
     }
+    // An edited run.json naming scenes outside ply/: nothing there is removed.
+    let outside = [out.join("victim.ply"), dir.path().join("absolute.ply")];
+    for f in &outside {
+        std::fs::write(f, "mine").unwrap();
+    }
+    let run_json = out.join("run.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&run_json).unwrap()).unwrap();
+    for name in [
+        "../victim.scan".to_owned(),
+        dir.path().join("absolute.scan").display().to_string(),
+    ] {
+        let mut extra = v["scenes"][0].clone();
+        extra["scene"] = name.into();
+        v["scenes"].as_array_mut().unwrap().push(extra);
+    }
+    std::fs::write(&run_json, serde_json::to_string(&v).unwrap()).unwrap();
 
     let o = cli(&[&"run", &b, &"--classes", &"2", &"--out", &out]);
     assert!(o.status.success());
@@ -338,7 +355,7 @@ fn learn_cli_run_again_replaces_the_earlier_runs_files_only() {
     assert_eq!(scene_files.len(), 6, "{report:?}");
     // Without truth there are no topic classes: the old ones would name the new topics.
     assert!(!out.join("topic_classes.tsv").exists());
-    for f in &mine {
+    for f in mine.iter().chain(&outside) {
         assert_eq!(std::fs::read_to_string(f).unwrap(), "mine", "{f:?}");
     }
 }
