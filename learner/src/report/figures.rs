@@ -700,6 +700,15 @@ fn method_title(method: &str) -> String {
     }
 }
 
+/// "1 run", "N runs".
+fn runs(n: usize) -> String {
+    if n == 1 {
+        "1 run".to_owned()
+    } else {
+        format!("{n} runs")
+    }
+}
+
 /// Figure 3 (thesis 5.14, 5.18, 5.23, 5.26): histograms of accuracy over the sweep, one panel
 /// per method (rows) and feature type (columns). `grid_runs`: the runs of the sweep's whole
 /// grid, when known; with fewer rows than that (an unfinished sweep) a line at the top says
@@ -736,7 +745,8 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
                 .map(|r| r.accuracy)
                 .collect();
             let bins = stats::histogram(mine.iter().copied());
-            let most = bins.iter().copied().max().unwrap_or(0).max(1) as f64;
+            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers.
+            let most = bins.iter().copied().max().unwrap_or(0).max(5) as f64;
             let y_top = nice_top(most);
             let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
             let axes = Axes {
@@ -748,10 +758,10 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
                 y_label: "runs".into(),
                 x_label: "% of segments correctly classified".into(),
                 title: format!(
-                    "{} · type {} · {} runs",
+                    "{} · type {} · {}",
                     method_title(method),
                     kind,
-                    mine.len()
+                    runs(mine.len())
                 ),
             };
             axes.draw(&mut svg);
@@ -822,7 +832,7 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
     } else {
         (lo, hi)
     };
-    let title = |kind: u8, runs: usize| format!("LDA · type {kind} · {runs} runs");
+    let title = |kind: u8, n: usize| format!("LDA · type {kind} · {}", runs(n));
     // A panel is as wide as its title (bold, a little wider than `text_width`), so that a sweep
     // of one α, a single column, does not run the titles of two types into each other.
     let widest_title = grids
@@ -1247,6 +1257,20 @@ mod tests {
         ] {
             let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
             assert_laid_out(&figure, what);
+        }
+    }
+
+    #[test]
+    fn histograms_of_a_few_runs_count_in_whole_runs() {
+        for n in [1, 2, 3] {
+            let rows = lda_rows(&[2], &[0.025, 0.05, 0.1][..n], &[0.05]);
+            let svg = accuracy_histograms(&rows, None).unwrap().svg.finish();
+            let want = if n == 1 { "· 1 run<" } else { "runs<" };
+            assert!(svg.contains(want), "{n}: {svg}");
+            assert!(!svg.contains("1 runs"), "{n}");
+            for fraction in [">0.5<", ">0.2<", ">0.4<", ">1.5<"] {
+                assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
+            }
         }
     }
 
