@@ -559,9 +559,8 @@ async fn a_recovered_hinge_fault_mid_move_is_retried() {
     }
 }
 
-#[tokio::test(start_paused = true)]
-async fn an_estop_ends_the_capture_with_the_scene_closed() {
-    let dir = tempfile::tempdir().unwrap();
+/// A sweep from -5° to 5° whose hinge reports an E-stop at its 120th poll, mid-sweep.
+fn estop_at_the_120th_poll() -> Capturer<TestScanner, TestHinge> {
     let rig = rig(Faults {
         hinge_poll: Some((
             120,
@@ -570,7 +569,13 @@ async fn an_estop_ends_the_capture_with_the_scene_closed() {
         ..Faults::default()
     });
     let s = settings(Strategy::ContinuousSweep, -5.0, 5.0, 0.33);
-    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    capturer(&rig, ScanField::variant(100, 100).unwrap(), s)
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_estop_ends_the_capture_with_the_scene_closed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = estop_at_the_120th_poll();
     let corpus = corpus(dir.path(), &c);
     let (_tx, mut stop) = watch::channel(false);
     let err = c
@@ -600,15 +605,7 @@ async fn an_estop_stays_the_error_when_the_scene_cannot_be_closed_either() {
     // The E-stop is what makes the service exit for systemd to restart it; a card that fails
     // the close's fsync as well must not turn it into a store error the service goes on after.
     let dir = tempfile::tempdir().unwrap();
-    let rig = rig(Faults {
-        hinge_poll: Some((
-            120,
-            DeviceFault::Fatal("E-stop: motor voltage below minimum".into()),
-        )),
-        ..Faults::default()
-    });
-    let s = settings(Strategy::ContinuousSweep, -5.0, 5.0, 0.33);
-    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let mut c = estop_at_the_120th_poll();
     let corpus = corpus_with(
         dir.path(),
         &c,

@@ -47,27 +47,37 @@ pub(crate) struct Captured {
     pub(crate) scenes: Vec<PathBuf>,
 }
 
-fn corpus_one(scene: usize) -> PathBuf {
+/// The world file of corpus one's scene `scene` (1 to 12).
+pub(crate) fn corpus_one(scene: usize) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../fixtures/worlds/corpus_one")
         .join(format!("scene{scene:02}.toml"))
 }
 
-/// Captures `worlds` into `corpus` on the simulated robot in virtual time, capture seed 7.
-fn capture_seed_7(worlds: &[PathBuf], corpus: &Path) -> Vec<CapturedScene> {
+/// Captures `worlds` into `corpus` on the simulated robot in virtual time.
+pub(crate) fn capture_in_virtual_time(
+    worlds: &[PathBuf],
+    corpus: &Path,
+    options: &SimCaptureOptions,
+) -> Vec<CapturedScene> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .start_paused(true)
         .build()
         .unwrap();
+    runtime
+        .block_on(capture_worlds(worlds, corpus, options, &mut |_, _| {}))
+        .unwrap()
+}
+
+/// Captures `worlds` into `corpus` on the simulated robot in virtual time, capture seed 7.
+fn capture_seed_7(worlds: &[PathBuf], corpus: &Path) -> Vec<CapturedScene> {
     let options = SimCaptureOptions {
         seed: 7,
         description: "tests/it/learn.rs".to_owned(),
         ..SimCaptureOptions::default()
     };
-    runtime
-        .block_on(capture_worlds(worlds, corpus, &options, &mut |_, _| {}))
-        .unwrap()
+    capture_in_virtual_time(worlds, corpus, &options)
 }
 
 /// Corpus one, captured on first use (each test can run alone).

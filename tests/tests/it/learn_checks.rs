@@ -8,32 +8,19 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::scene::{SceneOutcome, SceneWriter, Tail, read_scene};
-use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
+use tiltscan_sim::capture::SimCaptureOptions;
 
-use crate::learn::{captured, learn, sub_corpus, trained};
+use crate::learn::{capture_in_virtual_time, captured, corpus_one, learn, sub_corpus, trained};
 
 /// Scenes 1 to `n` of corpus one captured again into `corpus` with another scanner-noise seed
 /// than [`captured`]'s: the same room, another corpus.
 fn recapture(n: usize, corpus: &Path) {
-    let worlds: Vec<PathBuf> = (1..=n)
-        .map(|i| {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../fixtures/worlds/corpus_one")
-                .join(format!("scene{i:02}.toml"))
-        })
-        .collect();
+    let worlds: Vec<PathBuf> = (1..=n).map(corpus_one).collect();
     let options = SimCaptureOptions {
         seed: 107,
         ..SimCaptureOptions::default()
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap();
-    runtime
-        .block_on(capture_worlds(&worlds, corpus, &options, &mut |_, _| {}))
-        .unwrap();
+    capture_in_virtual_time(&worlds, corpus, &options);
 }
 
 /// A grid of one feature setting and one prior pair, without the linkages.

@@ -8,32 +8,19 @@ use tiltscan_learner::method::{self, PrepareParams, Prepared};
 use tiltscan_learner::report::data::SweepRow;
 use tiltscan_learner::run::RunConfig;
 use tiltscan_learner::sweep::{self, Grid, Shard};
-use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
+use tiltscan_sim::capture::SimCaptureOptions;
 
 /// Four scenes of corpus one (boxes and balloons) at a 1° pitch step, captured into
 /// `dir/corpus`.
 fn captured_corpus(dir: &Path) -> PathBuf {
-    let worlds: Vec<PathBuf> = (1..=4)
-        .map(|i| {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../fixtures/worlds/corpus_one")
-                .join(format!("scene{i:02}.toml"))
-        })
-        .collect();
+    let worlds: Vec<PathBuf> = (1..=4).map(crate::learn::corpus_one).collect();
     let corpus = dir.join("corpus");
     let options = SimCaptureOptions {
         pitch_step_deg: 1.0,
         seed: 5,
         ..SimCaptureOptions::default()
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .start_paused(true)
-        .build()
-        .unwrap();
-    runtime
-        .block_on(capture_worlds(&worlds, &corpus, &options, &mut |_, _| {}))
-        .unwrap();
+    crate::learn::capture_in_virtual_time(&worlds, &corpus, &options);
     corpus
 }
 
