@@ -1,13 +1,6 @@
 //! The command line as a user meets it: how `tiltscan-learn` words its errors.
 
-use std::process::Command;
-
-fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use crate::learn;
 
 /// A bad `--grid` or `--config` file is printed as the toml crate writes it, on several lines
 /// (the quoted line with a caret under the mistake), after the file's name; the corpus is not

@@ -3,8 +3,8 @@
 
 // The helpers below are test code too; clippy only exempts `#[test]` functions themselves.
 
+use crate::learn;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rand_xoshiro::rand_core::SeedableRng;
@@ -411,13 +411,6 @@ fn hclust_separates_well_separated_topics() {
 }
 
 // --- the commands ---
-
-fn learn(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 fn write_corpus(dir: &Path, c: &SynthCorpus) -> PathBuf {
     let path = dir.join("corpus.ldac");

@@ -2,9 +2,9 @@
 //! and summary.json; self-containment, parseable figures, PNG sizes, determinism, and clear
 //! errors for bad input, through the library and the command.
 
+use crate::learn;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -699,13 +699,6 @@ fn an_unfinished_sweep_is_reported_as_n_of_m_runs() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(v["sweep_runs"], 100);
     assert!(v["sweep_grid_runs"].is_null());
-}
-
-fn learn(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]
