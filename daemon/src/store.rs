@@ -28,6 +28,12 @@
 //!    other reason (not a scene file, a newer format version, a damaged header) is never
 //!    deleted: it is renamed to `NNNNNN.scan.partial.unreadable` (`.unreadable.2`, `.3`, ...
 //!    if that name is taken), a name nothing writes to, and its number stays in use.
+//! 6. One writer per corpus: [`CorpusLock`] holds an exclusive lock on `corpus.lock` in the
+//!    corpus directory for as long as the [`Corpus`] or any of its open scenes lives. A second
+//!    daemon (or a `tiltscand capture`) pointed at the same directory is refused before it
+//!    touches a file; without the lock its start-up recovery would close the first one's scene
+//!    in flight while it is still being written. The lock is the kernel's (`flock`), so a
+//!    killed daemon leaves no stale lock behind, only the file.
 
 use std::fmt;
 use std::fs::{self, File, OpenOptions};
@@ -63,6 +69,19 @@ pub enum StoreError {
         path: PathBuf,
         /// What is wrong.
         reason: String,
+    },
+    /// Another process holds the corpus's lock.
+    #[error(
+        "{}: the corpus is being written by another process{}; stop it, or capture into \
+         another directory",
+        path.display(),
+        holder.map(|pid| format!(" (pid {pid})")).unwrap_or_default()
+    )]
+    Locked {
+        /// The lock file.
+        path: PathBuf,
+        /// The process id the holder wrote into the lock file, if it could be read.
+        holder: Option<u32>,
     },
     /// A record could not be encoded.
     #[error("{}: {source}", path.display())]
@@ -158,6 +177,58 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
         .map_err(io_err(&tmp))?;
     fs::rename(&tmp, path).map_err(io_err(path))?;
     sync_dir(dir)
+}
+
+/// The exclusive lock on a corpus directory: one writer at a time. Released when the last
+/// [`Corpus`] clone and [`SceneFile`] holding it are dropped, or when the process dies.
+#[derive(Debug)]
+pub struct CorpusLock {
+    root: PathBuf,
+    // Held for its lock, which lives as long as the open file.
+    _file: File,
+}
+
+impl CorpusLock {
+    /// Takes the lock of the corpus at `root` (created if needed), or fails at once with
+    /// [`StoreError::Locked`] if another process (or another open of it in this one) holds it.
+    /// Writes this process's id into the lock file, for the message the next one gets.
+    pub fn acquire(root: &Path) -> Result<Self, StoreError> {
+        fs::create_dir_all(root).map_err(io_err(root))?;
+        let path = root.join(corpus::LOCK_FILE);
+        // Not truncated on open: the holder's pid stays readable until the lock is ours.
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let mut text = String::new();
+                // The pid is only for the message: an unreadable one is left out.
+                let holder = file
+                    .read_to_string(&mut text)
+                    .ok()
+                    .and_then(|_| text.trim().strip_prefix("pid ")?.parse().ok());
+                return Err(StoreError::Locked { path, holder });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
+        }
+        file.set_len(0)
+            .and_then(|()| writeln!(file, "pid {}", std::process::id()))
+            .map_err(io_err(&path))?;
+        Ok(Self {
+            root: root.to_path_buf(),
+            _file: file,
+        })
+    }
+
+    /// The corpus directory locked.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
 }
 
 /// What [`Corpus::recover`] did with a scene left behind by a crash.
@@ -268,17 +339,30 @@ pub struct Corpus {
     scenes: PathBuf,
     options: StoreOptions,
     hook: Hook,
+    lock: Arc<CorpusLock>,
 }
 
 impl Corpus {
-    /// Opens the corpus at `root`, creating it (and its `corpus.toml`) if needed. An existing
-    /// `corpus.toml` is kept as it is: it describes the corpus, the scene headers describe each
-    /// scene.
+    /// Opens the corpus at `root`, creating it (and its `corpus.toml`) if needed, and takes its
+    /// lock ([`CorpusLock::acquire`]). An existing `corpus.toml` is kept as it is: it describes
+    /// the corpus, the scene headers describe each scene.
     pub fn open_or_create(
         root: &Path,
         info: &CorpusInfo,
         options: StoreOptions,
     ) -> Result<Self, StoreError> {
+        Self::open_locked(CorpusLock::acquire(root)?, info, options)
+    }
+
+    /// [`Corpus::open_or_create`] with a lock taken earlier, so that a program can find out
+    /// that the corpus is busy before it sets up the devices whose description `info` is.
+    pub fn open_locked(
+        lock: CorpusLock,
+        info: &CorpusInfo,
+        options: StoreOptions,
+    ) -> Result<Self, StoreError> {
+        let root = lock.root().to_path_buf();
+        let root = root.as_path();
         let scenes = root.join(SCENES_DIR);
         fs::create_dir_all(&scenes).map_err(io_err(&scenes))?;
         let info_path = root.join(CORPUS_FILE);
@@ -312,6 +396,7 @@ impl Corpus {
             scenes,
             options,
             hook: Hook::default(),
+            lock: Arc::new(lock),
         })
     }
 
@@ -503,6 +588,7 @@ impl Corpus {
             syncer,
             hook: self.hook.clone(),
             failed: false,
+            _lock: Arc::clone(&self.lock),
         })
     }
 }
@@ -629,6 +715,8 @@ pub struct SceneFile {
     hook: Hook,
     /// A write or sync failed: the scene takes nothing more and is never closed.
     failed: bool,
+    /// The corpus stays locked while one of its scenes is open.
+    _lock: Arc<CorpusLock>,
 }
 
 impl SceneFile {

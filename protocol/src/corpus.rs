@@ -5,6 +5,7 @@
 //!   corpus.toml            what captured it: scanner, hinge, capture settings, calibration
 //!   scenes/000000.scan     one file per scene (see [`crate::scene`])
 //!   scenes/000001.scan.partial   the scene being written (or left by a crash)
+//!   corpus.lock            locked by the one process writing the corpus (its pid inside)
 //!   truth/                 ground truth of simulated captures (optional)
 //!   labels.csv             hand labels (optional)
 //! ```
@@ -17,6 +18,9 @@ use crate::scene::{Calibration, CaptureSettings, HingeInfo, ScannerInfo};
 
 /// The corpus description file.
 pub const CORPUS_FILE: &str = "corpus.toml";
+/// The lock file of the process writing the corpus (an advisory `flock`; the file may stay
+/// after the writer is gone, the lock does not).
+pub const LOCK_FILE: &str = "corpus.lock";
 /// The folder of scene files.
 pub const SCENES_DIR: &str = "scenes";
 /// The folder of ground truth written by the simulator.

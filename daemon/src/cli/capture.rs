@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, Progress, ScannerDevice};
 use tiltscan_daemon::config::{CaptureConfig, DEFAULT_MODULE_ID, StrategyName};
-use tiltscan_daemon::store::{Corpus, Recovered, StoreOptions};
+use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::SceneOutcome;
 use tokio::sync::watch;
@@ -86,6 +86,9 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         ..CaptureConfig::default()
     };
     let settings = capture.settings().context("pitch range")?;
+    // The corpus's lock before the devices: a service or another capture writing into the
+    // same directory must be found before the hinge moves.
+    let lock = CorpusLock::acquire(&args.out)?;
     runtime()?.block_on(async {
         let epoch = Instant::now();
         let (scanner, hinge) =
@@ -104,7 +107,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
             settings,
             capturer.options().calibration,
         );
-        let corpus = Corpus::open_or_create(&args.out, &info, StoreOptions::default())?;
+        let corpus = Corpus::open_locked(lock, &info, StoreOptions::default())?;
         for r in corpus.recover()? {
             match r {
                 Recovered::Closed { path, scans } => eprintln!(

@@ -8,7 +8,7 @@ use anyhow::Context;
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, ScannerDevice};
 use tiltscan_daemon::config::{Config, LogFormat};
 use tiltscan_daemon::service::{self, bind_socket, capture_job, run_job, serve};
-use tiltscan_daemon::store::{Corpus, Recovered};
+use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -60,6 +60,9 @@ async fn start_and_serve(
     listener: tokio::net::UnixListener,
     epoch: Instant,
 ) -> anyhow::Result<ExitCode> {
+    // The corpus's lock before the devices: a `tiltscand capture` writing into the same
+    // directory must be found before the hinge moves.
+    let lock = CorpusLock::acquire(&config.corpus.dir)?;
     let (scanner, hinge) = connect_devices(
         &config.lms.path,
         baud,
@@ -74,7 +77,7 @@ async fn start_and_serve(
     let capturer = Capturer::new(scanner, hinge, options, epoch);
     capturer.check()?;
     config.check_hinge_limits(path, &capturer.hinge().info())?;
-    let corpus = open_corpus(config, &capturer)?;
+    let corpus = open_corpus(lock, config, &capturer)?;
     info!(
         socket = %config.service.socket.display(),
         corpus = %config.corpus.dir.display(),
@@ -84,6 +87,7 @@ async fn start_and_serve(
 }
 
 fn open_corpus<S: ScannerDevice, H: HingeDevice>(
+    lock: CorpusLock,
     config: &Config,
     capturer: &Capturer<S, H>,
 ) -> anyhow::Result<Corpus> {
@@ -94,7 +98,7 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
         capturer.options().settings,
         capturer.options().calibration,
     );
-    let corpus = Corpus::open_or_create(&config.corpus.dir, &info, config.store_options())?;
+    let corpus = Corpus::open_locked(lock, &info, config.store_options())?;
     for r in corpus.recover()? {
         match r {
             Recovered::Closed { path, scans } => {

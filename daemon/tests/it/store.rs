@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
-use tiltscan_daemon::store::{Corpus, Recovered, StoreOptions};
+use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreError, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::{
     Calibration, CaptureSettings, HingeInfo, MAGIC, RangeUnit, ScanField, ScanRecord, ScannerInfo,
@@ -111,6 +111,44 @@ fn a_corpus_takes_only_captures_that_its_description_fits() {
         assert!(err.contains(needle), "{err}");
         assert!(err.contains("capture into another directory"), "{err}");
     }
+}
+
+#[test]
+fn a_corpus_has_one_writer_until_it_and_its_open_scenes_are_gone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let first = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
+    let mut scene = first.begin_scene(&header(0)).unwrap();
+    scene.append(&scan(0)).unwrap();
+    let refused = |why: &str| {
+        let err =
+            Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).expect_err(why);
+        let StoreError::Locked { path, holder } = &err else {
+            panic!("{why}: {err}");
+        };
+        assert_eq!(path, &tmp.path().join("corpus.lock"));
+        assert_eq!(*holder, Some(std::process::id()), "{why}");
+        let message = err.to_string();
+        assert!(
+            message.contains("corpus.lock")
+                && message.contains(&format!("pid {}", std::process::id()))
+                && message.contains("capture into another directory"),
+            "{message}"
+        );
+    };
+    refused("a second writer while the first is open");
+    // Before the lock, a second writer's recovery would have closed the scene in flight.
+    assert_eq!(names(tmp.path()), ["000000.scan.partial"]);
+    drop(first);
+    refused("a second writer while a scene of the first is open");
+    scene.append(&scan(1)).unwrap();
+    scene.close(SceneOutcome::Complete).unwrap();
+    // Everything of the first writer gone: the lock is free again, and the file it leaves
+    // behind does not hold it.
+    assert!(tmp.path().join("corpus.lock").exists());
+    let lock = CorpusLock::acquire(tmp.path()).unwrap();
+    let second = Corpus::open_locked(lock, &info(), StoreOptions::default()).unwrap();
+    assert_eq!(second.next_scene_number().unwrap(), 1);
+    assert_eq!(second.recover().unwrap(), []);
 }
 
 #[test]
@@ -251,6 +289,7 @@ fn recovery_keeps_a_partial_of_a_newer_format_version_and_never_reuses_its_numbe
     );
     // Its number stays taken, also across a restart, and recovering again leaves it alone.
     assert_eq!(corpus.next_scene_number().unwrap(), 5);
+    drop(corpus);
     let again = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
     assert_eq!(again.recover().unwrap(), []);
     assert_eq!(again.next_scene_number().unwrap(), 5);
@@ -322,4 +361,32 @@ fn a_failed_sync_is_reported_and_leaves_the_scene_partial_without_a_footer() {
     let s = read_scene(fs::File::open(&partial).unwrap()).unwrap();
     assert_eq!(s.scans, [scan(0), scan(1)]);
     assert!(s.footer.is_none(), "never closed as complete");
+}
+
+#[test]
+fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_are_opened() {
+    let tmp = tempfile::tempdir().unwrap();
+    let _held = CorpusLock::acquire(tmp.path()).unwrap();
+    // Devices that do not exist: the lock must be what stops the capture, before them.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
+        .args([
+            "capture",
+            "--lms",
+            "/nonexistent/ttyLMS",
+            "--can",
+            "slcan:/nonexistent/ttyCAN",
+        ])
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("corpus.lock")
+            && stderr.contains(&format!("pid {}", std::process::id()))
+            && !stderr.contains("nonexistent"),
+        "{stderr}"
+    );
+    assert!(!tmp.path().join("scenes").exists(), "nothing written");
 }

@@ -684,6 +684,19 @@ fn the_service_over_its_control_socket() {
         "malformed JSON gets an error line"
     );
     assert_eq!(b.ask(r#"{"cmd":"status"}"#)["status"]["state"], "capturing");
+    // A one-off capture into the service's corpus is refused by the corpus's lock, naming the
+    // service, before it opens the devices (their ports are the service's, too).
+    let refused = Command::new(tiltscand())
+        .args(["capture", "--lms", &sim.lms, "--can", &sim.can, "--out"])
+        .arg(dir.path().join("corpus"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("corpus.lock") && stderr.contains(&format!("pid {}", service.child.id())),
+        "{stderr}"
+    );
     let idle = a.wait_idle();
     assert_eq!(idle["status"]["completed"], 2);
     assert_eq!(idle["status"]["last_outcome"], "complete");
