@@ -92,6 +92,9 @@ pub struct Status {
     pub last_scene: Option<PathBuf>,
     /// How the last scene ended: `complete` or the interruption's reason.
     pub last_outcome: Option<String>,
+    /// What the scanner's status bytes reported during the last scene beyond normal operation,
+    /// e.g. `front screen polluted in 120 of 401 scans`; empty when nothing.
+    pub scanner_warnings: Vec<String>,
     /// The last error, if any.
     pub last_error: Option<String>,
 }
@@ -455,6 +458,7 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
             match result {
                 Ok(report) => {
                     s.completed += 1;
+                    s.scanner_warnings = report.scanner_warnings();
                     s.last_scene = Some(report.path);
                     s.last_outcome = Some(match report.outcome {
                         SceneOutcome::Complete => "complete".into(),

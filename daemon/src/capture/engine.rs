@@ -16,6 +16,7 @@ use std::time::Duration;
 use tiltscan_protocol::scene::{
     Calibration, CaptureSettings, PitchSample, ScanRecord, SceneHeader, SceneOutcome, Strategy,
 };
+use tiltscan_protocol::sick::{Condition, StatusByte};
 use tokio::sync::watch;
 use tokio::time::{Instant, MissedTickBehavior};
 use tracing::{debug, info, warn};
@@ -123,6 +124,21 @@ pub struct SceneReport {
     pub duration: Duration,
     /// Time spent moving to the start pitch, the part of the duration no strategy can save.
     pub travel: Duration,
+    /// Abnormal conditions the scanner's status bytes reported (a polluted front screen, a
+    /// warning or error level, implausible values), each with the number of scans it was on,
+    /// in [`Condition`] order. The scans are kept: each record holds its status byte.
+    pub scanner_conditions: Vec<(Condition, u32)>,
+}
+
+impl SceneReport {
+    /// [`SceneReport::scanner_conditions`] in words, one per condition, e.g. `front screen
+    /// polluted in 120 of 401 scans`.
+    pub fn scanner_warnings(&self) -> Vec<String> {
+        self.scanner_conditions
+            .iter()
+            .map(|(c, n)| format!("{c} in {n} of {} scans", self.scans))
+            .collect()
+    }
 }
 
 /// Progress, reported after each scan written.
@@ -258,6 +274,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             wide: 0,
             missing: 0,
             travel: Duration::ZERO,
+            status: StatusWatch::default(),
         };
         self.scanner.discard_queued();
         let ending = match self.scanner.start_streaming().await {
@@ -305,7 +322,11 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             missing_scans: run.missing,
             duration: started.elapsed(),
             travel: run.travel,
+            scanner_conditions: run.status.counts.into_iter().collect(),
         };
+        for warning in report.scanner_warnings() {
+            warn!(scene = number, %warning, "the scanner reported an abnormal status during the scene");
+        }
         match &report.outcome {
             SceneOutcome::Complete => {
                 info!(
@@ -517,6 +538,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             if let Err(e) = file.append(&rec) {
                 return Ending::Unwritten(e);
             }
+            run.status.observe(run.number, rec.status);
             progress(Progress {
                 scene: run.number,
                 scans: file.scans(),
@@ -666,6 +688,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                         if let Err(e) = file.append(&rec) {
                             return Ending::Unwritten(e);
                         }
+                        run.status.observe(run.number, rec.status);
                         progress(Progress {
                             scene: run.number,
                             scans: file.scans(),
@@ -722,6 +745,42 @@ struct Run {
     wide: u32,
     missing: u32,
     travel: Duration,
+    status: StatusWatch,
+}
+
+/// The scanner's status over a scene: abnormal conditions logged when they change (so a
+/// polluted window is one warning a scene, not one a scan), and counted for the report.
+#[derive(Debug, Default)]
+struct StatusWatch {
+    last: Vec<Condition>,
+    counts: BTreeMap<Condition, u32>,
+}
+
+impl StatusWatch {
+    fn observe(&mut self, scene: u64, status: u8) {
+        let now = StatusByte(status).conditions();
+        for c in &now {
+            *self.counts.entry(*c).or_default() += 1;
+        }
+        if now != self.last {
+            if now.is_empty() {
+                info!(
+                    scene,
+                    status = format!("{status:02X}h"),
+                    "the scanner's status is normal again"
+                );
+            } else {
+                let conditions: Vec<String> = now.iter().map(ToString::to_string).collect();
+                warn!(
+                    scene,
+                    status = format!("{status:02X}h"),
+                    conditions = conditions.join(", "),
+                    "the scanner reports an abnormal status"
+                );
+            }
+            self.last = now;
+        }
+    }
 }
 
 /// Drops readings no later scan can need: all but the last one at or before `window_ns`.

@@ -216,6 +216,12 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
                 report.path.display()
             );
         }
+        for warning in report.scanner_warnings() {
+            eprintln!(
+                "tiltscand: the scanner reported {warning} of {}",
+                report.path.display()
+            );
+        }
         if report.wide_brackets > 0 {
             eprintln!(
                 "tiltscand: {} scans of {} had hinge readings too far apart for a precise pitch",

@@ -38,7 +38,9 @@ pub use request::{
     BaudRate, DeviceRequest, OperatingMode, Password, PermanentBaud, Request, Resolution,
     ScanAngle, ValuesRequest, Variant,
 };
-pub use status::{DataSource, Disposition, ErrorEntry, ErrorLevel, Rejection, StatusByte};
+pub use status::{
+    Condition, DataSource, Disposition, ErrorEntry, ErrorLevel, Rejection, StatusByte,
+};
 pub use values::{
     CountWord, MeasuredValues, Measurement, MeasuringMode, PartialScan, Range, RealTimeIndices,
     ScanInfo, Units, ValueFlags,

@@ -15,7 +15,7 @@ pub enum Disposition {
 }
 
 /// Error level, status-byte bits 0-2 (TL Table 8-1).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ErrorLevel {
     /// 0: no error.
     NoError,
@@ -140,6 +140,48 @@ impl StatusByte {
     pub fn disposition(self) -> Disposition {
         self.error_level().disposition()
     }
+
+    /// What the byte reports beyond normal operation, in bit order: an error level of warning
+    /// or worse, implausible measured values, a polluted front screen. Empty for a healthy
+    /// unit's 10h, and for 11h (info), which real LMS200 units send while streaming normally.
+    #[must_use]
+    pub fn conditions(self) -> Vec<Condition> {
+        let mut out = Vec::new();
+        match self.error_level() {
+            ErrorLevel::NoError | ErrorLevel::Info => {}
+            level => out.push(Condition::Level(level)),
+        }
+        if self.implausible_values() {
+            out.push(Condition::ImplausibleValues);
+        }
+        if self.pollution() {
+            out.push(Condition::Pollution);
+        }
+        out
+    }
+}
+
+/// An abnormal condition a status byte reports ([`StatusByte::conditions`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Condition {
+    /// Error level warning, error, fatal or undefined (bits 0-2).
+    Level(ErrorLevel),
+    /// Implausible measured values (bit 6).
+    ImplausibleValues,
+    /// Front screen pollution (bit 7): the window needs cleaning; ranges may be short or
+    /// missing.
+    Pollution,
+}
+
+impl std::fmt::Display for Condition {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Level(ErrorLevel::Undefined(b)) => write!(f, "undefined error level {b}"),
+            Self::Level(level) => write!(f, "error level {}", level.name()),
+            Self::ImplausibleValues => f.write_str("implausible measured values"),
+            Self::Pollution => f.write_str("front screen polluted"),
+        }
+    }
 }
 
 /// One entry of a B2 error reply: an error type byte and an error number.
@@ -213,6 +255,45 @@ impl Rejection {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn conditions_name_what_is_abnormal_and_leave_info_alone() {
+        assert_eq!(StatusByte(0x10).conditions(), []);
+        assert_eq!(
+            StatusByte(0x11).conditions(),
+            [],
+            "info is normal streaming"
+        );
+        assert_eq!(StatusByte(0x90).conditions(), [Condition::Pollution]);
+        assert_eq!(
+            StatusByte(0xD3).conditions(),
+            [
+                Condition::Level(ErrorLevel::Error),
+                Condition::ImplausibleValues,
+                Condition::Pollution
+            ]
+        );
+        let words: Vec<String> = StatusByte(0xD2)
+            .conditions()
+            .iter()
+            .map(ToString::to_string)
+            .chain(
+                StatusByte(0x17)
+                    .conditions()
+                    .iter()
+                    .map(ToString::to_string),
+            )
+            .collect();
+        assert_eq!(
+            words,
+            [
+                "error level warning",
+                "implausible measured values",
+                "front screen polluted",
+                "undefined error level 7"
+            ]
+        );
+    }
 
     #[test]
     fn status_bytes_of_the_real_capture() {

@@ -51,9 +51,10 @@ Fault specs (--fault, repeatable): DEVICE:KIND[=VALUE][@TRIGGER][,KEY=VALUE]...
   hinge:tow@T                     following error (reset clears it)
   LEN after @t= is a duration, after @req= a request count (default 1); no trigger: from start.
   lms:crc=F  lms:drop=F  lms:garbage=BYTES[,every=DUR]  lms:stall[=DUR]
-  lms:power-cycle[=OFF]  lms:stuck-baud=BAUD        each [@t=DUR|@scan=N]
+  lms:power-cycle[=OFF]  lms:stuck-baud=BAUD  lms:status=HEX   each [@t=DUR|@scan=N]
+  lms:status=90 ends every reply with status byte 90h (front screen polluted) from then on.
 Examples: hinge:estop@t=2.5s  hinge:lost=0.05  hinge:late=30ms@req=20,for=5
-          lms:power-cycle@scan=40  lms:crc=0.01";
+          lms:power-cycle@scan=40  lms:crc=0.01  lms:status=90@scan=100";
 
 #[derive(clap::Args, Debug)]
 struct ServeArgs {
@@ -203,9 +204,10 @@ fn lms_fault(spec: &FaultSpec) -> anyhow::Result<LmsFault> {
         "stall" => "for",
         "power-cycle" => "off",
         "stuck-baud" => "baud",
+        "status" => "byte",
         _ => bail!(
             "--fault {}: the LMS291 has no fault {:?} (known: crc, drop, garbage, stall, \
-             power-cycle, stuck-baud)",
+             power-cycle, stuck-baud, status)",
             spec.text,
             spec.kind
         ),

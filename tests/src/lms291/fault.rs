@@ -52,6 +52,12 @@ pub enum FaultKind {
         /// Bits per second.
         baud: u32,
     },
+    /// From then on every reply ends with this status byte (TL §8.1), e.g. `90h` for a polluted
+    /// front screen or `12h` for a warning; a power cycle keeps it (dirt stays on the window).
+    Status {
+        /// The status byte.
+        byte: u8,
+    },
 }
 
 /// One scripted fault.
@@ -156,6 +162,7 @@ impl FromStr for Fault {
             "stall" => &["for"],
             "power-cycle" => &["off"],
             "stuck-baud" => &["baud"],
+            "status" => &["byte"],
             _ => &[],
         };
         if let Some((k, _)) = pairs.iter().find(|(k, _)| !allowed.contains(k))
@@ -189,6 +196,18 @@ impl FromStr for Fault {
                     None => 500_000,
                 },
             },
+            "status" => FaultKind::Status {
+                byte: {
+                    let v = get("byte").ok_or_else(|| bad("needs byte=…".into()))?;
+                    let hex = v
+                        .strip_prefix("0x")
+                        .or_else(|| v.strip_suffix('h'))
+                        .unwrap_or(v);
+                    u8::from_str_radix(hex, 16).map_err(|_| {
+                        bad(format!("byte {v:?} is not a hex byte (90, 0x90 or 90h)"))
+                    })?
+                },
+            },
             other => {
                 return Err(FaultSpecError::UnknownKind {
                     spec: spec.to_string(),
@@ -220,6 +239,7 @@ impl fmt::Display for Fault {
             }
             FaultKind::PowerCycle { off } => write!(f, "power-cycle:off={}", d(off))?,
             FaultKind::StuckBaud { baud } => write!(f, "stuck-baud:baud={baud}")?,
+            FaultKind::Status { byte } => write!(f, "status:byte={byte:02X}")?,
         }
         match self.when {
             Trigger::At(t) => write!(f, "@t={}", d(t)),
@@ -251,6 +271,7 @@ mod tests {
             "stall:for=3000ms@t=2000ms",
             "stall@t=0ms",
             "stuck-baud:baud=38400@t=0ms",
+            "status:byte=90@scans=40",
         ] {
             let f: Fault = spec.parse().unwrap();
             assert_eq!(f.to_string(), spec);
@@ -263,5 +284,11 @@ mod tests {
         assert!("crc".parse::<Fault>().is_err());
         assert!("crc:fraction=0.1,colour=red".parse::<Fault>().is_err());
         assert!("stall@when=now".parse::<Fault>().is_err());
+        for byte in ["0x12", "12h", "12"] {
+            let f: Fault = format!("status:byte={byte}").parse().unwrap();
+            assert_eq!(f.kind, FaultKind::Status { byte: 0x12 });
+        }
+        assert!("status:byte=zz".parse::<Fault>().is_err());
+        assert!("status".parse::<Fault>().is_err());
     }
 }

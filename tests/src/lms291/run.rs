@@ -10,7 +10,7 @@ use tiltscan_daemon::transport::RxChunk;
 use tiltscan_protocol::scene::geometry::ScanField;
 use tiltscan_protocol::sick::{
     ACK, BaudRate, Deframer, DeviceRequest, Event, MeasuredValues, NAK, PartialScan,
-    RealTimeIndices, Reply, ReplyTelegram, ScanInfo, ValuesRequest,
+    RealTimeIndices, Reply, ReplyTelegram, ScanInfo, StatusByte, ValuesRequest,
 };
 use tokio::time::{Instant, sleep_until};
 
@@ -306,6 +306,7 @@ impl<P: DevicePort> Sim<P> {
                     self.pending_baud = None;
                     self.port.set_baud(baud);
                 }
+                FaultKind::Status { byte } => self.dev.status = StatusByte(byte),
             }
         }
     }

@@ -418,6 +418,31 @@ fn scanner_garbage_and_crc_errors() {
 }
 
 #[test]
+fn a_polluted_front_screen_is_named_for_each_scene_and_its_scans_are_kept() {
+    let _real_time = crate::real_time_blocking();
+    let (out, dir) = fault_run(11, &["lms:status=90"], &sweep_args());
+    assert_ok(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let c = dir.path().join("c");
+    all_valid(&c);
+    let all = scenes(&c);
+    assert_eq!(all.len(), 2);
+    for (path, scene) in all {
+        assert!(
+            scene.scans.iter().all(|s| s.status == 0x90),
+            "{}",
+            path.display()
+        );
+        let line = format!(
+            "tiltscand: the scanner reported front screen polluted in {n} of {n} scans of {}",
+            path.display(),
+            n = scene.scans.len()
+        );
+        assert!(stderr.contains(&line), "{line:?} not in {stderr}");
+    }
+}
+
+#[test]
 fn scanner_power_cycle_mid_sweep() {
     let _real_time = crate::real_time_blocking();
     let (out, dir) = fault_run(4, &["lms:power-cycle@scan=200,off=300ms"], &sweep_args());
@@ -700,6 +725,11 @@ fn the_service_over_its_control_socket() {
     let idle = a.wait_idle();
     assert_eq!(idle["status"]["completed"], 2);
     assert_eq!(idle["status"]["last_outcome"], "complete");
+    assert_eq!(
+        idle["status"]["scanner_warnings"],
+        serde_json::json!([]),
+        "a healthy scanner"
+    );
     // SIGTERM mid-capture: the scan in flight is finished, the scene closed, exit 0.
     assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
     std::thread::sleep(Duration::from_millis(1500));

@@ -911,9 +911,6 @@ async fn service_rig(
 
 #[tokio::test(start_paused = true)]
 async fn a_scanner_power_cycled_between_captures_is_set_up_again_and_the_next_scene_is_whole() {
-    use tiltscan_daemon::capture::{HingeDevice, ScannerDevice};
-    use tiltscan_daemon::store::{Corpus, StoreOptions};
-    use tiltscan_protocol::corpus::CorpusInfo;
     use tiltscan_protocol::scene::SceneOutcome;
 
     let _serial = ONE_AT_A_TIME.lock().await;
@@ -938,14 +935,7 @@ async fn a_scanner_power_cycled_between_captures_is_set_up_again_and_the_next_sc
         "set up before the first power cycle"
     );
     let dir = tempfile::tempdir().unwrap();
-    let info = CorpusInfo::new(
-        "test",
-        capturer.scanner().info(),
-        capturer.hinge().info(),
-        capturer.options().settings,
-        capturer.options().calibration,
-    );
-    let corpus = Corpus::open_or_create(dir.path(), &info, StoreOptions::default()).unwrap();
+    let corpus = rig_corpus(&capturer, dir.path());
     let (_stop_tx, mut stop) = tokio::sync::watch::channel(false);
 
     tokio::time::sleep_until(t0 + Duration::from_secs(8)).await;
@@ -968,6 +958,86 @@ async fn a_scanner_power_cycled_between_captures_is_set_up_again_and_the_next_sc
     // -3°..3° swept at 0.33° a scan: 18 scans.
     for r in [&first, &second] {
         assert!(r.scans >= 18, "{r:?}");
+        assert_eq!(r.scanner_conditions, [], "a healthy unit's status byte");
+    }
+}
+
+/// A corpus for scenes of [`service_rig`]'s capturer in `dir`.
+fn rig_corpus(
+    capturer: &tiltscan_daemon::capture::Capturer<
+        tiltscan_daemon::capture::drivers::LmsScanner,
+        tiltscan_daemon::capture::drivers::PowerCubeHinge<tiltscan_daemon::transport::can::BusNode>,
+    >,
+    dir: &std::path::Path,
+) -> tiltscan_daemon::store::Corpus {
+    use tiltscan_daemon::capture::{HingeDevice, ScannerDevice};
+    let info = tiltscan_protocol::corpus::CorpusInfo::new(
+        "test",
+        capturer.scanner().info(),
+        capturer.hinge().info(),
+        capturer.options().settings,
+        capturer.options().calibration,
+    );
+    tiltscan_daemon::store::Corpus::open_or_create(
+        dir,
+        &info,
+        tiltscan_daemon::store::StoreOptions::default(),
+    )
+    .unwrap()
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_polluted_front_screen_is_reported_per_scene_and_kept_in_every_scan() {
+    use tiltscan_protocol::scene::{SceneOutcome, read_scene};
+    use tiltscan_protocol::sick::Condition;
+
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // The window gets dirty after the 21st scan the unit sends, mid-way through the first
+    // scene (of its 30 scans, the first dozen go by while the hinge travels to the start):
+    // status byte 90h from then on.
+    let config = Lms291Config {
+        faults: vec![Fault {
+            when: Trigger::AfterScans(21),
+            kind: FaultKind::Status { byte: 0x90 },
+        }],
+        ..quick_config()
+    };
+    let (mut capturer, _lms) = service_rig(config).await;
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = rig_corpus(&capturer, dir.path());
+    let (_stop_tx, mut stop) = tokio::sync::watch::channel(false);
+    for scene in 0..2 {
+        let r = capturer
+            .capture_scene(&corpus, &mut stop, &mut |_| {})
+            .await
+            .unwrap();
+        assert_eq!(r.outcome, SceneOutcome::Complete, "{r:?}");
+        let file = read_scene(std::fs::File::open(&r.path).unwrap()).unwrap();
+        let polluted = file.scans.iter().filter(|s| s.status == 0x90).count() as u32;
+        assert!(
+            file.scans
+                .iter()
+                .all(|s| s.status == 0x90 || s.status == 0x10),
+            "every scan kept with its own status byte"
+        );
+        assert_eq!(r.scanner_conditions, [(Condition::Pollution, polluted)]);
+        if scene == 0 {
+            // Scans before the 6th telegram are clean; the rest are not.
+            assert!(
+                polluted > 0 && polluted < r.scans,
+                "{polluted} of {}",
+                r.scans
+            );
+        } else {
+            assert_eq!(polluted, r.scans, "dirty for the whole second scene");
+        }
+        assert_eq!(
+            r.scanner_warnings(),
+            [format!(
+                "front screen polluted in {polluted} of {} scans",
+                r.scans
+            )]
+        );
     }
 }
 
