@@ -60,6 +60,17 @@ pub enum CanBusError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A SocketCAN interface's transmit queue stayed full for [`TX_QUEUE_WAIT`].
+    #[error(
+        "{bus}: the transmit queue stayed full for {} ms: no node acknowledges the frames (is \
+         the module powered, the bus terminated at both ends, its bit rate the module's?), or \
+         the queue is too short for the traffic (`ip link set {bus} txqueuelen 100`)",
+        TX_QUEUE_WAIT.as_millis()
+    )]
+    TxQueueFull {
+        /// The interface.
+        bus: String,
+    },
     /// The bus was closed.
     #[error("{0}: the bus is closed")]
     Closed(String),
@@ -353,6 +364,45 @@ fn from_socketcan(frame: &socketcan::CanFrame) -> Option<CanFrame> {
     }
 }
 
+/// How long a SocketCAN send waits for room in the interface's transmit queue. The queue
+/// (`txqueuelen`, 10 frames by default) fills when frames go out slower than they are sent, for
+/// a moment under load or for good when no node acknowledges them, and the kernel then answers
+/// `ENOBUFS` at once instead of blocking (a socket that polls writable can still get it).
+pub const TX_QUEUE_WAIT: Duration = Duration::from_millis(100);
+/// The pause between two tries while the queue is full: about two frames' time at 500 kbit/s
+/// times ten, short against the hinge's reply timeouts.
+const TX_QUEUE_RETRY: Duration = Duration::from_millis(1);
+
+/// Runs `attempt` until it succeeds, fails for another reason than `full`, or [`TX_QUEUE_WAIT`]
+/// has passed since the first try; returns the last result, and whether the queue was full.
+async fn retry_while_full<F, Fut>(
+    mut attempt: F,
+    full: impl Fn(&std::io::Error) -> bool,
+) -> Result<(), (std::io::Error, bool)>
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = std::io::Result<()>>,
+{
+    let give_up = Instant::now() + TX_QUEUE_WAIT;
+    loop {
+        match attempt().await {
+            Ok(()) => return Ok(()),
+            Err(e) if full(&e) => {
+                if Instant::now() >= give_up {
+                    return Err((e, true));
+                }
+                tokio::time::sleep(TX_QUEUE_RETRY).await;
+            }
+            Err(e) => return Err((e, false)),
+        }
+    }
+}
+
+/// Whether a send failed because the interface's transmit queue is full.
+fn queue_full(e: &std::io::Error) -> bool {
+    e.raw_os_error() == Some(libc::ENOBUFS)
+}
+
 impl CanBus for SocketCanBus {
     async fn send(&mut self, frame: &CanFrame) -> Result<(), CanBusError> {
         let Some(out) = to_socketcan(frame) else {
@@ -360,12 +410,20 @@ impl CanBus for SocketCanBus {
             // than send something else.
             return Err(CanBusError::Closed(self.name.clone()));
         };
-        self.socket
-            .write_frame(out)
+        let socket = &self.socket;
+        retry_while_full(|| socket.write_frame(out), queue_full)
             .await
-            .map_err(|source| CanBusError::SocketCan {
-                bus: self.name.clone(),
-                source,
+            .map_err(|(source, full)| {
+                if full {
+                    CanBusError::TxQueueFull {
+                        bus: self.name.clone(),
+                    }
+                } else {
+                    CanBusError::SocketCan {
+                        bus: self.name.clone(),
+                        source,
+                    }
+                }
             })
     }
 
@@ -490,5 +548,66 @@ impl CanBus for AnyCanBus {
             Self::SocketCan(b) => b.name(),
             Self::Slcan(b) => b.name(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io;
+
+    use super::*;
+
+    fn enobufs() -> io::Error {
+        io::Error::from_raw_os_error(libc::ENOBUFS)
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_send_waits_for_room_in_a_full_transmit_queue() {
+        let start = Instant::now();
+        let mut tries = 0;
+        let sent = retry_while_full(
+            || {
+                tries += 1;
+                let t = tries;
+                async move { if t <= 5 { Err(enobufs()) } else { Ok(()) } }
+            },
+            queue_full,
+        )
+        .await;
+        assert!(sent.is_ok());
+        assert_eq!(tries, 6);
+        assert!(start.elapsed() >= TX_QUEUE_RETRY * 5);
+        assert!(start.elapsed() < TX_QUEUE_WAIT);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_queue_that_stays_full_gives_up_after_the_wait_and_other_errors_at_once() {
+        let start = Instant::now();
+        let (e, full) = retry_while_full(|| async { Err(enobufs()) }, queue_full)
+            .await
+            .unwrap_err();
+        assert!(full && queue_full(&e));
+        assert!(start.elapsed() >= TX_QUEUE_WAIT);
+        assert!(start.elapsed() < TX_QUEUE_WAIT + TX_QUEUE_RETRY * 2);
+        let message = CanBusError::TxQueueFull { bus: "can0".into() }.to_string();
+        assert!(
+            message.starts_with("can0: the transmit queue stayed full for 100 ms")
+                && message.contains("ip link set can0 txqueuelen"),
+            "{message}"
+        );
+
+        let start = Instant::now();
+        let mut tries = 0;
+        let (e, full) = retry_while_full(
+            || {
+                tries += 1;
+                async { Err(io::Error::from_raw_os_error(libc::ENETDOWN)) }
+            },
+            queue_full,
+        )
+        .await
+        .unwrap_err();
+        assert!(!full && e.raw_os_error() == Some(libc::ENETDOWN));
+        assert_eq!((tries, start.elapsed()), (1, Duration::ZERO), "not retried");
     }
 }
