@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use super::data::{RunData, ScenePoints, SweepRow};
 use super::stats::{self, Group};
 use super::svg::{
-    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, num, tick_label,
-    ticks, viridis, viridis_dark,
+    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, rect_path,
+    tick_label, ticks, viridis, viridis_dark,
 };
 
 /// One figure: its file name (without extension), caption and drawing.
@@ -117,13 +117,11 @@ pub fn similarity(run: &RunData) -> Figure {
                 .unwrap_or(0.0);
             let level = ((v.clamp(0.0, 1.0) * LEVELS as f64).floor() as usize).min(LEVELS - 1);
             let d = paths.entry(level).or_default();
-            d.push_str(&format!(
-                "M{} {}h{}v{}h-{}z",
-                num(left + c as f64 * cell),
-                num(top + r as f64 * cell),
-                num(cell),
-                num(cell),
-                num(cell)
+            d.push_str(&rect_path(
+                left + c as f64 * cell,
+                top + r as f64 * cell,
+                left + (c + 1) as f64 * cell,
+                top + (r + 1) as f64 * cell,
             ));
         }
     }
@@ -360,13 +358,11 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
                 while c < SCENE_COLS && colour[r * SCENE_COLS + c] == Some(t) {
                     c += 1;
                 }
-                paths.entry(t).or_default().push_str(&format!(
-                    "M{} {}h{}v{}h-{}z",
-                    num(left + start as f64 * SCENE_CELL),
-                    num(top + r as f64 * SCENE_CELL),
-                    num((c - start) as f64 * SCENE_CELL),
-                    num(SCENE_CELL),
-                    num((c - start) as f64 * SCENE_CELL)
+                paths.entry(t).or_default().push_str(&rect_path(
+                    left + start as f64 * SCENE_CELL,
+                    top + r as f64 * SCENE_CELL,
+                    left + c as f64 * SCENE_CELL,
+                    top + (r + 1) as f64 * SCENE_CELL,
                 ));
             }
         }
@@ -1064,6 +1060,88 @@ mod tests {
     }
 
     use super::{similarity as similarity_figure, topics as topics_figure};
+
+    /// The demo's 82 segments make cells 640/82 = 7.8049 units wide. Drawn with widths rounded
+    /// on their own, they left gaps of up to 0.02 px that crisp edges turned into whole white
+    /// pixel columns (or rows) wherever a gap fell on a pixel centre: two in the demo's figure.
+    /// Drawn from shared edges, a uniform matrix is one colour throughout, for any count.
+    #[test]
+    fn similarity_cells_of_any_width_leave_no_seams() {
+        for n in [41, 57, 82, 97, 113, 131] {
+            let segments: Vec<SegmentRow> = (0..n)
+                .map(|i| SegmentRow {
+                    scene: format!("s{}", i / 2),
+                    index: i % 2,
+                    points: 100,
+                    truth: Some("one".into()),
+                    lda: 0,
+                    theta: vec![1.0],
+                    hclust: BTreeMap::new(),
+                })
+                .collect();
+            let run = RunData {
+                corpus: "c".into(),
+                classes: 1,
+                settings: RunSettings {
+                    kind: 2,
+                    support: 0.2,
+                    raster: 3,
+                    levels: 13,
+                    alpha: 0.1,
+                    beta: 0.1,
+                    topics: 1,
+                    iterations: 1,
+                    seed: 0,
+                    chains: 1,
+                },
+                segments,
+                similarity: vec![vec![0.0; n]; n],
+                class_similarity: None,
+                accuracy: None,
+                scenes: vec![],
+                damaged_scenes: vec![],
+            };
+            let figure = similarity_figure(&run);
+            let scale = crate::report::PNG_SCALE;
+            let (w, h) = (figure.svg.width() * scale, figure.svg.height() * scale);
+            let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h).unwrap();
+            resvg::render(
+                &laid_out(&figure),
+                resvg::tiny_skia::Transform::from_scale(scale as f32, scale as f32),
+                &mut pixmap.as_mut(),
+            );
+            let v = u32::from_str_radix(viridis(0.5 / 64.0).trim_start_matches('#'), 16).unwrap();
+            let cell = [(v >> 16) as u8, (v >> 8) as u8, v as u8, 255];
+            let px: Vec<[u8; 4]> = pixmap
+                .data()
+                .chunks_exact(4)
+                .map(|p| [p[0], p[1], p[2], p[3]])
+                .collect();
+            let at = |x: u32, y: u32| px[(y * w + x) as usize];
+            // The matrix's pixels are the cell colour's; its box must be all of it. The colour
+            // bar beside it (300 units high) may hold that colour too: the box's width comes
+            // from a row near the bottom, below the bar, its height from a column in it.
+            let rows_with = |x: u32| (0..h).filter(move |&y| at(x, y) == cell);
+            let y_bottom = (0..h)
+                .filter(|&y| (0..w).any(|x| at(x, y) == cell))
+                .max()
+                .unwrap();
+            let near_bottom: Vec<u32> = (0..w).filter(|&x| at(x, y_bottom - 4) == cell).collect();
+            let (x0, x1) = (near_bottom[0], near_bottom[near_bottom.len() - 1]);
+            let y0 = rows_with(x0 + 4).min().unwrap();
+            let y1 = rows_with(x0 + 4).max().unwrap();
+            assert!(
+                x1 - x0 >= 1270 && y1 - y0 >= 1270,
+                "n {n}: {x0}..{x1} × {y0}..{y1}"
+            );
+            let seams: Vec<(u32, u32)> = (y0..=y1)
+                .flat_map(|y| (x0..=x1).map(move |x| (x, y)))
+                .filter(|&(x, y)| at(x, y) == [255; 4])
+                .take(5)
+                .collect();
+            assert_eq!(seams, [], "n {n}: white pixels inside the matrix");
+        }
+    }
 
     /// The figure as resvg lays it out, text shaped with the report's embedded font.
     fn laid_out(f: &Figure) -> resvg::usvg::Tree {

@@ -42,6 +42,15 @@ pub fn num(v: f64) -> String {
     s
 }
 
+/// A rectangle from (x0, y0) to (x1, y1) as path data in absolute coordinates. Cells of a grid
+/// drawn with it from their cumulative edges share the very same rounded numbers, so they abut
+/// exactly: a width rounded on its own (`h7.8` for a 7.8049 cell) leaves gaps that crisp edges
+/// turn into whole white pixel columns where a gap falls on a pixel centre.
+pub fn rect_path(x0: f64, y0: f64, x1: f64, y1: f64) -> String {
+    let (x0, y0, x1, y1) = (num(x0), num(y0), num(x1), num(y1));
+    format!("M{x0} {y0}H{x1}V{y1}H{x0}z")
+}
+
 /// Escapes text for XML content and attribute values.
 pub fn escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
