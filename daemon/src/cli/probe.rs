@@ -46,6 +46,12 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
             .trim_end_matches('\0')
             .trim()
             .to_owned();
+        let conditions: Vec<String> = s
+            .status_byte
+            .conditions()
+            .iter()
+            .map(ToString::to_string)
+            .collect();
         let units = format!("{:?}", s.config.units);
         let mode = format!("{:?}", s.config.measuring_mode);
         let out = std::io::stdout();
@@ -65,7 +71,9 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
                     "measuring_mode": mode,
                     "software": software,
                     "device_status": s.status.device_status,
-                    "ok": s.status.device_status == 0,
+                    "status_byte": s.status_byte.0,
+                    "conditions": conditions,
+                    "ok": s.status.device_status == 0 && conditions.is_empty(),
                 },
                 "hinge": {
                     "bus": args.can,
@@ -102,10 +110,14 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
             writeln!(
                 out,
                 "  status    {} (software {software})",
-                if s.status.device_status == 0 {
-                    "ok".to_owned()
-                } else {
-                    format!("DEFECTIVE, device status {}", s.status.device_status)
+                match (s.status.device_status, conditions.is_empty()) {
+                    (0, true) => "ok".to_owned(),
+                    (0, false) => format!(
+                        "{} (status byte {:02X}h)",
+                        conditions.join(", "),
+                        s.status_byte.0
+                    ),
+                    (d, _) => format!("DEFECTIVE, device status {d}"),
                 }
             )?;
             writeln!(out, "hinge    module {} on {}", args.module_id, args.can)?;

@@ -38,8 +38,8 @@ use std::time::Duration;
 
 use tiltscan_protocol::sick::{
     Availability, BaudRate, ConfigBlock, Disposition, MeasuringMode, ModeChange, OperatingMode,
-    Password, Rejection, Reply, ReplyTelegram, Request, Resolution, ScanAngle, StatusReport, Units,
-    Variant,
+    Password, Rejection, Reply, ReplyTelegram, Request, Resolution, ScanAngle, StatusByte,
+    StatusReport, Units, Variant,
 };
 use tokio::time::{Instant, sleep};
 
@@ -149,6 +149,10 @@ pub struct DeviceInfo {
     pub baud: BaudRate,
     /// Status block read during init.
     pub status: Box<StatusReport>,
+    /// The status byte of the status block's telegram: its conditions
+    /// ([`StatusByte::conditions`]) say whether the unit reported a warning, implausible values
+    /// or a polluted front screen when it was set up.
+    pub status_byte: StatusByte,
     /// Configuration in force after init.
     pub config: ConfigBlock,
     /// Variant in force after init (as the scanner confirmed it).
@@ -532,6 +536,15 @@ async fn init<L: SerialLink>(
             "the LMS reports a device error"
         );
     }
+    let conditions = status_telegram.status.conditions();
+    if !conditions.is_empty() {
+        let conditions: Vec<String> = conditions.iter().map(ToString::to_string).collect();
+        tracing::warn!(
+            status = format!("{:02X}h", status_telegram.status.0),
+            conditions = conditions.join(", "),
+            "the LMS reports an abnormal status"
+        );
+    }
     let mut config = match transact(link, rx, c, &Request::ReadConfig, t.normal, c.tries)
         .await?
         .reply
@@ -599,6 +612,7 @@ async fn init<L: SerialLink>(
         found_at,
         baud,
         status,
+        status_byte: status_telegram.status,
         config,
         variant,
     })

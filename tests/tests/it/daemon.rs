@@ -313,6 +313,38 @@ fn the_probe_finds_both_devices() {
     assert_eq!(v["hinge"]["module_id"], 11);
     assert!(v["hinge"]["state"].as_str().unwrap().contains("HOME_OK"));
     assert!(v["hinge"]["max_deg"].as_f64().unwrap() > 30.0);
+    assert_eq!(v["scanner"]["status_byte"], 0x10);
+    assert_eq!(v["scanner"]["conditions"], serde_json::json!([]));
+    assert_eq!(v["scanner"]["ok"], true);
+}
+
+#[test]
+fn the_probe_names_what_the_scanners_status_byte_reports() {
+    let _real_time = crate::real_time_blocking();
+    // A warning and a polluted front screen.
+    let sim = Sim::start(2, &["--fault", "lms:status=92"]);
+    let probe = |json: bool| {
+        let out = Command::new(tiltscand())
+            .arg("probe")
+            .args(json.then_some("--json"))
+            .args(["--lms", &sim.lms, "--can", &sim.can, "--module-id", MODULE])
+            .output()
+            .unwrap();
+        assert_ok(&out);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let text = probe(false);
+    assert!(
+        text.contains("status    error level warning, front screen polluted (status byte 92h)"),
+        "{text}"
+    );
+    let v: Value = serde_json::from_str(&probe(true)).unwrap();
+    assert_eq!(v["scanner"]["status_byte"], 0x92);
+    assert_eq!(
+        v["scanner"]["conditions"],
+        serde_json::json!(["error level warning", "front screen polluted"])
+    );
+    assert_eq!(v["scanner"]["ok"], false);
 }
 
 #[test]
