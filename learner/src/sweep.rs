@@ -20,6 +20,10 @@
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
 //!
+//! - One process at a time writes into a sweep folder: [`sweep`] and [`merge`] hold its
+//!   [`SweepLock`] (an advisory lock on `sweep/lock`, released when the process ends), and a
+//!   second one is refused ([`SweepError::Busy`]), naming the folder and the holder's pid.
+//!
 //! `sweep/sweep.json` records the corpus (a fingerprint of its scene files), the grid, the fixed
 //! settings and the shard: a folder is resumed only by the same sweep, and a `run.json` in it
 //! must be a run of the same segments ([`check_out`]).
@@ -52,6 +56,9 @@ pub const SPEC_FILE: &str = "sweep.json";
 pub const RUN_FILE: &str = "run.json";
 /// The cached words of each feature setting, in [`SWEEP_DIR`].
 pub const FEATURES_DIR: &str = "features";
+/// The lock file in [`SWEEP_DIR`] ([`SweepLock`]): whoever holds its lock is the one process
+/// writing into the folder, and its process id is in it.
+pub const LOCK_FILE: &str = "lock";
 
 /// Why a sweep could not run.
 #[derive(Debug, thiserror::Error)]
@@ -110,6 +117,20 @@ pub enum SweepError {
         /// What differs.
         message: String,
     },
+    /// Another process (a sweep or `sweep merge`) holds the folder's [`SweepLock`].
+    #[error(
+        "{}: another sweep or sweep merge{} is writing into this folder; let it finish or stop \
+         it, or use another --out",
+        dir.display(),
+        pid.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    Busy {
+        /// The sweep folder (`OUT/sweep`).
+        dir: PathBuf,
+        /// The process holding the lock, as it wrote it into the lock file; `None` when the
+        /// file does not say (yet).
+        pid: Option<u32>,
+    },
     /// Merging found shards missing, repeated or from different sweeps.
     #[error("merge: {0}")]
     Merge(String),
@@ -125,6 +146,88 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
     move |e| SweepError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
+    }
+}
+
+/// The exclusive right to write into `OUT/sweep/`: an advisory lock (`flock`) on
+/// `OUT/sweep/lock` ([`LOCK_FILE`]), held by [`sweep`] and [`merge`] while they read and write
+/// the folder, so that two processes never append to (or truncate, or replace) one
+/// `results.jsonl`. The operating system releases the lock when the process ends, however it
+/// ends: a lock file left by a killed sweep blocks nothing. The file itself stays (removing it
+/// would let a third process lock a new file while a second still waits on the old one); while
+/// held it holds the holder's process id, for the message of [`SweepError::Busy`].
+#[derive(Debug)]
+pub struct SweepLock {
+    file: File,
+    out: PathBuf,
+}
+
+impl SweepLock {
+    /// Takes the lock of the sweep folder of the output folder `out`, creating `out/sweep/` and
+    /// the lock file when missing; [`SweepError::Busy`] when another process holds it. Held
+    /// until the value is dropped.
+    pub fn acquire(out: &Path) -> Result<Self, SweepError> {
+        let dir = out.join(SWEEP_DIR);
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        let path = dir.join(LOCK_FILE);
+        // Not truncated on opening: the file may be another holder's, with its pid.
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                // Read without the lock: in the instant between its locking and its writing,
+                // the holder's pid is not there yet.
+                let mut text = String::new();
+                let pid = std::io::Read::read_to_string(&mut file, &mut text)
+                    .ok()
+                    .and_then(|_| text.trim().parse().ok());
+                return Err(SweepError::Busy { dir, pid });
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(SweepError::Io {
+                    path,
+                    message: format!(
+                        "cannot lock it ({e}); a sweep needs a file system with file locks \
+                         (flock), so that two sweeps never write into one folder"
+                    ),
+                });
+            }
+        }
+        file.set_len(0).map_err(io_err(&path))?;
+        writeln!(file, "{}", std::process::id()).map_err(io_err(&path))?;
+        Ok(Self {
+            file,
+            out: out.to_path_buf(),
+        })
+    }
+
+    /// [`SweepLock::acquire`] when `out/sweep/` exists; `None` (and nothing created) when it
+    /// does not. For refusing a second sweep early, before anything is written.
+    pub fn acquire_if_present(out: &Path) -> Result<Option<Self>, SweepError> {
+        if out.join(SWEEP_DIR).is_dir() {
+            Self::acquire(out).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// The output folder whose `sweep/` this lock is of.
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+}
+
+impl Drop for SweepLock {
+    fn drop(&mut self) {
+        // Still held here: no pid of a process that is gone stays behind. Closing the file
+        // releases the lock.
+        let _ = self.file.set_len(0);
     }
 }
 
@@ -874,7 +977,10 @@ impl Job {
 }
 
 /// Runs the sweep of `grid` (or its `shard`) over `prepared` with the fixed settings of `base`
-/// into `out/sweep/`, resuming what is there. `progress` is called after every run.
+/// into `out/sweep/`, resuming what is there. `progress` is called after every run. The
+/// folder's [`SweepLock`] is taken (after checking that the folder holds nothing of another
+/// sweep, so that a refused sweep creates nothing) and held until the sweep ends: a sweep
+/// already running there is [`SweepError::Busy`].
 pub fn sweep(
     corpus: &str,
     prepared: &Prepared,
@@ -884,17 +990,27 @@ pub fn sweep(
     out: &Path,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<SweepOutcome, SweepError> {
+    checked_spec(corpus, prepared, base, grid, shard, out)?;
+    let lock = SweepLock::acquire(out)?;
+    sweep_locked(&lock, corpus, prepared, base, grid, shard, progress)
+}
+
+/// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
+/// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
+/// under it).
+pub fn sweep_locked(
+    lock: &SweepLock,
+    corpus: &str,
+    prepared: &Prepared,
+    base: &RunConfig,
+    grid: &Grid,
+    shard: Option<Shard>,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<SweepOutcome, SweepError> {
     let start = Instant::now();
-    if prepared.scored().is_empty() {
-        return Err(SweepError::NoTruth(corpus.to_owned()));
-    }
-    grid.validate().map_err(|message| SweepError::Grid {
-        path: PathBuf::from("grid"),
-        message,
-    })?;
-    method::check_classes(prepared, base.classes)?;
-    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
-    check_out(&spec, prepared, out)?;
+    let out = lock.out();
+    // Again under the lock: the folder may have changed since a check before it.
+    let spec = checked_spec(corpus, prepared, base, grid, shard, out)?;
     let dir = out.join(SWEEP_DIR);
     let features_dir = dir.join(FEATURES_DIR);
     std::fs::create_dir_all(&features_dir).map_err(io_err(&features_dir))?;
@@ -999,6 +1115,28 @@ pub fn sweep(
     })
 }
 
+/// The spec of the sweep, after checking that it can run into `out` ([`check_out`]).
+fn checked_spec(
+    corpus: &str,
+    prepared: &Prepared,
+    base: &RunConfig,
+    grid: &Grid,
+    shard: Option<Shard>,
+    out: &Path,
+) -> Result<SweepSpec, SweepError> {
+    if prepared.scored().is_empty() {
+        return Err(SweepError::NoTruth(corpus.to_owned()));
+    }
+    grid.validate().map_err(|message| SweepError::Grid {
+        path: PathBuf::from("grid"),
+        message,
+    })?;
+    method::check_classes(prepared, base.classes)?;
+    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
+    check_out(&spec, prepared, out)?;
+    Ok(spec)
+}
+
 /// The documents of one feature setting: from the cache, or computed and cached. The flag
 /// says whether they were computed.
 fn feature_documents(
@@ -1090,7 +1228,8 @@ pub struct Merged {
 /// Joins the `sweep/` folders of the shard output folders `inputs` into `out/sweep/`: the
 /// shards must be of one sweep, each shard exactly once and all of them there; rows are written
 /// in grid order. The first input's run files (`run.json` and the rest beside it) are copied to
-/// `out`, so `report out` shows the run with the whole sweep.
+/// `out`, so `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
+/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`].
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Merge("no shard folders given".into()));
@@ -1172,8 +1311,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     }
     sort_rows(&mut rows);
 
+    // Nothing is written before the shards are checked; then nothing while a sweep (or
+    // another merge) writes into `out`.
+    let _lock = SweepLock::acquire(out)?;
     let dir = out.join(SWEEP_DIR);
-    std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
     let merged = SweepSpec {
         shard: None,
         ..spec
@@ -1354,6 +1495,121 @@ mod tests {
         std::fs::write(&path, format!("{a}\n{b}")).unwrap();
         let (rows, good) = read_results(&path).unwrap();
         assert_eq!((rows.len(), good as usize), (2, a.len() + b.len() + 1));
+    }
+
+    #[test]
+    fn one_sweep_folder_one_lock_holder_and_a_dead_ones_file_blocks_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        assert!(SweepLock::acquire_if_present(&out).unwrap().is_none());
+        assert!(!out.exists(), "acquire_if_present created the folder");
+        let held = SweepLock::acquire(&out).unwrap();
+        let lock_path = out.join(SWEEP_DIR).join(LOCK_FILE);
+        let pid = std::process::id();
+        assert_eq!(
+            std::fs::read_to_string(&lock_path).unwrap(),
+            format!("{pid}\n")
+        );
+        // flock is per open file: a second taker, even in this process, is refused.
+        for second in [
+            SweepLock::acquire(&out).map(|_| ()),
+            SweepLock::acquire_if_present(&out).map(|_| ()),
+        ] {
+            let e = second.unwrap_err();
+            assert!(
+                matches!(e, SweepError::Busy { pid: Some(p), .. } if p == pid),
+                "{e}"
+            );
+            let e = e.to_string();
+            let folder = out.join(SWEEP_DIR).display().to_string();
+            assert!(
+                e.starts_with(&folder) && e.contains(&format!("(pid {pid})")),
+                "{e}"
+            );
+        }
+        drop(held);
+        assert_eq!(std::fs::read_to_string(&lock_path).unwrap(), "");
+        // A lock file left by a killed process (its pid still in it): no one holds the lock.
+        std::fs::write(&lock_path, "4194999\n").unwrap();
+        let again = SweepLock::acquire_if_present(&out).unwrap().unwrap();
+        assert_eq!(again.out(), out);
+        assert_eq!(
+            std::fs::read_to_string(&lock_path).unwrap(),
+            format!("{pid}\n")
+        );
+    }
+
+    /// A shard folder `dir` of a one-shard sweep with two LDA runs, its results file holding
+    /// `lines` (rows of [`shard_rows`], as JSON, or any text).
+    fn shard_folder(dir: &Path, lines: &[String]) -> PathBuf {
+        let spec = SweepSpec {
+            corpus: "c".into(),
+            grid: merge_grid(),
+            classes: 2,
+            iterations: 10,
+            burn_in: 5,
+            seed: 1,
+            chains: 1,
+            max_document_frequency: None,
+            segments: 3,
+            shard: Some(Shard { index: 1, count: 1 }),
+            corpus_fingerprint: None,
+            damaged_scenes: Vec::new(),
+        };
+        let sweep_dir = dir.join(SWEEP_DIR);
+        std::fs::create_dir_all(&sweep_dir).unwrap();
+        std::fs::write(
+            sweep_dir.join(SPEC_FILE),
+            serde_json::to_string(&spec).unwrap(),
+        )
+        .unwrap();
+        std::fs::write(sweep_dir.join(RESULTS_FILE), lines.join("\n") + "\n").unwrap();
+        dir.to_path_buf()
+    }
+
+    fn merge_grid() -> Grid {
+        Grid {
+            types: vec![2],
+            supports: vec![0.2],
+            rasters: vec![3],
+            levels: vec![5],
+            alphas: vec![0.1, 0.2],
+            betas: vec![0.05],
+            linkages: false,
+            max_document_frequencies: Vec::new(),
+            seeds: Vec::new(),
+        }
+    }
+
+    /// The two rows of [`shard_folder`]'s sweep, with results.
+    fn shard_rows() -> Vec<SweepRow> {
+        let mut rows: Vec<SweepRow> = todo(&merge_grid(), None, &HashSet::new())
+            .iter()
+            .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+            .collect();
+        for (r, accuracy) in rows.iter_mut().zip([0.75, 0.5]) {
+            r.accuracy = accuracy;
+            r.seconds = 2.0;
+        }
+        rows
+    }
+
+    fn json(row: &SweepRow) -> String {
+        serde_json::to_string(row).unwrap()
+    }
+
+    #[test]
+    fn merge_into_a_folder_being_written_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        let rows = shard_rows();
+        let shard = shard_folder(&tmp.path().join("shard"), &[json(&rows[0]), json(&rows[1])]);
+        let out = tmp.path().join("out");
+        let held = SweepLock::acquire(&out).unwrap();
+        let e = merge(std::slice::from_ref(&shard), &out).unwrap_err();
+        assert!(matches!(e, SweepError::Busy { .. }), "{e}");
+        assert!(!out.join(SWEEP_DIR).join(RESULTS_FILE).exists());
+        drop(held);
+        assert_eq!(merge(&[shard], &out).unwrap().rows, 2);
     }
 
     #[test]

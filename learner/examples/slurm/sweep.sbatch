@@ -10,7 +10,10 @@
 # pre-empted task is simply run again with the same index: it resumes from its
 # results.jsonl. Every shard prepares the corpus itself (a minute or less) and computes only
 # its own feature settings. Change --array and nothing else to use more or fewer nodes; keep N
-# the same for all tasks of one sweep (a folder refuses a sweep with another shard).
+# the same for all tasks of one sweep (a folder refuses a sweep with another shard). A task
+# requeued while its old run still writes the folder (on another node, sharing the file
+# system) is refused with that run's pid instead of appending beside it: run it again once
+# the old one has ended. This needs file locks (flock) on the shared file system.
 #
 #SBATCH --job-name=tiltscan-sweep
 #SBATCH --cpus-per-task=8

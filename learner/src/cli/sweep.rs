@@ -31,7 +31,10 @@ pub struct Args {
     /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
     /// run, the report is drawn again); a folder holding another sweep (another corpus, grid
     /// or fixed settings) or a run of other segments (another corpus, or other
-    /// `[background]`/`[segment]` settings) is refused.
+    /// `[background]`/`[segment]` settings) is refused. One sweep at a time: a second sweep
+    /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
+    /// and the running one's pid (a lock on sweep/lock, released when that process ends, even
+    /// by a kill: a leftover lock file blocks nothing).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -63,7 +66,7 @@ pub struct Args {
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
     Merge {
-        /// The merged output folder.
+        /// The merged output folder. Refused while a sweep or another merge writes into it.
         #[arg(long)]
         out: PathBuf,
         /// The shards' output folders, all of them.
@@ -119,6 +122,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         Ok(config)
     };
+    // A sweep (or merge) already writing into the folder: refused before preparing anything.
+    // A folder without sweep/ gets its lock after the checks below, so that a refused sweep
+    // creates nothing.
+    let early = sweep::SweepLock::acquire_if_present(out)?;
     let start = Instant::now();
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
@@ -158,6 +165,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.shard,
     );
     sweep::check_out(&spec, &prepared, out)?;
+    // Held to the end: the default run, the sweep and its report are this process's alone.
+    let lock = match early {
+        Some(lock) => lock,
+        None => sweep::SweepLock::acquire(out)?,
+    };
 
     // The default run beside the sweep, so the report has its figures.
     if !out.join(sweep::RUN_FILE).is_file() {
@@ -181,13 +193,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}"))
     );
     let display = ProgressDisplay::new();
-    let outcome = sweep::sweep(
+    let outcome = sweep::sweep_locked(
+        &lock,
         &corpus.display().to_string(),
         &prepared,
         &config,
         &grid,
         args.shard,
-        out,
         &|p| display.update(p),
     )?;
     display.finish();

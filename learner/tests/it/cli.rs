@@ -56,3 +56,107 @@ fn toml_errors_keep_their_lines_after_the_file_name() {
         );
     }
 }
+
+/// A one-shard sweep folder `dir` with a run and its results file of `rows` (JSON lines).
+fn shard_folder(dir: &std::path::Path, rows: &[String]) {
+    use tiltscan_learner::sweep::{self, Grid, Shard, SweepSpec};
+    let spec = SweepSpec {
+        corpus: "c".into(),
+        corpus_fingerprint: None,
+        grid: Grid {
+            types: vec![2],
+            supports: vec![0.2],
+            rasters: vec![3],
+            levels: vec![5],
+            alphas: vec![0.1, 0.2],
+            betas: vec![0.05],
+            linkages: false,
+            max_document_frequencies: Vec::new(),
+            seeds: Vec::new(),
+        },
+        classes: 3,
+        iterations: 10,
+        burn_in: 5,
+        seed: 1,
+        chains: 1,
+        max_document_frequency: None,
+        segments: 3,
+        shard: Some(Shard { index: 1, count: 1 }),
+        damaged_scenes: Vec::new(),
+    };
+    let sweep_dir = dir.join(sweep::SWEEP_DIR);
+    std::fs::create_dir_all(&sweep_dir).unwrap();
+    let run = crate::report::synthetic_run(1, 3, true);
+    std::fs::write(dir.join("run.json"), serde_json::to_string(&run).unwrap()).unwrap();
+    std::fs::write(
+        sweep_dir.join(sweep::SPEC_FILE),
+        serde_json::to_string(&spec).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(sweep_dir.join(sweep::RESULTS_FILE), rows.join("\n") + "\n").unwrap();
+}
+
+/// The JSON line of the LDA row of `alpha` in [`shard_folder`]'s grid.
+fn lda_row(alpha: f64, accuracy: f64, seconds: f64) -> String {
+    format!(
+        "{{\"kind\":2,\"support\":0.2,\"raster\":3,\"levels\":5,\"method\":\"lda\",\
+         \"alpha\":{alpha},\"beta\":0.05,\"accuracy\":{accuracy},\"intra\":null,\"inter\":null,\
+         \"ratio\":null,\"seconds\":{seconds}}}"
+    )
+}
+
+/// While a sweep holds a folder, a second `sweep` or a `sweep merge` into it is refused at
+/// once (before the corpus is read), naming the folder and the holder's pid; once it is
+/// released, they run.
+#[test]
+fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
+    use tiltscan_learner::sweep::{SWEEP_DIR, SweepLock};
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let shard = tmp.path().join("shard");
+    shard_folder(&shard, &[lda_row(0.1, 0.75, 2.0), lda_row(0.2, 0.5, 2.0)]);
+    let corpus = tmp.path().join("no-corpus");
+    let sweep = || {
+        learn(&[
+            "sweep".as_ref(),
+            corpus.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+    };
+    let merge = || {
+        learn(&[
+            "sweep".as_ref(),
+            "merge".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            shard.as_os_str(),
+        ])
+    };
+    let busy = format!(
+        "tiltscan-learn: {}: another sweep or sweep merge (pid {}) is writing into this folder",
+        out.join(SWEEP_DIR).display(),
+        std::process::id()
+    );
+
+    let held = SweepLock::acquire(&out).unwrap();
+    for o in [sweep(), merge()] {
+        assert!(!o.status.success());
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(err.starts_with(&busy), "{err}");
+    }
+    assert!(!out.join("run.json").exists(), "a refused merge wrote");
+    drop(held);
+
+    // Released: the sweep gets as far as the (missing) corpus, and the merge runs.
+    let o = sweep();
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert!(
+        !o.status.success() && !err.contains("another sweep"),
+        "{err}"
+    );
+    assert!(err.contains("no-corpus"), "{err}");
+    let o = merge();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("sweep/results.jsonl").is_file());
+}

@@ -19,7 +19,7 @@ const CLASSES: [&str; 3] = ["balloon", "box", "chair"];
 const LINKAGES: [&str; 3] = ["single", "average", "complete"];
 
 /// A corpus of `scenes` scenes with 2–4 objects each; LDA gets most segments right.
-fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
+pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let topics = CLASSES.len();
     let mut segments = Vec::new();

@@ -111,7 +111,20 @@ fn two_shards_merged_equal_one_unsharded_sweep_and_a_cut_sweep_resumes() {
         lines[..12].join("\n"),
         &lines[12][..lines[12].len() / 2]
     );
-    std::fs::write(&results, cut).unwrap();
+    std::fs::write(&results, &cut).unwrap();
+    // While another process holds the folder, a sweep into it is refused before it reads (or
+    // cuts) the results file.
+    let held = sweep::SweepLock::acquire(&whole).unwrap();
+    let e = sweep::sweep("corpus", &prepared, &base, &grid, None, &whole, &|_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with(&whole.join(sweep::SWEEP_DIR).display().to_string())
+            && e.contains(&format!("(pid {})", std::process::id())),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_to_string(&results).unwrap(), cut);
+    drop(held);
     let again = run(&whole, None);
     assert_eq!(
         (again.resumed, again.added, again.features_computed),
