@@ -804,6 +804,12 @@ fn results_text(path: &Path) -> Result<String, SweepError> {
 
 /// [`read_results`] on the file's text.
 fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
+    let (rows, good) = parse_numbered(text, path)?;
+    Ok((rows.into_iter().map(|(_, row)| row).collect(), good))
+}
+
+/// [`parse_results`], each row with its 1-based line.
+fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u64), SweepError> {
     let mut rows = Vec::new();
     let mut good = 0u64;
     let mut offset = 0usize;
@@ -821,7 +827,7 @@ fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepE
             Ok(row) => {
                 // A complete row without its line break is kept; the break is added before
                 // appending.
-                rows.push(row);
+                rows.push((n + 1, row));
                 good = offset as u64;
             }
             Err(_) if !complete => break,
@@ -1223,12 +1229,18 @@ pub struct Merged {
     pub rows: usize,
     /// Shards joined.
     pub shards: usize,
+    /// The shards' results files that held identical duplicate rows (a second row for a run,
+    /// with the same results but for the time taken), and how many of them each held: they
+    /// were dropped, each run merged once.
+    pub duplicates: Vec<(PathBuf, usize)>,
 }
 
 /// Joins the `sweep/` folders of the shard output folders `inputs` into `out/sweep/`: the
 /// shards must be of one sweep, each shard exactly once and all of them there; rows are written
-/// in grid order. The first input's run files (`run.json` and the rest beside it) are copied to
-/// `out`, so `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
+/// in grid order, each run once. A shard's second row for a run is dropped when its results are
+/// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
+/// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
+/// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
 /// writing: a sweep or merge writing into `out` is [`SweepError::Busy`].
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
@@ -1237,6 +1249,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     let mut spec: Option<SweepSpec> = None;
     let mut seen = BTreeSet::new();
     let mut rows = Vec::new();
+    let mut duplicates = Vec::new();
     for input in inputs {
         let path = input.join(SWEEP_DIR).join(SPEC_FILE);
         let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
@@ -1270,10 +1283,11 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
             )));
         }
         let results = input.join(SWEEP_DIR).join(RESULTS_FILE);
-        let (mut shard_rows, _) = read_results(&results)?;
+        let (shard_rows, dropped) = distinct_rows(&results)?;
+        if dropped > 0 {
+            duplicates.push((results.clone(), dropped));
+        }
         let expected = rows_of(&todo(&theirs.grid, Some(shard), &HashSet::new()));
-        let mut keys = HashSet::new();
-        shard_rows.retain(|r| keys.insert(key(r)));
         let sets = theirs.grid.feature_sets();
         if let Some(stray) = shard_rows.iter().map(FeatureSet::of_row).find(|set| {
             let index = sets.iter().position(|s| s.same(set));
@@ -1340,7 +1354,61 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         results,
         rows: rows.len(),
         shards: seen.len(),
+        duplicates,
     })
+}
+
+/// The rows of the results file `path`, each run once, and how many rows were dropped as
+/// identical duplicates: a second row for a run is dropped when it has the same results as the
+/// first (all but `seconds`, the time it took: two processes computing one run agree on
+/// everything else), and refused with its line otherwise.
+fn distinct_rows(path: &Path) -> Result<(Vec<SweepRow>, usize), SweepError> {
+    let text = results_text(path)?;
+    let (numbered, _) = parse_numbered(&text, path)?;
+    let mut first: std::collections::HashMap<RowKey, (usize, usize)> =
+        std::collections::HashMap::new();
+    let mut rows: Vec<SweepRow> = Vec::with_capacity(numbered.len());
+    let mut dropped = 0;
+    for (line, row) in numbered {
+        let Some(&(first_line, index)) = first.get(&key(&row)) else {
+            first.insert(key(&row), (line, rows.len()));
+            rows.push(row);
+            continue;
+        };
+        match other_results(&rows[index], &row) {
+            None => dropped += 1,
+            Some(difference) => {
+                return Err(SweepError::Results {
+                    path: path.to_path_buf(),
+                    line,
+                    message: format!(
+                        "{} with other results ({difference}): the file was written by two \
+                         processes at once or edited; remove the wrong row, or run the shard \
+                         again into a new folder",
+                        crate::report::second_row(first_line, &row)
+                    ),
+                });
+            }
+        }
+    }
+    Ok((rows, dropped))
+}
+
+/// How the results of `second`, a second row for the run of `first`, differ from `first`'s:
+/// the first field that does, with both values; `None` when they agree but for the time taken.
+fn other_results(first: &SweepRow, second: &SweepRow) -> Option<String> {
+    let show = |v: Option<f64>| v.map_or_else(|| "none".to_owned(), |v| v.to_string());
+    let fields = [
+        ("accuracy", Some(first.accuracy), Some(second.accuracy)),
+        ("purity", first.purity, second.purity),
+        ("intra", first.intra, second.intra),
+        ("inter", first.inter, second.inter),
+        ("ratio", first.ratio, second.ratio),
+    ];
+    fields
+        .iter()
+        .find(|(_, a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
+        .map(|(name, a, b)| format!("{name} {}, not {}", show(*b), show(*a)))
 }
 
 /// Copies the run files of `from` (every file at its top level, and `ply/`) into `to`.
@@ -1596,6 +1664,59 @@ mod tests {
 
     fn json(row: &SweepRow) -> String {
         serde_json::to_string(row).unwrap()
+    }
+
+    #[test]
+    fn merge_drops_identical_duplicate_rows_and_refuses_conflicting_ones() {
+        let tmp = tempfile::tempdir().unwrap();
+        let [a, b] = <[SweepRow; 2]>::try_from(shard_rows()).unwrap();
+        // The same run written again by a second process: the same results, another time.
+        let again = SweepRow {
+            seconds: 3.5,
+            ..b.clone()
+        };
+        let shard = shard_folder(
+            &tmp.path().join("same"),
+            &[json(&a), json(&b), json(&again), json(&a)],
+        );
+        let out = tmp.path().join("out");
+        let m = merge(std::slice::from_ref(&shard), &out).unwrap();
+        assert_eq!(m.rows, 2);
+        let results = shard.join(SWEEP_DIR).join(RESULTS_FILE);
+        assert_eq!(m.duplicates, [(results, 2)]);
+        let (merged, _) = read_results(&m.results).unwrap();
+        assert_eq!(
+            merged,
+            [a.clone(), b.clone()],
+            "the first of each run is kept"
+        );
+
+        // Another result for a run: two processes or an edit; named by file, line and run.
+        let other = SweepRow {
+            accuracy: 0.25,
+            ..b.clone()
+        };
+        let shard = shard_folder(
+            &tmp.path().join("other"),
+            &[json(&b), json(&a), json(&other)],
+        );
+        let e = merge(std::slice::from_ref(&shard), &tmp.path().join("out2"))
+            .unwrap_err()
+            .to_string();
+        let results = shard.join(SWEEP_DIR).join(RESULTS_FILE);
+        assert!(
+            e.starts_with(&format!("{}: line 3: ", results.display())),
+            "{e}"
+        );
+        assert!(
+            e.contains(
+                "a second row for the run of line 1 (type 2, support 0.2, raster 3, \
+                        levels 5, lda alpha 0.2 beta 0.05) with other results (accuracy 0.25, \
+                        not 0.5)"
+            ),
+            "{e}"
+        );
+        assert!(!tmp.path().join("out2").exists(), "a refused merge wrote");
     }
 
     #[test]

@@ -69,7 +69,10 @@ pub enum MergeCommand {
         /// The merged output folder. Refused while a sweep or another merge writes into it.
         #[arg(long)]
         out: PathBuf,
-        /// The shards' output folders, all of them.
+        /// The shards' output folders, all of them. A shard's second row for a run with the
+        /// same results (but for the time taken) is dropped and counted in the summary line;
+        /// one with other results is refused with its file and line (two processes wrote the
+        /// shard's results.jsonl, or it was edited).
         #[arg(required = true)]
         shards: Vec<PathBuf>,
     },
@@ -88,12 +91,27 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
         let merged = sweep::merge(shards, out)?;
-        eprintln!(
-            "merged {} shards: {} rows in {}",
+        let dropped: usize = merged.duplicates.iter().map(|(_, n)| n).sum();
+        println!(
+            "merged {} {}: {} rows in {} ({dropped} identical duplicate {} dropped)",
             merged.shards,
+            if merged.shards == 1 {
+                "shard"
+            } else {
+                "shards"
+            },
             merged.rows,
-            merged.results.display()
+            merged.results.display(),
+            if dropped == 1 { "row" } else { "rows" }
         );
+        for (file, n) in &merged.duplicates {
+            println!(
+                "{}: {n} {} for a run already there, with the same results: dropped, the \
+                 first kept",
+                file.display(),
+                if *n == 1 { "second row" } else { "second rows" }
+            );
+        }
         let written = report::write(out, &out.join("report"))?;
         print_summary(&sweep::read_results(&merged.results)?.0);
         println!("report: {}", written.html.display());

@@ -287,7 +287,7 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
 }
 
 /// The run a sweep row is of, for messages: its feature setting and method.
-fn describe_run(row: &SweepRow) -> String {
+pub(crate) fn describe_run(row: &SweepRow) -> String {
     let mut s = format!(
         "type {}, support {}, raster {}, levels {}",
         row.kind, row.support, row.raster, row.levels
@@ -306,6 +306,15 @@ fn describe_run(row: &SweepRow) -> String {
         s.push_str(&format!(" seed {seed}"));
     }
     s
+}
+
+/// The message on `row`, a second row of a results file for the run of the row on line
+/// `first` (1-based), up to what is to be done about it; shared by `report` and `sweep merge`.
+pub(crate) fn second_row(first: usize, row: &SweepRow) -> String {
+    format!(
+        "a second row for the run of line {first} ({})",
+        describe_run(row)
+    )
 }
 
 /// Parses the sweep's JSON lines. Lines of only whitespace carry nothing and are passed over;
@@ -373,9 +382,8 @@ fn parse_rows(
         }
         if let Some(first) = seen.insert(key, k + 1) {
             return Err(bad(format!(
-                "a second row for the run of line {first} ({}); a run is counted once, so \
-                 remove one of them",
-                describe_run(&row)
+                "{}; a run is counted once, so remove one of them",
+                second_row(first, &row)
             )));
         }
         rows.push(row);

@@ -114,7 +114,14 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
     let shard = tmp.path().join("shard");
-    shard_folder(&shard, &[lda_row(0.1, 0.75, 2.0), lda_row(0.2, 0.5, 2.0)]);
+    shard_folder(
+        &shard,
+        &[
+            lda_row(0.1, 0.75, 2.0),
+            lda_row(0.2, 0.5, 2.0),
+            lda_row(0.2, 0.5, 3.5),
+        ],
+    );
     let corpus = tmp.path().join("no-corpus");
     let sweep = || {
         learn(&[
@@ -148,7 +155,8 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     assert!(!out.join("run.json").exists(), "a refused merge wrote");
     drop(held);
 
-    // Released: the sweep gets as far as the (missing) corpus, and the merge runs.
+    // Released: the sweep gets as far as the (missing) corpus, and the merge runs, saying it
+    // dropped the duplicate row.
     let o = sweep();
     let err = String::from_utf8(o.stderr).unwrap();
     assert!(
@@ -157,6 +165,19 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     );
     assert!(err.contains("no-corpus"), "{err}");
     let o = merge();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(out.join("sweep/results.jsonl").is_file());
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains("merged 1 shard: 2 rows in ")
+            && stdout.contains("(1 identical duplicate row dropped)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("1 second row for a run already there, with the same results"),
+        "{stdout}"
+    );
 }
