@@ -13,7 +13,11 @@ pub struct Args {
     /// with its line number), with `sweep/sweep.json`, whose grid says how many runs the sweep
     /// has in all: the report of an unfinished one says "N of M runs".
     dir: PathBuf,
-    /// Where to write the report [default: DIR/report].
+    /// Where to write the report [default: DIR/report]. Written again into the same folder,
+    /// the report removes the figures and point clouds (NAME.svg, NAME.png, scene_NAME.ply)
+    /// the earlier report there wrote, as its summary.json records them, and this one does not
+    /// draw: those of scenes no longer in the run, or of a sweep no longer there. Nothing else
+    /// in the folder is removed.
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -49,6 +53,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         written.figures.len(),
         written.dir.display()
     );
+    if !written.removed.is_empty() {
+        let names: Vec<String> = written
+            .removed
+            .iter()
+            .filter_map(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .collect();
+        println!(
+            "removed {} files of the earlier report in {} that this one does not draw (scenes \
+             no longer in the run, or a sweep no longer there): {}",
+            names.len(),
+            written.dir.display(),
+            names.join(", ")
+        );
+    }
     if !written.clouds.is_empty() {
         println!(
             "wrote {} labelled point clouds (scene_*.ply, label = topic) in {}",

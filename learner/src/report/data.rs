@@ -207,6 +207,14 @@ pub struct Summary {
     /// The sweep's statistics per method and spin-image type (method → type → stats); `None`
     /// when there is no sweep.
     pub sweep_by_type: Option<BTreeMap<String, BTreeMap<u8, SweepStats>>>,
+    /// The figure and point-cloud files the report wrote beside `report.html`, by name
+    /// (`NAME.svg`, `NAME.png`, `scene_NAME.ply`), in the order written. A report written
+    /// again into the same folder removes those of them it does not write again (the figures of
+    /// a scene no longer in the run, of a sweep no longer there). Empty in summaries written
+    /// before it was recorded, and in [`crate::report::summary`]'s (only
+    /// [`crate::report::render`] knows the files).
+    #[serde(default)]
+    pub files: Vec<String>,
 }
 
 /// Accuracy statistics of one method over a sweep.

@@ -422,6 +422,7 @@ pub fn summary(inputs: &Inputs) -> Summary {
         sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
         sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
+        files: Vec::new(),
     }
 }
 
@@ -516,7 +517,7 @@ fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
 pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
     let run = &inputs.run;
     let main = vec![figures::similarity(run), figures::topics(run)];
-    let summary = summary(inputs);
+    let mut summary = summary(inputs);
     let sweep = inputs
         .sweep
         .as_deref()
@@ -527,7 +528,6 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .iter()
         .map(|sc| figures::scene(run, sc, figures::scene_name(&sc.scene, &mut taken)))
         .collect();
-    let summary_json = serde_json::to_string_pretty(&summary).map_err(ReportError::Summary)? + "\n";
     let mut fontdb = usvg::fontdb::Database::new();
     fontdb.load_font_data(FONT.to_vec());
     let options = usvg::Options {
@@ -540,6 +540,13 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .chain(sweep.iter().flatten())
         .chain(scenes.iter())
         .collect();
+    // In the order `Rendered::save` writes them.
+    summary.files = all
+        .iter()
+        .flat_map(|f| [format!("{}.svg", f.name), format!("{}.png", f.name)])
+        .chain(scenes.iter().map(|f| format!("{}.ply", f.name)))
+        .collect();
+    let summary_json = serde_json::to_string_pretty(&summary).map_err(ReportError::Summary)? + "\n";
     let rendered: Vec<RenderedFigure> = all
         .par_iter()
         .map(|f| rasterise(f, &options))
@@ -608,11 +615,75 @@ pub struct Written {
     /// The runs of the sweep's whole grid (or shard), from `sweep/sweep.json`; more than
     /// `sweep_rows` while the sweep is unfinished. `None` without a sweep or that file.
     pub sweep_grid_runs: Option<usize>,
+    /// The files of an earlier report in the folder that this one does not write again
+    /// (figures of scenes no longer in the run, of a sweep no longer there), removed.
+    pub removed: Vec<PathBuf>,
+}
+
+/// The files an earlier report recorded in `out/summary.json` ([`Summary::files`]); none when
+/// there is no such file or it is not a summary.
+fn recorded_files(out: &Path) -> Result<Vec<String>, ReportError> {
+    #[derive(serde::Deserialize)]
+    struct Recorded {
+        #[serde(default)]
+        files: Vec<String>,
+    }
+    let path = out.join("summary.json");
+    Ok(read_if_there(&path)?
+        .and_then(|text| serde_json::from_str::<Recorded>(&text).ok())
+        .map(|r| r.files)
+        .unwrap_or_default())
+}
+
+/// Whether `name` is a name the report gives its figure and point-cloud files: a plain file
+/// name, `STEM.svg`, `.png` or `.ply`, the stem of letters, digits, `_` and `-` only (what
+/// [`figures::scene_name`] and the fixed figure names use). Nothing else is ever removed, even
+/// when an edited `summary.json` names it: not `report.html`, not a path out of the folder.
+fn is_report_file(name: &str) -> bool {
+    let Some((stem, ext)) = name.rsplit_once('.') else {
+        return false;
+    };
+    !stem.is_empty()
+        && stem
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        && matches!(ext, "svg" | "png" | "ply")
 }
 
 impl Rendered {
-    /// Writes the report into `out` (created if needed).
+    /// Every file name this report writes beside `report.html` (as in [`Summary::files`]).
+    fn file_names(&self) -> std::collections::HashSet<String> {
+        self.figures
+            .iter()
+            .flat_map(|f| [format!("{}.svg", f.name), format!("{}.png", f.name)])
+            .chain(self.clouds.iter().map(|(name, _)| format!("{name}.ply")))
+            .collect()
+    }
+
+    /// Writes the report into `out` (created if needed). The figure and point-cloud files an
+    /// earlier report there wrote (as its `summary.json` records them) and this one does not
+    /// write again are removed first, so that no figure of a scene no longer in the run stays
+    /// beside the new ones; nothing else is removed.
     pub fn save(&self, out: &Path) -> Result<Written, ReportError> {
+        let ours = self.file_names();
+        let mut removed = Vec::new();
+        for name in recorded_files(out)? {
+            if ours.contains(&name) || !is_report_file(&name) {
+                continue;
+            }
+            let path = out.join(&name);
+            match std::fs::symlink_metadata(&path) {
+                Ok(meta) if !meta.is_dir() => {}
+                Ok(_) => continue,
+                Err(e) if e.kind() == io::ErrorKind::NotFound => continue,
+                Err(source) => return Err(ReportError::Write { path, source }),
+            }
+            match std::fs::remove_file(&path) {
+                Ok(()) => removed.push(path),
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(source) => return Err(ReportError::Write { path, source }),
+            }
+        }
         let write = |path: PathBuf, bytes: &[u8]| -> Result<PathBuf, ReportError> {
             std::fs::write(&path, bytes).map_err(|source| ReportError::Write {
                 path: path.clone(),
@@ -644,6 +715,7 @@ impl Rendered {
             clouds,
             sweep_rows: self.sweep_rows,
             sweep_grid_runs: self.sweep_grid_runs,
+            removed,
         })
     }
 }

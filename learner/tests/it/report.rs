@@ -765,3 +765,96 @@ fn a_run_on_damaged_scene_files_names_them_on_the_page() {
     let html = std::fs::read_to_string(&written.html).unwrap();
     assert!(!html.contains("damaged"), "{html}");
 }
+
+/// `report` again on a run folder whose run lost a scene and whose sweep is gone: the earlier
+/// report's figures and point cloud of that scene and its sweep figures are removed, the
+/// others are there; a file the report did not write stays, even named like a figure, and so
+/// does anything an edited summary.json names outside the report's own names.
+#[test]
+fn a_report_again_removes_the_figures_the_earlier_one_wrote_and_it_does_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    write_inputs(&dir, &synthetic_run(3, 7, true), Some(&synthetic_sweep(3)));
+    let report_dir = dir.join("report");
+    let report = || {
+        let o = learn(&["report".as_ref(), dir.as_os_str()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let first = report();
+    assert!(!first.contains("removed"), "{first}");
+    let scene_files = |scene: &str| ["svg", "png", "ply"].map(|e| format!("scene_{scene}.{e}"));
+    let sweep_files: Vec<String> = SWEEP_FIGURES
+        .iter()
+        .flat_map(|f| [format!("{f}.svg"), format!("{f}.png")])
+        .collect();
+    for name in ["000000", "000001", "000002"]
+        .iter()
+        .flat_map(|s| scene_files(s))
+        .chain(sweep_files.clone())
+    {
+        assert!(report_dir.join(&name).is_file(), "{name}");
+    }
+    // A file of the user's in the report folder, named like a figure but not the report's.
+    std::fs::write(report_dir.join("scene_mine.png"), "mine").unwrap();
+
+    // The run again on two scenes, without the sweep.
+    write_inputs(&dir, &synthetic_run(2, 8, true), None);
+    std::fs::remove_dir_all(dir.join("sweep")).unwrap();
+    let again = report();
+    assert!(
+        again.contains(&format!(
+            "removed 9 files of the earlier report in {}",
+            report_dir.display()
+        )) && again.contains("scene_000002.svg"),
+        "{again}"
+    );
+    for name in scene_files("000002").iter().chain(&sweep_files) {
+        assert!(!report_dir.join(name).exists(), "{name} stayed");
+    }
+    for name in ["000000", "000001"].iter().flat_map(|s| scene_files(s)) {
+        assert!(report_dir.join(&name).is_file(), "{name}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(report_dir.join("scene_mine.png")).unwrap(),
+        "mine"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let files: Vec<&str> = summary["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    assert_eq!(files.len(), 2 * 2 + 3 * 2, "{files:?}");
+    assert!(files.contains(&"scene_000001.ply"), "{files:?}");
+
+    // An edited summary.json naming files that are not the report's: none is removed.
+    let outside = tmp.path().join("outside.png");
+    std::fs::write(&outside, "x").unwrap();
+    std::fs::create_dir_all(report_dir.join("sub")).unwrap();
+    std::fs::write(report_dir.join("sub/x.png"), "x").unwrap();
+    std::fs::write(report_dir.join("notes.txt"), "x").unwrap();
+    let mut edited = summary.clone();
+    edited["files"] = serde_json::json!([
+        "../../outside.png",
+        outside.display().to_string(),
+        "sub/x.png",
+        "sub",
+        "notes.txt",
+        "report.html",
+        "summary.json",
+        ".png"
+    ]);
+    std::fs::write(
+        report_dir.join("summary.json"),
+        serde_json::to_string(&edited).unwrap(),
+    )
+    .unwrap();
+    let third = report();
+    assert!(!third.contains("removed"), "{third}");
+    assert!(outside.is_file() && report_dir.join("sub/x.png").is_file());
+    assert!(report_dir.join("notes.txt").is_file() && report_dir.join("report.html").is_file());
+}
