@@ -20,6 +20,10 @@
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
 //!
+//! - One process at a time writes into a sweep folder: [`sweep`] and [`merge`] hold its
+//!   [`SweepLock`] (an advisory lock on `sweep/lock`, released when the process ends), and a
+//!   second one is refused ([`SweepError::Busy`]), naming the folder and the holder's pid.
+//!
 //! `sweep/sweep.json` records the corpus (a fingerprint of its scene files), the grid, the fixed
 //! settings and the shard: a folder is resumed only by the same sweep, and a `run.json` in it
 //! must be a run of the same segments ([`check_out`]).
@@ -52,6 +56,9 @@ pub const SPEC_FILE: &str = "sweep.json";
 pub const RUN_FILE: &str = "run.json";
 /// The cached words of each feature setting, in [`SWEEP_DIR`].
 pub const FEATURES_DIR: &str = "features";
+/// The lock file in [`SWEEP_DIR`] ([`SweepLock`]): whoever holds its lock is the one process
+/// writing into the folder, and its process id is in it.
+pub const LOCK_FILE: &str = "lock";
 
 /// Why a sweep could not run.
 #[derive(Debug, thiserror::Error)]
@@ -110,6 +117,20 @@ pub enum SweepError {
         /// What differs.
         message: String,
     },
+    /// Another process (a sweep or `sweep merge`) holds the folder's [`SweepLock`].
+    #[error(
+        "{}: another sweep or sweep merge{} is writing into this folder; let it finish or stop \
+         it, or use another --out",
+        dir.display(),
+        pid.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    Busy {
+        /// The sweep folder (`OUT/sweep`).
+        dir: PathBuf,
+        /// The process holding the lock, as it wrote it into the lock file; `None` when the
+        /// file does not say (yet).
+        pid: Option<u32>,
+    },
     /// Merging found shards missing, repeated or from different sweeps.
     #[error("merge: {0}")]
     Merge(String),
@@ -125,6 +146,88 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
     move |e| SweepError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
+    }
+}
+
+/// The exclusive right to write into `OUT/sweep/`: an advisory lock (`flock`) on
+/// `OUT/sweep/lock` ([`LOCK_FILE`]), held by [`sweep`] and [`merge`] while they read and write
+/// the folder, so that two processes never append to (or truncate, or replace) one
+/// `results.jsonl`. The operating system releases the lock when the process ends, however it
+/// ends: a lock file left by a killed sweep blocks nothing. The file itself stays (removing it
+/// would let a third process lock a new file while a second still waits on the old one); while
+/// held it holds the holder's process id, for the message of [`SweepError::Busy`].
+#[derive(Debug)]
+pub struct SweepLock {
+    file: File,
+    out: PathBuf,
+}
+
+impl SweepLock {
+    /// Takes the lock of the sweep folder of the output folder `out`, creating `out/sweep/` and
+    /// the lock file when missing; [`SweepError::Busy`] when another process holds it. Held
+    /// until the value is dropped.
+    pub fn acquire(out: &Path) -> Result<Self, SweepError> {
+        let dir = out.join(SWEEP_DIR);
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        let path = dir.join(LOCK_FILE);
+        // Not truncated on opening: the file may be another holder's, with its pid.
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                // Read without the lock: in the instant between its locking and its writing,
+                // the holder's pid is not there yet.
+                let mut text = String::new();
+                let pid = std::io::Read::read_to_string(&mut file, &mut text)
+                    .ok()
+                    .and_then(|_| text.trim().parse().ok());
+                return Err(SweepError::Busy { dir, pid });
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(SweepError::Io {
+                    path,
+                    message: format!(
+                        "cannot lock it ({e}); a sweep needs a file system with file locks \
+                         (flock), so that two sweeps never write into one folder"
+                    ),
+                });
+            }
+        }
+        file.set_len(0).map_err(io_err(&path))?;
+        writeln!(file, "{}", std::process::id()).map_err(io_err(&path))?;
+        Ok(Self {
+            file,
+            out: out.to_path_buf(),
+        })
+    }
+
+    /// [`SweepLock::acquire`] when `out/sweep/` exists; `None` (and nothing created) when it
+    /// does not. For refusing a second sweep early, before anything is written.
+    pub fn acquire_if_present(out: &Path) -> Result<Option<Self>, SweepError> {
+        if out.join(SWEEP_DIR).is_dir() {
+            Self::acquire(out).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// The output folder whose `sweep/` this lock is of.
+    pub fn out(&self) -> &Path {
+        &self.out
+    }
+}
+
+impl Drop for SweepLock {
+    fn drop(&mut self) {
+        // Still held here: no pid of a process that is gone stays behind. Closing the file
+        // releases the lock.
+        let _ = self.file.set_len(0);
     }
 }
 
@@ -701,6 +804,12 @@ fn results_text(path: &Path) -> Result<String, SweepError> {
 
 /// [`read_results`] on the file's text.
 fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
+    let (rows, good) = parse_numbered(text, path)?;
+    Ok((rows.into_iter().map(|(_, row)| row).collect(), good))
+}
+
+/// [`parse_results`], each row with its 1-based line.
+fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u64), SweepError> {
     let mut rows = Vec::new();
     let mut good = 0u64;
     let mut offset = 0usize;
@@ -718,7 +827,7 @@ fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepE
             Ok(row) => {
                 // A complete row without its line break is kept; the break is added before
                 // appending.
-                rows.push(row);
+                rows.push((n + 1, row));
                 good = offset as u64;
             }
             Err(_) if !complete => break,
@@ -874,7 +983,10 @@ impl Job {
 }
 
 /// Runs the sweep of `grid` (or its `shard`) over `prepared` with the fixed settings of `base`
-/// into `out/sweep/`, resuming what is there. `progress` is called after every run.
+/// into `out/sweep/`, resuming what is there. `progress` is called after every run. The
+/// folder's [`SweepLock`] is taken (after checking that the folder holds nothing of another
+/// sweep, so that a refused sweep creates nothing) and held until the sweep ends: a sweep
+/// already running there is [`SweepError::Busy`].
 pub fn sweep(
     corpus: &str,
     prepared: &Prepared,
@@ -884,17 +996,27 @@ pub fn sweep(
     out: &Path,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<SweepOutcome, SweepError> {
+    checked_spec(corpus, prepared, base, grid, shard, out)?;
+    let lock = SweepLock::acquire(out)?;
+    sweep_locked(&lock, corpus, prepared, base, grid, shard, progress)
+}
+
+/// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
+/// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
+/// under it).
+pub fn sweep_locked(
+    lock: &SweepLock,
+    corpus: &str,
+    prepared: &Prepared,
+    base: &RunConfig,
+    grid: &Grid,
+    shard: Option<Shard>,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<SweepOutcome, SweepError> {
     let start = Instant::now();
-    if prepared.scored().is_empty() {
-        return Err(SweepError::NoTruth(corpus.to_owned()));
-    }
-    grid.validate().map_err(|message| SweepError::Grid {
-        path: PathBuf::from("grid"),
-        message,
-    })?;
-    method::check_classes(prepared, base.classes)?;
-    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
-    check_out(&spec, prepared, out)?;
+    let out = lock.out();
+    // Again under the lock: the folder may have changed since a check before it.
+    let spec = checked_spec(corpus, prepared, base, grid, shard, out)?;
     let dir = out.join(SWEEP_DIR);
     let features_dir = dir.join(FEATURES_DIR);
     std::fs::create_dir_all(&features_dir).map_err(io_err(&features_dir))?;
@@ -999,6 +1121,28 @@ pub fn sweep(
     })
 }
 
+/// The spec of the sweep, after checking that it can run into `out` ([`check_out`]).
+fn checked_spec(
+    corpus: &str,
+    prepared: &Prepared,
+    base: &RunConfig,
+    grid: &Grid,
+    shard: Option<Shard>,
+    out: &Path,
+) -> Result<SweepSpec, SweepError> {
+    if prepared.scored().is_empty() {
+        return Err(SweepError::NoTruth(corpus.to_owned()));
+    }
+    grid.validate().map_err(|message| SweepError::Grid {
+        path: PathBuf::from("grid"),
+        message,
+    })?;
+    method::check_classes(prepared, base.classes)?;
+    let spec = SweepSpec::new(corpus, grid, base, prepared, shard);
+    check_out(&spec, prepared, out)?;
+    Ok(spec)
+}
+
 /// The documents of one feature setting: from the cache, or computed and cached. The flag
 /// says whether they were computed.
 fn feature_documents(
@@ -1085,12 +1229,19 @@ pub struct Merged {
     pub rows: usize,
     /// Shards joined.
     pub shards: usize,
+    /// The shards' results files that held identical duplicate rows (a second row for a run,
+    /// with the same results but for the time taken), and how many of them each held: they
+    /// were dropped, each run merged once.
+    pub duplicates: Vec<(PathBuf, usize)>,
 }
 
 /// Joins the `sweep/` folders of the shard output folders `inputs` into `out/sweep/`: the
 /// shards must be of one sweep, each shard exactly once and all of them there; rows are written
-/// in grid order. The first input's run files (`run.json` and the rest beside it) are copied to
-/// `out`, so `report out` shows the run with the whole sweep.
+/// in grid order, each run once. A shard's second row for a run is dropped when its results are
+/// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
+/// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
+/// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
+/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`].
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Merge("no shard folders given".into()));
@@ -1098,6 +1249,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     let mut spec: Option<SweepSpec> = None;
     let mut seen = BTreeSet::new();
     let mut rows = Vec::new();
+    let mut duplicates = Vec::new();
     for input in inputs {
         let path = input.join(SWEEP_DIR).join(SPEC_FILE);
         let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
@@ -1131,10 +1283,11 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
             )));
         }
         let results = input.join(SWEEP_DIR).join(RESULTS_FILE);
-        let (mut shard_rows, _) = read_results(&results)?;
+        let (shard_rows, dropped) = distinct_rows(&results)?;
+        if dropped > 0 {
+            duplicates.push((results.clone(), dropped));
+        }
         let expected = rows_of(&todo(&theirs.grid, Some(shard), &HashSet::new()));
-        let mut keys = HashSet::new();
-        shard_rows.retain(|r| keys.insert(key(r)));
         let sets = theirs.grid.feature_sets();
         if let Some(stray) = shard_rows.iter().map(FeatureSet::of_row).find(|set| {
             let index = sets.iter().position(|s| s.same(set));
@@ -1172,8 +1325,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     }
     sort_rows(&mut rows);
 
+    // Nothing is written before the shards are checked; then nothing while a sweep (or
+    // another merge) writes into `out`.
+    let _lock = SweepLock::acquire(out)?;
     let dir = out.join(SWEEP_DIR);
-    std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
     let merged = SweepSpec {
         shard: None,
         ..spec
@@ -1199,7 +1354,61 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         results,
         rows: rows.len(),
         shards: seen.len(),
+        duplicates,
     })
+}
+
+/// The rows of the results file `path`, each run once, and how many rows were dropped as
+/// identical duplicates: a second row for a run is dropped when it has the same results as the
+/// first (all but `seconds`, the time it took: two processes computing one run agree on
+/// everything else), and refused with its line otherwise.
+fn distinct_rows(path: &Path) -> Result<(Vec<SweepRow>, usize), SweepError> {
+    let text = results_text(path)?;
+    let (numbered, _) = parse_numbered(&text, path)?;
+    let mut first: std::collections::HashMap<RowKey, (usize, usize)> =
+        std::collections::HashMap::new();
+    let mut rows: Vec<SweepRow> = Vec::with_capacity(numbered.len());
+    let mut dropped = 0;
+    for (line, row) in numbered {
+        let Some(&(first_line, index)) = first.get(&key(&row)) else {
+            first.insert(key(&row), (line, rows.len()));
+            rows.push(row);
+            continue;
+        };
+        match other_results(&rows[index], &row) {
+            None => dropped += 1,
+            Some(difference) => {
+                return Err(SweepError::Results {
+                    path: path.to_path_buf(),
+                    line,
+                    message: format!(
+                        "{} with other results ({difference}): the file was written by two \
+                         processes at once or edited; remove the wrong row, or run the shard \
+                         again into a new folder",
+                        crate::report::second_row(first_line, &row)
+                    ),
+                });
+            }
+        }
+    }
+    Ok((rows, dropped))
+}
+
+/// How the results of `second`, a second row for the run of `first`, differ from `first`'s:
+/// the first field that does, with both values; `None` when they agree but for the time taken.
+fn other_results(first: &SweepRow, second: &SweepRow) -> Option<String> {
+    let show = |v: Option<f64>| v.map_or_else(|| "none".to_owned(), |v| v.to_string());
+    let fields = [
+        ("accuracy", Some(first.accuracy), Some(second.accuracy)),
+        ("purity", first.purity, second.purity),
+        ("intra", first.intra, second.intra),
+        ("inter", first.inter, second.inter),
+        ("ratio", first.ratio, second.ratio),
+    ];
+    fields
+        .iter()
+        .find(|(_, a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
+        .map(|(name, a, b)| format!("{name} {}, not {}", show(*b), show(*a)))
 }
 
 /// Copies the run files of `from` (every file at its top level, and `ply/`) into `to`.
@@ -1354,6 +1563,174 @@ mod tests {
         std::fs::write(&path, format!("{a}\n{b}")).unwrap();
         let (rows, good) = read_results(&path).unwrap();
         assert_eq!((rows.len(), good as usize), (2, a.len() + b.len() + 1));
+    }
+
+    #[test]
+    fn one_sweep_folder_one_lock_holder_and_a_dead_ones_file_blocks_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        assert!(SweepLock::acquire_if_present(&out).unwrap().is_none());
+        assert!(!out.exists(), "acquire_if_present created the folder");
+        let held = SweepLock::acquire(&out).unwrap();
+        let lock_path = out.join(SWEEP_DIR).join(LOCK_FILE);
+        let pid = std::process::id();
+        assert_eq!(
+            std::fs::read_to_string(&lock_path).unwrap(),
+            format!("{pid}\n")
+        );
+        // flock is per open file: a second taker, even in this process, is refused.
+        for second in [
+            SweepLock::acquire(&out).map(|_| ()),
+            SweepLock::acquire_if_present(&out).map(|_| ()),
+        ] {
+            let e = second.unwrap_err();
+            assert!(
+                matches!(e, SweepError::Busy { pid: Some(p), .. } if p == pid),
+                "{e}"
+            );
+            let e = e.to_string();
+            let folder = out.join(SWEEP_DIR).display().to_string();
+            assert!(
+                e.starts_with(&folder) && e.contains(&format!("(pid {pid})")),
+                "{e}"
+            );
+        }
+        drop(held);
+        assert_eq!(std::fs::read_to_string(&lock_path).unwrap(), "");
+        // A lock file left by a killed process (its pid still in it): no one holds the lock.
+        std::fs::write(&lock_path, "4194999\n").unwrap();
+        let again = SweepLock::acquire_if_present(&out).unwrap().unwrap();
+        assert_eq!(again.out(), out);
+        assert_eq!(
+            std::fs::read_to_string(&lock_path).unwrap(),
+            format!("{pid}\n")
+        );
+    }
+
+    /// A shard folder `dir` of a one-shard sweep with two LDA runs, its results file holding
+    /// `lines` (rows of [`shard_rows`], as JSON, or any text).
+    fn shard_folder(dir: &Path, lines: &[String]) -> PathBuf {
+        let spec = SweepSpec {
+            corpus: "c".into(),
+            grid: merge_grid(),
+            classes: 2,
+            iterations: 10,
+            burn_in: 5,
+            seed: 1,
+            chains: 1,
+            max_document_frequency: None,
+            segments: 3,
+            shard: Some(Shard { index: 1, count: 1 }),
+            corpus_fingerprint: None,
+            damaged_scenes: Vec::new(),
+        };
+        let sweep_dir = dir.join(SWEEP_DIR);
+        std::fs::create_dir_all(&sweep_dir).unwrap();
+        std::fs::write(
+            sweep_dir.join(SPEC_FILE),
+            serde_json::to_string(&spec).unwrap(),
+        )
+        .unwrap();
+        std::fs::write(sweep_dir.join(RESULTS_FILE), lines.join("\n") + "\n").unwrap();
+        dir.to_path_buf()
+    }
+
+    fn merge_grid() -> Grid {
+        Grid {
+            types: vec![2],
+            supports: vec![0.2],
+            rasters: vec![3],
+            levels: vec![5],
+            alphas: vec![0.1, 0.2],
+            betas: vec![0.05],
+            linkages: false,
+            max_document_frequencies: Vec::new(),
+            seeds: Vec::new(),
+        }
+    }
+
+    /// The two rows of [`shard_folder`]'s sweep, with results.
+    fn shard_rows() -> Vec<SweepRow> {
+        let mut rows: Vec<SweepRow> = todo(&merge_grid(), None, &HashSet::new())
+            .iter()
+            .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+            .collect();
+        for (r, accuracy) in rows.iter_mut().zip([0.75, 0.5]) {
+            r.accuracy = accuracy;
+            r.seconds = 2.0;
+        }
+        rows
+    }
+
+    fn json(row: &SweepRow) -> String {
+        serde_json::to_string(row).unwrap()
+    }
+
+    #[test]
+    fn merge_drops_identical_duplicate_rows_and_refuses_conflicting_ones() {
+        let tmp = tempfile::tempdir().unwrap();
+        let [a, b] = <[SweepRow; 2]>::try_from(shard_rows()).unwrap();
+        // The same run written again by a second process: the same results, another time.
+        let again = SweepRow {
+            seconds: 3.5,
+            ..b.clone()
+        };
+        let shard = shard_folder(
+            &tmp.path().join("same"),
+            &[json(&a), json(&b), json(&again), json(&a)],
+        );
+        let out = tmp.path().join("out");
+        let m = merge(std::slice::from_ref(&shard), &out).unwrap();
+        assert_eq!(m.rows, 2);
+        let results = shard.join(SWEEP_DIR).join(RESULTS_FILE);
+        assert_eq!(m.duplicates, [(results, 2)]);
+        let (merged, _) = read_results(&m.results).unwrap();
+        assert_eq!(
+            merged,
+            [a.clone(), b.clone()],
+            "the first of each run is kept"
+        );
+
+        // Another result for a run: two processes or an edit; named by file, line and run.
+        let other = SweepRow {
+            accuracy: 0.25,
+            ..b.clone()
+        };
+        let shard = shard_folder(
+            &tmp.path().join("other"),
+            &[json(&b), json(&a), json(&other)],
+        );
+        let e = merge(std::slice::from_ref(&shard), &tmp.path().join("out2"))
+            .unwrap_err()
+            .to_string();
+        let results = shard.join(SWEEP_DIR).join(RESULTS_FILE);
+        assert!(
+            e.starts_with(&format!("{}: line 3: ", results.display())),
+            "{e}"
+        );
+        assert!(
+            e.contains(
+                "a second row for the run of line 1 (type 2, support 0.2, raster 3, \
+                        levels 5, lda alpha 0.2 beta 0.05) with other results (accuracy 0.25, \
+                        not 0.5)"
+            ),
+            "{e}"
+        );
+        assert!(!tmp.path().join("out2").exists(), "a refused merge wrote");
+    }
+
+    #[test]
+    fn merge_into_a_folder_being_written_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        let rows = shard_rows();
+        let shard = shard_folder(&tmp.path().join("shard"), &[json(&rows[0]), json(&rows[1])]);
+        let out = tmp.path().join("out");
+        let held = SweepLock::acquire(&out).unwrap();
+        let e = merge(std::slice::from_ref(&shard), &out).unwrap_err();
+        assert!(matches!(e, SweepError::Busy { .. }), "{e}");
+        assert!(!out.join(SWEEP_DIR).join(RESULTS_FILE).exists());
+        drop(held);
+        assert_eq!(merge(&[shard], &out).unwrap().rows, 2);
     }
 
     #[test]

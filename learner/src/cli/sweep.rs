@@ -31,7 +31,10 @@ pub struct Args {
     /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
     /// run, the report is drawn again); a folder holding another sweep (another corpus, grid
     /// or fixed settings) or a run of other segments (another corpus, or other
-    /// `[background]`/`[segment]` settings) is refused.
+    /// `[background]`/`[segment]` settings) is refused. One sweep at a time: a second sweep
+    /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
+    /// and the running one's pid (a lock on sweep/lock, released when that process ends, even
+    /// by a kill: a leftover lock file blocks nothing).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -63,10 +66,13 @@ pub struct Args {
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
     Merge {
-        /// The merged output folder.
+        /// The merged output folder. Refused while a sweep or another merge writes into it.
         #[arg(long)]
         out: PathBuf,
-        /// The shards' output folders, all of them.
+        /// The shards' output folders, all of them. A shard's second row for a run with the
+        /// same results (but for the time taken) is dropped and counted in the summary line;
+        /// one with other results is refused with its file and line (two processes wrote the
+        /// shard's results.jsonl, or it was edited).
         #[arg(required = true)]
         shards: Vec<PathBuf>,
     },
@@ -85,12 +91,27 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
         let merged = sweep::merge(shards, out)?;
-        eprintln!(
-            "merged {} shards: {} rows in {}",
+        let dropped: usize = merged.duplicates.iter().map(|(_, n)| n).sum();
+        println!(
+            "merged {} {}: {} rows in {} ({dropped} identical duplicate {} dropped)",
             merged.shards,
+            if merged.shards == 1 {
+                "shard"
+            } else {
+                "shards"
+            },
             merged.rows,
-            merged.results.display()
+            merged.results.display(),
+            if dropped == 1 { "row" } else { "rows" }
         );
+        for (file, n) in &merged.duplicates {
+            println!(
+                "{}: {n} {} for a run already there, with the same results: dropped, the \
+                 first kept",
+                file.display(),
+                if *n == 1 { "second row" } else { "second rows" }
+            );
+        }
         let written = report::write(out, &out.join("report"))?;
         print_summary(&sweep::read_results(&merged.results)?.0);
         println!("report: {}", written.html.display());
@@ -119,6 +140,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         Ok(config)
     };
+    // A sweep (or merge) already writing into the folder: refused before preparing anything.
+    // A folder without sweep/ gets its lock after the checks below, so that a refused sweep
+    // creates nothing.
+    let early = sweep::SweepLock::acquire_if_present(out)?;
     let start = Instant::now();
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
@@ -158,6 +183,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.shard,
     );
     sweep::check_out(&spec, &prepared, out)?;
+    // Held to the end: the default run, the sweep and its report are this process's alone.
+    let lock = match early {
+        Some(lock) => lock,
+        None => sweep::SweepLock::acquire(out)?,
+    };
 
     // The default run beside the sweep, so the report has its figures.
     if !out.join(sweep::RUN_FILE).is_file() {
@@ -181,13 +211,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}"))
     );
     let display = ProgressDisplay::new();
-    let outcome = sweep::sweep(
+    let outcome = sweep::sweep_locked(
+        &lock,
         &corpus.display().to_string(),
         &prepared,
         &config,
         &grid,
         args.shard,
-        out,
         &|p| display.update(p),
     )?;
     display.finish();
