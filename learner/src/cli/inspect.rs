@@ -9,7 +9,9 @@
 //! the file is a range image (3DTK scans), else `null`. `no_scans` lists the scene files that
 //! hold no scan (a capture stopped before its first one), which add no points and no sensor
 //! origin. `stopped` lists the scene files whose reading stopped at a torn or damaged record
-//! (file, byte offset, reason).
+//! (file, byte offset, reason). `flagged` lists the scene files with scans whose status byte
+//! the scanner set beyond normal operation (file, its scans, and per condition such as `front
+//! screen polluted` the scans it was on): their points are read all the same.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -65,6 +67,8 @@ struct Inspection {
     no_scans: Vec<PathBuf>,
     /// Scenes whose reading stopped early: file, byte offset of the first unused record, why.
     stopped: Vec<Stopped>,
+    /// Scenes with scans the scanner flagged in their status byte.
+    flagged: Vec<Flagged>,
     units: &'static str,
     fields: Vec<String>,
     origins: usize,
@@ -74,6 +78,19 @@ struct Inspection {
     colours: bool,
     segments: bool,
     labels: bool,
+}
+
+#[derive(Serialize)]
+struct Flagged {
+    file: PathBuf,
+    scans: usize,
+    conditions: Vec<FlaggedCondition>,
+}
+
+#[derive(Serialize)]
+struct FlaggedCondition {
+    condition: String,
+    scans: usize,
 }
 
 #[derive(Serialize)]
@@ -98,6 +115,7 @@ fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<
         incomplete: 0,
         no_scans: Vec::new(),
         stopped: Vec::new(),
+        flagged: Vec::new(),
         units: "m",
         fields: vec!["range".into(), "pitch".into()],
         origins: 0,
@@ -116,6 +134,20 @@ fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<
         info.incomplete += usize::from(!s.complete);
         if s.scans == 0 {
             info.no_scans.push(f.clone());
+        }
+        if !s.conditions.is_empty() {
+            info.flagged.push(Flagged {
+                file: f.clone(),
+                scans: s.scans,
+                conditions: s
+                    .conditions
+                    .iter()
+                    .map(|(c, n)| FlaggedCondition {
+                        condition: c.to_string(),
+                        scans: *n,
+                    })
+                    .collect(),
+            });
         }
         if let Some((offset, reason)) = s.stopped {
             info.stopped.push(Stopped {
@@ -169,6 +201,7 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
         incomplete: 0,
         no_scans: Vec::new(),
         stopped: Vec::new(),
+        flagged: Vec::new(),
         units: "m",
         fields: imp.fields.clone(),
         origins: if c.is_empty() { 0 } else { c.origins().len() },
@@ -284,6 +317,19 @@ fn text(info: &Inspection) -> anyhow::Result<String> {
             s.file.display(),
             s.offset,
             s.reason
+        )?;
+    }
+    for f in &info.flagged {
+        let what: Vec<String> = f
+            .conditions
+            .iter()
+            .map(|c| format!("{} in {} of {} scans", c.condition, c.scans, f.scans))
+            .collect();
+        writeln!(
+            out,
+            "{}: the scanner reported {}",
+            f.file.display(),
+            what.join(", ")
         )?;
     }
     if info.kind != Kind::Cloud {

@@ -17,7 +17,7 @@ use tiltscan_protocol::corpus::SCENES_DIR;
 use tiltscan_protocol::scene::{
     PitchSample, ScanRecord, Scene, SceneError, Strategy, Tail, read_scene,
 };
-use tiltscan_protocol::sick::{MeasuringMode, Range};
+use tiltscan_protocol::sick::{Condition, MeasuringMode, Range, StatusByte};
 
 use super::{Format, Import, Location, ReadError};
 use crate::cloud::{Cloud, CloudError};
@@ -40,6 +40,11 @@ pub struct SceneCloud {
     /// the byte offset of the first record not used, and the reason. Everything before it is
     /// intact and used.
     pub stopped: Option<(u64, String)>,
+    /// What the scanner's status bytes reported beyond normal operation (a polluted front
+    /// screen, implausible values, a warning or error level: [`StatusByte::conditions`]), each
+    /// with the number of scans it was on, in [`Condition`] order. Their points are in the
+    /// cloud all the same.
+    pub conditions: Vec<(Condition, usize)>,
 }
 
 /// Linear interpolation of the hinge samples at `t_ns`, clamped to their span.
@@ -89,7 +94,11 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
     let mut origin_ids: HashMap<u64, u32> = HashMap::new();
     let mut dropped = 0;
     let mut pitch_range: Option<(f64, f64)> = None;
+    let mut conditions: std::collections::BTreeMap<Condition, usize> = Default::default();
     for scan in &scene.scans {
+        for c in StatusByte(scan.status).conditions() {
+            *conditions.entry(c).or_default() += 1;
+        }
         let metres = scan.units.metres();
         for (i, &raw) in scan.ranges.iter().enumerate() {
             let Ok(i16) = u16::try_from(i) else {
@@ -150,6 +159,7 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
             Tail::Clean => None,
             Tail::Truncated { offset, reason } => Some((*offset, reason.to_string())),
         },
+        conditions: conditions.into_iter().collect(),
     })
 }
 

@@ -694,6 +694,7 @@ mod scenes {
         Calibration, CaptureSettings, HingeInfo, PitchSample, RangeUnit, ScanField, ScanRecord,
         ScannerInfo, SceneHeader, SceneOutcome, SceneWriter, Strategy, read_scene,
     };
+    use tiltscan_protocol::sick::Condition;
 
     fn header(strategy: Strategy, field: ScanField) -> SceneHeader {
         SceneHeader {
@@ -832,6 +833,59 @@ mod scenes {
             .map(|p| (p[0] - 3.0).abs())
             .fold(0.0, f64::max);
         assert!(worst > 0.005, "per-turn pitches matter: {worst}");
+    }
+
+    /// Scans the scanner flagged in their status byte (90h: front screen polluted) are read like
+    /// any other; `inspect` names the scene, the condition and how many scans it was on, and
+    /// leaves the info level (11h, what real units send while streaming normally) alone.
+    #[test]
+    fn inspect_names_the_scenes_whose_scans_the_scanner_flagged() {
+        let field = ScanField::variant(180, 50).unwrap();
+        let clean = wall_scene(Strategy::StepAndScan, field);
+        let mut sc = read_scene(clean.as_slice()).unwrap();
+        for scan in &mut sc.scans[5..12] {
+            scan.status = 0x90;
+        }
+        sc.scans[0].status = 0x11;
+        let mut w = SceneWriter::new(Vec::new(), &sc.header).unwrap();
+        for scan in &sc.scans {
+            w.write_scan(scan).unwrap();
+        }
+        let flagged = w.finish(1, SceneOutcome::Complete).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let corpus = tmp.path().join("corpus");
+        std::fs::create_dir_all(corpus.join("scenes")).unwrap();
+        let path = corpus.join("scenes/000000.scan");
+        std::fs::write(&path, flagged).unwrap();
+        std::fs::write(corpus.join("scenes/000001.scan"), &clean).unwrap();
+
+        let s = scene::read(&path).unwrap();
+        let whole = scene::scene_cloud(&read_scene(clean.as_slice()).unwrap()).unwrap();
+        assert_eq!(s.conditions, [(Condition::Pollution, 7)]);
+        assert_eq!(whole.conditions, []);
+        assert_eq!(
+            s.cloud.len(),
+            whole.cloud.len(),
+            "flagged scans are read all the same"
+        );
+
+        let (ok, text, stderr) = inspect(&[corpus.as_os_str()]);
+        assert!(ok, "{stderr}");
+        let line = format!(
+            "{}: the scanner reported front screen polluted in 7 of 21 scans",
+            path.display()
+        );
+        assert!(text.lines().any(|l| l == line), "{line:?} not in {text}");
+        assert_eq!(text.matches("the scanner reported").count(), 1, "{text}");
+        let v = inspect_json(&corpus);
+        assert_eq!(
+            v["flagged"],
+            serde_json::json!([{
+                "file": path,
+                "scans": 21,
+                "conditions": [{"condition": "front screen polluted", "scans": 7}]
+            }])
+        );
     }
 
     #[test]
