@@ -1449,11 +1449,11 @@ mod tests {
         assert!(g.validate().is_ok());
     }
 
-    #[test]
-    fn a_spec_counts_the_runs_of_its_grid_or_shard() {
-        let spec = |shard| SweepSpec {
+    /// The spec of a sweep of `grid` (or its `shard`) over a corpus "c" of three segments.
+    fn test_spec(grid: Grid, shard: Option<Shard>) -> SweepSpec {
+        SweepSpec {
             corpus: "c".into(),
-            grid: Grid::thesis(),
+            grid,
             classes: 2,
             iterations: 10,
             burn_in: 5,
@@ -1464,7 +1464,12 @@ mod tests {
             shard,
             corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
-        };
+        }
+    }
+
+    #[test]
+    fn a_spec_counts_the_runs_of_its_grid_or_shard() {
+        let spec = |shard| test_spec(Grid::thesis(), shard);
         assert_eq!(spec(None).runs(), 440 * 52);
         assert_eq!(spec(None).run_keys().len(), 440 * 52);
         let shards: usize = (1..=3)
@@ -1610,20 +1615,7 @@ mod tests {
     /// A shard folder `dir` of a one-shard sweep with two LDA runs, its results file holding
     /// `lines` (rows of [`shard_rows`], as JSON, or any text).
     fn shard_folder(dir: &Path, lines: &[String]) -> PathBuf {
-        let spec = SweepSpec {
-            corpus: "c".into(),
-            grid: merge_grid(),
-            classes: 2,
-            iterations: 10,
-            burn_in: 5,
-            seed: 1,
-            chains: 1,
-            max_document_frequency: None,
-            segments: 3,
-            shard: Some(Shard { index: 1, count: 1 }),
-            corpus_fingerprint: None,
-            damaged_scenes: Vec::new(),
-        };
+        let spec = test_spec(merge_grid(), Some(Shard { index: 1, count: 1 }));
         let sweep_dir = dir.join(SWEEP_DIR);
         std::fs::create_dir_all(&sweep_dir).unwrap();
         std::fs::write(

@@ -947,6 +947,33 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
 
+    /// A run of corpus "c" (one class, no scenes) with `topics` topics at the thesis's
+    /// settings, of these segments and similarities.
+    fn run_data(topics: usize, segments: Vec<SegmentRow>, similarity: Vec<Vec<f64>>) -> RunData {
+        RunData {
+            corpus: "c".into(),
+            classes: 1,
+            settings: RunSettings {
+                kind: 2,
+                support: 0.2,
+                raster: 3,
+                levels: 13,
+                alpha: 0.1,
+                beta: 0.1,
+                topics,
+                iterations: 1,
+                seed: 0,
+                chains: 1,
+            },
+            segments,
+            similarity,
+            class_similarity: None,
+            accuracy: None,
+            scenes: vec![],
+            damaged_scenes: vec![],
+        }
+    }
+
     fn parses(f: &Figure) {
         let text = f.svg.finish();
         if let Err(e) = resvg::usvg::Tree::from_str(&text, &resvg::usvg::Options::default()) {
@@ -1005,24 +1032,8 @@ mod tests {
             let run = RunData {
                 corpus: "odd <corpus>".into(),
                 classes: 2,
-                settings: RunSettings {
-                    kind: 2,
-                    support: 0.2,
-                    raster: 3,
-                    levels: 13,
-                    alpha: 0.1,
-                    beta: 0.1,
-                    topics,
-                    iterations: 1,
-                    seed: 0,
-                    chains: 1,
-                },
-                segments,
-                similarity,
-                class_similarity: None,
-                accuracy: None,
                 scenes: vec![scene.clone()],
-                damaged_scenes: vec![],
+                ..run_data(topics, segments, similarity)
             };
             parses(&similarity_figure(&run));
             parses(&topics_figure(&run));
@@ -1079,28 +1090,7 @@ mod tests {
                     hclust: BTreeMap::new(),
                 })
                 .collect();
-            let run = RunData {
-                corpus: "c".into(),
-                classes: 1,
-                settings: RunSettings {
-                    kind: 2,
-                    support: 0.2,
-                    raster: 3,
-                    levels: 13,
-                    alpha: 0.1,
-                    beta: 0.1,
-                    topics: 1,
-                    iterations: 1,
-                    seed: 0,
-                    chains: 1,
-                },
-                segments,
-                similarity: vec![vec![0.0; n]; n],
-                class_similarity: None,
-                accuracy: None,
-                scenes: vec![],
-                damaged_scenes: vec![],
-            };
+            let run = run_data(1, segments, vec![vec![0.0; n]; n]);
             let figure = similarity_figure(&run);
             let scale = crate::report::PNG_SCALE;
             let (w, h) = (figure.svg.width() * scale, figure.svg.height() * scale);
