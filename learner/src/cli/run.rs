@@ -46,6 +46,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .with_context(|| path.display().to_string())?;
     }
     config.validate()?;
+    // A sweep (or merge) writing into --out would report this run beside its own: refused at
+    // once, before the corpus is read; held to the end, so none starts meanwhile.
+    let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;
     let start = Instant::now();
     let context = || format!("run on {}", args.corpus.display());
     let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;

@@ -105,9 +105,9 @@ fn lda_row(alpha: f64, accuracy: f64, seconds: f64) -> String {
     )
 }
 
-/// While a sweep holds a folder, a second `sweep` or a `sweep merge` into it is refused at
-/// once (before the corpus is read), naming the folder and the holder's pid; once it is
-/// released, they run.
+/// While a sweep holds a folder, a second `sweep`, a `sweep merge` or a `run` into it is
+/// refused at once (before the corpus is read), naming the folder and the holder's pid; once it
+/// is released, they run.
 #[test]
 fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     use tiltscan_learner::sweep::{SWEEP_DIR, SweepLock};
@@ -140,6 +140,16 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
             shard.as_os_str(),
         ])
     };
+    let run = || {
+        learn(&[
+            "run".as_ref(),
+            corpus.as_os_str(),
+            "--classes".as_ref(),
+            "2".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+    };
     let busy = format!(
         "tiltscan-learn: {}: another sweep or sweep merge (pid {}) is writing into this folder",
         out.join(SWEEP_DIR).display(),
@@ -147,7 +157,7 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     );
 
     let held = SweepLock::acquire(&out).unwrap();
-    for o in [sweep(), merge()] {
+    for o in [sweep(), merge(), run()] {
         assert!(!o.status.success());
         let err = String::from_utf8(o.stderr).unwrap();
         assert!(err.starts_with(&busy), "{err}");
@@ -164,6 +174,12 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
         "{err}"
     );
     assert!(err.contains("no-corpus"), "{err}");
+    let o = run();
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert!(
+        !o.status.success() && !err.contains("another sweep") && err.contains("no-corpus"),
+        "{err}"
+    );
     let o = merge();
     let stdout = String::from_utf8(o.stdout).unwrap();
     assert!(
