@@ -225,6 +225,18 @@ impl CorpusLock {
         })
     }
 
+    /// [`CorpusLock::acquire`] when the directory `root` exists; `None`, and nothing created,
+    /// when it does not (nobody can be writing a corpus that is not there). For refusing a busy
+    /// corpus before the devices are set up without leaving an empty directory behind when they
+    /// fail: [`Corpus::open_or_create`] takes the lock of a new one.
+    pub fn acquire_if_present(root: &Path) -> Result<Option<Self>, StoreError> {
+        if root.is_dir() {
+            Self::acquire(root).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+
     /// The corpus directory locked.
     pub fn root(&self) -> &Path {
         &self.root

@@ -87,8 +87,9 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     };
     let settings = capture.settings().context("pitch range")?;
     // The corpus's lock before the devices: a service or another capture writing into the
-    // same directory must be found before the hinge moves.
-    let lock = CorpusLock::acquire(&args.out)?;
+    // same directory must be found before the hinge moves. A new directory is created (and
+    // locked) only once the devices are up.
+    let lock = CorpusLock::acquire_if_present(&args.out)?;
     runtime()?.block_on(async {
         let epoch = Instant::now();
         let (scanner, hinge) =
@@ -107,7 +108,10 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
             settings,
             capturer.options().calibration,
         );
-        let corpus = Corpus::open_locked(lock, &info, StoreOptions::default())?;
+        let corpus = match lock {
+            Some(lock) => Corpus::open_locked(lock, &info, StoreOptions::default())?,
+            None => Corpus::open_or_create(&args.out, &info, StoreOptions::default())?,
+        };
         for r in corpus.recover()? {
             match r {
                 Recovered::Closed { path, scans } => eprintln!(

@@ -61,8 +61,9 @@ async fn start_and_serve(
     epoch: Instant,
 ) -> anyhow::Result<ExitCode> {
     // The corpus's lock before the devices: a `tiltscand capture` writing into the same
-    // directory must be found before the hinge moves.
-    let lock = CorpusLock::acquire(&config.corpus.dir)?;
+    // directory must be found before the hinge moves. A new directory is created (and locked)
+    // only once the devices are up.
+    let lock = CorpusLock::acquire_if_present(&config.corpus.dir)?;
     let (scanner, hinge) = connect_devices(
         &config.lms.path,
         baud,
@@ -87,7 +88,7 @@ async fn start_and_serve(
 }
 
 fn open_corpus<S: ScannerDevice, H: HingeDevice>(
-    lock: CorpusLock,
+    lock: Option<CorpusLock>,
     config: &Config,
     capturer: &Capturer<S, H>,
 ) -> anyhow::Result<Corpus> {
@@ -98,7 +99,10 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
         capturer.options().settings,
         capturer.options().calibration,
     );
-    let corpus = Corpus::open_locked(lock, &info, config.store_options())?;
+    let corpus = match lock {
+        Some(lock) => Corpus::open_locked(lock, &info, config.store_options())?,
+        None => Corpus::open_or_create(&config.corpus.dir, &info, config.store_options())?,
+    };
     for r in corpus.recover()? {
         match r {
             Recovered::Closed { path, scans } => {

@@ -390,3 +390,31 @@ fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_
     );
     assert!(!tmp.path().join("scenes").exists(), "nothing written");
 }
+
+#[test]
+fn a_capture_whose_devices_fail_leaves_no_new_corpus_directory_behind() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("new-corpus");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
+        .args([
+            "capture",
+            "--lms",
+            "/nonexistent/ttyLMS",
+            "--can",
+            "slcan:/nonexistent/ttyCAN",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("/nonexistent/"),
+        "{stderr}"
+    );
+    assert!(
+        !out.exists(),
+        "created {} for a capture that never started",
+        out.display()
+    );
+}
