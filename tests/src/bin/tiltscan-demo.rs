@@ -47,7 +47,7 @@ impl Corpus {
 /// Captures a simulated corpus with the daemon's code, learns its object classes without
 /// labels and prints the accuracy of LDA and of the hierarchical baseline.
 #[derive(Parser, Debug)]
-#[command(name = "tiltscan-demo", version, about)]
+#[command(name = "tiltscan-demo", version)]
 struct Cli {
     /// The corpus to capture.
     #[arg(long, value_enum, default_value = "two")]

@@ -22,7 +22,7 @@ use tokio::time::{Duration, Instant};
 
 /// Simulated LMS291 scanner and PowerCube hinge, served on pseudo-terminals.
 #[derive(Parser, Debug)]
-#[command(name = "tiltscan-sim", version, about)]
+#[command(name = "tiltscan-sim", version)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
