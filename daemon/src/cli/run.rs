@@ -16,18 +16,30 @@ use tracing::{error, info, warn};
 
 use super::{baud_rate, connect_devices, runtime, terminated, variant};
 
-/// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`).
+/// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
+/// on a terminal (and not with `NO_COLOR` set): the journal and log files get plain text, not
+/// escape sequences.
 pub fn init_logging(format: LogFormat, default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(colours(
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            std::env::var_os("NO_COLOR").as_deref(),
+        ))
         .with_writer(std::io::stderr);
     // A second initialisation (never in the binary) would only be refused.
     let _ = match format {
         LogFormat::Human => builder.try_init(),
         LogFormat::Json => builder.json().try_init(),
     };
+}
+
+/// Whether human-readable logs are coloured: on a terminal, unless `NO_COLOR` is set to
+/// anything but the empty string (no-color.org).
+fn colours(terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
+    terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 /// Runs the service with the config at `path`; the socket is removed at exit, also when the
@@ -162,4 +174,20 @@ async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static
     shutdown_tx.send_replace(true);
     let _ = server.await;
     outcome
+}
+
+#[cfg(test)]
+mod tests {
+    use super::colours;
+
+    #[test]
+    fn logs_are_coloured_only_on_a_terminal_without_no_color() {
+        assert!(colours(true, None));
+        assert!(
+            colours(true, Some("".as_ref())),
+            "an empty NO_COLOR is unset"
+        );
+        assert!(!colours(true, Some("1".as_ref())));
+        assert!(!colours(false, None), "the journal, a pipe or a file");
+    }
 }

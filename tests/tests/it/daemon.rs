@@ -455,6 +455,15 @@ fn a_polluted_front_screen_is_named_for_each_scene_and_its_scans_are_kept() {
     let (out, dir) = fault_run(11, &["lms:status=90"], &sweep_args());
     assert_ok(&out);
     let stderr = String::from_utf8_lossy(&out.stderr);
+    // The warnings are logged too, as plain text: stderr is a pipe here, as under systemd.
+    assert!(
+        stderr.contains("the scanner reports an abnormal status"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains('\x1b'),
+        "escape sequences in a log that is no terminal: {stderr:?}"
+    );
     let c = dir.path().join("c");
     all_valid(&c);
     let all = scenes(&c);
