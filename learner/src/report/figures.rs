@@ -68,7 +68,7 @@ fn group_labels(svg: &mut Svg, groups: &[Group], span: impl Fn(&Group) -> (f64, 
 /// Figure 1 (thesis 5.8/5.10): the segments × segments histogram intersection, segments in
 /// class order, class boundaries as white lines, viridis over 0..1 with its colour bar.
 pub fn similarity(run: &RunData) -> Figure {
-    let (order, groups) = stats::class_order(run);
+    let (order, groups, grouping) = stats::segment_order(run);
     let n = order.len().max(1);
     let cell = (640.0 / n as f64).clamp(3.0, 24.0);
     let size = cell * order.len() as f64;
@@ -150,7 +150,10 @@ pub fn similarity(run: &RunData) -> Figure {
         top + size + below,
         12.0,
         Anchor::Middle,
-        "segments, by true class, then scene",
+        match grouping {
+            stats::Grouping::ByClass => "segments, by true class, then scene",
+            stats::Grouping::ByTopic => "segments, by LDA topic (no ground truth), then scene",
+        },
     );
     colour_bar(
         &mut svg,
@@ -164,19 +167,29 @@ pub fn similarity(run: &RunData) -> Figure {
     );
     Figure {
         name: "similarity".into(),
-        caption: format!(
-            "Histogram intersection between every pair of segments, ordered by true class \
-             (white lines: class boundaries). Bright blocks on the diagonal and dark blocks \
-             off it mean the features separate the classes (thesis figures 5.8 and 5.10). {}.",
-            settings_line(run)
-        ),
+        caption: match grouping {
+            stats::Grouping::ByClass => format!(
+                "Histogram intersection between every pair of segments, ordered by true class \
+                 (white lines: class boundaries). Bright blocks on the diagonal and dark blocks \
+                 off it mean the features separate the classes (thesis figures 5.8 and 5.10). \
+                 {}.",
+                settings_line(run)
+            ),
+            stats::Grouping::ByTopic => format!(
+                "Histogram intersection between every pair of segments, ordered by their LDA \
+                 topic, as the corpus has no ground truth (white lines: topic boundaries). \
+                 Bright blocks on the diagonal mean the segments LDA put together are alike in \
+                 their words (thesis figures 5.8 and 5.10). {}.",
+                settings_line(run)
+            ),
+        },
         svg,
     }
 }
 
 /// Figure 5 (thesis A.1): each segment's topic distribution as a stacked bar, by class.
 pub fn topics(run: &RunData) -> Figure {
-    let (order, groups) = stats::class_order(run);
+    let (order, groups, grouping) = stats::segment_order(run);
     let topics = stats::topic_count(run);
     let n = order.len().max(1);
     let bar = (720.0 / n as f64).clamp(3.0, 28.0);
@@ -230,7 +243,10 @@ pub fn topics(run: &RunData) -> Figure {
         top + plot_h + below,
         12.0,
         Anchor::Middle,
-        "segments, grouped by true class",
+        match grouping {
+            stats::Grouping::ByClass => "segments, grouped by true class",
+            stats::Grouping::ByTopic => "segments, grouped by LDA topic (no ground truth)",
+        },
     );
     let entries: Vec<(String, String)> = (0..legend_rows)
         .map(|t| (category(t).to_string(), format!("topic {t}")))
@@ -238,12 +254,21 @@ pub fn topics(run: &RunData) -> Figure {
     legend(&mut svg, left + plot_w.max(360.0) + 16.0, top, &entries);
     Figure {
         name: "topics".into(),
-        caption: format!(
-            "The topic distribution θ of every segment, one stacked bar each, grouped by true \
-             class; one colour per topic (thesis figure A.1). A class learned well is one \
-             colour across its group. {}.",
-            settings_line(run)
-        ),
+        caption: match grouping {
+            stats::Grouping::ByClass => format!(
+                "The topic distribution θ of every segment, one stacked bar each, grouped by \
+                 true class; one colour per topic (thesis figure A.1). A class learned well is \
+                 one colour across its group. {}.",
+                settings_line(run)
+            ),
+            stats::Grouping::ByTopic => format!(
+                "The topic distribution θ of every segment, one stacked bar each, grouped by \
+                 its most probable topic, as the corpus has no ground truth; one colour per \
+                 topic (thesis figure A.1). A tall single colour is a segment LDA is sure of, \
+                 a mixed bar one it is not. {}.",
+                settings_line(run)
+            ),
+        },
         svg,
     }
 }

@@ -53,6 +53,52 @@ pub fn class_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
     (order, groups)
 }
 
+/// How the figures order the segments: by true class when any segment has one, else by LDA
+/// topic (a corpus from the robot has no truth, and one group of all segments shows nothing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Grouping {
+    /// [`class_order`].
+    ByClass,
+    /// [`topic_order`].
+    ByTopic,
+}
+
+/// Segment indices ordered by LDA topic (its most probable, `lda`), then scene, then index
+/// within the scene; and the groups of that order, labelled `topic T`.
+pub fn topic_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
+    let mut order: Vec<usize> = (0..run.segments.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (sa, sb) = (&run.segments[a], &run.segments[b]);
+        (sa.lda, &sa.scene, sa.index, a).cmp(&(sb.lda, &sb.scene, sb.index, b))
+    });
+    let mut groups: Vec<Group> = Vec::new();
+    for (pos, &i) in order.iter().enumerate() {
+        let label = format!("topic {}", run.segments[i].lda);
+        match groups.last_mut() {
+            Some(g) if g.label == label => g.end = pos + 1,
+            _ => groups.push(Group {
+                label,
+                start: pos,
+                end: pos + 1,
+            }),
+        }
+    }
+    (order, groups)
+}
+
+/// The order the figures show the segments in, its groups, and which grouping it is: by true
+/// class ([`class_order`]) when any segment has ground truth, else by LDA topic
+/// ([`topic_order`]).
+pub fn segment_order(run: &RunData) -> (Vec<usize>, Vec<Group>, Grouping) {
+    if run.segments.iter().any(|s| s.truth.is_some()) {
+        let (order, groups) = class_order(run);
+        (order, groups, Grouping::ByClass)
+    } else {
+        let (order, groups) = topic_order(run);
+        (order, groups, Grouping::ByTopic)
+    }
+}
+
 /// The number of topics to show: the settings' count, widened to every topic a segment or a
 /// point uses ([`super::load`] refuses those, but the figures take any data).
 pub fn topic_count(run: &RunData) -> usize {
@@ -393,6 +439,30 @@ mod tests {
             .map(|g| (g.label.as_str(), g.start, g.end))
             .collect();
         assert_eq!(g, vec![("ball", 0, 1), ("box", 1, 4), (NO_TRUTH, 4, 5)]);
+    }
+
+    #[test]
+    fn without_any_truth_the_segments_are_grouped_by_their_lda_topic() {
+        let r = run(vec![
+            segment("b", 0, None, 2),
+            segment("a", 1, None, 0),
+            segment("a", 0, None, 2),
+            segment("b", 1, None, 0),
+        ]);
+        let (order, groups, grouping) = segment_order(&r);
+        assert_eq!(grouping, Grouping::ByTopic);
+        assert_eq!(order, vec![1, 3, 2, 0]);
+        let g: Vec<(&str, usize, usize)> = groups
+            .iter()
+            .map(|g| (g.label.as_str(), g.start, g.end))
+            .collect();
+        assert_eq!(g, vec![("topic 0", 0, 2), ("topic 2", 2, 4)]);
+        // One segment with truth is enough to group by class.
+        let mut some = r.clone();
+        some.segments[0].truth = Some("box".into());
+        let (order, groups, grouping) = segment_order(&some);
+        assert_eq!(grouping, Grouping::ByClass);
+        assert_eq!((order, groups), class_order(&some));
     }
 
     #[test]
