@@ -435,11 +435,10 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     Figure {
         name,
         caption: format!(
-            "{}: {} points, {} segments, coloured by their sampled topic (thesis figures 5.25 \
-             and 5.30).",
+            "{}: {}, {}, coloured by their sampled topic (thesis figures 5.25 and 5.30).",
             scene.scene,
-            scene.points.len(),
-            segments
+            count(scene.points.len(), "point", "points"),
+            count(segments, "segment", "segments")
         ),
         svg,
     }
@@ -723,10 +722,15 @@ fn method_title(method: &str) -> String {
 
 /// "1 run", "N runs".
 fn runs(n: usize) -> String {
+    count(n, "run", "runs")
+}
+
+/// `n` with the singular or plural noun: "1 segment", "3 segments".
+fn count(n: usize, one: &str, many: &str) -> String {
     if n == 1 {
-        "1 run".to_owned()
+        format!("1 {one}")
     } else {
-        format!("{n} runs")
+        format!("{n} {many}")
     }
 }
 
@@ -1365,6 +1369,37 @@ mod tests {
                 assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
             }
         }
+    }
+
+    #[test]
+    fn scene_captions_count_in_words() {
+        let segment = |scene: &str, index| SegmentRow {
+            scene: scene.into(),
+            index,
+            points: 1,
+            truth: None,
+            lda: 0,
+            theta: vec![1.0],
+            hclust: BTreeMap::new(),
+        };
+        let run = run_data(
+            1,
+            vec![
+                segment("a.scan", 0),
+                segment("b.scan", 0),
+                segment("b.scan", 1),
+            ],
+            vec![],
+        );
+        let scene = |name: &str, points: usize| ScenePoints {
+            scene: name.into(),
+            points: vec![[1.0, 0.0, 0.0]; points],
+            topic: vec![Some(0); points],
+        };
+        let caption =
+            |name: &str, points| super::scene(&run, &scene(name, points), "x".into()).caption;
+        assert!(caption("a.scan", 1).starts_with("a.scan: 1 point, 1 segment, coloured"));
+        assert!(caption("b.scan", 5).starts_with("b.scan: 5 points, 2 segments, coloured"));
     }
 
     #[test]
