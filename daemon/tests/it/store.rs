@@ -363,12 +363,9 @@ fn a_failed_sync_is_reported_and_leaves_the_scene_partial_without_a_footer() {
     assert!(s.footer.is_none(), "never closed as complete");
 }
 
-#[test]
-fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_are_opened() {
-    let tmp = tempfile::tempdir().unwrap();
-    let _held = CorpusLock::acquire(tmp.path()).unwrap();
-    // Devices that do not exist: the lock must be what stops the capture, before them.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
+/// `tiltscand capture --out out` with a scanner and a CAN adapter that do not exist.
+fn capture_without_devices(out: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
         .args([
             "capture",
             "--lms",
@@ -377,9 +374,17 @@ fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_
             "slcan:/nonexistent/ttyCAN",
         ])
         .arg("--out")
-        .arg(tmp.path())
+        .arg(out)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_are_opened() {
+    let tmp = tempfile::tempdir().unwrap();
+    let _held = CorpusLock::acquire(tmp.path()).unwrap();
+    // Devices that do not exist: the lock must be what stops the capture, before them.
+    let out = capture_without_devices(tmp.path());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(
@@ -395,18 +400,7 @@ fn a_capture_into_a_corpus_another_process_writes_is_refused_before_the_devices_
 fn a_capture_whose_devices_fail_leaves_no_new_corpus_directory_behind() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("new-corpus");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
-        .args([
-            "capture",
-            "--lms",
-            "/nonexistent/ttyLMS",
-            "--can",
-            "slcan:/nonexistent/ttyCAN",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let run = capture_without_devices(&out);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
         !run.status.success() && stderr.contains("/nonexistent/"),

@@ -35,12 +35,20 @@ pub fn class_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
             b,
         ))
     });
-    let mut groups: Vec<Group> = Vec::new();
-    for (pos, &i) in order.iter().enumerate() {
-        let label = run.segments[i]
+    let groups = groups_of(&order, |i| {
+        run.segments[i]
             .truth
             .clone()
-            .unwrap_or_else(|| NO_TRUTH.to_string());
+            .unwrap_or_else(|| NO_TRUTH.to_string())
+    });
+    (order, groups)
+}
+
+/// The runs of consecutive positions of `order` whose segments have the same `label`.
+fn groups_of(order: &[usize], label: impl Fn(usize) -> String) -> Vec<Group> {
+    let mut groups: Vec<Group> = Vec::new();
+    for (pos, &i) in order.iter().enumerate() {
+        let label = label(i);
         match groups.last_mut() {
             Some(g) if g.label == label => g.end = pos + 1,
             _ => groups.push(Group {
@@ -50,7 +58,7 @@ pub fn class_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
             }),
         }
     }
-    (order, groups)
+    groups
 }
 
 /// How the figures order the segments: by true class when any segment has one, else by LDA
@@ -71,18 +79,7 @@ pub fn topic_order(run: &RunData) -> (Vec<usize>, Vec<Group>) {
         let (sa, sb) = (&run.segments[a], &run.segments[b]);
         (sa.lda, &sa.scene, sa.index, a).cmp(&(sb.lda, &sb.scene, sb.index, b))
     });
-    let mut groups: Vec<Group> = Vec::new();
-    for (pos, &i) in order.iter().enumerate() {
-        let label = format!("topic {}", run.segments[i].lda);
-        match groups.last_mut() {
-            Some(g) if g.label == label => g.end = pos + 1,
-            _ => groups.push(Group {
-                label,
-                start: pos,
-                end: pos + 1,
-            }),
-        }
-    }
+    let groups = groups_of(&order, |i| format!("topic {}", run.segments[i].lda));
     (order, groups)
 }
 
