@@ -20,7 +20,8 @@ mod cli;
     after_help = "Examples:\n  \
         tiltscand probe --lms /dev/lms291 --can slcan:/dev/canable@500k\n  \
         tiltscand capture --lms /dev/lms291 --can socketcan:can0 --out corpus --scenes 3\n  \
-        tiltscand run --config /etc/tiltscand/tiltscand.toml\n\n\
+        tiltscand run --config /etc/tiltscand/tiltscand.toml\n  \
+        tiltscand ctl --config /etc/tiltscand/tiltscand.toml capture 2 --wait\n\n\
         Every error is one line naming the cause and what to check; the exit code is then 1.\n\
         Logs go to stderr; RUST_LOG sets their level (e.g. RUST_LOG=debug)."
 )]
@@ -37,6 +38,8 @@ enum Command {
     Capture(cli::capture::CaptureArgs),
     /// Run the capture service: a control socket takes capture, status and stop requests.
     Run(RunArgs),
+    /// Ask a running service for a capture, its status or a stop, over its control socket.
+    Ctl(cli::ctl::CtlArgs),
     /// Decode a raw serial capture of LMS2xx telegrams: one line per frame, ACK/NAK byte,
     /// bad-CRC candidate or garbage run, with its byte offset.
     Decode(DecodeArgs),
@@ -74,6 +77,7 @@ fn run() -> anyhow::Result<ExitCode> {
             cli::capture::run(&args)
         }
         Command::Run(args) => cli::run::run(&args.config),
+        Command::Ctl(args) => cli::ctl::run(&args),
         Command::Decode(args) => run_decode(&args),
     }
 }

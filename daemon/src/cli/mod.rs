@@ -1,6 +1,8 @@
-//! The subcommands that talk to devices: `probe`, `capture` and `run`.
+//! The subcommands that talk to devices (`probe`, `capture` and `run`) or to the service
+//! (`ctl`).
 
 pub mod capture;
+pub mod ctl;
 pub mod probe;
 pub mod run;
 

@@ -281,3 +281,33 @@ async fn the_service_captures_on_request_and_answers_a_second_client() {
     // Parked after the job.
     assert_eq!(rig.lock().unwrap().ramp.to, 0.0);
 }
+
+/// `tiltscand ctl` without a service: a missing socket and one left by a daemon that is gone
+/// each get a line saying what to check, and exit 1.
+#[test]
+fn ctl_names_a_missing_socket_and_one_nobody_listens_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ctl = |socket: &Path| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscand"))
+            .args(["ctl", "--socket"])
+            .arg(socket)
+            .arg("status")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1));
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let missing = tmp.path().join("missing.sock");
+    let err = ctl(&missing);
+    assert!(
+        err.starts_with(&format!(
+            "tiltscand: control socket {}: no such socket",
+            missing.display()
+        )),
+        "{err}"
+    );
+    let stale = tmp.path().join("stale.sock");
+    drop(std::os::unix::net::UnixListener::bind(&stale).unwrap());
+    let err = ctl(&stale);
+    assert!(err.contains("nobody is listening"), "{err}");
+}

@@ -771,6 +771,42 @@ fn the_service_over_its_control_socket() {
         serde_json::json!([]),
         "a healthy scanner"
     );
+    // The same through `tiltscand ctl`: a capture waited for, the status as text (the socket
+    // found through the config), a stop with nothing to stop as JSON.
+    let ctl = |args: &[&str]| {
+        let out = Command::new(tiltscand())
+            .arg("ctl")
+            .args(args)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8(out.stdout).unwrap();
+        assert!(
+            out.status.success(),
+            "ctl {args:?}: {stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        stdout
+    };
+    let socket = service.socket.to_str().unwrap();
+    let third = dir.path().join("corpus/scenes/000002.scan");
+    let waited = ctl(&["--socket", socket, "capture", "1", "--wait"]);
+    assert!(
+        waited.starts_with("accepted 1 scene\n")
+            && waited.contains(&format!("{}: complete\n", third.display())),
+        "{waited}"
+    );
+    let config = dir.path().join("tiltscand.toml");
+    let text = ctl(&["--config", config.to_str().unwrap(), "status"]);
+    assert!(
+        text.starts_with("state      idle\n")
+            && text.contains("job        1 of 1 scenes done\n")
+            && text.contains(&format!("last scene {}: complete\n", third.display())),
+        "{text}"
+    );
+    assert_eq!(
+        ctl(&["--socket", socket, "--json", "stop"]),
+        "{\"ok\":true,\"stopping\":false}\n"
+    );
     // SIGTERM mid-capture: the scan in flight is finished, the scene closed, exit 0.
     assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
     std::thread::sleep(Duration::from_millis(1500));
@@ -782,9 +818,9 @@ fn the_service_over_its_control_socket() {
     let exit = service.child.wait().unwrap();
     assert!(exit.success(), "{exit}");
     let all = scenes(&dir.path().join("corpus"));
-    assert_eq!(all.len(), 3);
-    assert!(all[0].1.is_complete() && all[1].1.is_complete());
-    let last = &all[2].1;
+    assert_eq!(all.len(), 4);
+    assert!(all[..3].iter().all(|(_, s)| s.is_complete()));
+    let last = &all[3].1;
     assert!(last.footer.is_some(), "closed on SIGTERM");
     assert!(!service.socket.exists(), "socket removed at exit");
 }

@@ -1,0 +1,333 @@
+//! `tiltscand ctl`: asks a running service for a capture, its status or a stop, over its control
+//! socket, so that a robot needs no `socat` and a script gets an exit code.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use serde_json::{Value, json};
+use tiltscan_daemon::config::Config;
+
+/// The socket of the example config and the systemd unit.
+pub const DEFAULT_SOCKET: &str = "/run/tiltscand/control.sock";
+
+/// How long an answer may take: the service answers between two scans, within milliseconds.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// How often `capture --wait` asks for the status.
+const POLL: Duration = Duration::from_millis(500);
+
+/// Arguments of `ctl`.
+#[derive(clap::Args, Debug)]
+pub struct CtlArgs {
+    /// The control socket [default: the one `--config` names, else /run/tiltscand/control.sock].
+    #[arg(long, value_name = "PATH", conflicts_with = "config")]
+    pub socket: Option<PathBuf>,
+    /// The service's config file, to find its socket (`[service] socket`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the service's answers as they come, one JSON object per line.
+    #[arg(long)]
+    pub json: bool,
+    /// What to ask.
+    #[command(subcommand)]
+    pub request: CtlRequest,
+}
+
+/// A request to the service.
+#[derive(clap::Subcommand, Debug)]
+pub enum CtlRequest {
+    /// What the service is doing, and how the last scene ended.
+    Status,
+    /// Capture N scenes (default 1). Returns once the service has accepted them, or with
+    /// `--wait` once they are done (exit 1 if the capture failed).
+    Capture {
+        /// Scenes to capture.
+        #[arg(default_value_t = 1)]
+        scenes: u32,
+        /// Wait until the capture is done, printing each scene as it is closed.
+        #[arg(long)]
+        wait: bool,
+    },
+    /// Stop the capture in progress after the scan in flight; the scene is closed as
+    /// interrupted and the hinge parked.
+    Stop,
+}
+
+/// The socket `args` name.
+fn socket_path(args: &CtlArgs) -> anyhow::Result<PathBuf> {
+    if let Some(path) = &args.socket {
+        return Ok(path.clone());
+    }
+    if let Some(path) = &args.config {
+        return Ok(Config::load(path)?.service.socket);
+    }
+    Ok(PathBuf::from(DEFAULT_SOCKET))
+}
+
+/// A connection to the service.
+struct Connection {
+    path: PathBuf,
+    read: BufReader<UnixStream>,
+    write: UnixStream,
+}
+
+impl Connection {
+    fn open(path: &Path) -> anyhow::Result<Self> {
+        let stream = UnixStream::connect(path).map_err(|e| {
+            let hint = match e.kind() {
+                std::io::ErrorKind::NotFound => {
+                    "no such socket: is tiltscand running, with this socket in its config? \
+                     (`systemctl status tiltscand`)"
+                }
+                std::io::ErrorKind::PermissionDenied => {
+                    "permission denied: the socket is mode 0600, so run this as the service's \
+                     user (e.g. `sudo -u tiltscan tiltscand ctl ...`) or as root"
+                }
+                std::io::ErrorKind::ConnectionRefused => {
+                    "nobody is listening: the socket was left by a daemon that is gone; start \
+                     the service"
+                }
+                _ => "",
+            };
+            if hint.is_empty() {
+                anyhow::anyhow!("control socket {}: {e}", path.display())
+            } else {
+                anyhow::anyhow!("control socket {}: {hint}", path.display())
+            }
+        })?;
+        let io = |e| anyhow::anyhow!("control socket {}: {e}", path.display());
+        stream.set_read_timeout(Some(ANSWER_TIMEOUT)).map_err(io)?;
+        let read = BufReader::new(stream.try_clone().map_err(io)?);
+        Ok(Self {
+            path: path.to_path_buf(),
+            read,
+            write: stream,
+        })
+    }
+
+    /// Sends `request` and returns the answer, with the raw line.
+    fn ask(&mut self, request: &Value) -> anyhow::Result<(Value, String)> {
+        let name = || format!("control socket {}", self.path.display());
+        writeln!(self.write, "{request}").with_context(name)?;
+        let mut line = String::new();
+        let n = self.read.read_line(&mut line).with_context(name)?;
+        if n == 0 {
+            bail!("{}: the service closed the connection", name());
+        }
+        let answer: Value = serde_json::from_str(line.trim_end())
+            .with_context(|| format!("{}: not a JSON answer: {:?}", name(), line.trim_end()))?;
+        Ok((answer, line.trim_end().to_owned()))
+    }
+}
+
+/// The answer's error, when it is not `ok`.
+fn refused(answer: &Value) -> Option<String> {
+    if answer["ok"].as_bool() == Some(true) {
+        return None;
+    }
+    let error = answer["error"].as_str().unwrap_or("no reason given");
+    Some(if error == "busy" {
+        format!(
+            "the service is busy: {}",
+            state_line(&answer["status"]).unwrap_or_else(|| "a capture is running".into())
+        )
+    } else {
+        format!("the service refused: {error}")
+    })
+}
+
+/// `capturing (scene 7: 41 of 182 scans, pitch -16.50°)`, or the state alone.
+fn state_line(status: &Value) -> Option<String> {
+    let state = status["state"].as_str()?;
+    Some(match status["scene"].as_u64() {
+        Some(scene) => {
+            let mut s = format!(
+                "{state} (scene {scene}: {} of {} scans",
+                status["scans"].as_u64().unwrap_or(0),
+                status["expected"].as_u64().unwrap_or(0)
+            );
+            if let Some(p) = status["pitch_deg"].as_f64() {
+                s.push_str(&format!(", pitch {p:+.2}°"));
+            }
+            s.push(')');
+            s
+        }
+        None => state.to_owned(),
+    })
+}
+
+/// The status as text, one field a line.
+fn status_text(status: &Value) -> String {
+    let mut out = String::new();
+    let line = |out: &mut String, key: &str, value: String| {
+        out.push_str(&format!("{key:<11}{value}\n"));
+    };
+    line(
+        &mut out,
+        "state",
+        state_line(status).unwrap_or_else(|| "unknown".into()),
+    );
+    if let (Some(done), Some(asked)) = (status["completed"].as_u64(), status["requested"].as_u64())
+        && asked > 0
+    {
+        line(&mut out, "job", format!("{done} of {asked} scenes done"));
+    }
+    if let Some(scene) = status["last_scene"].as_str() {
+        let outcome = status["last_outcome"].as_str().unwrap_or("?");
+        line(&mut out, "last scene", format!("{scene}: {outcome}"));
+    }
+    for warning in status["scanner_warnings"].as_array().into_iter().flatten() {
+        if let Some(w) = warning.as_str() {
+            line(&mut out, "scanner", w.to_owned());
+        }
+    }
+    if let Some(error) = status["last_error"].as_str() {
+        line(&mut out, "last error", error.to_owned());
+    }
+    out
+}
+
+/// Whether a status is of a capture still going on.
+fn busy(status: &Value) -> bool {
+    matches!(status["state"].as_str(), Some("capturing" | "stopping"))
+}
+
+/// Runs `ctl`.
+pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
+    let path = socket_path(args)?;
+    let mut conn = Connection::open(&path)?;
+    let request = match args.request {
+        CtlRequest::Status => json!({"cmd": "status"}),
+        CtlRequest::Capture { scenes, .. } => json!({"cmd": "capture", "scenes": scenes}),
+        CtlRequest::Stop => json!({"cmd": "stop"}),
+    };
+    let (answer, raw) = conn.ask(&request)?;
+    if args.json {
+        println!("{raw}");
+    }
+    if let Some(why) = refused(&answer) {
+        bail!("{why}");
+    }
+    match args.request {
+        CtlRequest::Status => {
+            if !args.json {
+                print!("{}", status_text(&answer["status"]));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        CtlRequest::Stop => {
+            if !args.json {
+                println!(
+                    "{}",
+                    if answer["stopping"].as_bool() == Some(true) {
+                        "stopping after the scan in flight"
+                    } else {
+                        "no capture was running"
+                    }
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        CtlRequest::Capture { scenes, wait } => {
+            if !args.json {
+                println!(
+                    "accepted {scenes} scene{}",
+                    if scenes == 1 { "" } else { "s" }
+                );
+            }
+            if !wait {
+                return Ok(ExitCode::SUCCESS);
+            }
+            wait_for(&mut conn, args.json)
+        }
+    }
+}
+
+/// Polls the status until the capture is over; prints each scene as it is closed.
+fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
+    let status_request = json!({"cmd": "status"});
+    let mut reported = 0;
+    loop {
+        let (answer, raw) = conn.ask(&status_request)?;
+        if let Some(why) = refused(&answer) {
+            bail!("{why}");
+        }
+        let status = &answer["status"];
+        let done = status["completed"].as_u64().unwrap_or(0);
+        if done > reported && !json {
+            let scene = status["last_scene"].as_str().unwrap_or("?");
+            let outcome = status["last_outcome"].as_str().unwrap_or("?");
+            println!("{scene}: {outcome}");
+            for warning in status["scanner_warnings"].as_array().into_iter().flatten() {
+                if let Some(w) = warning.as_str() {
+                    println!("  scanner: {w}");
+                }
+            }
+        }
+        reported = reported.max(done);
+        if !busy(status) {
+            if json {
+                println!("{raw}");
+            }
+            if let Some(error) = status["last_error"].as_str() {
+                bail!("the capture failed: {error}");
+            }
+            if status["state"].as_str() == Some("failed") {
+                bail!("the service failed");
+            }
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(POLL);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_reads_as_text() {
+        let status = json!({
+            "state": "capturing", "requested": 2, "completed": 1, "scene": 7, "scans": 41,
+            "expected": 182, "pitch_deg": -16.5, "last_scene": "/c/scenes/000006.scan",
+            "last_outcome": "complete",
+            "scanner_warnings": ["front screen polluted in 31 of 182 scans"],
+            "last_error": null
+        });
+        assert_eq!(
+            status_text(&status),
+            "state      capturing (scene 7: 41 of 182 scans, pitch -16.50°)\n\
+             job        1 of 2 scenes done\n\
+             last scene /c/scenes/000006.scan: complete\n\
+             scanner    front screen polluted in 31 of 182 scans\n"
+        );
+        assert!(busy(&status));
+        let idle = json!({"state": "idle", "requested": 0, "completed": 0, "scene": null,
+            "last_error": "hinge module 11: E-stop"});
+        assert_eq!(
+            status_text(&idle),
+            "state      idle\nlast error hinge module 11: E-stop\n"
+        );
+        assert!(!busy(&idle));
+    }
+
+    #[test]
+    fn refusals_say_why() {
+        assert_eq!(refused(&json!({"ok": true, "accepted": 1})), None);
+        assert_eq!(
+            refused(&json!({"ok": false, "error": "busy",
+                "status": {"state": "capturing", "scene": 3, "scans": 5, "expected": 10}}))
+            .unwrap(),
+            "the service is busy: capturing (scene 3: 5 of 10 scans)"
+        );
+        assert_eq!(
+            refused(&json!({"ok": false, "error": "bad request: scenes must be 1..=10000"}))
+                .unwrap(),
+            "the service refused: bad request: scenes must be 1..=10000"
+        );
+    }
+}
