@@ -88,6 +88,9 @@ pub struct Status {
     pub expected: u32,
     /// The last scan's pitch, degrees.
     pub pitch_deg: Option<f64>,
+    /// What the last scan's status byte reports beyond normal operation, while a scene is
+    /// being captured (e.g. `front screen polluted`); empty when nothing, or between scenes.
+    pub scanner_conditions: Vec<String>,
     /// The last scene closed: its file.
     pub last_scene: Option<PathBuf>,
     /// How the last scene ended: `complete` or the interruption's reason.
@@ -449,12 +452,18 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
                 s.scans = p.scans;
                 s.expected = p.expected;
                 s.pitch_deg = Some(p.pitch_rad.to_degrees());
+                s.scanner_conditions = tiltscan_protocol::sick::StatusByte(p.status)
+                    .conditions()
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect();
             };
             let result = capturer
                 .capture_scene(corpus, &mut stop, &mut progress)
                 .await;
             let mut s = lock(&worker.status);
             s.scene = None;
+            s.scanner_conditions.clear();
             match result {
                 Ok(report) => {
                     s.completed += 1;

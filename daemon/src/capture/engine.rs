@@ -152,6 +152,8 @@ pub struct Progress {
     pub expected: u32,
     /// The last scan's pitch, radians.
     pub pitch_rad: f64,
+    /// The last scan's status byte (see [`StatusByte::conditions`]).
+    pub status: u8,
 }
 
 /// Drives a scanner and a hinge through sweeps.
@@ -544,6 +546,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                 scans: file.scans(),
                 expected: run.expected,
                 pitch_rad: settled.position_rad,
+                status: rec.status,
             });
             if *stop.borrow() {
                 return Ending::Interrupted("stopped by request".into());
@@ -694,6 +697,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                             scans: file.scans(),
                             expected: run.expected,
                             pitch_rad: rec.pitch_rad,
+                            status: rec.status,
                         });
                         if stopping {
                             return Ending::Interrupted("stopped by request".into());

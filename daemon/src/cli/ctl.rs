@@ -180,10 +180,20 @@ fn status_text(status: &Value) -> String {
         let outcome = status["last_outcome"].as_str().unwrap_or("?");
         line(&mut out, "last scene", format!("{scene}: {outcome}"));
     }
-    for warning in status["scanner_warnings"].as_array().into_iter().flatten() {
-        if let Some(w) = warning.as_str() {
-            line(&mut out, "scanner", w.to_owned());
-        }
+    let words = |key: &str| -> Vec<String> {
+        status[key]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|w| w.as_str().map(str::to_owned))
+            .collect()
+    };
+    let now = words("scanner_conditions");
+    if !now.is_empty() {
+        line(&mut out, "scanner", format!("now: {}", now.join(", ")));
+    }
+    for warning in words("scanner_warnings") {
+        line(&mut out, "scanner", format!("last scene: {warning}"));
     }
     if let Some(error) = status["last_error"].as_str() {
         line(&mut out, "last error", error.to_owned());
@@ -295,6 +305,7 @@ mod tests {
             "state": "capturing", "requested": 2, "completed": 1, "scene": 7, "scans": 41,
             "expected": 182, "pitch_deg": -16.5, "last_scene": "/c/scenes/000006.scan",
             "last_outcome": "complete",
+            "scanner_conditions": ["front screen polluted"],
             "scanner_warnings": ["front screen polluted in 31 of 182 scans"],
             "last_error": null
         });
@@ -303,7 +314,8 @@ mod tests {
             "state      capturing (scene 7: 41 of 182 scans, pitch -16.50°)\n\
              job        1 of 2 scenes done\n\
              last scene /c/scenes/000006.scan: complete\n\
-             scanner    front screen polluted in 31 of 182 scans\n"
+             scanner    now: front screen polluted\n\
+             scanner    last scene: front screen polluted in 31 of 182 scans\n"
         );
         assert!(busy(&status));
         let idle = json!({"state": "idle", "requested": 0, "completed": 0, "scene": null,

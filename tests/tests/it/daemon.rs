@@ -643,6 +643,17 @@ struct Service {
     socket: PathBuf,
 }
 
+impl Drop for Service {
+    /// A test that ends (or fails) with the service still running stops it: a daemon left
+    /// behind would hold the test's output pipe open.
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 impl Service {
     fn start(sim: &Sim, dir: &Path) -> Self {
         let socket = dir.join("control.sock");
@@ -729,6 +740,55 @@ impl Client {
             std::thread::sleep(Duration::from_millis(100));
         }
     }
+}
+
+#[test]
+fn the_service_shows_a_polluted_window_while_capturing_and_after() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(12, &["--fault", "lms:status=90"]);
+    let dir = tempfile::tempdir().unwrap();
+    let service = Service::start(&sim, dir.path());
+    let mut a = Client::connect(&service.socket);
+    assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
+    // While the scene is captured: what the last scan's status byte says.
+    let started = Instant::now();
+    let live = loop {
+        let s = a.ask(r#"{"cmd":"status"}"#);
+        if s["status"]["scans"].as_u64() > Some(0) && s["status"]["state"] == "capturing" {
+            break s;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "never capturing: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(
+        live["status"]["scanner_conditions"],
+        serde_json::json!(["front screen polluted"]),
+        "{live}"
+    );
+    // After it: the scene's summary, and nothing live.
+    let idle = a.wait_idle();
+    assert_eq!(idle["status"]["scanner_conditions"], serde_json::json!([]));
+    let warnings = idle["status"]["scanner_warnings"].as_array().unwrap();
+    assert_eq!(warnings.len(), 1, "{idle}");
+    let warning = warnings[0].as_str().unwrap();
+    assert!(
+        warning.starts_with("front screen polluted in "),
+        "{warning}"
+    );
+    let out = Command::new(tiltscand())
+        .args(["ctl", "--socket"])
+        .arg(&service.socket)
+        .arg("status")
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains(&format!("scanner    last scene: {warning}\n")),
+        "{text}"
+    );
 }
 
 #[test]
