@@ -43,7 +43,7 @@ pub enum CtlRequest {
     /// What the service is doing, and how the last scene ended.
     Status,
     /// Capture N scenes (default 1). Returns once the service has accepted them, or with
-    /// `--wait` once they are done (exit 1 if the capture failed).
+    /// `--wait` once they are done (exit 1 if the capture failed; Ctrl-C leaves it running).
     Capture {
         /// Scenes to capture.
         #[arg(default_value_t = 1)]
