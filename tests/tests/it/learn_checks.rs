@@ -42,6 +42,22 @@ fn cli(args: &[&dyn AsRef<OsStr>]) -> std::process::Output {
     learn(&args)
 }
 
+/// `tiltscan-learn sweep CORPUS --classes 2 --grid GRID --config CONFIG --out OUT`.
+fn sweep_into(corpus: &Path, grid: &Path, config: &Path, out: &Path) -> std::process::Output {
+    cli(&[
+        &"sweep",
+        &corpus,
+        &"--classes",
+        &"2",
+        &"--grid",
+        &grid,
+        &"--config",
+        &config,
+        &"--out",
+        &out,
+    ])
+}
+
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -150,18 +166,7 @@ fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
     let grid = file(dir.path(), "grid.toml", TINY_GRID);
     let fast = file(dir.path(), "fast.toml", FAST_LDA);
     let sweep_out = dir.path().join("sweep");
-    let o = cli(&[
-        &"sweep",
-        &corpus,
-        &"--classes",
-        &"2",
-        &"--grid",
-        &grid,
-        &"--config",
-        &fast,
-        &"--out",
-        &sweep_out,
-    ]);
+    let o = sweep_into(&corpus, &grid, &fast, &sweep_out);
     assert!(o.status.success());
     // Once each, although the sweep also writes its default run.
     assert_warned(&stderr(&o), &damaged);
@@ -208,20 +213,7 @@ fn learn_cli_sweep_refuses_a_folder_of_another_corpus() {
     recapture(3, &b);
     let grid = file(dir.path(), "grid.toml", TINY_GRID);
     let fast = file(dir.path(), "fast.toml", FAST_LDA);
-    let sweep = |corpus: &Path, out: &Path| {
-        cli(&[
-            &"sweep",
-            &corpus,
-            &"--classes",
-            &"2",
-            &"--grid",
-            &grid,
-            &"--config",
-            &fast,
-            &"--out",
-            &out,
-        ])
-    };
+    let sweep = |corpus: &Path, out: &Path| sweep_into(corpus, &grid, &fast, out);
     let refused = |o: &std::process::Output, file: &str, what: &str| {
         assert_eq!(o.status.code(), Some(1));
         let e = stderr(o);
@@ -468,18 +460,7 @@ fn learn_cli_iterations_alone_take_a_burn_in_that_fits() {
     let grid = file(dir.path(), "grid.toml", TINY_GRID);
     let config = file(dir.path(), "config.toml", "[lda]\niterations = 100\n");
     let out = dir.path().join("out");
-    let o = cli(&[
-        &"sweep",
-        &corpus,
-        &"--classes",
-        &"2",
-        &"--grid",
-        &grid,
-        &"--config",
-        &config,
-        &"--out",
-        &out,
-    ]);
+    let o = sweep_into(&corpus, &grid, &config, &out);
     assert!(o.status.success());
     let spec = json(&out.join("sweep/sweep.json"));
     assert_eq!(
