@@ -185,7 +185,15 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
 pub struct CorpusLock {
     root: PathBuf,
     // Held for its lock, which lives as long as the open file.
-    _file: File,
+    file: File,
+}
+
+impl Drop for CorpusLock {
+    fn drop(&mut self) {
+        // Still held here, so no other holder's pid is cut: a corpus nobody writes names no
+        // process. (A killed writer's pid stays, but its lock does not.)
+        let _ = self.file.set_len(0);
+    }
 }
 
 impl CorpusLock {
@@ -221,7 +229,7 @@ impl CorpusLock {
             .map_err(io_err(&path))?;
         Ok(Self {
             root: root.to_path_buf(),
-            _file: file,
+            file,
         })
     }
 
