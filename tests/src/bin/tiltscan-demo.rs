@@ -88,8 +88,12 @@ fn world_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 /// The folder of world files the capture uses.
 fn worlds_dir(cli: &Cli) -> PathBuf {
     cli.worlds.clone().unwrap_or_else(|| {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../fixtures/worlds")
+        // The workspace root is this crate's parent: no `tests/..` in what the demo prints.
+        let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+        crate_dir
+            .parent()
+            .unwrap_or(crate_dir)
+            .join("fixtures/worlds")
             .join(cli.corpus.folder())
     })
 }
