@@ -207,6 +207,16 @@ pub struct Summary {
     /// The sweep's statistics per method and spin-image type (method → type → stats); `None`
     /// when there is no sweep.
     pub sweep_by_type: Option<BTreeMap<String, BTreeMap<u8, SweepStats>>>,
+    /// LDA's accuracy per feature setting of the sweep (type, support, raster, levels and,
+    /// where the sweep varied it, the stop-word threshold), averaged over its priors and
+    /// seeds, the best mean first; `None` when there is no sweep.
+    #[serde(default)]
+    pub sweep_lda_settings: Option<Vec<SettingAccuracy>>,
+    /// The feature settings the thesis would keep (LDA mean of at least
+    /// [`crate::report::stats::THESIS_SETTING_CUT`], §5.3.2) and their runs' accuracy; `None`
+    /// when there is no sweep or no LDA row.
+    #[serde(default)]
+    pub sweep_lda_selected: Option<SettingSelection>,
     /// The figure and point-cloud files the report wrote beside `report.html`, by name
     /// (`NAME.svg`, `NAME.png`, `scene_NAME.ply`), in the order written. A report written
     /// again into the same folder removes those of them it does not write again (the figures of
@@ -215,6 +225,49 @@ pub struct Summary {
     /// [`crate::report::render`] knows the files).
     #[serde(default)]
     pub files: Vec<String>,
+}
+
+/// LDA's accuracy on one feature setting of a sweep, over all its runs (priors and seeds).
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct SettingAccuracy {
+    /// Spin-image type, 1 or 2.
+    pub kind: u8,
+    /// Support distance in metres.
+    pub support: f64,
+    /// Raster resolution k.
+    pub raster: usize,
+    /// Discretisation levels v.
+    pub levels: usize,
+    /// The stop-word threshold, when the sweep varied it ([`SweepRow::max_document_frequency`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_document_frequency: Option<f64>,
+    /// The LDA runs on this setting.
+    pub runs: usize,
+    /// Their mean accuracy (0..1).
+    pub mean: f64,
+    /// Their best accuracy (0..1).
+    pub best: f64,
+}
+
+/// The feature settings whose LDA mean reaches a cut, as the thesis chose its region of
+/// feature settings (§5.3.2: "only includes the parameter combinations with an average of 70%
+/// and above"), and the accuracy of all their runs.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct SettingSelection {
+    /// The cut: a setting is kept when its mean LDA accuracy is at least this (0..1).
+    pub cut: f64,
+    /// The feature settings kept.
+    pub settings: usize,
+    /// The feature settings with LDA runs in the sweep.
+    pub of: usize,
+    /// The LDA runs of the kept settings.
+    pub runs: usize,
+    /// Their mean accuracy (0..1); `None` when no setting is kept.
+    pub mean: Option<f64>,
+    /// Their best accuracy (0..1); `None` when no setting is kept.
+    pub best: Option<f64>,
+    /// Those runs that reach 90 % (the accuracy is at least 0.9).
+    pub runs_at_90: usize,
 }
 
 /// Accuracy statistics of one method over a sweep.

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use super::data::{RunData, ScenePoints, SweepRow};
+use super::data::{RunData, ScenePoints, SettingAccuracy, SweepRow};
 use super::stats::{self, Group};
 use super::svg::{
     Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, rect_path,
@@ -721,7 +721,7 @@ fn method_title(method: &str) -> String {
 }
 
 /// "1 run", "N runs".
-fn runs(n: usize) -> String {
+pub(crate) fn runs(n: usize) -> String {
     count(n, "run", "runs")
 }
 
@@ -828,9 +828,42 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
     })
 }
 
-/// Figure 4 (thesis 5.29): mean LDA accuracy for each (alpha, beta) over all other parameters,
-/// one heatmap per feature type on a shared colour scale. `None` without LDA rows.
+/// Figure 4 (thesis 5.29, right): mean LDA accuracy for each (alpha, beta) over all other
+/// parameters, one heatmap per feature type on a shared colour scale. `None` without LDA rows.
 pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
+    alpha_beta_figure(
+        rows,
+        "alpha_beta",
+        "Mean LDA accuracy (%) for each pair of Dirichlet priors α and β, over all the \
+         sweep's feature settings, per spin-image type (thesis figure 5.29)."
+            .into(),
+    )
+}
+
+/// Figure 4b (thesis 5.29, left): [`alpha_beta`] over only the feature settings the thesis
+/// would keep, those whose mean LDA accuracy is at least `cut` (§5.3.2). `None` when that
+/// keeps every setting of the sweep (the figure would be [`alpha_beta`]'s) or none.
+pub fn alpha_beta_selected(rows: &[SweepRow], cut: f64) -> Option<Figure> {
+    let selection = stats::select_settings(rows, cut)?;
+    if selection.settings == 0 || selection.settings == selection.of {
+        return None;
+    }
+    alpha_beta_figure(
+        &stats::selected_lda_rows(rows, cut),
+        "alpha_beta_selected",
+        format!(
+            "Mean LDA accuracy (%) for each pair of priors α and β as above, over only the {} \
+             of {} feature settings whose mean LDA accuracy is {:.0} % or more: the thesis's \
+             choice of feature settings (§5.3.2; thesis figure 5.29, left).",
+            selection.settings,
+            selection.of,
+            cut * 100.0
+        ),
+    )
+}
+
+/// The heatmaps of [`alpha_beta`] for `rows`, as the figure `name`.
+fn alpha_beta_figure(rows: &[SweepRow], name: &str, caption: String) -> Option<Figure> {
     let kinds: Vec<u8> = stats::kinds(rows)
         .into_iter()
         .filter(|k| {
@@ -845,10 +878,134 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
         .iter()
         .map(|&k| (k, stats::alpha_beta(rows, k)))
         .collect();
-    let (alphas, betas) = (&grids[0].1.alphas, &grids[0].1.betas);
-    let all: Vec<f64> = grids
+    let label = |v: &f64| format!("{v}");
+    let alphas: Vec<String> = grids[0].1.alphas.iter().map(label).collect();
+    let betas: Vec<String> = grids[0].1.betas.iter().map(label).collect();
+    let panels: Vec<Panel> = grids
+        .into_iter()
+        .map(|(kind, g)| Panel {
+            title: format!("LDA · type {kind} · {}", runs(g.runs)),
+            means: g.means,
+        })
+        .collect();
+    Some(Figure {
+        name: name.into(),
+        caption,
+        svg: heatmaps(&panels, (&alphas, "α"), (&betas, "β")),
+    })
+}
+
+/// Figure 3b (thesis 5.27/5.28): mean LDA accuracy of each feature setting over its priors
+/// (and seeds), one heatmap per feature type: a row for each support and raster (and
+/// stop-word threshold, where the sweep varied it), the smallest support on top, and a column
+/// for each number of discretisation levels. `None` without LDA rows.
+pub fn accuracy_by_setting(rows: &[SweepRow]) -> Option<Figure> {
+    let by = stats::lda_by_setting(rows);
+    if by.is_empty() {
+        return None;
+    }
+    let levels: Vec<usize> = {
+        let mut l: Vec<usize> = by.iter().map(|a| a.levels).collect();
+        l.sort_unstable();
+        l.dedup();
+        l
+    };
+    // The rows: support, raster and threshold, as FeatureSet orders them (levels fixed).
+    let mut lines: Vec<stats::FeatureSet> = by
         .iter()
-        .flat_map(|(_, g)| g.means.iter().flatten().flatten().copied())
+        .map(|a| stats::FeatureSet {
+            levels: 0,
+            ..stats::FeatureSet::from(a)
+        })
+        .collect();
+    lines.sort_by(stats::FeatureSet::cmp_key);
+    lines.dedup_by(|a, b| a.cmp_key(b).is_eq());
+    // Row 0 is drawn at the bottom: the largest support first, so the smallest is on top.
+    lines.reverse();
+    let thresholds = by.iter().any(|a| a.max_document_frequency.is_some());
+    let line_label = |f: &stats::FeatureSet| {
+        let l = format!("s {} m · {}×{}", f.support, f.raster, f.raster);
+        match f.max_document_frequency {
+            Some(m) => format!("{l} · > {m}"),
+            None => l,
+        }
+    };
+    let panels: Vec<Panel> = stats::kinds(rows)
+        .into_iter()
+        .filter_map(|kind| {
+            let mine: Vec<&SettingAccuracy> = by.iter().filter(|a| a.kind == kind).collect();
+            if mine.is_empty() {
+                return None;
+            }
+            let means = lines
+                .iter()
+                .map(|line| {
+                    levels
+                        .iter()
+                        .map(|&v| {
+                            let want = stats::FeatureSet { levels: v, ..*line };
+                            mine.iter()
+                                .find(|a| stats::FeatureSet::from(**a).cmp_key(&want).is_eq())
+                                .map(|a| a.mean)
+                        })
+                        .collect()
+                })
+                .collect();
+            Some(Panel {
+                title: format!("LDA · type {kind} · {} settings", mine.len()),
+                means,
+            })
+        })
+        .collect();
+    Some(Figure {
+        name: "accuracy_by_setting".into(),
+        caption: format!(
+            "Mean LDA accuracy (%) of each feature setting over its priors α and β{}, per \
+             spin-image type: support and raster{} by row, discretisation levels by column \
+             (thesis figures 5.27 and 5.28). The thesis keeps the settings of {:.0} % or more \
+             (§5.3.2).",
+            if rows.iter().any(|r| r.seed.is_some()) {
+                " and its seeds"
+            } else {
+                ""
+            },
+            if thresholds {
+                " (and the stop-word threshold: words in more than that fraction of the \
+                 segments dropped)"
+            } else {
+                ""
+            },
+            stats::THESIS_SETTING_CUT * 100.0
+        ),
+        svg: heatmaps(
+            &panels,
+            (
+                &levels.iter().map(|v| v.to_string()).collect::<Vec<_>>(),
+                "discretisation levels v",
+            ),
+            (
+                &lines.iter().map(line_label).collect::<Vec<_>>(),
+                "support · raster",
+            ),
+        ),
+    })
+}
+
+/// One heatmap of [`heatmaps`]: its title and `means[row][column]`, row 0 at the bottom.
+struct Panel {
+    title: String,
+    means: Vec<Vec<Option<f64>>>,
+}
+
+/// Heatmaps side by side on one colour scale (percent, from the lowest to the highest mean of
+/// all panels), each cell labelled with its value, empty cells grey. They share their axes:
+/// `x` (column labels and the axis name) under each panel, `y` (row labels from the bottom up,
+/// and the name) left of the first.
+fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg {
+    let ((xs, x_name), (ys, y_name)) = (x, y);
+    let all: Vec<f64> = panels
+        .iter()
+        .flat_map(|p| p.means.iter().flatten().flatten().copied())
         .collect();
     let lo = all.iter().copied().fold(f64::INFINITY, f64::min) * 100.0;
     let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max) * 100.0;
@@ -857,42 +1014,40 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
     } else {
         (lo, hi)
     };
-    let title = |kind: u8, n: usize| format!("LDA · type {kind} · {}", runs(n));
     // A panel is as wide as its title (bold, a little wider than `text_width`), so that a sweep
     // of one α, a single column, does not run the titles of two types into each other.
-    let widest_title = grids
+    let widest_title = panels
         .iter()
-        .map(|(k, g)| text_width(&title(*k, g.runs), 13.0) * 1.1)
+        .map(|p| text_width(&p.title, 13.0) * 1.1)
         .fold(0.0, f64::max);
-    let cw = (52.0f64).max((widest_title + 8.0) / alphas.len() as f64);
+    let cw = (52.0f64).max((widest_title + 8.0) / xs.len() as f64);
     let ch = 30.0;
-    let widest_beta = betas
-        .iter()
-        .map(|b| text_width(&format!("{b}"), 11.0))
-        .fold(0.0, f64::max);
-    let (left, top, gx) = ((widest_beta + 36.0).max(70.0), 44.0, 60.0);
-    let pw = cw * alphas.len() as f64;
-    let ph = ch * betas.len() as f64;
-    // The colour bar is at least 120 px tall (its label is about that long): with one β, a
-    // single row, it reaches below the map, and the canvas must too.
+    let widest_y = ys.iter().map(|b| text_width(b, 11.0)).fold(0.0, f64::max);
+    // A long axis name is turned to run up the axis; one letter stays upright.
+    let upright = y_name.chars().count() <= 2;
+    let (left, top, gx) = ((widest_y + 36.0).max(70.0), 44.0, 60.0);
+    let pw = cw * xs.len() as f64;
+    let ph = ch * ys.len() as f64;
+    // The colour bar is at least 120 px tall (its label is about that long): with one row it
+    // reaches below the map, and the canvas must too.
     let bar_h = ph.max(120.0);
-    let width = (left + grids.len() as f64 * (pw + gx) + 90.0) as u32;
+    let width = (left + panels.len() as f64 * (pw + gx) + 90.0) as u32;
     let height = (top + (ph + 60.0).max(bar_h + 16.0)) as u32;
     let mut svg = Svg::new(width, height);
-    for (gi, (kind, grid)) in grids.iter().enumerate() {
+    for (gi, panel) in panels.iter().enumerate() {
         let x0 = left + gi as f64 * (pw + gx);
         svg.text_styled(
             x0 + pw / 2.0,
             top - 10.0,
             13.0,
             Anchor::Middle,
-            &title(*kind, grid.runs),
+            &panel.title,
             "#000000",
             true,
             0.0,
         );
-        for (bi, row) in grid.means.iter().enumerate() {
-            // Beta grows upwards, as on a y axis.
+        for (bi, row) in panel.means.iter().enumerate() {
+            // Rows grow upwards, as on a y axis.
             let y = top + ph - (bi + 1) as f64 * ch;
             for (ai, mean) in row.iter().enumerate() {
                 let x = x0 + ai as f64 * cw;
@@ -921,38 +1076,41 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
             }
         }
         svg.frame(x0, top, pw, ph, "#333333");
-        for (ai, a) in alphas.iter().enumerate() {
+        for (ai, a) in xs.iter().enumerate() {
             svg.text(
                 x0 + (ai as f64 + 0.5) * cw,
                 top + ph + 16.0,
                 11.0,
                 Anchor::Middle,
-                &format!("{a}"),
+                a,
             );
         }
-        svg.text(x0 + pw / 2.0, top + ph + 36.0, 12.0, Anchor::Middle, "α");
+        svg.text(x0 + pw / 2.0, top + ph + 36.0, 12.0, Anchor::Middle, x_name);
         if gi == 0 {
-            for (bi, b) in betas.iter().enumerate() {
+            for (bi, b) in ys.iter().enumerate() {
                 svg.text(
                     x0 - 6.0,
                     top + ph - (bi as f64 + 0.5) * ch + 4.0,
                     11.0,
                     Anchor::End,
-                    &format!("{b}"),
+                    b,
                 );
             }
-            svg.text(
-                x0 - widest_beta - 18.0,
+            svg.text_styled(
+                x0 - widest_y - 18.0,
                 top + ph / 2.0 + 4.0,
                 12.0,
                 Anchor::Middle,
-                "β",
+                y_name,
+                "#000000",
+                false,
+                if upright { 0.0 } else { -90.0 },
             );
         }
     }
     colour_bar(
         &mut svg,
-        left + grids.len() as f64 * (pw + gx) - gx + 20.0,
+        left + panels.len() as f64 * (pw + gx) - gx + 20.0,
         top,
         14.0,
         bar_h,
@@ -960,13 +1118,7 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
         hi,
         "mean accuracy (%)",
     );
-    Some(Figure {
-        name: "alpha_beta".into(),
-        caption: "Mean LDA accuracy (%) for each pair of Dirichlet priors α and β, over all the \
-                  sweep's feature settings, per spin-image type (thesis figure 5.29)."
-            .into(),
-        svg,
-    })
+    svg
 }
 
 #[cfg(test)]
@@ -1089,7 +1241,9 @@ mod tests {
             for f in [
                 class_similarity(&rows),
                 accuracy_histograms(&rows, Some(40)),
+                accuracy_by_setting(&rows),
                 alpha_beta(&rows),
+                alpha_beta_selected(&rows, 0.5),
             ]
             .into_iter()
             .flatten()
@@ -1355,6 +1509,75 @@ mod tests {
             let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
             assert_laid_out(&figure, what);
         }
+    }
+
+    /// The figure of LDA per feature setting on the thesis's grid: 20 rows (support × raster)
+    /// of 11 levels per type, every label on the canvas and none over another, the smallest
+    /// support on top; a setting the sweep lacks is a grey cell.
+    #[test]
+    fn accuracy_by_setting_draws_the_thesis_grid_with_the_smallest_support_on_top() {
+        let levels = [2, 3, 4, 6, 9, 13, 19, 27, 42, 63, 94];
+        let mut rows = separation_rows(&[0.1, 0.2, 0.3, 0.4, 0.5], &[3, 4, 5, 7], &levels, &[None]);
+        let figure = accuracy_by_setting(&rows).unwrap();
+        assert_laid_out(&figure, "the thesis grid");
+        let svg = figure.svg.finish();
+        assert!(svg.contains("type 1 · 220 settings") && svg.contains("type 2 · 220 settings"));
+        assert!(!svg.contains("#eeeeee"), "a grey cell in a whole grid");
+        let mut boxes = Vec::new();
+        texts(laid_out(&figure).root(), &mut boxes);
+        let y_of = |label: &str| {
+            let at: Vec<f32> = boxes
+                .iter()
+                .filter(|(t, _)| t == label)
+                .map(|(_, r)| r.top())
+                .collect();
+            assert_eq!(at.len(), 1, "{label}: {at:?}");
+            at[0]
+        };
+        assert!(y_of("s 0.1 m · 3×3") < y_of("s 0.1 m · 7×7"));
+        assert!(y_of("s 0.1 m · 7×7") < y_of("s 0.5 m · 3×3"));
+        rows.retain(|r| !(r.kind == 1 && r.support == 0.3 && r.raster == 5 && r.levels == 9));
+        let svg = accuracy_by_setting(&rows).unwrap().svg.finish();
+        assert!(svg.contains("type 1 · 219 settings"));
+        assert!(
+            svg.contains("#eeeeee"),
+            "no grey cell for the missing setting"
+        );
+        assert!(accuracy_by_setting(&rows[..0]).is_none());
+    }
+
+    #[test]
+    fn accuracy_by_setting_has_a_row_per_stop_word_threshold() {
+        let rows = separation_rows(&[0.1, 0.2], &[3], &[9, 13], &[Some(0.5), Some(1.0)]);
+        let figure = accuracy_by_setting(&rows).unwrap();
+        assert_laid_out(&figure, "two thresholds");
+        let svg = figure.svg.finish();
+        for label in ["s 0.1 m · 3×3 · &gt; 0.5", "s 0.2 m · 3×3 · &gt; 1"] {
+            assert!(svg.contains(label), "{label}");
+        }
+        assert!(figure.caption.contains("stop-word threshold"));
+    }
+
+    /// The α–β figure over the settings the thesis keeps is drawn only when the cut keeps
+    /// some of them but not all (otherwise it is the other α–β figure, or empty).
+    #[test]
+    fn alpha_beta_over_the_kept_settings_only_when_the_cut_chooses() {
+        let seven = [0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        let mut rows = lda_rows(&[1, 2], &seven, &seven);
+        for r in &mut rows {
+            r.accuracy = if r.kind == 2 { 0.9 } else { 0.5 };
+        }
+        let figure = alpha_beta_selected(&rows, 0.7).unwrap();
+        assert_laid_out(&figure, "type 2 kept");
+        assert!(
+            figure.caption.contains("the 1 of 2 feature settings"),
+            "{}",
+            figure.caption
+        );
+        let svg = figure.svg.finish();
+        assert!(svg.contains("type 2 · 49 runs") && !svg.contains("type 1"));
+        assert!(alpha_beta_selected(&rows, 0.4).is_none(), "all kept");
+        assert!(alpha_beta_selected(&rows, 0.95).is_none(), "none kept");
     }
 
     #[test]

@@ -200,6 +200,94 @@ fn sweep_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
     out.push_str("</table>\n");
 }
 
+/// The feature settings shown in [`settings_table`].
+const SETTINGS_SHOWN: usize = 10;
+
+/// The best feature settings by LDA's mean over their priors, and the thesis's choice of
+/// settings (§5.3.2) made on this sweep.
+fn settings_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
+    let (Some(by), Some(sel)) = (&s.sweep_lda_settings, &s.sweep_lda_selected) else {
+        return;
+    };
+    let stop_words = by.iter().any(|a| a.max_document_frequency.is_some());
+    let shown = by.len().min(SETTINGS_SHOWN);
+    let _ = writeln!(
+        out,
+        "<p>LDA per feature setting, each averaged over its runs (its priors α and β{}): {}</p>",
+        if rows.iter().any(|r| r.seed.is_some()) {
+            ", and its seeds"
+        } else {
+            ""
+        },
+        if shown < by.len() {
+            format!("the best {shown} of {} settings.", by.len())
+        } else {
+            format!("all {} settings.", by.len())
+        }
+    );
+    out.push_str(
+        "<table>\n<tr><th>rank</th><th>type</th><th>support</th><th>raster</th>\
+         <th>levels</th>",
+    );
+    if stop_words {
+        out.push_str("<th>stop words</th>");
+    }
+    out.push_str("<th>runs</th><th>mean</th><th>best</th></tr>\n");
+    for (i, a) in by.iter().take(shown).enumerate() {
+        let _ = write!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td>{} m</td><td>{}×{}</td><td>{}</td>",
+            i + 1,
+            a.kind,
+            a.support,
+            a.raster,
+            a.raster,
+            a.levels
+        );
+        if stop_words {
+            let _ = write!(
+                out,
+                "<td>{}</td>",
+                a.max_document_frequency
+                    .map_or_else(|| "—".to_string(), |m| format!("in &gt; {m}"))
+            );
+        }
+        let _ = writeln!(
+            out,
+            "<td>{}</td><td>{}</td><td>{}</td></tr>",
+            a.runs,
+            pct(Some(a.mean)),
+            pct(Some(a.best))
+        );
+    }
+    out.push_str("</table>\n");
+    let cut = format!("{:.0} %", sel.cut * 100.0);
+    match (sel.mean, sel.best) {
+        (Some(mean), Some(best)) => {
+            let _ = writeln!(
+                out,
+                "<p>The thesis keeps the feature settings whose mean is {cut} or more (§5.3.2): \
+                 here {} of {}. Their {} runs average <b>{}</b> (best {}; {} at 90 % or more).\
+                 </p>",
+                sel.settings,
+                sel.of,
+                sel.runs,
+                pct(Some(mean)),
+                pct(Some(best)),
+                super::figures::runs(sel.runs_at_90)
+            );
+        }
+        _ => {
+            let _ = writeln!(
+                out,
+                "<p>The thesis keeps the feature settings whose mean is {cut} or more (§5.3.2): \
+                 none of the {} settings here reaches it.</p>",
+                sel.of
+            );
+        }
+    }
+}
+
 fn stats_row(out: &mut String, method: &str, kind: &str, st: &SweepStats) {
     let b = &st.best_row;
     let mut params = format!(
@@ -254,6 +342,7 @@ pub fn page(
         (Some(figs), Some(rows)) => {
             sweep_progress(&mut out, inputs, rows);
             sweep_table(&mut out, summary, rows);
+            settings_table(&mut out, summary, rows);
             for f in figs {
                 figure(&mut out, f, false);
             }

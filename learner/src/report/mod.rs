@@ -422,6 +422,11 @@ pub fn summary(inputs: &Inputs) -> Summary {
         sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
         sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
+        sweep_lda_settings: inputs.sweep.as_deref().map(stats::lda_by_setting),
+        sweep_lda_selected: inputs
+            .sweep
+            .as_deref()
+            .and_then(|rows| stats::select_settings(rows, stats::THESIS_SETTING_CUT)),
         files: Vec::new(),
     }
 }
@@ -491,13 +496,15 @@ fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
     Ok(bytes)
 }
 
-/// The sweep's figures (2–4), in order; each one only when the sweep has data for it. Of an
+/// The sweep's figures (2–4c), in order; each one only when the sweep has data for it. Of an
 /// unfinished sweep (fewer rows than the grid's `grid_runs`), each caption says how far it got.
 fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
     let mut figures: Vec<Figure> = [
         figures::class_similarity(rows),
         figures::accuracy_histograms(rows, grid_runs),
+        figures::accuracy_by_setting(rows),
         figures::alpha_beta(rows),
+        figures::alpha_beta_selected(rows, stats::THESIS_SETTING_CUT),
     ]
     .into_iter()
     .flatten()

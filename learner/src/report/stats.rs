@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use super::data::{RunData, SweepRow, SweepStats};
+use super::data::{RunData, SettingAccuracy, SettingSelection, SweepRow, SweepStats};
 
 /// The label of segments without ground truth.
 pub const NO_TRUTH: &str = "(no truth)";
@@ -204,7 +204,18 @@ pub struct FeatureSet {
 }
 
 impl FeatureSet {
-    fn cmp_key(&self, other: &Self) -> std::cmp::Ordering {
+    /// The feature setting a sweep row ran on.
+    pub fn of(row: &SweepRow) -> Self {
+        Self {
+            support: row.support,
+            raster: row.raster,
+            levels: row.levels,
+            max_document_frequency: row.max_document_frequency,
+        }
+    }
+
+    /// The order of feature settings: by support (numerically), raster, levels, threshold.
+    pub fn cmp_key(&self, other: &Self) -> std::cmp::Ordering {
         self.support
             .total_cmp(&other.support)
             .then(self.raster.cmp(&other.raster))
@@ -239,12 +250,7 @@ pub fn class_separation(
         .filter_map(|r| {
             Some((
                 r,
-                FeatureSet {
-                    support: r.support,
-                    raster: r.raster,
-                    levels: r.levels,
-                    max_document_frequency: r.max_document_frequency,
-                },
+                FeatureSet::of(r),
                 ClassSeparation {
                     intra: r.intra?,
                     inter: r.inter?,
@@ -281,6 +287,100 @@ pub fn class_separation(
         }
     }
     (sets, out)
+}
+
+/// The thesis's cut for its region of feature settings (§5.3.2): "the following step only
+/// includes the parameter combinations with an average of 70% and above".
+pub const THESIS_SETTING_CUT: f64 = 0.70;
+
+/// LDA's accuracy per feature setting and type, over each setting's runs (its priors and
+/// seeds): the best mean first; equal means by type, then in [`FeatureSet`] order.
+pub fn lda_by_setting(rows: &[SweepRow]) -> Vec<SettingAccuracy> {
+    let mut groups: Vec<(u8, FeatureSet, Vec<f64>)> = Vec::new();
+    for r in rows.iter().filter(|r| r.method == "lda") {
+        let set = FeatureSet::of(r);
+        match groups
+            .iter_mut()
+            .find(|(k, f, _)| *k == r.kind && f.cmp_key(&set).is_eq())
+        {
+            Some((_, _, acc)) => acc.push(r.accuracy),
+            None => groups.push((r.kind, set, vec![r.accuracy])),
+        }
+    }
+    groups.sort_by(|(ka, fa, _), (kb, fb, _)| ka.cmp(kb).then(fa.cmp_key(fb)));
+    let mut out: Vec<SettingAccuracy> = groups
+        .into_iter()
+        .map(|(kind, set, acc)| SettingAccuracy {
+            kind,
+            support: set.support,
+            raster: set.raster,
+            levels: set.levels,
+            max_document_frequency: set.max_document_frequency,
+            runs: acc.len(),
+            mean: acc.iter().sum::<f64>() / acc.len() as f64,
+            best: acc.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        })
+        .collect();
+    // Stable: equal means keep the order above.
+    out.sort_by(|a, b| b.mean.total_cmp(&a.mean));
+    out
+}
+
+/// Whether `row` is an LDA run on one of the `kept` settings.
+fn in_settings(row: &SweepRow, kept: &[SettingAccuracy]) -> bool {
+    let set = FeatureSet::of(row);
+    row.method == "lda"
+        && kept
+            .iter()
+            .any(|s| s.kind == row.kind && FeatureSet::from(s).cmp_key(&set).is_eq())
+}
+
+impl From<&SettingAccuracy> for FeatureSet {
+    fn from(s: &SettingAccuracy) -> Self {
+        Self {
+            support: s.support,
+            raster: s.raster,
+            levels: s.levels,
+            max_document_frequency: s.max_document_frequency,
+        }
+    }
+}
+
+/// The LDA rows of the feature settings whose mean (of [`lda_by_setting`]) is at least `cut`.
+pub fn selected_lda_rows(rows: &[SweepRow], cut: f64) -> Vec<SweepRow> {
+    let kept: Vec<SettingAccuracy> = lda_by_setting(rows)
+        .into_iter()
+        .filter(|s| s.mean >= cut)
+        .collect();
+    rows.iter()
+        .filter(|r| in_settings(r, &kept))
+        .cloned()
+        .collect()
+}
+
+/// The thesis's choice of feature settings made on this sweep: those whose LDA mean is at
+/// least `cut`, and the accuracy of all their runs. `None` without LDA rows.
+pub fn select_settings(rows: &[SweepRow], cut: f64) -> Option<SettingSelection> {
+    let by = lda_by_setting(rows);
+    if by.is_empty() {
+        return None;
+    }
+    let kept: Vec<SettingAccuracy> = by.iter().filter(|s| s.mean >= cut).copied().collect();
+    let acc: Vec<f64> = rows
+        .iter()
+        .filter(|r| in_settings(r, &kept))
+        .map(|r| r.accuracy)
+        .collect();
+    Some(SettingSelection {
+        cut,
+        settings: kept.len(),
+        of: by.len(),
+        runs: acc.len(),
+        mean: (!acc.is_empty()).then(|| acc.iter().sum::<f64>() / acc.len() as f64),
+        best: acc.iter().copied().reduce(f64::max),
+        // 74 of 82 segments is 0.902; nine of ten, 0.9 to the last bit.
+        runs_at_90: acc.iter().filter(|a| **a >= 0.9 - 1e-12).count(),
+    })
 }
 
 /// The number of bins of the accuracy histograms (5 percentage points each).
@@ -530,6 +630,79 @@ mod tests {
         assert_eq!(g.means[0], vec![Some(0.75), None, None]);
         assert_eq!(g.means[1], vec![None, Some(0.25), None]);
         assert_eq!(g.runs, 3);
+    }
+
+    /// An LDA row of type `kind` on support `support` and `levels` levels.
+    fn lda_on(kind: u8, support: f64, levels: usize, accuracy: f64) -> SweepRow {
+        SweepRow {
+            support,
+            levels,
+            ..row(kind, "lda", Some(0.1), accuracy)
+        }
+    }
+
+    #[test]
+    fn lda_by_setting_means_and_ranks_by_hand() {
+        let rows = vec![
+            lda_on(2, 0.2, 13, 0.5),
+            lda_on(2, 0.1, 9, 0.9),
+            lda_on(2, 0.2, 13, 0.7),
+            lda_on(1, 0.2, 13, 0.6),
+            // The baseline is not LDA's.
+            SweepRow {
+                support: 0.1,
+                levels: 9,
+                ..row(2, "complete", None, 0.0)
+            },
+            lda_on(2, 0.1, 9, 0.8),
+            // Ties with type 1's 0.6: ranked after it (types first, then the settings' order).
+            lda_on(2, 0.3, 6, 0.6),
+        ];
+        let by = lda_by_setting(&rows);
+        let got: Vec<(u8, f64, usize, usize)> = by
+            .iter()
+            .map(|a| (a.kind, a.support, a.levels, a.runs))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (2, 0.1, 9, 2),
+                (1, 0.2, 13, 1),
+                (2, 0.2, 13, 2),
+                (2, 0.3, 6, 1)
+            ]
+        );
+        assert!((by[0].mean - 0.85).abs() < 1e-12 && by[0].best == 0.9);
+        assert!((by[2].mean - 0.6).abs() < 1e-12 && by[2].best == 0.7);
+        assert!(lda_by_setting(&[row(2, "single", None, 1.0)]).is_empty());
+    }
+
+    #[test]
+    fn the_thesis_keeps_the_settings_whose_mean_reaches_the_cut() {
+        let rows = vec![
+            lda_on(2, 0.1, 9, 0.9),
+            lda_on(2, 0.1, 9, 0.5),
+            lda_on(2, 0.2, 13, 0.95),
+            lda_on(2, 0.2, 13, 0.6),
+            lda_on(2, 0.5, 13, 0.3),
+            row(2, "average", None, 1.0),
+        ];
+        // Means: 0.7 (kept: the cut is inclusive), 0.775 (kept), 0.3 (not).
+        let sel = select_settings(&rows, 0.7).unwrap();
+        assert_eq!(
+            (sel.settings, sel.of, sel.runs, sel.runs_at_90),
+            (2, 3, 4, 2)
+        );
+        assert!((sel.mean.unwrap() - 0.7375).abs() < 1e-12);
+        assert_eq!(sel.best, Some(0.95));
+        let kept = selected_lda_rows(&rows, 0.7);
+        assert_eq!(kept, rows[..4].to_vec());
+        // Nothing reaches a cut of 0.9: nothing kept, and no mean.
+        let none = select_settings(&rows, 0.9).unwrap();
+        assert_eq!((none.settings, none.of, none.runs), (0, 3, 0));
+        assert_eq!((none.mean, none.best), (None, None));
+        assert!(selected_lda_rows(&rows, 0.9).is_empty());
+        assert_eq!(select_settings(&rows[5..], 0.7), None);
     }
 
     #[test]

@@ -222,7 +222,28 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
     (info.width, info.height)
 }
 
-const SWEEP_FIGURES: [&str; 3] = ["class_similarity", "accuracy_histograms", "alpha_beta"];
+/// The sweep's figures a report always draws, in order; `alpha_beta_selected` follows them
+/// when the thesis's cut keeps some of the sweep's feature settings but not all.
+const SWEEP_FIGURES: [&str; 4] = [
+    "class_similarity",
+    "accuracy_histograms",
+    "accuracy_by_setting",
+    "alpha_beta",
+];
+
+/// The feature settings (type, support, raster, levels) whose LDA runs average 70 % or more,
+/// counted here from the rows, and the number of settings with LDA runs.
+fn kept_settings(rows: &[SweepRow]) -> (usize, usize) {
+    let mut sums: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+    for r in rows.iter().filter(|r| r.method == "lda") {
+        let key = format!("{} {} {} {}", r.kind, r.support, r.raster, r.levels);
+        let e = sums.entry(key).or_default();
+        e.0 += r.accuracy;
+        e.1 += 1;
+    }
+    let kept = sums.values().filter(|(s, n)| s / *n as f64 >= 0.7).count();
+    (kept, sums.len())
+}
 
 #[test]
 fn a_full_report_is_self_contained_and_every_figure_parses() {
@@ -235,9 +256,13 @@ fn a_full_report_is_self_contained_and_every_figure_parses() {
     assert_eq!(written.sweep_rows, Some(sweep.len()));
     assert_eq!(written.html, out.join("report.html"));
 
+    // Type 2's settings average about 0.8, type 1's about 0.6: the cut keeps some.
+    let (kept, of) = kept_settings(&sweep);
+    assert!(0 < kept && kept < of, "{kept} of {of}");
     let mut names: Vec<String> = ["similarity", "topics"]
         .iter()
         .chain(SWEEP_FIGURES.iter())
+        .chain(&["alpha_beta_selected"])
         .map(|s| s.to_string())
         .collect();
     names.extend((0..6).map(|s| format!("scene_{s:06}")));
@@ -264,6 +289,22 @@ fn a_full_report_is_self_contained_and_every_figure_parses() {
     for name in &names {
         assert!(html.contains(&format!("<figure id=\"{name}\">")), "{name}");
     }
+    // The best feature settings and the thesis's choice of them, in the page and the summary.
+    assert!(
+        html.contains("LDA per feature setting"),
+        "no table of settings"
+    );
+    assert!(
+        html.contains(&format!(
+            "The thesis keeps the feature settings whose mean is 70 % or more (§5.3.2): here \
+             {kept} of {of}."
+        )),
+        "no choice of {kept} of {of} settings"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&written.summary).unwrap()).unwrap();
+    assert_eq!(summary["sweep_lda_selected"]["settings"], kept);
+    assert_eq!(summary["sweep_lda_settings"].as_array().unwrap().len(), of);
     // The headline table and the confusion of topics and classes.
     assert!(html.contains("87.5 %"));
     assert!(html.contains("LDA topics against true classes"));
@@ -786,6 +827,7 @@ fn a_report_again_removes_the_figures_the_earlier_one_wrote_and_it_does_not() {
     let scene_files = |scene: &str| ["svg", "png", "ply"].map(|e| format!("scene_{scene}.{e}"));
     let sweep_files: Vec<String> = SWEEP_FIGURES
         .iter()
+        .chain(&["alpha_beta_selected"])
         .flat_map(|f| [format!("{f}.svg"), format!("{f}.png")])
         .collect();
     for name in ["000000", "000001", "000002"]
@@ -804,7 +846,7 @@ fn a_report_again_removes_the_figures_the_earlier_one_wrote_and_it_does_not() {
     let again = report();
     assert!(
         again.contains(&format!(
-            "removed 9 files of the earlier report in {}",
+            "removed 13 files of the earlier report in {}",
             report_dir.display()
         )) && again.contains("scene_000002.svg"),
         "{again}"
