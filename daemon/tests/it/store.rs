@@ -145,7 +145,10 @@ fn a_corpus_has_one_writer_until_it_and_its_open_scenes_are_gone() {
     // Everything of the first writer gone: the lock is free again, and the file it leaves
     // behind does not hold it, nor name a process that no longer writes.
     assert!(tmp.path().join("corpus.lock").exists());
-    assert_eq!(fs::read_to_string(tmp.path().join("corpus.lock")).unwrap(), "");
+    assert_eq!(
+        fs::read_to_string(tmp.path().join("corpus.lock")).unwrap(),
+        ""
+    );
     let lock = CorpusLock::acquire(tmp.path()).unwrap();
     let second = Corpus::open_locked(lock, &info(), StoreOptions::default()).unwrap();
     assert_eq!(second.next_scene_number().unwrap(), 1);
