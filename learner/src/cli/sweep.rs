@@ -362,6 +362,54 @@ fn print_summary(rows: &[SweepRow]) {
             best.levels
         );
     }
+    for line in settings_lines(rows) {
+        println!("{line}");
+    }
+}
+
+/// The feature setting LDA does best on (by its mean over its runs, not its luckiest run), and
+/// the thesis's choice of settings (§5.3.2) made on these rows; nothing without LDA rows.
+fn settings_lines(rows: &[SweepRow]) -> Vec<String> {
+    use tiltscan_learner::report::stats;
+    let by = stats::lda_by_setting(rows);
+    let (Some(best), Some(sel)) = (
+        by.first(),
+        stats::select_settings(rows, stats::THESIS_SETTING_CUT),
+    ) else {
+        return Vec::new();
+    };
+    let threshold = best
+        .max_document_frequency
+        .map_or_else(String::new, |m| format!(" max df {m}"));
+    let mut lines = vec![format!(
+        "LDA's best feature setting: type {} support {} raster {} levels {}{threshold}, \
+         {:.1}% mean over its {} runs (of {} settings)",
+        best.kind,
+        best.support,
+        best.raster,
+        best.levels,
+        100.0 * best.mean,
+        best.runs,
+        by.len()
+    )];
+    let cut = 100.0 * sel.cut;
+    lines.push(match (sel.mean, sel.best) {
+        (Some(mean), Some(top)) => format!(
+            "the thesis's cut (settings whose LDA mean is {cut:.0}% or more) keeps {} of {}; \
+             their {} runs: {:.1}% mean, {:.1}% best",
+            sel.settings,
+            sel.of,
+            sel.runs,
+            100.0 * mean,
+            100.0 * top
+        ),
+        _ => format!(
+            "the thesis's cut (settings whose LDA mean is {cut:.0}% or more) keeps none of the \
+             {} settings",
+            sel.of
+        ),
+    });
+    lines
 }
 
 #[cfg(test)]
@@ -397,5 +445,50 @@ mod tests {
         for l in [done, start] {
             assert!(!l.contains("NaN") && !l.contains("0/0"), "{l}");
         }
+    }
+
+    #[test]
+    fn the_summary_names_the_best_setting_by_its_mean_and_the_thesis_cut() {
+        let row = |support: f64, method: &str, accuracy: f64| SweepRow {
+            kind: 2,
+            support,
+            raster: 3,
+            levels: 13,
+            max_document_frequency: None,
+            method: method.into(),
+            alpha: (method == "lda").then_some(0.1),
+            beta: (method == "lda").then_some(0.05),
+            seed: None,
+            accuracy,
+            purity: None,
+            intra: None,
+            inter: None,
+            ratio: None,
+            seconds: 1.0,
+        };
+        // s 0.1 m has the luckiest run (0.95) but s 0.2 m the better mean.
+        let rows = [
+            row(0.1, "lda", 0.95),
+            row(0.1, "lda", 0.35),
+            row(0.2, "lda", 0.8),
+            row(0.2, "lda", 0.8),
+            row(0.2, "complete", 1.0),
+        ];
+        assert_eq!(
+            settings_lines(&rows),
+            [
+                "LDA's best feature setting: type 2 support 0.2 raster 3 levels 13, 80.0% mean \
+                 over its 2 runs (of 2 settings)",
+                "the thesis's cut (settings whose LDA mean is 70% or more) keeps 1 of 2; their 2 \
+                 runs: 80.0% mean, 80.0% best"
+            ]
+        );
+        let low = [row(0.1, "lda", 0.5)];
+        assert_eq!(
+            settings_lines(&low)[1],
+            "the thesis's cut (settings whose LDA mean is 70% or more) keeps none of the 1 \
+             settings"
+        );
+        assert!(settings_lines(&rows[4..]).is_empty());
     }
 }
