@@ -496,8 +496,9 @@ fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
     Ok(bytes)
 }
 
-/// The sweep's figures (2–4c), in order; each one only when the sweep has data for it. Of an
-/// unfinished sweep (fewer rows than the grid's `grid_runs`), each caption says how far it got.
+/// The sweep's figures (2, 3, 3b, 4, 4b), in order; each one only when the sweep has data for
+/// it. Of an unfinished sweep (fewer rows than the grid's `grid_runs`), each caption says how
+/// far it got.
 fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
     let mut figures: Vec<Figure> = [
         figures::class_similarity(rows),
