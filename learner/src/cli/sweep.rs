@@ -374,7 +374,7 @@ fn settings_lines(rows: &[SweepRow]) -> Vec<String> {
     let by = stats::lda_by_setting(rows);
     let (Some(best), Some(sel)) = (
         by.first(),
-        stats::select_settings(rows, stats::THESIS_SETTING_CUT),
+        stats::select_settings(rows, &by, stats::THESIS_SETTING_CUT),
     ) else {
         return Vec::new();
     };

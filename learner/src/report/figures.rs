@@ -844,12 +844,13 @@ pub fn alpha_beta(rows: &[SweepRow]) -> Option<Figure> {
 /// would keep, those whose mean LDA accuracy is at least `cut` (§5.3.2). `None` when that
 /// keeps every setting of the sweep (the figure would be [`alpha_beta`]'s) or none.
 pub fn alpha_beta_selected(rows: &[SweepRow], cut: f64) -> Option<Figure> {
-    let selection = stats::select_settings(rows, cut)?;
+    let by = stats::lda_by_setting(rows);
+    let selection = stats::select_settings(rows, &by, cut)?;
     if selection.settings == 0 || selection.settings == selection.of {
         return None;
     }
     alpha_beta_figure(
-        &stats::selected_lda_rows(rows, cut),
+        &stats::selected_lda_rows(rows, &by, cut),
         "alpha_beta_selected",
         format!(
             "Mean LDA accuracy (%) for each pair of priors α and β as above, over only the {} \

@@ -394,6 +394,7 @@ fn parse_rows(
 /// The headline numbers of a run (and its sweep).
 pub fn summary(inputs: &Inputs) -> Summary {
     let run = &inputs.run;
+    let by_setting = inputs.sweep.as_deref().map(stats::lda_by_setting);
     let mut hclust: BTreeMap<String, Option<f64>> = ["single", "average", "complete"]
         .iter()
         .map(|l| ((*l).to_string(), None))
@@ -422,11 +423,12 @@ pub fn summary(inputs: &Inputs) -> Summary {
         sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
         sweep_by_type: inputs.sweep.as_deref().map(stats::sweep_stats_by_type),
-        sweep_lda_settings: inputs.sweep.as_deref().map(stats::lda_by_setting),
         sweep_lda_selected: inputs
             .sweep
             .as_deref()
-            .and_then(|rows| stats::select_settings(rows, stats::THESIS_SETTING_CUT)),
+            .zip(by_setting.as_deref())
+            .and_then(|(rows, by)| stats::select_settings(rows, by, stats::THESIS_SETTING_CUT)),
+        sweep_lda_settings: by_setting,
         files: Vec::new(),
     }
 }

@@ -346,26 +346,33 @@ impl From<&SettingAccuracy> for FeatureSet {
     }
 }
 
-/// The LDA rows of the feature settings whose mean (of [`lda_by_setting`]) is at least `cut`.
-pub fn selected_lda_rows(rows: &[SweepRow], cut: f64) -> Vec<SweepRow> {
-    let kept: Vec<SettingAccuracy> = lda_by_setting(rows)
-        .into_iter()
-        .filter(|s| s.mean >= cut)
-        .collect();
+/// The LDA rows of the feature settings whose mean in `by` (the [`lda_by_setting`] of `rows`)
+/// is at least `cut`.
+pub fn selected_lda_rows(rows: &[SweepRow], by: &[SettingAccuracy], cut: f64) -> Vec<SweepRow> {
+    let kept = kept_settings(by, cut);
     rows.iter()
         .filter(|r| in_settings(r, &kept))
         .cloned()
         .collect()
 }
 
-/// The thesis's choice of feature settings made on this sweep: those whose LDA mean is at
-/// least `cut`, and the accuracy of all their runs. `None` without LDA rows.
-pub fn select_settings(rows: &[SweepRow], cut: f64) -> Option<SettingSelection> {
-    let by = lda_by_setting(rows);
+/// The settings of `by` whose mean is at least `cut`.
+fn kept_settings(by: &[SettingAccuracy], cut: f64) -> Vec<SettingAccuracy> {
+    by.iter().filter(|s| s.mean >= cut).copied().collect()
+}
+
+/// The thesis's choice of feature settings made on this sweep: those whose LDA mean in `by`
+/// (the [`lda_by_setting`] of `rows`) is at least `cut`, and the accuracy of all their runs.
+/// `None` without LDA rows.
+pub fn select_settings(
+    rows: &[SweepRow],
+    by: &[SettingAccuracy],
+    cut: f64,
+) -> Option<SettingSelection> {
     if by.is_empty() {
         return None;
     }
-    let kept: Vec<SettingAccuracy> = by.iter().filter(|s| s.mean >= cut).copied().collect();
+    let kept = kept_settings(by, cut);
     let acc: Vec<f64> = rows
         .iter()
         .filter(|r| in_settings(r, &kept))
@@ -688,21 +695,24 @@ mod tests {
             row(2, "average", None, 1.0),
         ];
         // Means: 0.7 (kept: the cut is inclusive), 0.775 (kept), 0.3 (not).
-        let sel = select_settings(&rows, 0.7).unwrap();
+        let sel = select_settings(&rows, &lda_by_setting(&rows), 0.7).unwrap();
         assert_eq!(
             (sel.settings, sel.of, sel.runs, sel.runs_at_90),
             (2, 3, 4, 2)
         );
         assert!((sel.mean.unwrap() - 0.7375).abs() < 1e-12);
         assert_eq!(sel.best, Some(0.95));
-        let kept = selected_lda_rows(&rows, 0.7);
+        let kept = selected_lda_rows(&rows, &lda_by_setting(&rows), 0.7);
         assert_eq!(kept, rows[..4].to_vec());
         // Nothing reaches a cut of 0.9: nothing kept, and no mean.
-        let none = select_settings(&rows, 0.9).unwrap();
+        let none = select_settings(&rows, &lda_by_setting(&rows), 0.9).unwrap();
         assert_eq!((none.settings, none.of, none.runs), (0, 3, 0));
         assert_eq!((none.mean, none.best), (None, None));
-        assert!(selected_lda_rows(&rows, 0.9).is_empty());
-        assert_eq!(select_settings(&rows[5..], 0.7), None);
+        assert!(selected_lda_rows(&rows, &lda_by_setting(&rows), 0.9).is_empty());
+        assert_eq!(
+            select_settings(&rows[5..], &lda_by_setting(&rows[5..]), 0.7),
+            None
+        );
     }
 
     #[test]
