@@ -16,8 +16,8 @@ use super::plan;
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum DeviceFault {
-    /// The driver recovered the device (re-initialised the scanner, reset and re-homed the
-    /// hinge); it is usable, but what it was doing (a stream, a move) was lost.
+    /// The driver recovered the device (re-initialised the scanner; reset the hinge, homing it
+    /// if it lost its home); it is usable, but what it was doing (a stream, a move) was lost.
     #[error("{0} (recovered)")]
     Recovered(String),
     /// The device cannot be used until a person acts (E-stop, power fault, unplugged, ...).
@@ -113,4 +113,6 @@ pub trait HingeDevice: Send {
     fn poll(&mut self) -> impl Future<Output = Result<HingeReading, DeviceFault>> + Send;
     /// The ramp velocity and acceleration moves use when not told otherwise, rad/s and rad/s².
     fn ramp_limits(&self) -> (f64, f64);
+    /// Stops the module at once, wherever it is; a later move needs the driver's recovery.
+    fn halt(&mut self) -> impl Future<Output = Result<(), DeviceFault>> + Send;
 }

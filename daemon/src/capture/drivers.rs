@@ -5,7 +5,7 @@
 //!   must never be cancelled by the engine's polling clock, while a channel receive can be.
 //! - [`PowerCubeHinge`] wraps the [`hinge::Hinge`] driver: it remembers the move in progress so
 //!   each reading can be judged by the driver's robust "finished" rule, and turns a retryable
-//!   driver error into a recovery (reset, re-home) reported as [`DeviceFault::Recovered`].
+//!   driver error into a recovery (reset, and re-home if needed) reported as [`DeviceFault::Recovered`].
 
 use std::time::Duration;
 
@@ -274,20 +274,40 @@ impl<B: CanBus> PowerCubeHinge<B> {
         &self.hinge
     }
 
-    /// A driver error as the engine sees it: retryable ones are recovered here (reset and
-    /// re-home), so the engine can simply move again.
+    /// A driver error as the engine sees it: retryable ones are recovered here (reset, and
+    /// re-home if the module lost its home), so the engine can simply move again. A fatal one
+    /// with a move of ours perhaps still running halts the module first: the capture ends here,
+    /// and nobody would be watching the rest of that move (a sweep is one long ramp).
     async fn fault(&mut self, e: HingeError) -> DeviceFault {
-        self.moving = None;
+        let was_moving = self.moving.take().is_some();
         if !e.is_retryable() {
+            if was_moving {
+                self.halt_after(&e).await;
+            }
             return DeviceFault::Fatal(e.to_string());
         }
-        warn!(%e, "hinge fault; resetting and re-homing");
+        warn!(%e, "hinge fault; resetting the module");
         match self.hinge.recover().await {
             Ok(()) => {
-                self.current_velocity = self.ramp.0;
+                // The recovery re-applied the driver's ramp settings, which are the last ones
+                // `set_ramp` took (a sweep's velocity, say): later moves start from those.
+                self.current_velocity = self.hinge.config().ramp_velocity;
                 DeviceFault::Recovered(e.to_string())
             }
-            Err(again) => DeviceFault::Fatal(format!("{e}; recovery failed: {again}")),
+            Err(again) => {
+                if was_moving {
+                    self.halt_after(&again).await;
+                }
+                DeviceFault::Fatal(format!("{e}; recovery failed: {again}"))
+            }
+        }
+    }
+
+    /// Best effort: a module that does not answer cannot be halted from here either.
+    async fn halt_after(&mut self, cause: &HingeError) {
+        match self.hinge.halt().await {
+            Ok(()) => warn!(%cause, "hinge halted: the capture cannot go on"),
+            Err(e) => warn!(%cause, %e, "the hinge could not be halted"),
         }
     }
 }
@@ -332,7 +352,10 @@ impl<B: CanBus> HingeDevice for PowerCubeHinge<B> {
         };
         let settled = match self.moving {
             Some(mv) => match self.hinge.progress(&mv, &sample).await {
-                Ok(Progress::Finished) => true,
+                Ok(Progress::Finished) => {
+                    self.moving = None;
+                    true
+                }
                 Ok(Progress::Moving) => false,
                 Err(e) => return Err(self.fault(e).await),
             },
@@ -349,5 +372,13 @@ impl<B: CanBus> HingeDevice for PowerCubeHinge<B> {
 
     fn ramp_limits(&self) -> (f64, f64) {
         (f64::from(self.ramp.0), f64::from(self.ramp.1))
+    }
+
+    async fn halt(&mut self) -> Result<(), DeviceFault> {
+        self.moving = None;
+        self.hinge
+            .halt()
+            .await
+            .map_err(|e| DeviceFault::Fatal(e.to_string()))
     }
 }

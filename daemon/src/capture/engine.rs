@@ -96,6 +96,20 @@ pub enum CaptureError {
     /// The hinge failed for good (E-stop, power fault); the scene in flight was closed.
     #[error("hinge: {0}")]
     Hinge(DeviceFault),
+    /// The hinge did not come to rest at its park pitch in the time the move should take; it
+    /// was halted where it was.
+    #[error(
+        "hinge did not come to rest at its park pitch {target:.2}° within {waited:.1?} (at \
+         {position:.2}° when halted); check the module's ramp velocity and for a blocked hinge"
+    )]
+    ParkTimeout {
+        /// The park pitch, degrees.
+        target: f64,
+        /// Where the hinge was when halted, degrees.
+        position: f64,
+        /// How long the park waited.
+        waited: Duration,
+    },
     /// A stop was requested before the scene began.
     #[error("stopped before the scene began")]
     Stopped,
@@ -348,19 +362,32 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         }
     }
 
-    /// Moves the hinge to its park pitch and waits until it is still (best effort: gives up
-    /// after the travel time plus a margin).
+    /// Moves the hinge to its park pitch and waits until it is still. A hinge still moving
+    /// after the travel time plus a margin is halted and the park is an error
+    /// ([`CaptureError::ParkTimeout`]): whoever calls this (at shutdown, between scenes) must
+    /// not go on believing the hinge at rest.
     pub async fn park(&mut self) -> Result<(), CaptureError> {
         let target = self.options.park_rad;
-        let deadline = Instant::now() + self.move_budget(target).await;
+        let started = Instant::now();
+        let deadline = started + self.move_budget(target).await;
         self.hinge
             .move_to(target, None)
             .await
             .map_err(CaptureError::Hinge)?;
         loop {
             let r = self.hinge.poll().await.map_err(CaptureError::Hinge)?;
-            if r.settled || Instant::now() >= deadline {
+            if r.settled {
                 return Ok(());
+            }
+            if Instant::now() >= deadline {
+                if let Err(e) = self.hinge.halt().await {
+                    warn!(%e, "halting the hinge after a park that did not finish");
+                }
+                return Err(CaptureError::ParkTimeout {
+                    target: target.to_degrees(),
+                    position: r.position_rad.to_degrees(),
+                    waited: started.elapsed(),
+                });
             }
             tokio::time::sleep(self.options.poll_interval).await;
         }

@@ -9,7 +9,7 @@ use crate::transport::CanBusError;
 /// A hinge driver error. Each message is one line naming the cause and what to check.
 ///
 /// [`HingeError::is_retryable`] tells a capture whether [`super::Hinge::recover`] (reset and
-/// re-home) and a retry can help, or whether a person must act (E-stop, power fault, settings).
+/// re-home if needed) and a retry can help, or whether a person must act (E-stop, power fault, settings).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum HingeError {
@@ -102,7 +102,7 @@ pub enum HingeError {
         state: State,
     },
     /// The module stopped in a state a reset clears (ERROR, HALTED, BEYOND_SOFT ...).
-    #[error("hinge module {module}: {fault} (state {state}); recover with a reset and re-home")]
+    #[error("hinge module {module}: {fault} (state {state}); a reset clears it")]
     Fault {
         /// The module.
         module: ModuleId,
@@ -205,7 +205,7 @@ pub enum HingeError {
 }
 
 impl HingeError {
-    /// Whether a reset, re-home and retry may help, as opposed to a person having to act.
+    /// Whether a reset (and a homing run if needed) and a retry may help, as opposed to a person having to act.
     pub fn is_retryable(&self) -> bool {
         match self {
             Self::Bus(CanBusError::Serial(e)) => e.is_retryable(),

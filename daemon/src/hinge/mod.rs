@@ -20,7 +20,7 @@
 //! [`Hinge::move_to_sampled`] is exactly that loop. A continuous sweep is
 //! [`Hinge::start_velocity`], [`Hinge::sample`] at the poll rate, then [`Hinge::stop`].
 //! Errors carry whether they are retryable ([`HingeError::is_retryable`]); after a retryable
-//! one, [`Hinge::recover`] resets and re-homes.
+//! one, [`Hinge::recover`] resets, and re-homes only a module that lost its home.
 
 mod error;
 
@@ -653,8 +653,10 @@ impl<B: CanBus> Hinge<B> {
         Ok(())
     }
 
-    /// Recovers from a state a reset clears (ERROR, HALTED, BEYOND_SOFT, TOW_ERROR): reset,
-    /// re-home, re-apply the settings. An E-stop, a power fault or the hard limit stay fatal.
+    /// Recovers from a state a reset clears (ERROR, HALTED, BEYOND_SOFT, TOW_ERROR) or from a
+    /// lost exchange: reset (which stops any motion), home only if the module lost its home
+    /// (as PCCtrl's `Recover()` does: an unasked-for homing run is a large move of the scanner),
+    /// and re-apply the settings. An E-stop, a power fault or the hard limit stay fatal.
     pub async fn recover(&mut self) -> Result<(), HingeError> {
         let state = self.state().await?;
         if let Some(e @ (HingeError::PowerFault { .. } | HingeError::BeyondHardLimit { .. })) =
@@ -662,8 +664,10 @@ impl<B: CanBus> Hinge<B> {
         {
             return Err(e);
         }
-        self.reset().await?;
-        self.home().await?;
+        let state = self.reset().await?;
+        if !state.contains(State::HOME_OK) {
+            self.home().await?;
+        }
         self.apply_settings().await
     }
 

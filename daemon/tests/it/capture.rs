@@ -249,6 +249,8 @@ pub(crate) struct Faults {
 pub(crate) struct Rig {
     pub(crate) ramp: Ramp,
     polls: u32,
+    /// Halt commands received.
+    halts: u32,
     scans: u32,
     faults: Faults,
 }
@@ -315,6 +317,15 @@ impl HingeDevice for TestHinge {
 
     fn ramp_limits(&self) -> (f64, f64) {
         (self.v, self.a)
+    }
+
+    async fn halt(&mut self) -> Result<(), DeviceFault> {
+        tokio::time::sleep(CAN_LATENCY).await;
+        let mut rig = self.rig.lock().unwrap();
+        let here = rig.ramp.position(Instant::now());
+        rig.ramp = Ramp::at_rest(here);
+        rig.halts += 1;
+        Ok(())
     }
 }
 
@@ -399,6 +410,7 @@ pub(crate) fn rig(faults: Faults) -> Shared {
     Arc::new(Mutex::new(Rig {
         ramp: Ramp::at_rest(0.0),
         polls: 0,
+        halts: 0,
         scans: 0,
         faults,
     }))
@@ -729,11 +741,14 @@ async fn parking_at_an_impossible_pitch_gives_up_instead_of_panicking() {
         let (scanner, hinge) = c.into_devices();
         c = Capturer::new(scanner, hinge, options, Instant::now());
         let t0 = Instant::now();
-        c.park().await.unwrap();
+        let e = c.park().await.unwrap_err();
+        assert!(matches!(e, CaptureError::ParkTimeout { .. }), "{park}: {e}");
         assert!(
             t0.elapsed() <= plan::MAX_MOVE_BUDGET + Duration::from_secs(1),
             "{park}"
         );
+        // Still moving when it gave up: halted, not left running.
+        assert_eq!(c.hinge().rig.lock().unwrap().halts, 1, "{park}");
     }
 }
 

@@ -106,6 +106,16 @@ impl SimModule {
         self.lock().module.state_at(t)
     }
 
+    /// The ramp velocity and acceleration FRAMP moves use now, rad/s and rad/s².
+    pub fn ramp(&self) -> (f32, f32) {
+        self.lock().module.ramp()
+    }
+
+    /// The soft limits in force, rad.
+    pub fn limits(&self) -> (f32, f32) {
+        self.lock().module.limits()
+    }
+
     /// Injects a state fault now.
     pub fn inject(&self, injection: Injection) {
         self.lock().module.inject(Instant::now(), injection);

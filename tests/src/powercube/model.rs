@@ -345,6 +345,16 @@ impl Module {
         }
     }
 
+    /// The ramp velocity and acceleration (0x4F/0x50) that FRAMP moves use now.
+    pub fn ramp(&self) -> (f32, f32) {
+        (self.ramp_vel, self.ramp_acc)
+    }
+
+    /// The soft limits (0x45/0x46) in force, rad.
+    pub fn limits(&self) -> (f32, f32) {
+        (self.min_pos, self.max_pos)
+    }
+
     /// The config word now.
     pub fn config(&self) -> Config {
         self.config

@@ -3,6 +3,8 @@
 
 use std::process::Command;
 
+use tiltscan_daemon::capture::drivers::PowerCubeHinge;
+use tiltscan_daemon::capture::{DeviceFault, HingeDevice};
 use tiltscan_daemon::hinge::{
     ConfigPolicy, Hinge, HingeConfig, HingeError, HingeSample, Limits, interpolate, ramp_time,
 };
@@ -153,7 +155,7 @@ async fn velocity_move_and_stop() {
 }
 
 #[tokio::test(start_paused = true)]
-async fn error_mid_move_is_recovered_by_reset_and_rehome() {
+async fn error_mid_move_is_recovered_by_reset() {
     let (sim, mut hinge) = connected(ModuleParams::default(), HingeFaults::none()).await;
     sim.schedule(
         Instant::now() + Duration::from_millis(700),
@@ -570,4 +572,75 @@ async fn soft_limit_stop_and_halt_are_recovered() {
     hinge.recover().await.unwrap();
     hinge.move_to(-0.4).await.unwrap();
     assert_eq!(sim.position(Instant::now()), f64::from(-0.4f32));
+}
+
+/// The driver as the capture engine sees it, on a connected module.
+async fn device(f: HingeFaults) -> (SimModule, PowerCubeHinge<BusNode>) {
+    let (sim, hinge) = connected(ModuleParams::default(), f).await;
+    (sim, PowerCubeHinge::new(hinge))
+}
+
+/// Polls at 200 Hz, as a sweep does, until a poll fails.
+async fn poll_until_fault(h: &mut PowerCubeHinge<BusNode>) -> DeviceFault {
+    loop {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        match h.poll().await {
+            Ok(r) => assert!(!r.settled, "the move finished before the fault"),
+            Err(f) => return f,
+        }
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_exchange_mid_sweep_resets_without_homing_and_keeps_the_ramp_true() {
+    // Four requests in a row go unanswered, about two seconds into a slow (sweep-speed) move.
+    let (sim, mut h) = device(faults(&["hinge:no-reply@req=500,for=4"])).await;
+    h.move_to(1.0, Some(0.1)).await.unwrap();
+    let f = poll_until_fault(&mut h).await;
+    assert!(matches!(f, DeviceFault::Recovered(_)), "{f}");
+    // The reset stopped the module where it was, still homed: no homing run back to 0 (about
+    // 10° of motion nobody asked for).
+    let p = sim.position(Instant::now());
+    assert!(p > 0.05 && p < 0.6, "{p}");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(sim.position(Instant::now()), p);
+    assert!(sim.state(Instant::now()).contains(State::HOME_OK));
+    // The recovery re-applied the sweep's ramp velocity; a move at the default one must set
+    // it again rather than crawl at the sweep's.
+    assert_eq!(sim.ramp().0, 0.1);
+    h.move_to(0.0, None).await.unwrap();
+    assert_eq!(sim.ramp().0, h.ramp_limits().0 as f32);
+    assert_eq!(sim.ramp().0, 0.5);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_fatal_fault_mid_move_halts_the_hinge() {
+    // A target beyond the soft limits is refused while a move runs: the capture ends there,
+    // and the move must not run on with nobody watching it.
+    let (sim, mut h) = device(HingeFaults::none()).await;
+    h.move_to(1.0, Some(0.1)).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let f = h.move_to(1.5, Some(0.1)).await.unwrap_err();
+    assert!(matches!(f, DeviceFault::Fatal(_)), "{f}");
+    let p = sim.position(Instant::now());
+    assert!(p > 0.0 && p < 0.5, "{p}");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(sim.position(Instant::now()), p);
+    assert!(sim.state(Instant::now()).contains(State::HALTED));
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_module_silent_through_its_recovery_is_halted_when_it_answers_again() {
+    // Eight unanswered requests: the poll's four tries, then the recovery's first read. The
+    // halt that follows is answered.
+    let (sim, mut h) = device(faults(&["hinge:no-reply@req=500,for=8"])).await;
+    h.move_to(1.0, Some(0.1)).await.unwrap();
+    let f = poll_until_fault(&mut h).await;
+    assert!(matches!(f, DeviceFault::Fatal(_)), "{f}");
+    assert!(f.to_string().contains("recovery failed"), "{f}");
+    let p = sim.position(Instant::now());
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(sim.position(Instant::now()), p);
+    assert!(p < 0.6, "{p}");
+    assert!(sim.state(Instant::now()).contains(State::HALTED));
 }
