@@ -57,6 +57,76 @@ pub struct HingeConfig {
     /// soft limits (checked once the module is up, [`Config::check_hinge_limits`]).
     #[serde(default)]
     pub park_deg: f64,
+    /// The lowest pitch the hinge may ever be sent to, degrees; with `max_deg`, the soft
+    /// limits the daemon sets on the module at start-up, within the module's own (it only
+    /// narrows them). Both or neither; left out, the module's limits stay as they are.
+    #[serde(default)]
+    pub min_deg: Option<f64>,
+    /// The highest pitch the hinge may ever be sent to, degrees (see `min_deg`).
+    #[serde(default)]
+    pub max_deg: Option<f64>,
+}
+
+impl HingeConfig {
+    /// The soft limits asked for, degrees, once checked (both given, finite, min < max).
+    pub fn limits_deg(&self) -> Result<Option<(f64, f64)>, (&'static str, String)> {
+        match (self.min_deg, self.max_deg) {
+            (None, None) => Ok(None),
+            (Some(_), None) => Err((
+                "hinge.max_deg",
+                "missing: give both hinge.min_deg and hinge.max_deg, or neither".into(),
+            )),
+            (None, Some(_)) => Err((
+                "hinge.min_deg",
+                "missing: give both hinge.min_deg and hinge.max_deg, or neither".into(),
+            )),
+            (Some(min), Some(max)) => check_limits_deg(min, max)
+                .map(Some)
+                .map_err(|m| ("hinge.min_deg", m)),
+        }
+    }
+}
+
+/// Checks soft limits given in degrees: finite, `min < max`.
+pub fn check_limits_deg(min: f64, max: f64) -> Result<(f64, f64), String> {
+    if !(min.is_finite() && max.is_finite()) {
+        return Err(format!(
+            "{min}°..{max}°: the limits must be finite numbers of degrees"
+        ));
+    }
+    if min >= max {
+        return Err(format!(
+            "{min}°..{max}°: the lower limit must be below the upper one"
+        ));
+    }
+    Ok((min, max))
+}
+
+/// Checks that a capture range and a park pitch lie within soft limits, all in degrees; the
+/// error names which one does not.
+pub fn check_within_limits(
+    (min, max): (f64, f64),
+    from: f64,
+    to: f64,
+    park: f64,
+) -> Result<(), (&'static str, String)> {
+    let inside = |p: f64| p >= min && p <= max;
+    if !(inside(from) && inside(to)) {
+        return Err((
+            "capture",
+            format!(
+                "pitch range {from}°..{to}° is outside the hinge limits asked for, \
+                 {min}°..{max}°"
+            ),
+        ));
+    }
+    if !inside(park) {
+        return Err((
+            "hinge.park_deg",
+            format!("park pitch {park}° is outside the hinge limits asked for, {min}°..{max}°"),
+        ));
+    }
+    Ok(())
 }
 
 /// The module id the daemon assumes when none is given: 11, the tilt module of the common
@@ -276,6 +346,19 @@ impl Config {
                     config.hinge.park_deg
                 ),
             ));
+        }
+        if let Some(limits) = config
+            .hinge
+            .limits_deg()
+            .map_err(|(field, message)| invalid(field, message))?
+        {
+            check_within_limits(
+                limits,
+                config.capture.pitch_from_deg,
+                config.capture.pitch_to_deg,
+                config.hinge.park_deg,
+            )
+            .map_err(|(field, message)| invalid(field, message))?;
         }
         if !(1..=31).contains(&config.hinge.module_id) {
             return Err(invalid(

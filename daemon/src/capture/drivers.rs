@@ -255,10 +255,17 @@ pub struct PowerCubeHinge<B> {
 }
 
 impl<B: CanBus> PowerCubeHinge<B> {
-    /// Wraps a connected driver whose moves use `ramp_velocity` and `ramp_acceleration`.
+    /// Wraps a connected driver whose moves use `ramp_velocity` and `ramp_acceleration`, or
+    /// the module's maximum velocity and acceleration where those are lower (the module caps
+    /// its ramps at them, and the engine's time budgets must know).
     pub fn new(hinge: hinge::Hinge<B>) -> Self {
         let cfg = hinge.config();
-        let ramp = (cfg.ramp_velocity, cfg.ramp_acceleration);
+        let info = hinge.info();
+        let cap = |wanted: f32, max: f32| if max > 0.0 { wanted.min(max) } else { wanted };
+        let ramp = (
+            cap(cfg.ramp_velocity, info.max_velocity),
+            cap(cfg.ramp_acceleration, info.max_acceleration),
+        );
         let module_id = cfg.module.get();
         Self {
             hinge,

@@ -7,14 +7,16 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, Progress, ScannerDevice};
-use tiltscan_daemon::config::{CaptureConfig, DEFAULT_MODULE_ID, StrategyName};
+use tiltscan_daemon::config::{
+    CaptureConfig, DEFAULT_MODULE_ID, StrategyName, check_limits_deg, check_within_limits,
+};
 use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::SceneOutcome;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::{baud_rate, connect_devices, runtime, terminated, variant};
+use super::{HingeSetup, baud_rate, connect_devices, runtime, terminated, variant};
 
 /// What to capture.
 #[derive(Debug, clap::Args)]
@@ -52,6 +54,23 @@ pub struct CaptureArgs {
     /// The scanner variant, ANGLE:RESOLUTION (100:0.25, 100:0.5, 100:1, 180:0.5, 180:1).
     #[arg(long, value_name = "A:R", default_value = "100:0.25")]
     pub variant: String,
+    /// The lowest pitch the hinge may be sent to, degrees: with --hinge-max, the soft limits
+    /// set on the module, within its own (default: the module's limits as they are).
+    #[arg(
+        long,
+        value_name = "DEG",
+        requires = "hinge_max",
+        allow_hyphen_values = true
+    )]
+    pub hinge_min: Option<f64>,
+    /// The highest pitch the hinge may be sent to, degrees (see --hinge-min).
+    #[arg(
+        long,
+        value_name = "DEG",
+        requires = "hinge_min",
+        allow_hyphen_values = true
+    )]
+    pub hinge_max: Option<f64>,
 }
 
 /// The strategy names of the command line.
@@ -86,6 +105,18 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         ..CaptureConfig::default()
     };
     let settings = capture.settings().context("pitch range")?;
+    // Refused before anything moves: a range beyond the limits asked for is a typo.
+    let limits_deg = match (args.hinge_min, args.hinge_max) {
+        (Some(min), Some(max)) => {
+            let limits = check_limits_deg(min, max)
+                .map_err(|m| anyhow::anyhow!("--hinge-min/--hinge-max: {m}"))?;
+            let park = CaptureOptions::new(settings).park_rad.to_degrees();
+            check_within_limits(limits, args.pitch_from, args.pitch_to, park)
+                .map_err(|(_, m)| anyhow::anyhow!("{m}"))?;
+            Some(limits)
+        }
+        _ => None,
+    };
     // The corpus's lock before the devices: a service or another capture writing into the
     // same directory must be found before the hinge moves. A new directory is created (and
     // locked) only once the devices are up.
@@ -93,7 +124,17 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     runtime()?.block_on(async {
         let epoch = Instant::now();
         let (scanner, hinge) =
-            connect_devices(&args.lms, baud, variant, &args.can, args.module_id).await?;
+            connect_devices(
+            &args.lms,
+            baud,
+            variant,
+            &args.can,
+            HingeSetup {
+                module_id: args.module_id,
+                limits_deg,
+            },
+        )
+        .await?;
         let mut options = CaptureOptions::new(settings);
         options
             .notes

@@ -11,7 +11,7 @@ use std::path::Path;
 use anyhow::Context;
 use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::config::parse_variant;
-use tiltscan_daemon::hinge::{Hinge, HingeConfig};
+use tiltscan_daemon::hinge::{Hinge, HingeConfig, Limits};
 use tiltscan_daemon::lms::{LmsConfig, LmsDriver};
 use tiltscan_daemon::transport::SerialPortLink;
 use tiltscan_daemon::transport::can::{self, AnyCanBus, CanUrl};
@@ -60,14 +60,37 @@ pub async fn connect_scanner(
         .with_context(|| format!("scanner on {name}"))
 }
 
+/// Which hinge module, and the soft limits to set on it (degrees, checked: finite, min < max;
+/// `None` keeps the module's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HingeSetup {
+    /// The module's CAN id.
+    pub module_id: u8,
+    /// The soft limits to set, degrees.
+    pub limits_deg: Option<(f64, f64)>,
+}
+
 /// Opens the CAN bus and brings the hinge module up (reset, config check, home, limits).
-pub async fn connect_hinge(url: &str, module_id: u8) -> anyhow::Result<Hinge<AnyCanBus>> {
+pub async fn connect_hinge(url: &str, setup: HingeSetup) -> anyhow::Result<Hinge<AnyCanBus>> {
     let url: CanUrl = url.parse()?;
+    let module_id = setup.module_id;
     let id =
         ModuleId::new(module_id).map_err(|e| anyhow::anyhow!("--module-id {module_id}: {e}"))?;
+    #[allow(clippy::cast_possible_truncation)] // the module works in f32
+    let limits = setup.limits_deg.map(|(min, max)| Limits {
+        min: min.to_radians() as f32,
+        max: max.to_radians() as f32,
+    });
     let bus = can::open(&url).await?;
     // The driver's errors name the module and the bus already.
-    Ok(Hinge::connect(bus, HingeConfig::new(id)).await?)
+    Ok(Hinge::connect(
+        bus,
+        HingeConfig {
+            limits,
+            ..HingeConfig::new(id)
+        },
+    )
+    .await?)
 }
 
 /// Both devices, connected, as the engine's devices.
@@ -76,11 +99,11 @@ pub async fn connect_devices(
     baud: BaudRate,
     variant: Variant,
     can_url: &str,
-    module_id: u8,
+    hinge: HingeSetup,
 ) -> anyhow::Result<(LmsScanner, PowerCubeHinge<AnyCanBus>)> {
     // The hinge first: a homing run takes seconds, and the scanner's stream should not be
     // running (and dropping scans) meanwhile.
-    let hinge = connect_hinge(can_url, module_id).await?;
+    let hinge = connect_hinge(can_url, hinge).await?;
     let scanner = connect_scanner(lms, baud, variant).await?;
     Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge)))
 }

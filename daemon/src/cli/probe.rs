@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use serde_json::json;
 
-use super::{baud_rate, connect_hinge, connect_scanner, runtime, variant};
+use super::{HingeSetup, baud_rate, connect_hinge, connect_scanner, runtime, variant};
 
 /// What to probe.
 #[derive(Debug, clap::Args)]
@@ -37,7 +37,14 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
     let variant = variant(&args.variant)?;
     runtime()?.block_on(async {
         let scanner = connect_scanner(&args.lms, baud, variant).await?;
-        let mut hinge = connect_hinge(&args.can, args.module_id).await?;
+        let mut hinge = connect_hinge(
+            &args.can,
+            HingeSetup {
+                module_id: args.module_id,
+                limits_deg: None,
+            },
+        )
+        .await?;
         let state = hinge.state().await?;
         let position = hinge.position().await?;
         let s = scanner.info();

@@ -14,7 +14,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 use tracing::{error, info, warn};
 
-use super::{baud_rate, connect_devices, runtime, terminated, variant};
+use super::{HingeSetup, baud_rate, connect_devices, runtime, terminated, variant};
 
 /// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
 /// on a terminal (and not with `NO_COLOR` set): the journal and log files get plain text, not
@@ -81,7 +81,11 @@ async fn start_and_serve(
         baud,
         variant,
         &config.hinge.can,
-        config.hinge.module_id,
+        HingeSetup {
+            module_id: config.hinge.module_id,
+            // Checked when the config was loaded.
+            limits_deg: config.hinge.limits_deg().ok().flatten(),
+        },
     )
     .await?;
     let mut options = CaptureOptions::new(settings);

@@ -184,6 +184,26 @@ pub enum HingeError {
         /// Upper limit.
         max: f32,
     },
+    /// Soft limits asked for that reach beyond the module's own (its configured defaults,
+    /// parameters 0x03/0x04): the driver narrows the module's limits, never widens them.
+    #[error(
+        "hinge module {module}: soft limits {:.2}°..{:.2}° reach beyond the module's own \
+         {:.2}°..{:.2}° (parameters 0x03/0x04); choose limits within them, or change the \
+         module's configuration with the PowerCube tools",
+        min.to_degrees(), max.to_degrees(), module_min.to_degrees(), module_max.to_degrees()
+    )]
+    LimitsBeyondModule {
+        /// The module.
+        module: ModuleId,
+        /// Lower limit asked for, rad.
+        min: f32,
+        /// Upper limit asked for, rad.
+        max: f32,
+        /// The module's lower limit, rad.
+        module_min: f32,
+        /// The module's upper limit, rad.
+        module_max: f32,
+    },
     /// A velocity above the module's maximum.
     #[error("hinge: velocity {velocity:.4} rad/s exceeds the module's maximum {max:.4} rad/s")]
     TooFast {
@@ -224,6 +244,7 @@ impl HingeError {
             | Self::BeyondHardLimit { .. }
             | Self::ResetFailed { .. }
             | Self::OutsideLimits { .. }
+            | Self::LimitsBeyondModule { .. }
             | Self::TooFast { .. }
             | Self::BadSetting(_)
             | Self::UnexpectedReply(_)

@@ -82,7 +82,8 @@ pub struct HingeConfig {
     pub state_poll: Duration,
     /// Hazardous config flags: repair or refuse.
     pub config_policy: ConfigPolicy,
-    /// Soft limits to set; `None` keeps the module's.
+    /// Soft limits to set, within the module's own (its configured defaults, 0x03/0x04;
+    /// [`HingeError::LimitsBeyondModule`] otherwise); `None` keeps the module's.
     pub limits: Option<Limits>,
     /// Maximum velocity to set (rad/s); `None` keeps the module's.
     pub max_velocity: Option<f32>,
@@ -618,6 +619,19 @@ impl<B: CanBus> Hinge<B> {
 
     async fn apply_settings(&mut self) -> Result<(), HingeError> {
         if let Some(l) = self.cfg.limits {
+            // Within the module's own limits only: a typo in a config must not let the
+            // scanner be driven into the robot.
+            let module_min = self.get_f32(Param::DefMinPos).await?;
+            let module_max = self.get_f32(Param::DefMaxPos).await?;
+            if l.min < module_min || l.max > module_max {
+                return Err(HingeError::LimitsBeyondModule {
+                    module: self.module(),
+                    min: l.min,
+                    max: l.max,
+                    module_min,
+                    module_max,
+                });
+            }
             self.set(Param::ActMinPos, Value::F32(l.min)).await?;
             self.set(Param::ActMaxPos, Value::F32(l.max)).await?;
         }

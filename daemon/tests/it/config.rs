@@ -112,6 +112,41 @@ fn a_park_pitch_that_is_not_a_number_is_refused_at_load() {
 }
 
 #[test]
+fn hinge_limits_come_in_pairs_and_hold_the_capture_range_and_the_park_pitch() {
+    let parse = |from: &str, to: &str| {
+        let text = example().replace(from, to);
+        assert_ne!(text, example(), "{from}");
+        Config::parse(&text, Path::new("my.toml"))
+    };
+    let c = parse("max_deg = 35.0", "max_deg = 40.5").unwrap();
+    assert_eq!(c.hinge.limits_deg().unwrap(), Some((-35.0, 40.5)));
+    let neither = parse("min_deg = -35.0\nmax_deg = 35.0\n", "").unwrap();
+    assert_eq!(neither.hinge.limits_deg().unwrap(), None);
+    let cases = [
+        ("max_deg = 35.0\n", "", "hinge.max_deg: missing"),
+        ("min_deg = -35.0\n", "", "hinge.min_deg: missing"),
+        ("max_deg = 35.0", "max_deg = -40.0", "hinge.min_deg:"),
+        ("max_deg = 35.0", "max_deg = nan", "hinge.min_deg:"),
+        ("max_deg = 35.0", "max_deg = 25.0", "capture: pitch range"),
+        ("min_deg = -35.0", "min_deg = -29.9", "capture: pitch range"),
+        (
+            "park_deg = 0.0",
+            "park_deg = -35.5",
+            "hinge.park_deg: park pitch",
+        ),
+    ];
+    for (from, to, wanted) in cases {
+        let msg = parse(from, to).unwrap_err().to_string();
+        assert!(
+            msg.contains("my.toml") && msg.contains(wanted) && !msg.contains('\n'),
+            "{to}: {msg}"
+        );
+    }
+    // The edges are inside.
+    parse("max_deg = 35.0", "max_deg = 30.0").unwrap();
+}
+
+#[test]
 fn a_park_pitch_outside_the_modules_limits_is_refused_once_it_is_up() {
     let limits = HingeInfo {
         module_id: 11,
@@ -120,7 +155,10 @@ fn a_park_pitch_outside_the_modules_limits_is_refused_once_it_is_up() {
         max_rad: 90.0f64.to_radians(),
     };
     let park = |deg: &str| {
-        let text = example().replace("park_deg = 0.0", &format!("park_deg = {deg}"));
+        // No limits of its own asked for: the module's are the ones that count.
+        let text = example()
+            .replace("min_deg = -35.0\nmax_deg = 35.0\n", "")
+            .replace("park_deg = 0.0", &format!("park_deg = {deg}"));
         Config::parse(&text, Path::new("my.toml"))
             .unwrap()
             .check_hinge_limits(Path::new("my.toml"), &limits)

@@ -392,6 +392,83 @@ fn user_errors_are_one_line_and_fail() {
     }
 }
 
+#[test]
+fn hinge_limits_asked_for_are_set_on_the_module_and_hold_every_move() {
+    let _real_time = crate::real_time_blocking();
+    let dir = tempfile::tempdir().unwrap();
+    // A range beyond the limits asked for is refused before any device is opened.
+    let out = Command::new(tiltscand())
+        .args(["capture", "--lms", "/dev/null", "--can", "slcan:/dev/null"])
+        .args(["--hinge-min", "-35", "--hinge-max", "35"])
+        .args(["--pitch-from", "-91", "--pitch-to", "91", "--out"])
+        .arg(dir.path().join("wide"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("-91°..91°") && err.contains("-35°..35°"),
+        "{err}"
+    );
+    assert!(!dir.path().join("wide").exists());
+
+    let sim = Sim::start(3, &[]);
+    // Limits beyond the module's own (±1.6 rad, ±91.67°) are refused: the daemon narrows them,
+    // never widens them.
+    let beyond = dir.path().join("beyond");
+    let out = capture(
+        &sim,
+        &beyond,
+        &[
+            "--hinge-min",
+            "-100",
+            "--hinge-max",
+            "20",
+            "--pitch-from",
+            "-2",
+            "--pitch-to",
+            "2",
+        ],
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("reach beyond the module's own") && err.contains("-91.67°..91.67°"),
+        "{err}"
+    );
+    assert!(!beyond.exists());
+
+    // Within them, they are the limits the scenes record.
+    let inside = dir.path().join("inside");
+    let out = capture(
+        &sim,
+        &inside,
+        &[
+            "--hinge-min",
+            "-20",
+            "--hinge-max",
+            "20",
+            "--pitch-from",
+            "-2",
+            "--pitch-to",
+            "2",
+            "--strategy",
+            "step",
+            "--pitch-step",
+            "1",
+            "--variant",
+            "100:1",
+        ],
+    );
+    assert_ok(&out);
+    let scenes = complete(&inside);
+    assert_eq!(scenes.len(), 1);
+    let h = &scenes[0].header.hinge;
+    assert!((h.min_rad.to_degrees() + 20.0).abs() < 1e-4, "{h:?}");
+    assert!((h.max_rad.to_degrees() - 20.0).abs() < 1e-4, "{h:?}");
+}
+
 fn sweep_args() -> Vec<&'static str> {
     vec![
         "--scenes",
@@ -665,6 +742,8 @@ baud = 500000
 [hinge]
 can = "{can}"
 module_id = {MODULE}
+min_deg = -25.0
+max_deg = 25.0
 [capture]
 strategy = "sweep"
 pitch_from_deg = -3.0
@@ -826,6 +905,12 @@ fn the_service_over_its_control_socket() {
     let idle = a.wait_idle();
     assert_eq!(idle["status"]["completed"], 2);
     assert_eq!(idle["status"]["last_outcome"], "complete");
+    // The config's soft limits were set on the module: the scenes record them.
+    for scene in complete(&dir.path().join("corpus")) {
+        let h = &scene.header.hinge;
+        assert!((h.min_rad.to_degrees() + 25.0).abs() < 1e-4, "{h:?}");
+        assert!((h.max_rad.to_degrees() - 25.0).abs() < 1e-4, "{h:?}");
+    }
     assert_eq!(
         idle["status"]["scanner_warnings"],
         serde_json::json!([]),

@@ -644,3 +644,18 @@ async fn a_module_silent_through_its_recovery_is_halted_when_it_answers_again() 
     assert!(p < 0.6, "{p}");
     assert!(sim.state(Instant::now()).contains(State::HALTED));
 }
+
+#[tokio::test(start_paused = true)]
+async fn moves_are_planned_at_the_modules_maximum_where_it_is_below_the_ramp() {
+    // A module whose maximum velocity (0.3 rad/s) is below the driver's ramp (0.5 rad/s): its
+    // moves run at 0.3, and the engine's budgets must be made for that.
+    let params = ModuleParams {
+        max_vel: 0.3,
+        max_acc: 0.8,
+        ..ModuleParams::default()
+    };
+    let (_sim, hinge) = connected(params, HingeFaults::none()).await;
+    let h = PowerCubeHinge::new(hinge);
+    let (v, a) = h.ramp_limits();
+    assert!((v - 0.3).abs() < 1e-6 && (a - 0.8).abs() < 1e-6, "{v} {a}");
+}
