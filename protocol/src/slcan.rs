@@ -631,6 +631,12 @@ impl Lines {
     fn pending(&self) -> usize {
         self.len
     }
+
+    fn discard_partial(&mut self) {
+        self.len = 0;
+        self.skipping = false;
+        self.start = self.pos;
+    }
 }
 
 /// Decodes an adapter's output as the host (daemon) receives it.
@@ -690,6 +696,14 @@ impl HostDecoder {
     /// Total bytes fed so far.
     pub fn position(&self) -> u64 {
         self.lines.pos
+    }
+
+    /// Drops an unfinished line, for a host that has just thrown away the input that would
+    /// have finished it (a serial port's buffer cleared before a command): the next bytes
+    /// start a line of their own instead of ending an unrelated one, which would make the
+    /// adapter's answer to the command unreadable. Offsets go on counting from where they were.
+    pub fn discard_partial(&mut self) {
+        self.lines.discard_partial();
     }
 }
 

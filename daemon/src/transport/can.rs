@@ -219,6 +219,8 @@ impl<L: SerialLink> SlcanBus<L> {
 
     async fn command(&mut self, cmd: &Command, must_succeed: bool) -> Result<(), CanBusError> {
         self.link.clear_input().await?;
+        // A line half read before the clear would swallow the answer's CR.
+        self.decoder.discard_partial();
         self.link.send(&cmd.to_bytes()).await?;
         let deadline = Instant::now() + SLCAN_REPLY_TIMEOUT;
         loop {

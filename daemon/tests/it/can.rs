@@ -81,9 +81,14 @@ fn bus_urls() {
     }
 }
 
-/// A scripted slcan adapter on the master side of a pty: answers set-up commands, records
-/// transmitted frames, and sends one frame of its own once the channel is open.
-fn adapter(mut master: TTYPort, refuse_bitrate: bool) -> std::thread::JoinHandle<Vec<Command>> {
+/// A scripted slcan adapter on the master side of a pty: answers set-up commands (`C` with
+/// `close_answer`), records transmitted frames, and sends one frame of its own once the channel
+/// is open.
+fn adapter(
+    mut master: TTYPort,
+    refuse_bitrate: bool,
+    close_answer: &'static [u8],
+) -> std::thread::JoinHandle<Vec<Command>> {
     std::thread::spawn(move || {
         master.set_timeout(Duration::from_millis(50)).unwrap();
         let mut dec = AdapterDecoder::new();
@@ -100,11 +105,12 @@ fn adapter(mut master: TTYPort, refuse_bitrate: bool) -> std::thread::JoinHandle
             for ev in events.drain(..) {
                 let Event::Decoded(cmd) = ev else { continue };
                 let reply = match &cmd {
-                    Command::Bitrate(_) if refuse_bitrate => Response::Error,
-                    Command::Transmit(_) => Response::Transmitted { extended: false },
-                    _ => Response::Ok,
+                    Command::Bitrate(_) if refuse_bitrate => Response::Error.to_bytes(),
+                    Command::Transmit(_) => Response::Transmitted { extended: false }.to_bytes(),
+                    Command::Close => close_answer.to_vec(),
+                    _ => Response::Ok.to_bytes(),
                 };
-                master.write_all(&reply.to_bytes()).unwrap();
+                master.write_all(&reply).unwrap();
                 if cmd == Command::Open {
                     let rx = Response::Frame {
                         frame: frame(0x0AB, &[0x08, 0x27, 1, 2, 3, 4]),
@@ -127,7 +133,7 @@ fn adapter(mut master: TTYPort, refuse_bitrate: bool) -> std::thread::JoinHandle
 async fn slcan_sets_up_the_adapter_and_carries_frames() {
     let (master, slave) = TTYPort::pair().unwrap();
     let name = slave.name().unwrap();
-    let script = adapter(master, false);
+    let script = adapter(master, false, b"\r");
     let link = SerialPortLink::from_port(&name, slave, 115_200).unwrap();
     let mut bus = SlcanBus::open(link, Bitrate::K500).await.unwrap();
     let rx = tokio::time::timeout(Duration::from_secs(2), bus.recv())
@@ -154,10 +160,26 @@ async fn slcan_sets_up_the_adapter_and_carries_frames() {
 }
 
 #[tokio::test]
+async fn slcan_set_up_survives_a_half_line_before_an_answer() {
+    // The adapter's answer to `C` is the start of a frame line that never ends (traffic cut
+    // off by the close): the CR answering `S6` must still read as an answer.
+    let (master, slave) = TTYPort::pair().unwrap();
+    let name = slave.name().unwrap();
+    let script = adapter(master, false, b"t0AB80102");
+    let link = SerialPortLink::from_port(&name, slave, 115_200).unwrap();
+    let mut bus = SlcanBus::open(link, Bitrate::K500).await.unwrap();
+    bus.send(&frame(0x0EB, &[0x0A, 0x27])).await.unwrap();
+    let seen = tokio::task::spawn_blocking(move || script.join().unwrap())
+        .await
+        .unwrap();
+    assert!(seen.contains(&Command::Open), "{seen:?}");
+}
+
+#[tokio::test]
 async fn slcan_refusal_is_a_clear_error() {
     let (master, slave) = TTYPort::pair().unwrap();
     let name = slave.name().unwrap();
-    let _script = adapter(master, true);
+    let _script = adapter(master, true, b"\r");
     let link = SerialPortLink::from_port(&name, slave, 115_200).unwrap();
     let err = SlcanBus::open(link, Bitrate::K500).await.unwrap_err();
     assert!(err.to_string().contains("refused `S6"), "{err}");

@@ -287,6 +287,22 @@ fn decoders_resynchronise_after_garbage() {
             rx("0AB#0A"),
         ]
     );
+    // Input thrown away mid-line: the half line is dropped, so the answer that follows reads
+    // as an answer rather than as the end of a malformed frame line.
+    let mut d = HostDecoder::new();
+    let mut out = Vec::new();
+    d.feed(b"t0AB80102", &mut out);
+    assert!(out.is_empty());
+    d.discard_partial();
+    assert_eq!(d.pending(), 0);
+    d.feed(b"\rt0AB10A\r", &mut out);
+    assert_eq!(out, [Event::Decoded(Response::Ok), rx("0AB#0A")]);
+    // Offsets go on counting from the bytes fed before.
+    d.feed(b"x\r", &mut out);
+    assert_eq!(
+        out[2],
+        Event::Malformed(bad(18, 1, LineError::UnknownKind('x')))
+    );
     // On the adapter side a BEL is just a bad byte in a line.
     assert_eq!(
         adapter_events(b"\x07\rO\r"),
