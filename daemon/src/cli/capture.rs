@@ -123,8 +123,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     let lock = CorpusLock::acquire_if_present(&args.out)?;
     runtime()?.block_on(async {
         let epoch = Instant::now();
-        let (scanner, hinge) =
-            connect_devices(
+        let (scanner, hinge, can) = connect_devices(
             &args.lms,
             baud,
             variant,
@@ -139,7 +138,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         options
             .notes
             .insert("lms".into(), args.lms.display().to_string());
-        options.notes.insert("can".into(), args.can.clone());
+        options.notes.insert("can".into(), can.to_string());
         let mut capturer = Capturer::new(scanner, hinge, options, epoch);
         capturer.check()?;
         let info = CorpusInfo::new(

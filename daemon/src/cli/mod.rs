@@ -11,10 +11,10 @@ use std::path::Path;
 use anyhow::Context;
 use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::config::parse_variant;
-use tiltscan_daemon::hinge::{Hinge, HingeConfig, Limits};
+use tiltscan_daemon::hinge::{self, Hinge, HingeConfig, Limits};
 use tiltscan_daemon::lms::{LmsConfig, LmsDriver};
 use tiltscan_daemon::transport::SerialPortLink;
-use tiltscan_daemon::transport::can::{self, AnyCanBus, CanUrl};
+use tiltscan_daemon::transport::can::{AnyCanBus, CanUrl};
 use tiltscan_protocol::powercube::ModuleId;
 use tiltscan_protocol::sick::{BaudRate, Resolution, ScanAngle, Variant};
 
@@ -70,8 +70,13 @@ pub struct HingeSetup {
     pub limits_deg: Option<(f64, f64)>,
 }
 
-/// Opens the CAN bus and brings the hinge module up (reset, config check, home, limits).
-pub async fn connect_hinge(url: &str, setup: HingeSetup) -> anyhow::Result<Hinge<AnyCanBus>> {
+/// Opens the CAN bus (finding an slcan adapter's bit rate when the URL gives none) and brings
+/// the hinge module up (reset, config check, home, limits). Returns the hinge and the bus's
+/// URL with its rate.
+pub async fn connect_hinge(
+    url: &str,
+    setup: HingeSetup,
+) -> anyhow::Result<(Hinge<AnyCanBus>, CanUrl)> {
     let url: CanUrl = url.parse()?;
     let module_id = setup.module_id;
     let id =
@@ -81,16 +86,17 @@ pub async fn connect_hinge(url: &str, setup: HingeSetup) -> anyhow::Result<Hinge
         min: min.to_radians() as f32,
         max: max.to_radians() as f32,
     });
-    let bus = can::open(&url).await?;
     // The driver's errors name the module and the bus already.
-    Ok(Hinge::connect(
+    let (bus, found) = hinge::open_bus(&url, id).await?;
+    let hinge = Hinge::connect(
         bus,
         HingeConfig {
             limits,
             ..HingeConfig::new(id)
         },
     )
-    .await?)
+    .await?;
+    Ok((hinge, found))
 }
 
 /// Both devices, connected, as the engine's devices.
@@ -100,12 +106,12 @@ pub async fn connect_devices(
     variant: Variant,
     can_url: &str,
     hinge: HingeSetup,
-) -> anyhow::Result<(LmsScanner, PowerCubeHinge<AnyCanBus>)> {
+) -> anyhow::Result<(LmsScanner, PowerCubeHinge<AnyCanBus>, CanUrl)> {
     // The hinge first: a homing run takes seconds, and the scanner's stream should not be
     // running (and dropping scans) meanwhile.
-    let hinge = connect_hinge(can_url, hinge).await?;
+    let (hinge, can) = connect_hinge(can_url, hinge).await?;
     let scanner = connect_scanner(lms, baud, variant).await?;
-    Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge)))
+    Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge), can))
 }
 
 /// Resolves once SIGINT or SIGTERM arrives.

@@ -37,7 +37,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
     let variant = variant(&args.variant)?;
     runtime()?.block_on(async {
         let scanner = connect_scanner(&args.lms, baud, variant).await?;
-        let mut hinge = connect_hinge(
+        let (mut hinge, can) = connect_hinge(
             &args.can,
             HingeSetup {
                 module_id: args.module_id,
@@ -83,7 +83,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
                     "ok": s.status.device_status == 0 && conditions.is_empty(),
                 },
                 "hinge": {
-                    "bus": args.can,
+                    "bus": can.to_string(),
                     "module_id": args.module_id,
                     "firmware": h.firmware,
                     "serial": h.serial,
@@ -127,7 +127,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
                     (d, _) => format!("DEFECTIVE, device status {d}"),
                 }
             )?;
-            writeln!(out, "hinge    module {} on {}", args.module_id, args.can)?;
+            writeln!(out, "hinge    module {} on {can}", args.module_id)?;
             writeln!(out, "  firmware  0x{:04X}, serial {}", h.firmware, h.serial)?;
             writeln!(out, "  state     {state}")?;
             writeln!(out, "  position  {:.3}°", f64::from(position).to_degrees())?;

@@ -76,7 +76,7 @@ async fn start_and_serve(
     // directory must be found before the hinge moves. A new directory is created (and locked)
     // only once the devices are up.
     let lock = CorpusLock::acquire_if_present(&config.corpus.dir)?;
-    let (scanner, hinge) = connect_devices(
+    let (scanner, hinge, _can) = connect_devices(
         &config.lms.path,
         baud,
         variant,

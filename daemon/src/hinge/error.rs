@@ -32,6 +32,20 @@ pub enum HingeError {
         /// Tries made.
         tries: u32,
     },
+    /// An slcan URL without a rate, and the module answered at none of those tried.
+    #[error(
+        "hinge module {module} on {bus}: no answer at any of {rates} (check that the module is \
+         powered, the module id is right and the bus is terminated; give the rate as \
+         {bus}@RATE if the module is set to another)"
+    )]
+    NotFoundAtAnyRate {
+        /// The bus, as given.
+        bus: String,
+        /// The module.
+        module: ModuleId,
+        /// The rates tried.
+        rates: String,
+    },
     /// The config word has flags this driver was told to refuse.
     #[error(
         "hinge module {module}: config word 0x39 has {hazards} set, which the driver refuses \
@@ -238,6 +252,7 @@ impl HingeError {
             | Self::MoveTimeout { .. }
             | Self::OffTarget { .. } => true,
             Self::ConfigHazard { .. }
+            | Self::NotFoundAtAnyRate { .. }
             | Self::ConfigRepairFailed { .. }
             | Self::EStop { .. }
             | Self::PowerFault { .. }

@@ -22,8 +22,10 @@
 //! Errors carry whether they are retryable ([`HingeError::is_retryable`]); after a retryable
 //! one, [`Hinge::recover`] resets, and re-homes only a module that lost its home.
 
+mod detect;
 mod error;
 
+pub use detect::{SLCAN_RATES, open_bus};
 pub use error::{HingeError, classify};
 
 use tiltscan_protocol::powercube::{

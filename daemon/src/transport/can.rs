@@ -466,9 +466,40 @@ pub enum CanUrl {
     Slcan {
         /// The serial device.
         path: String,
-        /// The CAN bit rate (default 500 kbit/s).
-        bitrate: Bitrate,
+        /// The CAN bit rate; `None` when the URL gives none, for the hinge driver to find
+        /// ([`crate::hinge::open_bus`]; [`open`] alone takes [`SLCAN_DEFAULT_BITRATE`]).
+        bitrate: Option<Bitrate>,
     },
+}
+
+/// The slcan bit rate [`open`] takes when a URL names none: 250 kbit/s, m5api's default (and
+/// the rate the PowerCube set-ups in the reference use).
+pub const SLCAN_DEFAULT_BITRATE: Bitrate = Bitrate::K250;
+
+/// A bit rate as URLs write it: `250k`, `1M`.
+pub fn bitrate_text(b: Bitrate) -> String {
+    let bps = b.bits_per_second();
+    if bps.is_multiple_of(1_000_000) {
+        format!("{}M", bps / 1_000_000)
+    } else {
+        format!("{}k", bps / 1000)
+    }
+}
+
+impl std::fmt::Display for CanUrl {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::SocketCan(iface) => write!(f, "socketcan:{iface}"),
+            Self::Slcan {
+                path,
+                bitrate: None,
+            } => write!(f, "slcan:{path}"),
+            Self::Slcan {
+                path,
+                bitrate: Some(b),
+            } => write!(f, "slcan:{path}@{}", bitrate_text(*b)),
+        }
+    }
 }
 
 impl std::str::FromStr for CanUrl {
@@ -483,8 +514,8 @@ impl std::str::FromStr for CanUrl {
             }
             "slcan" => {
                 let (path, rate) = match rest.rsplit_once('@') {
-                    Some((path, rate)) => (path, parse_bitrate(rate).ok_or_else(bad)?),
-                    None => (rest, Bitrate::K500),
+                    Some((path, rate)) => (path, Some(parse_bitrate(rate).ok_or_else(bad)?)),
+                    None => (rest, None),
                 };
                 if path.is_empty() {
                     return Err(bad());
@@ -520,13 +551,15 @@ pub enum AnyCanBus {
     Slcan(Box<SlcanBus<SerialPortLink>>),
 }
 
-/// Opens the bus a URL names.
+/// Opens the bus a URL names (an slcan URL without a rate at [`SLCAN_DEFAULT_BITRATE`]).
 pub async fn open(url: &CanUrl) -> Result<AnyCanBus, CanBusError> {
     match url {
         CanUrl::SocketCan(iface) => SocketCanBus::open(iface).map(AnyCanBus::SocketCan),
-        CanUrl::Slcan { path, bitrate } => SlcanBus::open_path(path, *bitrate)
-            .await
-            .map(|b| AnyCanBus::Slcan(Box::new(b))),
+        CanUrl::Slcan { path, bitrate } => {
+            SlcanBus::open_path(path, bitrate.unwrap_or(SLCAN_DEFAULT_BITRATE))
+                .await
+                .map(|b| AnyCanBus::Slcan(Box::new(b)))
+        }
     }
 }
 

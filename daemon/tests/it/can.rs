@@ -51,23 +51,32 @@ fn bus_urls() {
         "slcan:/dev/ttyACM0".parse::<CanUrl>().unwrap(),
         CanUrl::Slcan {
             path: "/dev/ttyACM0".into(),
-            bitrate: Bitrate::K500
+            bitrate: None
         }
     );
     assert_eq!(
         "slcan:/dev/pts/3@250k".parse::<CanUrl>().unwrap(),
         CanUrl::Slcan {
             path: "/dev/pts/3".into(),
-            bitrate: Bitrate::K250
+            bitrate: Some(Bitrate::K250)
         }
     );
     assert_eq!(
         "slcan:/dev/x@1M".parse::<CanUrl>().unwrap(),
         CanUrl::Slcan {
             path: "/dev/x".into(),
-            bitrate: Bitrate::M1
+            bitrate: Some(Bitrate::M1)
         }
     );
+    // Printed as written, with the rate as URLs spell it.
+    for url in [
+        "socketcan:can0",
+        "slcan:/dev/ttyACM0",
+        "slcan:/dev/x@1M",
+        "slcan:/dev/x@125k",
+    ] {
+        assert_eq!(url.parse::<CanUrl>().unwrap().to_string(), url);
+    }
     for bad in [
         "can0",
         "slcan:",

@@ -6,10 +6,11 @@ use std::process::Command;
 use tiltscan_daemon::capture::drivers::PowerCubeHinge;
 use tiltscan_daemon::capture::{DeviceFault, HingeDevice};
 use tiltscan_daemon::hinge::{
-    ConfigPolicy, Hinge, HingeConfig, HingeError, HingeSample, Limits, interpolate, ramp_time,
+    ConfigPolicy, Hinge, HingeConfig, HingeError, HingeSample, Limits, interpolate, open_bus,
+    ramp_time,
 };
 use tiltscan_daemon::transport::can::{BusNode, SlcanBus};
-use tiltscan_daemon::transport::{InProcessBus, SerialPortLink};
+use tiltscan_daemon::transport::{CanUrl, InProcessBus, SerialPortLink};
 use tiltscan_protocol::powercube::{Config, ModuleId, ShortState, State};
 use tiltscan_protocol::slcan::Bitrate;
 use tiltscan_sim::fault::FaultSpec;
@@ -303,11 +304,55 @@ async fn module_that_never_homes_times_out() {
 
 /// A module behind the simulated adapter on a real pty, in real time.
 fn pty_rig(params: ModuleParams) -> (SimModule, SlcanAdapter) {
+    pty_rig_at(params, AdapterSettings::default().bus_bitrate)
+}
+
+/// The same on a bus at `bitrate`.
+fn pty_rig_at(params: ModuleParams, bitrate: Bitrate) -> (SimModule, SlcanAdapter) {
     let bus = InProcessBus::new();
     let sim = SimModule::new(params);
     sim.spawn(bus.node("powercube"), HingeFaults::none(), 1);
-    let adapter = SlcanAdapter::spawn(bus.node("adapter"), AdapterSettings::default()).unwrap();
+    let settings = AdapterSettings {
+        bus_bitrate: bitrate,
+        ..AdapterSettings::default()
+    };
+    let adapter = SlcanAdapter::spawn(bus.node("adapter"), settings).unwrap();
     (sim, adapter)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_slcan_url_without_a_rate_finds_the_modules() {
+    let _real_time = crate::REAL_TIME.lock().await;
+    let (sim, adapter) = pty_rig_at(quick_homing(), Bitrate::M1);
+    let url: CanUrl = format!("slcan:{}", adapter.path()).parse().unwrap();
+    let (bus, found) = open_bus(&url, id()).await.unwrap();
+    assert_eq!(found.to_string(), format!("slcan:{}@1M", adapter.path()));
+    let cfg = HingeConfig {
+        request_timeout: Duration::from_millis(100),
+        ..cfg()
+    };
+    let mut hinge = Hinge::connect(bus, cfg).await.unwrap();
+    hinge.move_to(0.1).await.unwrap();
+    assert_eq!(sim.position(Instant::now()), f64::from(0.1f32));
+    drop(hinge);
+    // No module 12 at any rate: the error names the rates tried and how to give one.
+    let e = open_bus(&url, ModuleId::new(12).unwrap())
+        .await
+        .unwrap_err();
+    assert!(matches!(e, HingeError::NotFoundAtAnyRate { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("250k, 500k, 1M, 125k") && msg.contains(&format!("{url}@RATE")),
+        "{msg}"
+    );
+    // A rate given is the rate used, found or not.
+    let fixed: CanUrl = format!("slcan:{}@500k", adapter.path()).parse().unwrap();
+    let (bus, at) = open_bus(&fixed, id()).await.unwrap();
+    assert_eq!(at, fixed);
+    let e = Hinge::connect(bus, HingeConfig::new(id()))
+        .await
+        .unwrap_err();
+    assert!(matches!(e, HingeError::NoReply { .. }), "{e}");
 }
 
 fn quick_homing() -> ModuleParams {
@@ -430,7 +475,7 @@ async fn serve_prints_its_ports_serves_the_hinge_and_stops_on_sigterm() {
     let lms = hello["lms"].as_str().unwrap();
     assert!(lms.starts_with("/dev/pts/") && lms != can, "{first}");
 
-    let url: tiltscan_daemon::transport::CanUrl = format!("slcan:{can}@500k").parse().unwrap();
+    let url: CanUrl = format!("slcan:{can}@500k").parse().unwrap();
     let bus = tiltscan_daemon::transport::can::open(&url).await.unwrap();
     let cfg = HingeConfig {
         request_timeout: Duration::from_millis(100),
