@@ -52,7 +52,8 @@ pub enum CanBusError {
     },
     /// A SocketCAN interface failed.
     #[error(
-        "{bus}: {source} (is the interface up? `ip link set {bus} up type can bitrate 500000`)"
+        "{bus}: {source} (is the interface up? `ip link set {bus} up type can bitrate RATE \
+         restart-ms 100`, at the module's rate)"
     )]
     SocketCan {
         /// The interface.
@@ -70,6 +71,20 @@ pub enum CanBusError {
     TxQueueFull {
         /// The interface.
         bus: String,
+    },
+    /// A SocketCAN controller reported that it went bus-off: it stopped taking part in the bus
+    /// after too many transmit errors, and stays off until the interface is restarted.
+    #[error(
+        "{bus}: the CAN controller went bus-off ({detail}): nothing acknowledged its frames, or \
+         the wiring is faulty; check that the module is powered, the bus terminated at both ends \
+         and at the module's bit rate, then restart the interface (`ip link set {bus} down && ip \
+         link set {bus} up type can bitrate RATE restart-ms 100`)"
+    )]
+    BusOff {
+        /// The interface.
+        bus: String,
+        /// The error frame, decoded.
+        detail: String,
     },
     /// The bus was closed.
     #[error("{0}: the bus is closed")]
@@ -321,20 +336,84 @@ impl<L: SerialLink> CanBus for SlcanBus<L> {
 pub struct SocketCanBus {
     name: String,
     socket: socketcan::tokio::CanSocket,
+    /// Error frames since the last warning, and when that was.
+    errors: ErrorFrameLog,
 }
 
 impl SocketCanBus {
-    /// Opens interface `iface`. Must be called inside a tokio runtime.
+    /// Opens interface `iface`, subscribed to the controller's error frames. Must be called
+    /// inside a tokio runtime.
     pub fn open(iface: &str) -> Result<Self, CanBusError> {
-        let socket =
-            socketcan::tokio::CanSocket::open(iface).map_err(|source| CanBusError::SocketCan {
-                bus: iface.to_string(),
-                source,
-            })?;
+        use socketcan::SocketOptions;
+        let failed = |source| CanBusError::SocketCan {
+            bus: iface.to_string(),
+            source,
+        };
+        let socket = socketcan::tokio::CanSocket::open(iface).map_err(failed)?;
+        // Without this the kernel delivers no error frames, and a bus-off controller looks
+        // like a module that stopped answering.
+        socket.set_error_filter_accept_all().map_err(failed)?;
         Ok(Self {
             name: iface.to_string(),
             socket,
+            errors: ErrorFrameLog::default(),
         })
+    }
+}
+
+/// What an error frame from the controller means for the driver.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ErrorFrameVerdict {
+    /// The controller is off the bus until the interface restarts: the bus is unusable.
+    BusOff(String),
+    /// The controller came back (restarted): worth saying, nothing to do.
+    Restarted,
+    /// Errors the controller survives (no ACK, warning or passive levels, protocol errors):
+    /// the driver's timeouts and retries deal with their effect.
+    Transient(String),
+}
+
+/// Decodes an error frame into what it means for the driver.
+pub fn error_frame_verdict(frame: socketcan::CanErrorFrame) -> ErrorFrameVerdict {
+    use socketcan::ErrorCause;
+    let error = frame.into_error();
+    let text = error.to_string();
+    if error.causes().any(|c| matches!(c, ErrorCause::BusOff)) {
+        ErrorFrameVerdict::BusOff(text)
+    } else if error.causes().all(|c| matches!(c, ErrorCause::Restarted)) {
+        ErrorFrameVerdict::Restarted
+    } else {
+        ErrorFrameVerdict::Transient(text)
+    }
+}
+
+/// Error frames come in floods (one per unacknowledged frame): one warning a second at most,
+/// with the count since the last.
+#[derive(Debug, Default)]
+struct ErrorFrameLog {
+    since_warning: u64,
+    warned_at: Option<Instant>,
+}
+
+/// The least time between two warnings about error frames.
+const ERROR_FRAME_WARNING_EVERY: Duration = Duration::from_secs(1);
+
+impl ErrorFrameLog {
+    fn transient(&mut self, bus: &str, detail: &str, now: Instant) {
+        self.since_warning += 1;
+        let due = self
+            .warned_at
+            .is_none_or(|t| now.saturating_duration_since(t) >= ERROR_FRAME_WARNING_EVERY);
+        if due {
+            tracing::warn!(
+                bus,
+                error = detail,
+                frames = self.since_warning,
+                "CAN controller reports errors"
+            );
+            self.since_warning = 0;
+            self.warned_at = Some(now);
+        }
     }
 }
 
@@ -440,6 +519,23 @@ impl CanBus for SocketCanBus {
                         source,
                     })?;
             // Error frames are the controller's reports, not traffic from a node.
+            if let socketcan::CanFrame::Error(e) = frame {
+                match error_frame_verdict(e) {
+                    ErrorFrameVerdict::BusOff(detail) => {
+                        return Err(CanBusError::BusOff {
+                            bus: self.name.clone(),
+                            detail,
+                        });
+                    }
+                    ErrorFrameVerdict::Restarted => {
+                        tracing::info!(bus = %self.name, "CAN controller restarted");
+                    }
+                    ErrorFrameVerdict::Transient(detail) => {
+                        self.errors.transient(&self.name, &detail, Instant::now());
+                    }
+                }
+                continue;
+            }
             if let Some(frame) = from_socketcan(&frame) {
                 return Ok(CanRx {
                     frame,
@@ -591,6 +687,61 @@ mod tests {
     use std::io;
 
     use super::*;
+
+    fn error_frame(bits: u32, data: &[u8]) -> socketcan::CanErrorFrame {
+        socketcan::CanErrorFrame::new_error(bits, data).unwrap()
+    }
+
+    #[test]
+    fn error_frames_bus_off_ends_the_bus_the_rest_are_survived() {
+        use socketcan::errors::{CAN_ERR_ACK, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_RESTARTED};
+        let v = error_frame_verdict(error_frame(CAN_ERR_BUSOFF, &[]));
+        assert!(
+            matches!(&v, ErrorFrameVerdict::BusOff(d) if d.contains("bus off")),
+            "{v:?}"
+        );
+        // Bus-off with other causes in the same frame is still bus-off.
+        let v = error_frame_verdict(error_frame(CAN_ERR_ACK | CAN_ERR_BUSOFF, &[]));
+        assert!(matches!(v, ErrorFrameVerdict::BusOff(_)), "{v:?}");
+        assert_eq!(
+            error_frame_verdict(error_frame(CAN_ERR_RESTARTED, &[])),
+            ErrorFrameVerdict::Restarted
+        );
+        // No ACK (the module unpowered) and a controller gone error-passive (data[1] 0x20:
+        // TX passive) are survived: the hinge driver's timeouts deal with them.
+        for (bits, data) in [(CAN_ERR_ACK, [0u8; 2]), (CAN_ERR_CRTL, [0, 0x20])] {
+            let v = error_frame_verdict(error_frame(bits, &data));
+            assert!(
+                matches!(v, ErrorFrameVerdict::Transient(_)),
+                "{bits:#x}: {v:?}"
+            );
+        }
+        let e = CanBusError::BusOff {
+            bus: "can0".into(),
+            detail: "bus off".into(),
+        };
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("can0: the CAN controller went bus-off (bus off)"),
+            "{msg}"
+        );
+        assert!(msg.contains("restart-ms"), "{msg}");
+    }
+
+    #[test]
+    fn error_frame_floods_are_warned_about_once_a_second() {
+        let mut log = ErrorFrameLog::default();
+        let t0 = Instant::now();
+        log.transient("can0", "no ack", t0);
+        assert_eq!((log.since_warning, log.warned_at), (0, Some(t0)));
+        for i in 1..=100 {
+            log.transient("can0", "no ack", t0 + Duration::from_millis(i * 5));
+        }
+        assert_eq!((log.since_warning, log.warned_at), (100, Some(t0)));
+        let t1 = t0 + ERROR_FRAME_WARNING_EVERY;
+        log.transient("can0", "no ack", t1);
+        assert_eq!((log.since_warning, log.warned_at), (0, Some(t1)));
+    }
 
     fn enobufs() -> io::Error {
         io::Error::from_raw_os_error(libc::ENOBUFS)
