@@ -4,9 +4,9 @@
 use std::num::NonZeroU8;
 
 use tiltscan_protocol::sick::{
-    BaudRate, ConfigBlock, ConfigWritten, DeviceRequest, DeviceText, ModeChange, OperatingMode,
-    Password, PermanentBaudReply, Reply, ReplyTelegram, Resolution, ScanAngle, StatusByte,
-    StatusReport, ValuesRequest, Variant,
+    BaudRate, ConfigBlock, ConfigWritten, DeviceRequest, DeviceText, MeasuringMode, ModeChange,
+    OperatingMode, Password, PermanentBaudReply, Reply, ReplyTelegram, Resolution, ScanAngle,
+    StatusByte, StatusReport, ValuesRequest, Variant,
 };
 
 use super::measure::supports_mode;
@@ -73,6 +73,23 @@ pub enum Action {
     Reset,
 }
 
+/// Measuring mode 0Dh, which a unit with [`Quirks::mode_0d`] stores and echoes for 00h.
+pub const MODE_0D: MeasuringMode = MeasuringMode::Undocumented(0x0D);
+
+/// Ways a unit's firmware may differ from the telegram listing, all off by default. They are
+/// open points of the reference (§10): nothing here was seen on a real LMS291-S05, but a driver
+/// must survive each.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Quirks {
+    /// A 77h write of measuring mode 00h (or 0Dh) is stored, echoed in F7h and read back in F4h
+    /// as mode 0Dh, while the values stay coded as mode 00h: QM V1.1's F7h replies echo mode
+    /// `0D` although its 77h commands send `00` (reference §4.1, §10).
+    pub mode_0d: bool,
+    /// The status block's active-rate word (B1 bytes 116-117) at 500 kBd, instead of 8001h:
+    /// only 8019h (38400 Bd) has been seen from a real unit, 8001h is inferred (reference §4.4).
+    pub baud_word_500k: Option<u16>,
+}
+
 /// The device's settings and the logic that answers requests.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Lms291 {
@@ -92,6 +109,10 @@ pub struct Lms291 {
     pub baud_stuck: bool,
     /// Status byte of every reply.
     pub status: StatusByte,
+    /// Firmware quirks.
+    pub quirks: Quirks,
+    /// 77h writes accepted so far (each an EEPROM cycle).
+    pub eeprom_writes: u64,
 }
 
 impl Lms291 {
@@ -107,6 +128,19 @@ impl Lms291 {
             baud: BaudRate::B9600,
             baud_stuck: false,
             status: StatusByte::OK,
+            quirks: Quirks::default(),
+            eeprom_writes: 0,
+        }
+    }
+
+    /// The coding of the values the unit sends: its configured measuring mode, except that a
+    /// unit with [`Quirks::mode_0d`] codes values as mode 00h while it reports 0Dh.
+    #[must_use]
+    pub fn value_coding(&self) -> MeasuringMode {
+        if self.quirks.mode_0d && self.config.measuring_mode == MODE_0D {
+            MeasuringMode::Range8FieldsAbDazzle
+        } else {
+            self.config.measuring_mode
         }
     }
 
@@ -160,7 +194,10 @@ impl Lms291 {
             restart_time: u16::from(self.config.restart_time),
             multiple_evaluation_offset_field_2: 0,
             byte_115: 0,
-            baud_word: self.baud.status_word(),
+            baud_word: match (self.baud, self.quirks.baud_word_500k) {
+                (BaudRate::B500k, Some(w)) => w,
+                _ => self.baud.status_word(),
+            },
             evaluation_number: self.config.multiple_evaluation,
             permanent_baud: u8::from(self.baud_stuck),
             lms_address: self.address,
@@ -267,11 +304,20 @@ impl Lms291 {
                 if new.multiple_dazzle_evaluation.is_none() {
                     new.multiple_dazzle_evaluation = self.config.multiple_dazzle_evaluation;
                 }
-                let ok = supports_mode(new.measuring_mode)
+                if self.quirks.mode_0d && matches!(new.measuring_mode.code(), 0x00 | 0x0D) {
+                    new.measuring_mode = MODE_0D;
+                }
+                let coding = if new.measuring_mode == MODE_0D && self.quirks.mode_0d {
+                    MeasuringMode::Range8FieldsAbDazzle
+                } else {
+                    new.measuring_mode
+                };
+                let ok = supports_mode(coding)
                     && matches!(new.units.code(), 0 | 1)
                     && (1..=125).contains(&new.multiple_evaluation);
                 if ok {
                     self.config = new;
+                    self.eeprom_writes += 1;
                 }
                 vec![Action::ReplyAfterEepromWrite(self.telegram(
                     Reply::ConfigWritten(ConfigWritten {
@@ -287,7 +333,7 @@ impl Lms291 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tiltscan_protocol::sick::{MeasuringMode, PermanentBaud, Request, Units};
+    use tiltscan_protocol::sick::{PermanentBaud, Request, Units};
 
     fn reply(actions: &[Action]) -> &Reply {
         match &actions[0] {

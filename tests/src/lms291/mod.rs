@@ -22,7 +22,11 @@
 //!   a good request to this address cuts off whatever the device is sending, then gets `06`
 //!   and its reply; a bad CRC gets a lone `15`; other addresses get silence. Baud changes are
 //!   answered at the old rate, and the device switches once the reply has left. 77h replies
-//!   after [`Lms291Config::eeprom_write_time`].
+//!   after [`Lms291Config::eeprom_write_time`]. The `06` (or `15`) leaves
+//!   [`Lms291Config::ack_delay`] after the request (0 by default; TL allows 60 ms).
+//! - [`Quirks`]: firmware that differs from the listing (a unit that stores and echoes mode 0Dh
+//!   for 00h; another active-rate word at 500 kBd). The [`TruthLog`] counts the requests the
+//!   device received and its EEPROM writes.
 //! - The mirror turns every 13.32 ms from power-on. Each turn measures one 1° raster at the
 //!   hinge pitch of the moment the turn ends ([`PitchSource::pitch_at`]); 0.5° and 0.25° scans
 //!   merge 2 and 4 consecutive turns, full degrees first (so the scan is complete, and is
@@ -59,7 +63,7 @@ use tiltscan_protocol::scene::geometry::{Calibration, ScanField};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
-pub use device::{Action, DEFAULT_VARIANT, Lms291, Mode, TYPE_STRING};
+pub use device::{Action, DEFAULT_VARIANT, Lms291, MODE_0D, Mode, Quirks, TYPE_STRING};
 pub use fault::{Fault, FaultKind, FaultSpecError, Trigger};
 pub use measure::{BeamTruth, Measurer, Optics, sensing_range_m, supports_mode};
 pub use run::run;
@@ -131,6 +135,11 @@ pub struct Lms291Config {
     /// rate (a real LMS keeps its rate until power-off), so it starts there, already booted,
     /// without a power-on string. `None`: it powers up now, at 9600 Bd.
     pub left_at_baud: Option<tiltscan_protocol::sick::BaudRate>,
+    /// Time from a request's last byte to its ACK (and reply): the LMS may take up to 60 ms
+    /// (TL §4.3). The request still cuts off the output in flight at once.
+    pub ack_delay: Duration,
+    /// Firmware quirks (none by default).
+    pub quirks: Quirks,
 }
 
 impl Default for Lms291Config {
@@ -145,6 +154,8 @@ impl Default for Lms291Config {
             faults: Vec::new(),
             truth_capacity: 100_000,
             left_at_baud: None,
+            ack_delay: Duration::ZERO,
+            quirks: Quirks::default(),
         }
     }
 }
@@ -187,6 +198,10 @@ pub struct ScanTruth {
 struct TruthInner {
     scans: VecDeque<ScanTruth>,
     capacity: usize,
+    /// Command codes of the good requests addressed to the device, in order.
+    requests: Vec<u8>,
+    /// Accepted 77h configuration writes.
+    eeprom_writes: u64,
 }
 
 /// The ground truth of every scan the device sent, shared with tests.
@@ -202,6 +217,8 @@ impl TruthLog {
             inner: Arc::new(Mutex::new(TruthInner {
                 scans: VecDeque::new(),
                 capacity,
+                requests: Vec::new(),
+                eeprom_writes: 0,
             })),
             epoch,
         }
@@ -219,6 +236,31 @@ impl TruthLog {
             g.scans.pop_front();
         }
         g.scans.push_back(scan);
+    }
+
+    fn note_request(&self, code: u8, eeprom_writes: u64) {
+        let mut g = self.lock();
+        g.requests.push(code);
+        g.eeprom_writes = eeprom_writes;
+    }
+
+    /// The command codes of the requests the device received intact and addressed to it
+    /// (bad-CRC telegrams excluded), in order.
+    #[must_use]
+    pub fn requests(&self) -> Vec<u8> {
+        self.lock().requests.clone()
+    }
+
+    /// How many requests with this command code the device received intact.
+    #[must_use]
+    pub fn request_count(&self, code: u8) -> usize {
+        self.lock().requests.iter().filter(|c| **c == code).count()
+    }
+
+    /// Configuration writes (77h) the device accepted: EEPROM cycles.
+    #[must_use]
+    pub fn eeprom_writes(&self) -> u64 {
+        self.lock().eeprom_writes
     }
 
     /// The moment the times of the log count from (the device task's start).

@@ -122,6 +122,7 @@ pub async fn run<P: DevicePort>(
         stalled_until: None,
         stuck_baud: None,
     };
+    sim.dev.quirks = sim.cfg.quirks;
     sim.fire_faults(now);
     sim.power_up(now);
     if let Some(b) = sim.cfg.left_at_baud {
@@ -358,24 +359,28 @@ impl<P: DevicePort> Sim<P> {
         while let Some(ev) = self.deframer.next_event() {
             match ev {
                 Event::Frame { frame, .. } if addressed(frame.address()) => {
-                    requests.push(Some(DeviceRequest::from_frame(&frame)));
+                    requests.push(Some((frame.code(), DeviceRequest::from_frame(&frame))));
                 }
                 Event::BadCrc { bytes, .. } if addressed(bytes[1]) => requests.push(None),
                 _ => {}
             }
         }
+        // The answer leaves after the unit's acknowledgement latency; the cut is immediate.
+        let answer_at = now + self.cfg.ack_delay;
         for r in requests {
             // "Requests issued by the host interrupt all transmission procedures" (TL §4.3).
             self.port.abort_tx(now);
             match r {
-                None => self.emit(vec![NAK], false, now),
-                Some(Err(_)) => {
+                None => self.emit(vec![NAK], false, answer_at),
+                Some((code, Err(_))) => {
+                    self.truth.note_request(code, self.dev.eeprom_writes);
                     let t = self.dev.telegram(Reply::InvalidRequest);
-                    self.emit_telegram(Some(ACK), &t, now);
+                    self.emit_telegram(Some(ACK), &t, answer_at);
                 }
-                Some(Ok(req)) => {
+                Some((code, Ok(req))) => {
                     let actions = self.dev.handle(req);
-                    self.apply(actions, now);
+                    self.truth.note_request(code, self.dev.eeprom_writes);
+                    self.apply(actions, answer_at);
                 }
             }
         }
@@ -465,7 +470,7 @@ impl<P: DevicePort> Sim<P> {
                 scene: &self.scene,
                 calibration: &self.cfg.calibration,
                 optics: &self.cfg.optics,
-                mode: cfg.measuring_mode,
+                mode: self.dev.value_coding(),
                 units: cfg.units,
                 range_m: sensing_range_m(cfg.sensitivity),
             };
@@ -552,7 +557,7 @@ impl<P: DevicePort> Sim<P> {
             field,
             partial,
             units: cfg.units.code(),
-            measuring_mode: cfg.measuring_mode.code(),
+            measuring_mode: self.dev.value_coding().code(),
             turns: self
                 .turns
                 .iter()
