@@ -3,6 +3,14 @@
 //! A blocking reader thread owns a clone of the port and forwards what it reads, time-stamped,
 //! through a channel; writes are single `write_all` calls of a whole telegram (at most a few
 //! dozen bytes, which the kernel buffers at once), so they do not need a thread of their own.
+//!
+//! At 500000 baud a byte lasts 20 µs, and a telegram written at once leaves with its bytes
+//! 20 µs apart, while the LMS wants at least 55 µs between the bytes it is sent (TL §4.3,
+//! reference §3.2 and §8 item 10; Player busy-waits ≥ 60 µs, sicktoolbox spaces every byte
+//! 55 µs). There each byte is written on its own, drained (`tcdrain`) and followed by a pause of
+//! at least [`MIN_TX_GAP`] before the next. Requests are rare and short (7 to 41 bytes, a few
+//! milliseconds of blocking at most); the scans the LMS streams are not affected. At 38400 baud
+//! and below one byte already lasts 260 µs or more, and the telegram goes out in one write.
 
 use std::io::{self, Read, Write};
 use std::sync::Arc;
@@ -21,6 +29,44 @@ use super::{RxChunk, SerialLink};
 const READ_POLL: Duration = Duration::from_millis(100);
 /// Chunks buffered between the reader thread and the driver: a few seconds at 500 kBd.
 const CHANNEL_DEPTH: usize = 4096;
+
+/// The least time between two bytes sent to the LMS (TL §4.3: "should be at least 55 µs").
+pub const MIN_TX_GAP: Duration = Duration::from_micros(55);
+
+/// Whether bytes written back to back at `baud` come closer together than [`MIN_TX_GAP`], so
+/// that a telegram must be written a byte at a time with pauses: true at 500000 baud (20 µs a
+/// byte, 10 bits of 8N1), false at the LMS's other rates (260 µs and more).
+#[must_use]
+pub fn spaces_bytes(baud: u32) -> bool {
+    if baud == 0 {
+        return false;
+    }
+    // One byte's line time: 10 bits at `baud`.
+    let byte_ns = 10_000_000_000u64 / u64::from(baud);
+    u128::from(byte_ns) < MIN_TX_GAP.as_nanos()
+}
+
+/// Writes one telegram to `port` at `baud`: in one write, or, where [`spaces_bytes`] says so, a
+/// byte at a time, each flushed (on a tty, `tcdrain`: the byte has left) and followed by
+/// `pause` before the next. The bytes and their order are the same either way.
+pub(crate) fn write_telegram<W: Write>(
+    port: &mut W,
+    bytes: &[u8],
+    baud: u32,
+    mut pause: impl FnMut(),
+) -> io::Result<()> {
+    if !spaces_bytes(baud) {
+        return port.write_all(bytes);
+    }
+    for (i, b) in bytes.iter().enumerate() {
+        if i > 0 {
+            pause();
+        }
+        port.write_all(std::slice::from_ref(b))?;
+        port.flush()?;
+    }
+    Ok(())
+}
 
 /// A serial-line error, naming the device.
 #[derive(Debug, thiserror::Error)]
@@ -197,14 +243,17 @@ impl Drop for SerialPortLink {
 
 impl SerialLink for SerialPortLink {
     async fn send(&mut self, bytes: &[u8]) -> Result<(), SerialError> {
-        // No tcdrain here: it would block the executor for the whole transmission; the
-        // kernel sends the buffered bytes back to back. `set_baud` drains first.
-        self.port
-            .write_all(bytes)
-            .map_err(|source| SerialError::Io {
-                path: self.path.clone(),
-                source,
-            })
+        // Up to 38400 baud no tcdrain here: it would block the executor for the whole
+        // transmission; the kernel sends the buffered bytes back to back. `set_baud` drains
+        // first. At 500000 baud the bytes are spaced (see the module documentation): the
+        // blocking sleep is ≥ 55 µs a byte, far below the LMS's 6 ms limit on gaps.
+        write_telegram(&mut self.port, bytes, self.baud, || {
+            std::thread::sleep(MIN_TX_GAP);
+        })
+        .map_err(|source| SerialError::Io {
+            path: self.path.clone(),
+            source,
+        })
     }
 
     async fn recv(&mut self) -> Result<RxChunk, SerialError> {
@@ -265,5 +314,83 @@ impl SerialLink for SerialPortLink {
 
     fn name(&self) -> &str {
         &self.path
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What a write did to the port, in order.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    enum Op {
+        Write(Vec<u8>),
+        Flush,
+        Pause,
+    }
+
+    #[derive(Default)]
+    struct Recorder(std::rc::Rc<std::cell::RefCell<Vec<Op>>>);
+
+    impl Write for Recorder {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.0.borrow_mut().push(Op::Write(buf.to_vec()));
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            self.0.borrow_mut().push(Op::Flush);
+            Ok(())
+        }
+    }
+
+    fn ops(bytes: &[u8], baud: u32) -> Vec<Op> {
+        let mut port = Recorder::default();
+        let log = std::rc::Rc::clone(&port.0);
+        write_telegram(&mut port, bytes, baud, || log.borrow_mut().push(Op::Pause)).unwrap();
+        port.0.borrow().clone()
+    }
+
+    const STATUS: [u8; 7] = [0x02, 0x00, 0x01, 0x00, 0x31, 0x15, 0x12];
+
+    #[test]
+    fn only_500k_needs_its_bytes_spaced() {
+        // 10 bits a byte: 1042, 521, 260 and 20 µs against the LMS's 55 µs.
+        assert!(!spaces_bytes(9600));
+        assert!(!spaces_bytes(19_200));
+        assert!(!spaces_bytes(38_400));
+        assert!(spaces_bytes(500_000));
+        assert!(!spaces_bytes(0), "no rate: nothing to space");
+    }
+
+    #[test]
+    fn below_500k_a_telegram_is_one_write() {
+        for baud in [9600, 19_200, 38_400] {
+            assert_eq!(ops(&STATUS, baud), [Op::Write(STATUS.to_vec())], "{baud}");
+        }
+    }
+
+    #[test]
+    fn at_500k_each_byte_is_drained_and_followed_by_a_pause() {
+        let got = ops(&STATUS, 500_000);
+        let mut want = Vec::new();
+        for (i, b) in STATUS.iter().enumerate() {
+            if i > 0 {
+                want.push(Op::Pause);
+            }
+            want.push(Op::Write(vec![*b]));
+            want.push(Op::Flush);
+        }
+        assert_eq!(got, want);
+        // The bytes, in their order, are the telegram's.
+        let sent: Vec<u8> = got
+            .iter()
+            .filter_map(|o| match o {
+                Op::Write(b) => Some(b.clone()),
+                _ => None,
+            })
+            .flatten()
+            .collect();
+        assert_eq!(sent, STATUS);
+        assert!(ops(&[], 500_000).is_empty());
     }
 }

@@ -47,6 +47,26 @@ async fn baud_changes_are_applied_and_read_back() {
 }
 
 #[tokio::test]
+async fn at_500k_a_request_sent_a_byte_at_a_time_arrives_whole_and_in_order() {
+    let (mut master, mut link) = pair();
+    link.set_baud(500_000).await.unwrap();
+    // Installation mode with the password, 16 bytes (the link does not check the CRC).
+    let telegram = [
+        0x02, 0x00, 0x0A, 0x00, 0x20, 0x00, 0x53, 0x49, 0x43, 0x4B, 0x5F, 0x4C, 0x4D, 0x53, 0xBE,
+        0xC5,
+    ];
+    link.send(&telegram).await.unwrap();
+    link.send(&[0x02, 0x00, 0x01, 0x00, 0x31, 0x15, 0x12])
+        .await
+        .unwrap();
+    master.set_timeout(Duration::from_secs(2)).unwrap();
+    let mut buf = [0u8; 23];
+    master.read_exact(&mut buf).unwrap();
+    assert_eq!(&buf[..16], &telegram);
+    assert_eq!(&buf[16..], &[0x02, 0x00, 0x01, 0x00, 0x31, 0x15, 0x12]);
+}
+
+#[tokio::test]
 async fn stale_input_can_be_cleared() {
     let (mut master, mut link) = pair();
     master.write_all(b"stale").unwrap();
