@@ -7,8 +7,11 @@
 //!
 //! 1. [`LmsDriver::connect`]: **baud detection** — the configured rate first, then 9600 (the
 //!    power-on default), 19200, 38400, 500000; each candidate is confirmed with two different
-//!    requests, status (31h, whose active-rate word must name the candidate) and type (3Ah),
-//!    since stale replies from another rate can look like success. Then **switching** to the
+//!    requests, status (31h) and type (3Ah), since stale replies from another rate can look
+//!    like success; each must come back with a valid CRC from the unit's reply address at the
+//!    candidate rate. The status block's active-rate word is not required to name the rate
+//!    (only 0x8019 for 38400 has been seen on a real unit; 0x8001 for 500 kBd is inferred,
+//!    reference §4.4): it is logged at debug level when it does not. Then **switching** to the
 //!    configured rate: 20h + rate code answered at the old rate, host switched, a pause, and a
 //!    status request at the new rate to verify. Then the **init sequence** of the reference's
 //!    §9: stop streaming (20 25h), type (3Ah, must be an LMS), status (31h), configuration
@@ -430,13 +433,7 @@ async fn detect<L: SerialLink>(
         let Reply::Status(s) = status.reply else {
             continue;
         };
-        if s.baud_rate() != Some(b) {
-            tracing::debug!(
-                baud = b.bits_per_second(),
-                "status names another rate: stale reply"
-            );
-            continue;
-        }
+        note_rate_word(&s, b);
         match transact(link, rx, c, &Request::RequestType, probe.normal, 2).await {
             Ok(ReplyTelegram {
                 reply: Reply::Type(_),
@@ -457,6 +454,23 @@ async fn detect<L: SerialLink>(
             port: link.name().to_string(),
             tried,
         }),
+    }
+}
+
+/// Logs a status block whose active-rate word (B1 bytes 116-117) does not name the rate it was
+/// received at. The word is not what proves the rate: a status reply with a valid CRC from the
+/// unit's reply address, decoded at the rate the host listens at, cannot have been sent at any
+/// other rate (bytes sent at another rate arrive as garbage). Only 0x8019 (38400 Bd) has been
+/// seen from a real unit; 0x8001 for 500 kBd is inferred (reference §4.4), so a unit reporting
+/// something else must still be found and confirmed there.
+fn note_rate_word(s: &StatusReport, at: BaudRate) {
+    if s.baud_rate() != Some(at) {
+        tracing::debug!(
+            baud = at.bits_per_second(),
+            word = format!("{:04X}h", s.baud_word),
+            expected = format!("{:04X}h", at.status_word()),
+            "the status block's rate word does not name the rate it came at; the reply itself proves the rate"
+        );
     }
 }
 
@@ -481,8 +495,8 @@ async fn switch_baud<L: SerialLink>(
         reply: Reply::Status(s),
         ..
     }) = transact(link, rx, c, &Request::RequestStatus, c.timeouts.normal, 2).await
-        && s.baud_rate() == Some(to)
     {
+        note_rate_word(&s, to);
         return Ok(to);
     }
     // Does it still answer at the old rate (a unit stuck at its rate)?

@@ -19,7 +19,7 @@ use tiltscan_protocol::sick::{
 };
 use tiltscan_sim::line::{SimHostPort, SimLine};
 use tiltscan_sim::lms291::pty::serve_lms_pty;
-use tiltscan_sim::lms291::{Fault, FaultKind, Lms291Config, Lms291Handle, Optics, Trigger};
+use tiltscan_sim::lms291::{Fault, FaultKind, Lms291Config, Lms291Handle, Optics, Quirks, Trigger};
 use tiltscan_sim::pitch::{FixedPitch, PitchSource};
 use tiltscan_sim::world::{Scene, World};
 use tokio::time::Instant;
@@ -1152,4 +1152,36 @@ async fn an_adapter_that_can_set_no_rate_is_named_as_the_problem() {
         ),
         "the adapter's refusal, not 'no answer at any rate': {err}"
     );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_unit_whose_rate_word_at_500k_is_not_the_inferred_one_is_found_and_kept_there() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // Only 8019h (38400 Bd) has been seen from a real unit; 8001h for 500 kBd is inferred.
+    let config = Lms291Config {
+        quirks: Quirks {
+            baud_word_500k: Some(0x8000),
+            ..Quirks::default()
+        },
+        ..quick_config()
+    };
+    let (host, dev) = sim(config);
+    // Found at its power-on rate, switched to 500 kBd, and the switch confirmed by a status
+    // reply that arrives intact at 500 kBd whatever its rate word says.
+    let d = LmsDriver::connect(host, driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    assert_eq!(d.info().found_at, BaudRate::B9600);
+    assert_eq!(d.info().baud, BaudRate::B500k);
+    assert_eq!(d.info().status.baud_word, 0x8000);
+    // Connecting again finds it at 500 kBd at once (the rate tried first).
+    let before = dev.truth.request_count(0x31);
+    let mut d = LmsDriver::connect(d.into_link(), driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    assert_eq!(d.info().found_at, BaudRate::B500k);
+    // Detection's status request and init's: no other rate was probed.
+    assert_eq!(dev.truth.request_count(0x31) - before, 2);
+    d.start_streaming().await.unwrap();
+    scan(&mut d).await;
 }
