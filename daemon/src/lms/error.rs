@@ -71,8 +71,12 @@ pub enum LmsError {
     /// Installation mode refused the password.
     #[error("the LMS refused the installation password (is it still the factory SICK_LMS?)")]
     PasswordRejected,
-    /// The configuration write was refused or not applied.
-    #[error("the LMS did not accept the configuration: {detail}")]
+    /// The configuration write was refused or not applied. The driver writes the
+    /// configuration at most once per [`connect`](super::LmsDriver::connect) (each write is an
+    /// EEPROM cycle), leaves installation mode and stops here instead of writing again.
+    #[error(
+        "the LMS did not take the configuration: {detail}; it is written at most once per          start (an EEPROM cycle each): check the unit's firmware and the units and measuring          mode it supports"
+    )]
     ConfigRejected {
         /// What went wrong.
         detail: String,

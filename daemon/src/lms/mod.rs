@@ -16,7 +16,10 @@
 //!    status request at the new rate to verify. Then the **init sequence** of the reference's
 //!    §9: stop streaming (20 25h), type (3Ah, must be an LMS), status (31h), configuration
 //!    (74h), and only if units, measuring mode or the real-time-index flag differ, installation
-//!    mode + 77h + 20 25h (an EEPROM cycle, so never needlessly); then the variant (3Bh).
+//!    mode + 77h + 20 25h (an EEPROM cycle, so never needlessly: measuring mode 0Dh counts as
+//!    00h, the F7h echo quirk of the reference's §4.1; the 77h is not resent once acknowledged
+//!    and is written at most once per `connect`; installation mode is left also when the write
+//!    fails); then the variant (3Bh).
 //! 2. [`LmsDriver::start_streaming`]: 20 24h (or 20 2Ah for interlaced partial scans).
 //! 3. [`LmsDriver::next_scan`]: the next [`Scan`], with the arrival time of its last byte and
 //!    its acquisition time on the scanner's schedule ([`ScanClock`]: the scan counter, or the
@@ -28,7 +31,11 @@
 //! 4. [`LmsDriver::stop`]: 20 25h.
 //!
 //! Every request has its own timeout (≈1 s, 3 s for mode changes, 15 s for 77h) and a bounded
-//! number of tries; after a NAK the driver waits at least 30 ms before resending. Command 66h
+//! number of tries; after a NAK the driver waits at least 30 ms before resending. A lone 15h
+//! byte counts as a NAK only after the request was written and before its ACK, and only if no
+//! ACK or reply follows within that pause: a request cuts off the scan in flight (TL §4.3),
+//! and once the line falls quiet the cut frame's data bytes are scanned again, among them any
+//! 15h in the values (e.g. 277 cm = 0115h). Command 66h
 //! (permanent baud rate) cannot be sent: the protocol crate's request type has no such
 //! variant. Errors are [`LmsError`], each retryable or fatal.
 
@@ -169,6 +176,9 @@ pub struct LmsDriver<L: SerialLink> {
     config: LmsConfig,
     rx: Rx,
     info: DeviceInfo,
+    /// A configuration write (77h) was acknowledged since `connect`: the next one would fail
+    /// instead (see [`LmsError::ConfigRejected`]).
+    config_written: bool,
     streaming: bool,
     delivered: u64,
     last_activity: Instant,
@@ -190,12 +200,14 @@ impl<L: SerialLink> LmsDriver<L> {
             });
         }
         let mut rx = Rx::new(config.address);
-        let info = setup(&mut link, &mut rx, &config).await?;
+        let mut config_written = false;
+        let info = setup(&mut link, &mut rx, &config, &mut config_written).await?;
         Ok(Self {
             link,
             config,
             rx,
             info,
+            config_written,
             streaming: false,
             delivered: 0,
             last_activity: Instant::now(),
@@ -347,7 +359,13 @@ impl<L: SerialLink> LmsDriver<L> {
         loop {
             self.rx.reset();
             let attempt = async {
-                let info = setup(&mut self.link, &mut self.rx, &self.config).await?;
+                let info = setup(
+                    &mut self.link,
+                    &mut self.rx,
+                    &self.config,
+                    &mut self.config_written,
+                )
+                .await?;
                 start(&mut self.link, &mut self.rx, &self.config).await?;
                 Ok::<_, LmsError>(info)
             }
@@ -374,6 +392,7 @@ async fn setup<L: SerialLink>(
     link: &mut L,
     rx: &mut Rx,
     c: &LmsConfig,
+    config_written: &mut bool,
 ) -> Result<DeviceInfo, LmsError> {
     let found_at = detect(link, rx, c).await?;
     let baud = if found_at == c.baud {
@@ -381,7 +400,7 @@ async fn setup<L: SerialLink>(
     } else {
         switch_baud(link, rx, c, found_at).await?
     };
-    init(link, rx, c, found_at, baud).await
+    init(link, rx, c, found_at, baud, config_written).await
 }
 
 async fn start<L: SerialLink>(link: &mut L, rx: &mut Rx, c: &LmsConfig) -> Result<(), LmsError> {
@@ -518,6 +537,7 @@ async fn init<L: SerialLink>(
     c: &LmsConfig,
     found_at: BaudRate,
     baud: BaudRate,
+    config_written: &mut bool,
 ) -> Result<DeviceInfo, LmsError> {
     let t = &c.timeouts;
     expect_mode_accepted(link, rx, c, Request::SetMode(OperatingMode::OnRequest)).await?;
@@ -559,47 +579,31 @@ async fn init<L: SerialLink>(
             "the LMS reports an abnormal status"
         );
     }
-    let mut config = match transact(link, rx, c, &Request::ReadConfig, t.normal, c.tries)
+    let config = match transact(link, rx, c, &Request::ReadConfig, t.normal, c.tries)
         .await?
         .reply
     {
-        Reply::Config(cfg) => cfg,
+        Reply::Config(cfg) => as_coded(cfg),
         other => return unexpected("read configuration", &other),
     };
-    let mut wanted = config;
-    wanted.units = c.units;
-    wanted.measuring_mode = c.measuring_mode;
-    let flags = wanted.availability.0 & !2;
-    wanted.availability = Availability(flags | if c.real_time_indices { 2 } else { 0 });
-    if wanted != config {
-        tracing::info!("writing the LMS configuration (EEPROM)");
-        let login = Request::SetMode(OperatingMode::Installation(c.password));
-        match transact(link, rx, c, &login, t.mode_change, c.tries)
-            .await?
-            .reply
-        {
-            Reply::ModeChange(ModeChange::Accepted) => {}
-            _ => return Err(LmsError::PasswordRejected),
-        }
-        let write = Request::WriteConfig(wanted);
-        match transact(link, rx, c, &write, t.config_write, c.tries)
-            .await?
-            .reply
-        {
-            Reply::ConfigWritten(w) if w.accepted && w.config == wanted => config = w.config,
-            Reply::ConfigWritten(w) if w.accepted => {
-                return Err(LmsError::ConfigRejected {
-                    detail: format!("it echoed a different configuration: {:?}", w.config),
-                });
-            }
-            _ => {
-                return Err(LmsError::ConfigRejected {
-                    detail: "F7h reply says not accepted".into(),
-                });
-            }
-        }
-        expect_mode_accepted(link, rx, c, Request::SetMode(OperatingMode::OnRequest)).await?;
-    }
+    let wanted = wanted_config(config, c);
+    let config = if wanted == config {
+        config
+    } else if *config_written {
+        // Written once already since `connect`: writing again would only wear the EEPROM.
+        return Err(LmsError::ConfigRejected {
+            detail: format!(
+                "it was written once since the daemon connected and still holds {}",
+                differences(&wanted, &config)
+            ),
+        });
+    } else {
+        tracing::info!(
+            differs = differences(&wanted, &config),
+            "writing the LMS configuration (EEPROM)"
+        );
+        write_config(link, rx, c, wanted, config_written).await?
+    };
     // The firmware refuses 180°/0.25°; interlaced output at 0.25° is asked for as 100°/0.25°.
     let asked = if c.interlaced && c.variant.value_count().is_none() {
         Variant {
@@ -630,6 +634,130 @@ async fn init<L: SerialLink>(
         config,
         variant,
     })
+}
+
+/// Measuring mode 0Dh: undocumented, and what QM V1.1's F7h replies echo for the mode 00h its
+/// 77h commands send (reference §4.1 and §10: whether an LMS291 does the same is open).
+const MODE_0D: MeasuringMode = MeasuringMode::Undocumented(0x0D);
+
+/// The configuration as the values are coded: mode 0Dh counts as 00h. A unit with the echo
+/// quirk reports 0Dh for the 00h it was given; without this, the driver would find the mode
+/// "wrong" on every connect and write the EEPROM (rated for thousands of cycles, TL §4.5) each
+/// time the service starts, and reject the write it had just made. The values of such a unit
+/// are decoded as mode 00h (8 m/80 m, 13 range bits, field A, B and dazzle flags).
+fn as_coded(mut cfg: ConfigBlock) -> ConfigBlock {
+    if cfg.measuring_mode == MODE_0D {
+        tracing::info!(
+            "the LMS reports measuring mode 0Dh: taken as 00h (the F7h echo quirk of the reference's §4.1)"
+        );
+        cfg.measuring_mode = MeasuringMode::Range8FieldsAbDazzle;
+    }
+    cfg
+}
+
+/// `current` with what the driver sets: units, measuring mode and the real-time-index flag.
+fn wanted_config(current: ConfigBlock, c: &LmsConfig) -> ConfigBlock {
+    let mut wanted = current;
+    wanted.units = c.units;
+    wanted.measuring_mode = c.measuring_mode;
+    let flags = wanted.availability.0 & !2;
+    wanted.availability = Availability(flags | if c.real_time_indices { 2 } else { 0 });
+    wanted
+}
+
+/// The fields in which `got` differs from `wanted`, for messages.
+fn differences(wanted: &ConfigBlock, got: &ConfigBlock) -> String {
+    let mut d = Vec::new();
+    if wanted.units != got.units {
+        d.push(format!("units {:?} (wanted {:?})", got.units, wanted.units));
+    }
+    if wanted.measuring_mode != got.measuring_mode {
+        d.push(format!(
+            "measuring mode {:02X}h (wanted {:02X}h)",
+            got.measuring_mode.code(),
+            wanted.measuring_mode.code()
+        ));
+    }
+    if wanted.availability != got.availability {
+        d.push(format!(
+            "availability flags {:02X}h (wanted {:02X}h; bit 1 = real-time indices)",
+            got.availability.0, wanted.availability.0
+        ));
+    }
+    if d.is_empty() {
+        d.push(format!("{got:?} (wanted {wanted:?})"));
+    }
+    d.join(", ")
+}
+
+/// Installation mode, 77h, and back to 20 25h, also when the write fails: a unit left in
+/// installation mode does not measure, and the next start would find it there. Sets
+/// `config_written` once the LMS has acknowledged the 77h (from then on it may have been
+/// written). Returns the configuration the unit confirmed.
+async fn write_config<L: SerialLink>(
+    link: &mut L,
+    rx: &mut Rx,
+    c: &LmsConfig,
+    wanted: ConfigBlock,
+    config_written: &mut bool,
+) -> Result<ConfigBlock, LmsError> {
+    let t = &c.timeouts;
+    let login = Request::SetMode(OperatingMode::Installation(c.password));
+    match transact(link, rx, c, &login, t.mode_change, c.tries)
+        .await?
+        .reply
+    {
+        Reply::ModeChange(ModeChange::Accepted) => {}
+        _ => return Err(LmsError::PasswordRejected),
+    }
+    let written = write_in_installation_mode(link, rx, c, wanted, config_written).await;
+    let leave = expect_mode_accepted(link, rx, c, Request::SetMode(OperatingMode::OnRequest)).await;
+    match (written, leave) {
+        (Ok(config), Ok(())) => Ok(config),
+        (Err(e), leave) => {
+            if let Err(l) = leave {
+                tracing::warn!(error = %l, "could not leave installation mode after the failed write");
+            }
+            Err(e)
+        }
+        (Ok(_), Err(e)) => Err(e),
+    }
+}
+
+async fn write_in_installation_mode<L: SerialLink>(
+    link: &mut L,
+    rx: &mut Rx,
+    c: &LmsConfig,
+    wanted: ConfigBlock,
+    config_written: &mut bool,
+) -> Result<ConfigBlock, LmsError> {
+    let write = Request::WriteConfig(wanted);
+    // Sent again only if the LMS did not acknowledge it: every copy it takes is a write cycle.
+    let mut acknowledged = false;
+    let attempts = Attempts {
+        timeout: c.timeouts.config_write,
+        tries: c.tries,
+        resend: Resend::UnlessAcknowledged,
+    };
+    let reply = transact_with(link, rx, c, &write, attempts, &mut acknowledged).await;
+    if acknowledged || reply.is_ok() {
+        // The unit took the request: it may have written its EEPROM.
+        *config_written = true;
+    }
+    match reply?.reply {
+        Reply::ConfigWritten(w) if w.accepted && as_coded(w.config) == wanted => {
+            Ok(as_coded(w.config))
+        }
+        Reply::ConfigWritten(w) if w.accepted => Err(LmsError::ConfigRejected {
+            detail: format!(
+                "it confirmed the write with {}",
+                differences(&wanted, &as_coded(w.config))
+            ),
+        }),
+        _ => Err(LmsError::ConfigRejected {
+            detail: "its F7h reply says the write was not accepted".into(),
+        }),
+    }
 }
 
 fn unexpected<T>(request: &'static str, reply: &Reply) -> Result<T, LmsError> {
@@ -665,6 +793,52 @@ async fn transact<L: SerialLink>(
     timeout: Duration,
     tries: u32,
 ) -> Result<ReplyTelegram, LmsError> {
+    let attempts = Attempts {
+        timeout,
+        tries,
+        resend: Resend::Always,
+    };
+    transact_with(link, rx, c, request, attempts, &mut false).await
+}
+
+/// How long to wait for a reply, how often to send, and when to send again.
+#[derive(Debug, Clone, Copy)]
+struct Attempts {
+    timeout: Duration,
+    tries: u32,
+    resend: Resend,
+}
+
+/// When [`transact_with`] may send a request again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Resend {
+    /// After a NAK or a timeout.
+    Always,
+    /// After a NAK or a timeout without an ACK, never once the LMS acknowledged it: for 77h,
+    /// whose every copy the LMS takes is an EEPROM write cycle.
+    UnlessAcknowledged,
+}
+
+/// [`transact`], with a choice of when to resend; sets `acknowledged` when the LMS
+/// acknowledged a copy of the request (whatever came after).
+///
+/// A NAK is acted on only once it has stood alone for [`LmsConfig::nak_pause`] (the pause the
+/// LMS needs before a resend anyway): an ACK or the reply arriving meanwhile shows that the 15h
+/// byte was data of a frame the request cut off (TL §4.3), not an answer, and the wait for the
+/// reply goes on.
+async fn transact_with<L: SerialLink>(
+    link: &mut L,
+    rx: &mut Rx,
+    c: &LmsConfig,
+    request: &Request,
+    attempts: Attempts,
+    acknowledged: &mut bool,
+) -> Result<ReplyTelegram, LmsError> {
+    let Attempts {
+        timeout,
+        tries,
+        resend,
+    } = attempts;
     let bytes = request
         .to_bytes(c.address)
         .map_err(|source| LmsError::Protocol {
@@ -673,16 +847,31 @@ async fn transact<L: SerialLink>(
         })?;
     let want = request.reply_code();
     let tries = tries.max(1);
-    for _ in 0..tries {
+    let mut sent = 0;
+    while sent < tries {
         rx.request_sent();
         link.send(&bytes).await?;
+        sent += 1;
         let deadline = Instant::now() + timeout;
+        let mut acked = false;
+        let mut nak_until: Option<Instant> = None;
         loop {
-            match rx.next(link, deadline).await? {
+            let until = nak_until.map_or(deadline, |t| t.min(deadline));
+            match rx.next(link, until).await? {
+                // The timeout, or a NAK that stood alone for the pause: send again.
                 None => break,
                 Some(Received::Nak) => {
-                    sleep(c.nak_pause).await;
-                    break;
+                    nak_until.get_or_insert_with(|| Instant::now() + c.nak_pause);
+                }
+                Some(Received::Ack) => {
+                    if nak_until.take().is_some() {
+                        tracing::debug!(
+                            request = request.name(),
+                            "the 15h byte before this ACK was data, not a NAK"
+                        );
+                    }
+                    acked = true;
+                    *acknowledged = true;
                 }
                 Some(Received::Telegram { telegram, .. }) => match telegram {
                     Ok(t) if t.reply.code() == want => return Ok(t),
@@ -701,9 +890,16 @@ async fn transact<L: SerialLink>(
                 },
             }
         }
+        if acked && resend == Resend::UnlessAcknowledged {
+            tracing::warn!(
+                request = request.name(),
+                "the LMS acknowledged the request but sent no reply in time; not sending it again"
+            );
+            break;
+        }
     }
     Err(LmsError::Timeout {
         request: request.name(),
-        tries,
+        tries: sent,
     })
 }

@@ -30,7 +30,31 @@ pub(crate) enum Received {
         /// Arrival of its last byte.
         at: Instant,
     },
-    /// A NAK byte.
+    /// The ACK byte (06h) of the request outstanding: it came after the request was written
+    /// and is the first since.
+    Ack,
+    /// A NAK byte (15h) that may answer the request outstanding: the first lone 15h that came
+    /// after the request was written and before its ACK. A data byte of a frame the request
+    /// cut off can still look like that (the caller listens for an ACK or reply during its
+    /// pause before resending); every other lone 15h is dropped here.
+    Nak,
+}
+
+/// The request written last, while its ACK or NAK is awaited.
+#[derive(Debug, Clone, Copy)]
+struct Awaiting {
+    /// Stream offset of the first byte pushed after the request was written.
+    mark: u64,
+    /// When it was written: bytes that arrived before cannot answer it.
+    sent_at: Instant,
+    /// A NAK for it was reported already (the LMS answers a request with one byte).
+    nak_reported: bool,
+}
+
+/// What the deframer found, before it is matched against the request outstanding.
+enum Found {
+    Frame(Result<ReplyTelegram, SickError>, usize),
+    Ack,
     Nak,
 }
 
@@ -55,6 +79,7 @@ pub(crate) struct Rx {
     /// Stream offset of the deframer's first byte (it is replaced after a cut-off frame).
     base: u64,
     outstanding: Option<Outstanding>,
+    awaiting: Option<Awaiting>,
     /// (stream offset just past the chunk, arrival time) of chunks not yet fully consumed.
     chunks: VecDeque<(u64, Instant)>,
     queue: VecDeque<Received>,
@@ -69,6 +94,7 @@ impl Rx {
             deframer: Deframer::with_real_time_indices(),
             base: 0,
             outstanding: None,
+            awaiting: None,
             chunks: VecDeque::new(),
             queue: VecDeque::new(),
             reply_address: address | 0x80,
@@ -99,9 +125,22 @@ impl Rx {
     /// the bytes after it are searched for the reply directly, so it comes out as soon as its
     /// last byte is in rather than after the line has been idle for [`RX_GAP`] (or, while the
     /// LMS keeps streaming, after the cut frame's whole announced length).
+    ///
+    /// It also opens the window in which a lone 15h byte counts as a NAK: from now until the
+    /// request's ACK (see [`Received::Nak`]). ACK and NAK events still queued from before are
+    /// stale (they answered an earlier try, or were data bytes of a frame cut off by it) and
+    /// are discarded, so that they cannot cost this try.
     pub(crate) fn request_sent(&mut self) {
+        let mark = self.stream_len();
+        self.queue
+            .retain(|r| !matches!(r, Received::Ack | Received::Nak));
+        self.awaiting = Some(Awaiting {
+            mark,
+            sent_at: Instant::now(),
+            nak_reported: false,
+        });
         self.outstanding = Some(Outstanding {
-            mark: self.stream_len(),
+            mark,
             bytes: Vec::new(),
         });
     }
@@ -155,6 +194,8 @@ impl Rx {
             .min(o.bytes.len());
         self.deframer = Deframer::with_real_time_indices();
         self.base = o.mark + from as u64;
+        // The reply is here: its ACK (left behind with the old deframer) is no longer awaited.
+        self.awaiting = None;
         self.deframer.push(&o.bytes[from..]);
         self.drain(at);
     }
@@ -167,10 +208,11 @@ impl Rx {
                     let len = frame.as_bytes().len();
                     out.push((
                         self.base + offset + len as u64,
-                        Some((ReplyTelegram::decode(&frame), len)),
+                        Found::Frame(ReplyTelegram::decode(&frame), len),
                     ));
                 }
-                Event::Nak { offset } => out.push((self.base + offset + 1, None)),
+                Event::Nak { offset } => out.push((self.base + offset + 1, Found::Nak)),
+                Event::Ack { offset } => out.push((self.base + offset + 1, Found::Ack)),
                 _ => {}
             }
         }
@@ -180,12 +222,34 @@ impl Rx {
             // The deframer is in step with what came after the request.
             self.outstanding = None;
         }
-        for (end, frame) in out {
+        for (end, found) in out {
             let at = self.arrival(end).unwrap_or(at);
-            self.queue.push_back(match frame {
-                None => Received::Nak,
-                Some((telegram, len)) => Received::Telegram { telegram, len, at },
-            });
+            match found {
+                Found::Frame(telegram, len) => {
+                    self.queue
+                        .push_back(Received::Telegram { telegram, len, at });
+                }
+                Found::Ack => match self.awaiting {
+                    Some(a) if end > a.mark && at >= a.sent_at => {
+                        self.awaiting = None;
+                        self.queue.push_back(Received::Ack);
+                    }
+                    _ => tracing::trace!(offset = end - 1, "06h outside a request's answer: data"),
+                },
+                Found::Nak => match &mut self.awaiting {
+                    Some(a) if end > a.mark && at >= a.sent_at && !a.nak_reported => {
+                        a.nak_reported = true;
+                        self.queue.push_back(Received::Nak);
+                    }
+                    // Most often a data byte of a frame a request cut off, rescanned once the
+                    // line fell quiet: counting it would cost a try (and its 30 ms pause) per
+                    // 15h byte in the values, e.g. every 277 cm (0115h) reading.
+                    _ => tracing::debug!(
+                        offset = end - 1,
+                        "15h outside a request's answer: a data byte, not a NAK"
+                    ),
+                },
+            }
         }
         // Chunks wholly before the deframer's earliest possible next frame are no longer needed;
         // keep a frame's worth of history for frames still being assembled.

@@ -34,6 +34,11 @@ pub enum Event<'a> {
         offset: u64,
     },
     /// A lone NAK byte (0x15) outside any frame candidate.
+    ///
+    /// The bytes of a candidate given up ([`Event::BadCrc`], or an incomplete one at
+    /// [`Deframer::finish`]) are scanned again, so a 0x15 data byte of a frame a request cut
+    /// short (a value of 277 cm is 0115h) is reported as a NAK as well. Whether it answers a
+    /// request is for the caller to decide, from when the request was sent.
     Nak {
         /// Stream offset of the byte.
         offset: u64,

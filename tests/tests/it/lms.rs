@@ -480,7 +480,7 @@ fn driver_config(baud: BaudRate) -> LmsConfig {
     }
 }
 
-async fn scan(d: &mut LmsDriver<SimHostPort>) -> Scan {
+async fn scan<L: SerialLink>(d: &mut LmsDriver<L>) -> Scan {
     match d.next_scan().await.unwrap() {
         ScanEvent::Scan(s) => s,
         other => panic!("expected a scan, got {other:?}"),
@@ -1184,4 +1184,218 @@ async fn a_unit_whose_rate_word_at_500k_is_not_the_inferred_one_is_found_and_kep
     assert_eq!(dev.truth.request_count(0x31) - before, 2);
     d.start_streaming().await.unwrap();
     scan(&mut d).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_unit_that_stores_mode_0d_is_written_once_and_then_left_alone() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // QM V1.1's F7h replies echo mode 0Dh for the 00h its 77h commands send (reference §4.1).
+    let config = Lms291Config {
+        quirks: Quirks {
+            mode_0d: true,
+            ..Quirks::default()
+        },
+        ..quick_config()
+    };
+    let (host, dev) = sim(config);
+    // The factory configuration lacks the real-time indices: one write, echoed with 0Dh.
+    let mut d = LmsDriver::connect(host, driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    assert_eq!(dev.truth.eeprom_writes(), 1);
+    assert_eq!(dev.truth.request_count(0x77), 1);
+    let info = d.info().clone();
+    assert_eq!(
+        info.config.measuring_mode,
+        MeasuringMode::Range8FieldsAbDazzle
+    );
+    assert!(info.config.availability.real_time_indices());
+    // Its values are mode 00h's.
+    d.start_streaming().await.unwrap();
+    let s = scan(&mut d).await;
+    assert_eq!(s.measuring_mode, MeasuringMode::Range8FieldsAbDazzle);
+    assert!(check_against_truth(&s, &dev) > 200);
+    d.stop().await.unwrap();
+    // Connecting again (a service restart) reads 0Dh back and writes nothing.
+    for _ in 0..3 {
+        d = LmsDriver::connect(d.into_link(), driver_config(BaudRate::B500k))
+            .await
+            .unwrap();
+        assert_eq!(d.info().config, info.config);
+    }
+    assert_eq!(dev.truth.request_count(0x77), 1);
+    assert_eq!(dev.truth.eeprom_writes(), 1);
+}
+
+/// A host status request over `line`, at `baud`: the scanner's operating-mode byte.
+async fn operating_mode(line: &Arc<tokio::sync::Mutex<SimHostPort>>, baud: u32) -> u8 {
+    let mut raw = RawHost::new(CappedPort::new(line, u32::MAX));
+    raw.link.set_baud(baud).await.unwrap();
+    raw.link.clear_input().await.unwrap();
+    match raw.request(Request::RequestStatus).await {
+        Reply::Status(s) => s.operating_mode,
+        other => panic!("{other:?}"),
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_refused_configuration_write_leaves_installation_mode_and_is_not_repeated() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    let (host, dev) = sim(quick_config());
+    let line = Arc::new(tokio::sync::Mutex::new(host));
+    // The simulator cannot produce reflectivity values and refuses the write (F7h, not
+    // accepted).
+    let config = LmsConfig {
+        measuring_mode: MeasuringMode::Reflectivity,
+        ..driver_config(BaudRate::B500k)
+    };
+    let err = LmsDriver::connect(CappedPort::new(&line, u32::MAX), config)
+        .await
+        .unwrap_err();
+    assert!(matches!(err, LmsError::ConfigRejected { .. }), "{err}");
+    assert!(!err.is_retryable());
+    let msg = err.to_string();
+    assert!(msg.contains("at most once"), "{msg}");
+    assert_eq!(dev.truth.request_count(0x77), 1);
+    assert_eq!(dev.truth.eeprom_writes(), 0);
+    // Back in 25h (values on request), not left in installation mode (00h).
+    assert_eq!(operating_mode(&line, 500_000).await, 0x25);
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_acknowledged_configuration_write_is_never_sent_again() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // The write takes longer than the driver's 15 s: the unit has acknowledged it and is
+    // writing, and every copy sent again would be another EEPROM cycle.
+    let config = Lms291Config {
+        eeprom_write_time: Duration::from_secs(20),
+        ..quick_config()
+    };
+    let (host, dev) = sim(config);
+    let line = Arc::new(tokio::sync::Mutex::new(host));
+    let err = LmsDriver::connect(
+        CappedPort::new(&line, u32::MAX),
+        driver_config(BaudRate::B500k),
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            LmsError::Timeout {
+                request: _,
+                tries: 1
+            }
+        ),
+        "{err}"
+    );
+    assert_eq!(dev.truth.request_count(0x77), 1);
+    // Installation mode was left all the same.
+    assert_eq!(operating_mode(&line, 500_000).await, 0x25);
+    // The unit kept what it was given: the next connect writes nothing.
+    tokio::time::sleep(Duration::from_secs(10)).await;
+    let d = LmsDriver::connect(
+        CappedPort::new(&line, u32::MAX),
+        driver_config(BaudRate::B500k),
+    )
+    .await
+    .unwrap();
+    assert!(d.info().config.availability.real_time_indices());
+    assert_eq!(dev.truth.request_count(0x77), 1);
+    assert_eq!(dev.truth.eeprom_writes(), 1);
+}
+
+/// A host port that keeps a copy of every byte it receives.
+struct TapPort {
+    inner: SimHostPort,
+    seen: Arc<std::sync::Mutex<Vec<u8>>>,
+}
+
+impl SerialLink for TapPort {
+    async fn send(&mut self, bytes: &[u8]) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        self.inner.send(bytes).await
+    }
+
+    async fn recv(
+        &mut self,
+    ) -> Result<tiltscan_daemon::transport::RxChunk, tiltscan_daemon::transport::SerialError> {
+        let c = self.inner.recv().await?;
+        self.seen.lock().unwrap().extend_from_slice(&c.bytes);
+        Ok(c)
+    }
+
+    async fn set_baud(&mut self, baud: u32) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        self.inner.set_baud(baud).await
+    }
+
+    fn baud(&self) -> u32 {
+        self.inner.baud()
+    }
+
+    async fn clear_input(&mut self) -> Result<(), tiltscan_daemon::transport::SerialError> {
+        self.inner.clear_input().await
+    }
+
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+}
+
+/// Lone 15h bytes a context-free deframer finds in `bytes` before the first ACK once the line
+/// has gone quiet: data bytes of a cut-off frame, rescanned.
+fn naks_before_the_ack(bytes: &[u8]) -> usize {
+    let mut d = Deframer::with_real_time_indices();
+    d.push(bytes);
+    d.finish();
+    let mut n = 0;
+    while let Some(e) = d.next_event() {
+        match e {
+            Event::Nak { .. } => n += 1,
+            Event::Ack { .. } => break,
+            _ => {}
+        }
+    }
+    n
+}
+
+#[tokio::test(start_paused = true)]
+async fn data_bytes_of_a_cut_off_scan_are_not_naks_when_the_ack_comes_late() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // The unit acknowledges 55 ms after a request (TL allows 60 ms): longer than the 50 ms of
+    // quiet after which the driver gives up the scan the request cut off and scans its data
+    // bytes again, 15h bytes among them (277 cm is 0115h).
+    let (host, dev) = sim(Lms291Config {
+        ack_delay: Duration::from_millis(55),
+        ..quick_config()
+    });
+    let seen = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let tap = TapPort {
+        inner: host,
+        seen: Arc::clone(&seen),
+    };
+    let mut d = LmsDriver::connect(tap, driver_config(BaudRate::B500k))
+        .await
+        .unwrap();
+    let mut data_naks = 0;
+    for i in 0..60u64 {
+        d.start_streaming().await.unwrap();
+        scan(&mut d).await;
+        tokio::time::sleep(Duration::from_micros(i * 900)).await;
+        let from = seen.lock().unwrap().len();
+        let requests = dev.truth.request_count(0x20);
+        let t0 = Instant::now();
+        d.stop().await.unwrap();
+        let took = t0.elapsed();
+        // Answered by the first copy: no 30 ms pause and resend, and (once a resend would have
+        // reached the unit) one 20h.
+        assert!(took < Duration::from_millis(60), "phase {i}: {took:?}");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        assert_eq!(dev.truth.request_count(0x20), requests + 1, "phase {i}");
+        data_naks += naks_before_the_ack(&seen.lock().unwrap()[from..]);
+    }
+    // The cut-off scans did hold 15h bytes that a context-free deframer calls NAKs.
+    assert!(
+        data_naks >= 3,
+        "only {data_naks} 15h bytes in the cut-off scans"
+    );
 }
