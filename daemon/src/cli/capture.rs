@@ -52,6 +52,11 @@ pub struct CaptureArgs {
     /// The scanner variant, ANGLE:RESOLUTION (100:0.25, 100:0.5, 100:1, 180:0.5, 180:1).
     #[arg(long, value_name = "A:R", default_value = "100:0.25")]
     pub variant: String,
+    /// While the scanner does not answer, keep trying for up to this many seconds (it needs up
+    /// to 60 s after power-up); 0 fails at once; at most 3600.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0,
+          value_parser = clap::value_parser!(u64).range(0..=3600))]
+    pub wait_boot: u64,
 }
 
 /// The strategy names of the command line.
@@ -93,7 +98,15 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     runtime()?.block_on(async {
         let epoch = Instant::now();
         let (scanner, hinge) =
-            connect_devices(&args.lms, baud, variant, &args.can, args.module_id).await?;
+            connect_devices(
+                &args.lms,
+                baud,
+                variant,
+                &args.can,
+                args.module_id,
+                std::time::Duration::from_secs(args.wait_boot),
+            )
+            .await?;
         let mut options = CaptureOptions::new(settings);
         options
             .notes

@@ -7,6 +7,7 @@ pub mod probe;
 pub mod run;
 
 use std::path::Path;
+use std::time::Duration;
 
 use anyhow::Context;
 use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
@@ -42,22 +43,40 @@ pub fn variant(text: &str) -> anyhow::Result<Variant> {
     Ok(Variant { angle, resolution })
 }
 
-/// Opens the scanner's port and runs baud detection, switching and the init sequence.
+/// Opens the scanner's port and runs baud detection, switching and the init sequence; while the
+/// scanner does not answer, tries again for up to `wait` (it needs up to 60 s after power-up).
 pub async fn connect_scanner(
     path: &Path,
     baud: BaudRate,
     variant: Variant,
+    wait: Duration,
 ) -> anyhow::Result<LmsDriver<SerialPortLink>> {
     let name = path.to_string_lossy();
     let link = SerialPortLink::open(&name, baud.bits_per_second())?;
     let config = LmsConfig {
         baud,
         variant,
+        connect_wait: wait,
         ..LmsConfig::default()
     };
-    LmsDriver::connect(link, config)
-        .await
-        .with_context(|| format!("scanner on {name}"))
+    LmsDriver::connect(link, config).await.with_context(|| {
+        if wait.is_zero() {
+            format!("scanner on {name}")
+        } else {
+            format!(
+                "scanner on {name}, after waiting {} s for it",
+                wait.as_secs()
+            )
+        }
+    })
+}
+
+/// How long `run` waits for a scanner that does not answer yet: its boot time. The service
+/// starts with the robot, and a scanner powered up at the same moment answers only after up
+/// to 60 s (reference §3.2); failing at once would make systemd restart the daemon (and home
+/// the hinge again) every few seconds until it does.
+pub fn service_boot_wait() -> Duration {
+    LmsConfig::default().power_on_wait
 }
 
 /// Opens the CAN bus and brings the hinge module up (reset, config check, home, limits).
@@ -77,11 +96,12 @@ pub async fn connect_devices(
     variant: Variant,
     can_url: &str,
     module_id: u8,
+    wait_boot: Duration,
 ) -> anyhow::Result<(LmsScanner, PowerCubeHinge<AnyCanBus>)> {
     // The hinge first: a homing run takes seconds, and the scanner's stream should not be
     // running (and dropping scans) meanwhile.
     let hinge = connect_hinge(can_url, module_id).await?;
-    let scanner = connect_scanner(lms, baud, variant).await?;
+    let scanner = connect_scanner(lms, baud, variant, wait_boot).await?;
     Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge)))
 }
 

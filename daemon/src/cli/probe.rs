@@ -26,6 +26,11 @@ pub struct ProbeArgs {
     /// The scanner variant to set, ANGLE:RESOLUTION.
     #[arg(long, value_name = "A:R", default_value = "100:0.25")]
     pub variant: String,
+    /// While the scanner does not answer, keep trying for up to this many seconds (it needs up
+    /// to 60 s after power-up); 0 fails at once; at most 3600.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0,
+          value_parser = clap::value_parser!(u64).range(0..=3600))]
+    pub wait_boot: u64,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -36,7 +41,8 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
     let baud = baud_rate(args.baud)?;
     let variant = variant(&args.variant)?;
     runtime()?.block_on(async {
-        let scanner = connect_scanner(&args.lms, baud, variant).await?;
+        let wait = std::time::Duration::from_secs(args.wait_boot);
+        let scanner = connect_scanner(&args.lms, baud, variant, wait).await?;
         let mut hinge = connect_hinge(&args.can, args.module_id).await?;
         let state = hinge.state().await?;
         let position = hinge.position().await?;

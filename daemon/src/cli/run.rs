@@ -14,7 +14,7 @@ use tokio::sync::watch;
 use tokio::time::Instant;
 use tracing::{error, info, warn};
 
-use super::{baud_rate, connect_devices, runtime, terminated, variant};
+use super::{baud_rate, connect_devices, runtime, service_boot_wait, terminated, variant};
 
 /// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
 /// on a terminal (and not with `NO_COLOR` set): the journal and log files get plain text, not
@@ -82,6 +82,7 @@ async fn start_and_serve(
         variant,
         &config.hinge.can,
         config.hinge.module_id,
+        service_boot_wait(),
     )
     .await?;
     let mut options = CaptureOptions::new(settings);
@@ -178,7 +179,14 @@ async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static
 
 #[cfg(test)]
 mod tests {
-    use super::colours;
+    use super::{colours, service_boot_wait};
+
+    #[test]
+    fn the_service_waits_the_scanners_boot_time() {
+        // The LMS answers up to 60 s after power-up (reference §3.2); `probe` and `capture`
+        // wait only with --wait-boot.
+        assert_eq!(service_boot_wait(), std::time::Duration::from_secs(60));
+    }
 
     #[test]
     fn logs_are_coloured_only_on_a_terminal_without_no_color() {

@@ -19,7 +19,8 @@
 //!    mode + 77h + 20 25h (an EEPROM cycle, so never needlessly: measuring mode 0Dh counts as
 //!    00h, the F7h echo quirk of the reference's §4.1; the 77h is not resent once acknowledged
 //!    and is written at most once per `connect`; installation mode is left also when the write
-//!    fails); then the variant (3Bh).
+//!    fails); then the variant (3Bh). With [`LmsConfig::connect_wait`] all of this is tried
+//!    again while the scanner does not answer (still booting), as re-initialisation does.
 //! 2. [`LmsDriver::start_streaming`]: 20 24h (or 20 2Ah for interlaced partial scans).
 //! 3. [`LmsDriver::next_scan`]: the next [`Scan`], with the arrival time of its last byte and
 //!    its acquisition time on the scanner's schedule ([`ScanClock`]: the scan counter, or the
@@ -120,6 +121,12 @@ pub struct LmsConfig {
     pub silence_timeout: Option<Duration>,
     /// How long re-initialisation keeps trying (a unit may need 60 s to boot).
     pub power_on_wait: Duration,
+    /// How long [`LmsDriver::connect`] keeps trying while the scanner does not answer, every
+    /// [`REINIT_PAUSE`]. Zero (the default) fails at the first [`LmsError::NoAnswerAtAnyBaud`]:
+    /// right for a command run by hand. A service started with the robot, whose scanner is
+    /// powered up at the same moment, waits the boot time ([`power_on_wait`](Self::power_on_wait),
+    /// reference §3.2: up to 60 s).
+    pub connect_wait: Duration,
 }
 
 impl Default for LmsConfig {
@@ -144,6 +151,7 @@ impl Default for LmsConfig {
             baud_settle: Duration::from_millis(100),
             silence_timeout: None,
             power_on_wait: Duration::from_secs(60),
+            connect_wait: Duration::ZERO,
         }
     }
 }
@@ -176,8 +184,8 @@ pub struct LmsDriver<L: SerialLink> {
     config: LmsConfig,
     rx: Rx,
     info: DeviceInfo,
-    /// A configuration write (77h) was acknowledged since `connect`: the next one would fail
-    /// instead (see [`LmsError::ConfigRejected`]).
+    /// A configuration write (77h) was acknowledged since `connect`: a configuration that still
+    /// differs is then [`LmsError::ConfigRejected`] instead of being written again.
     config_written: bool,
     streaming: bool,
     delivered: u64,
@@ -201,7 +209,18 @@ impl<L: SerialLink> LmsDriver<L> {
         }
         let mut rx = Rx::new(config.address);
         let mut config_written = false;
-        let info = setup(&mut link, &mut rx, &config, &mut config_written).await?;
+        let info = set_up_retrying(
+            &mut link,
+            &mut rx,
+            &config,
+            &mut config_written,
+            Retry {
+                wait: config.connect_wait,
+                then_stream: false,
+                why: "connecting",
+            },
+        )
+        .await?;
         Ok(Self {
             link,
             config,
@@ -355,34 +374,87 @@ impl<L: SerialLink> LmsDriver<L> {
     /// [`REINIT_PAUSE`] while the failures are retryable, for up to
     /// [`LmsConfig::power_on_wait`] (the LMS takes up to a minute to boot).
     async fn set_up_again(&mut self) -> Result<(), LmsError> {
-        let give_up = Instant::now() + self.config.power_on_wait;
-        loop {
-            self.rx.reset();
-            let attempt = async {
-                let info = setup(
-                    &mut self.link,
-                    &mut self.rx,
-                    &self.config,
-                    &mut self.config_written,
-                )
-                .await?;
-                start(&mut self.link, &mut self.rx, &self.config).await?;
-                Ok::<_, LmsError>(info)
+        let retry = Retry {
+            wait: self.config.power_on_wait,
+            then_stream: true,
+            why: "re-initialising",
+        };
+        self.info = set_up_retrying(
+            &mut self.link,
+            &mut self.rx,
+            &self.config,
+            &mut self.config_written,
+            retry,
+        )
+        .await?;
+        Ok(())
+    }
+}
+
+/// How [`set_up_retrying`] goes about it.
+#[derive(Debug, Clone, Copy)]
+struct Retry {
+    /// How long to keep trying after the first failure.
+    wait: Duration,
+    /// Start the stream too.
+    then_stream: bool,
+    /// For the log.
+    why: &'static str,
+}
+
+/// Detection, switching, init (and with [`Retry::then_stream`] the start of the stream), tried
+/// again every [`REINIT_PAUSE`] while the failures are retryable, for up to [`Retry::wait`].
+async fn set_up_retrying<L: SerialLink>(
+    link: &mut L,
+    rx: &mut Rx,
+    c: &LmsConfig,
+    config_written: &mut bool,
+    retry: Retry,
+) -> Result<DeviceInfo, LmsError> {
+    let started = Instant::now();
+    let give_up = started + retry.wait;
+    let mut announced = false;
+    loop {
+        rx.reset();
+        let attempt = async {
+            let info = setup(link, rx, c, config_written).await?;
+            if retry.then_stream {
+                start(link, rx, c).await?;
             }
-            .await;
-            match attempt {
-                Ok(info) => {
-                    self.info = info;
-                    return Ok(());
+            Ok::<_, LmsError>(info)
+        }
+        .await;
+        match attempt {
+            Ok(info) => {
+                if announced {
+                    tracing::info!(
+                        port = link.name(),
+                        after_s = started.elapsed().as_secs(),
+                        "the LMS answers now"
+                    );
                 }
-                // A pause between tries: a failure that comes back at once (an adapter that
-                // refuses every rate) must not spin the runtime for a minute.
-                Err(e) if e.is_retryable() && Instant::now() + REINIT_PAUSE < give_up => {
+                return Ok(info);
+            }
+            // A pause between tries: a failure that comes back at once (an adapter that
+            // refuses every rate) must not spin the runtime for a minute.
+            Err(e) if e.is_retryable() && Instant::now() + REINIT_PAUSE < give_up => {
+                if announced {
                     tracing::debug!(error = %e, "LMS not back yet");
-                    sleep(REINIT_PAUSE).await;
+                } else {
+                    // Once, so that a unit still booting (up to 60 s after power-up) does not
+                    // look like a hung daemon.
+                    tracing::warn!(
+                        error = %e,
+                        port = link.name(),
+                        wait_s = retry.wait.as_secs(),
+                        "the LMS does not answer ({}); waiting for it to boot",
+                        retry.why
+                    );
+                    announced = true;
                 }
-                Err(e) => return Err(e),
+                sleep(REINIT_PAUSE).await;
             }
+            Err(e) => return Err(e),
         }
     }
 }

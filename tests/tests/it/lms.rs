@@ -1303,6 +1303,68 @@ async fn an_acknowledged_configuration_write_is_never_sent_again() {
     assert!(d.info().config.availability.real_time_indices());
     assert_eq!(dev.truth.request_count(0x77), 1);
     assert_eq!(dev.truth.eeprom_writes(), 1);
+
+    // Waiting for the unit at connect (the service) retries the set-up after the timeout:
+    // it finds the configuration in place instead of writing it again.
+    let (host, dev) = sim(Lms291Config {
+        eeprom_write_time: Duration::from_secs(20),
+        ..quick_config()
+    });
+    let config = LmsConfig {
+        connect_wait: Duration::from_secs(60),
+        ..driver_config(BaudRate::B500k)
+    };
+    let d = LmsDriver::connect(host, config).await.unwrap();
+    assert!(d.info().config.availability.real_time_indices());
+    assert_eq!(dev.truth.request_count(0x77), 1);
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_first_connect_waits_for_a_scanner_still_booting_only_when_asked() {
+    let _serial = ONE_AT_A_TIME.lock().await;
+    // Laser and computer powered up together: the unit answers 40 s later.
+    let booting = Lms291Config {
+        power_on_delay: Duration::from_secs(40),
+        ..quick_config()
+    };
+    // `probe` and `capture` by hand: fail fast.
+    let (host, _dev) = sim(booting.clone());
+    let t0 = Instant::now();
+    let err = LmsDriver::connect(host, driver_config(BaudRate::B500k))
+        .await
+        .unwrap_err();
+    assert!(matches!(err, LmsError::NoAnswerAtAnyBaud { .. }), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(10));
+    // The service waits up to the boot time.
+    let waiting = LmsConfig {
+        connect_wait: Duration::from_secs(60),
+        ..driver_config(BaudRate::B500k)
+    };
+    let (host, dev) = sim(booting);
+    let t0 = Instant::now();
+    let mut d = LmsDriver::connect(host, waiting.clone()).await.unwrap();
+    let took = t0.elapsed();
+    assert!(
+        took >= Duration::from_secs(40) && took < Duration::from_secs(45),
+        "{took:?}"
+    );
+    assert_eq!(d.info().found_at, BaudRate::B9600);
+    assert_eq!(d.info().baud, BaudRate::B500k);
+    d.start_streaming().await.unwrap();
+    check_against_truth(&scan(&mut d).await, &dev);
+    // A unit that never answers is reported once the wait is over.
+    let (host, _dev) = sim(Lms291Config {
+        faults: vec!["stall".parse().unwrap()],
+        ..quick_config()
+    });
+    let t0 = Instant::now();
+    let err = LmsDriver::connect(host, waiting).await.unwrap_err();
+    let took = t0.elapsed();
+    assert!(matches!(err, LmsError::NoAnswerAtAnyBaud { .. }), "{err}");
+    assert!(
+        took >= Duration::from_secs(56) && took <= Duration::from_secs(64),
+        "{took:?}"
+    );
 }
 
 /// A host port that keeps a copy of every byte it receives.
