@@ -71,6 +71,11 @@ pub struct CaptureArgs {
         allow_hyphen_values = true
     )]
     pub hinge_max: Option<f64>,
+    /// While the scanner does not answer, keep trying for up to this many seconds (it needs up
+    /// to 60 s after power-up); 0 fails at once; at most 3600.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0,
+          value_parser = clap::value_parser!(u64).range(0..=3600))]
+    pub wait_boot: u64,
 }
 
 /// The strategy names of the command line.
@@ -132,6 +137,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
                 module_id: args.module_id,
                 limits_deg,
             },
+            std::time::Duration::from_secs(args.wait_boot),
         )
         .await?;
         let mut options = CaptureOptions::new(settings);
