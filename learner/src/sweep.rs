@@ -702,6 +702,58 @@ impl SweepSpec {
 /// any, a run of the same segments ([`SweepError::OtherRun`]). Otherwise the report would mix
 /// them.
 pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
+    let segments: Vec<(String, usize, usize)> = prepared
+        .segments
+        .iter()
+        .map(|s| {
+            (
+                prepared.scenes[s.scene].name.clone(),
+                s.index,
+                s.members.len(),
+            )
+        })
+        .collect();
+    check_out_against(spec, &segments, "this corpus", out)
+}
+
+/// [`check_out`] with the segments (scene file name, index in the scene, points) the run beside
+/// the sweep is of, `whose` naming them in a message.
+fn check_out_against(
+    spec: &SweepSpec,
+    segments: &[(String, usize, usize)],
+    whose: &str,
+    out: &Path,
+) -> Result<(), SweepError> {
+    check_sweep_spec(spec, out)?;
+    let run_path = out.join(RUN_FILE);
+    let other = |message| SweepError::OtherRun {
+        path: run_path.clone(),
+        message,
+    };
+    let Some(run) = read_run_if_present(&run_path, other)? else {
+        return Ok(());
+    };
+    if run.segments.len() != segments.len() {
+        return Err(other(format!(
+            "it has {} segments, {whose} {}",
+            run.segments.len(),
+            segments.len()
+        )));
+    }
+    for (d, (row, (scene, index, points))) in run.segments.iter().zip(segments).enumerate() {
+        if row.scene != *scene || row.index != *index || row.points != *points {
+            return Err(other(format!(
+                "its segment {d} is {} #{} of {} points, {whose}'s is {scene} #{index} of \
+                 {points} points",
+                row.scene, row.index, row.points,
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that `out/sweep/sweep.json`, if there is one, is of the sweep `spec`.
+fn check_sweep_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
     if let Some(theirs) = SweepSpec::read_if_present(&spec_path)?
         && let Some(message) = theirs.difference(spec)
@@ -711,37 +763,73 @@ pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<()
             message,
         });
     }
-    let run_path = out.join(RUN_FILE);
-    let text = match std::fs::read_to_string(&run_path) {
+    Ok(())
+}
+
+/// Reads `path`, a `run.json`; `None` when there is none, `unreadable` naming what is wrong
+/// with one that is not a run.
+fn read_run_if_present(
+    path: &Path,
+    unreadable: impl Fn(String) -> SweepError,
+) -> Result<Option<RunData>, SweepError> {
+    let text = match std::fs::read_to_string(path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(io_err(&run_path)(e)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io_err(path)(e)),
     };
-    let other = |message| SweepError::OtherRun {
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| unreadable(format!("unreadable: {e}")))
+}
+
+/// Checks, before [`merge`] writes the sweep `merged` into `out`, what [`check_out`] checks
+/// before a sweep: `out` holds no other sweep, and no run of other segments than the run the
+/// shards ran beside them (the first shard's `run.json`, which the merge copies; without one,
+/// as many segments as the sweep's).
+fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), SweepError> {
+    let run_path = first.join(RUN_FILE);
+    let theirs = read_run_if_present(&run_path, |message| SweepError::Io {
         path: run_path.clone(),
         message,
-    };
-    let run: RunData =
-        serde_json::from_str(&text).map_err(|e| other(format!("unreadable: {e}")))?;
-    if run.segments.len() != prepared.segments.len() {
-        return Err(other(format!(
-            "it has {} segments, this corpus {}",
-            run.segments.len(),
-            prepared.segments.len()
-        )));
+    })?;
+    if let Some(run) = theirs {
+        let segments: Vec<(String, usize, usize)> = run
+            .segments
+            .iter()
+            .map(|s| (s.scene.clone(), s.index, s.points))
+            .collect();
+        return check_out_against(merged, &segments, "the shards' run", out);
     }
-    for (d, (row, segment)) in run.segments.iter().zip(&prepared.segments).enumerate() {
-        let scene = &prepared.scenes[segment.scene].name;
-        if row.scene != *scene || row.index != segment.index || row.points != segment.members.len()
-        {
-            return Err(other(format!(
-                "its segment {d} is {} #{} of {} points, this corpus's is {scene} #{} of {} \
-                 points",
-                row.scene,
-                row.index,
-                row.points,
-                segment.index,
-                segment.members.len()
+    // No run beside the shards: only the number of segments is known.
+    check_sweep_spec(merged, out)?;
+    let out_run = out.join(RUN_FILE);
+    let other = |message| SweepError::OtherRun {
+        path: out_run.clone(),
+        message,
+    };
+    match read_run_if_present(&out_run, other)? {
+        Some(run) if run.segments.len() != merged.segments => Err(other(format!(
+            "it has {} segments, the shards' sweep {}",
+            run.segments.len(),
+            merged.segments
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Refuses a merge into one of its own shard folders: `out` the same folder as an input (by
+/// their canonical paths; an `out` not there yet is none of them).
+fn check_out_is_no_input(inputs: &[PathBuf], out: &Path) -> Result<(), SweepError> {
+    let Ok(target) = out.canonicalize() else {
+        return Ok(());
+    };
+    for input in inputs {
+        if input.canonicalize().is_ok_and(|i| i == target) {
+            return Err(SweepError::Merge(format!(
+                "--out {} is the shard folder {} it would merge: merging into it would replace \
+                 that shard's results; give a new --out",
+                out.display(),
+                input.display()
             )));
         }
     }
@@ -1241,11 +1329,16 @@ pub struct Merged {
 /// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
 /// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
 /// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
-/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`].
+/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`]. `out` is checked as
+/// [`check_out`] checks a sweep's folder, before anything is written: one holding another sweep
+/// ([`SweepError::OtherSweep`]; the same shards merged again are the same sweep) or a run of
+/// other segments than the shards' ([`SweepError::OtherRun`]) is refused, and so is one of the
+/// shard folders itself ([`SweepError::Merge`]), whose results the merge would replace.
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Merge("no shard folders given".into()));
     }
+    check_out_is_no_input(inputs, out)?;
     let mut spec: Option<SweepSpec> = None;
     let mut seen = BTreeSet::new();
     let mut rows = Vec::new();
@@ -1324,15 +1417,20 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         )));
     }
     sort_rows(&mut rows);
-
-    // Nothing is written before the shards are checked; then nothing while a sweep (or
-    // another merge) writes into `out`.
-    let _lock = SweepLock::acquire(out)?;
-    let dir = out.join(SWEEP_DIR);
     let merged = SweepSpec {
         shard: None,
         ..spec
     };
+    // `out` holds nothing of another sweep or run (the rule of `sweep`): checked before
+    // anything is written, and again under the lock.
+    check_merge_out(&merged, &inputs[0], out)?;
+
+    // Nothing is written before the shards are checked; then nothing while a sweep (or
+    // another merge) writes into `out`.
+    let _lock = SweepLock::acquire(out)?;
+    check_out_is_no_input(inputs, out)?;
+    check_merge_out(&merged, &inputs[0], out)?;
+    let dir = out.join(SWEEP_DIR);
     let text = serde_json::to_string_pretty(&merged).map_err(|e| SweepError::Io {
         path: dir.join(SPEC_FILE),
         message: e.to_string(),

@@ -66,7 +66,10 @@ pub struct Args {
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
     Merge {
-        /// The merged output folder. Refused while a sweep or another merge writes into it.
+        /// The merged output folder. Refused while a sweep or another merge writes into it,
+        /// and, before anything is written, when it holds another sweep or a run of other
+        /// segments (as `sweep --out` is) or is one of the shard folders; the same shards
+        /// merged again into it replace the earlier merge.
         #[arg(long)]
         out: PathBuf,
         /// The shards' output folders, all of them. A shard's second row for a run with the

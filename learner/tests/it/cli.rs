@@ -197,3 +197,83 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
         "{stdout}"
     );
 }
+
+/// `sweep merge --out` follows `sweep`'s rule for its folder: a folder holding another sweep or
+/// a run of other segments is refused and left as it was, and so is one of the shards being
+/// merged; merging the same shards again into the same folder runs.
+#[test]
+fn sweep_merge_refuses_an_out_of_another_sweep_or_run_and_its_own_shards() {
+    let tmp = tempfile::tempdir().unwrap();
+    let shard = tmp.path().join("shard");
+    shard_folder(&shard, &[lda_row(0.1, 0.75, 2.0), lda_row(0.2, 0.5, 2.0)]);
+    let merge = |out: &std::path::Path| {
+        learn(&[
+            "sweep".as_ref(),
+            "merge".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            shard.as_os_str(),
+        ])
+    };
+    let good = tmp.path().join("good");
+    for again in [false, true] {
+        let o = merge(&good);
+        assert!(
+            o.status.success(),
+            "again {again}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+
+    // Another sweep's folder: the same sweep but for its iterations.
+    let victim = tmp.path().join("victim");
+    std::fs::create_dir_all(victim.join("sweep")).unwrap();
+    let mut spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(good.join("sweep/sweep.json")).unwrap())
+            .unwrap();
+    spec["iterations"] = 99.into();
+    let victim_files = [
+        ("sweep/sweep.json", spec.to_string()),
+        ("sweep/results.jsonl", lda_row(0.4, 0.25, 1.0) + "\n"),
+    ];
+    // A run of other segments (another corpus) with nothing of a sweep.
+    let other_run = tmp.path().join("other-run");
+    std::fs::create_dir_all(&other_run).unwrap();
+    let run = serde_json::to_string(&crate::report::synthetic_run(2, 9, true)).unwrap();
+    let run_files = [("run.json", run)];
+    // The shard's own files.
+    let shard_files: Vec<(&str, String)> = ["sweep/sweep.json", "sweep/results.jsonl", "run.json"]
+        .into_iter()
+        .map(|f| (f, std::fs::read_to_string(shard.join(f)).unwrap()))
+        .collect();
+    for (out, files, expected) in [
+        (
+            &victim,
+            &victim_files[..],
+            "this folder holds another sweep",
+        ),
+        (
+            &other_run,
+            &run_files[..],
+            "this folder holds a run of another corpus",
+        ),
+        (&shard, &shard_files[..], "is the shard folder"),
+    ] {
+        for (name, text) in files {
+            std::fs::write(out.join(name), text).unwrap();
+        }
+        let o = merge(out);
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(!o.status.success(), "{}: merged", out.display());
+        assert!(err.contains(expected), "{err}");
+        for (name, text) in files {
+            assert_eq!(
+                &std::fs::read_to_string(out.join(name)).unwrap(),
+                text,
+                "{}: {name} changed",
+                out.display()
+            );
+        }
+        assert!(!out.join("report").exists(), "{}: report", out.display());
+    }
+}
