@@ -751,3 +751,83 @@ pub fn class_similarity(
     let matrix = similarity::intersection_matrix(&docs)?;
     Ok(Some(similarity::class_similarity(&matrix, &classes)?))
 }
+
+/// A prepared corpus of one scene and six segments, three balls and three boxes (their
+/// points with exact normals), for sweeping without a capture.
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+pub(crate) fn toy_prepared() -> Prepared {
+    let mut segments = Vec::new();
+    let mut all = Vec::new();
+    for s in 0..6usize {
+        let centre = [2.0 + s as f64, 0.0, 0.3];
+        let ball = s % 2 == 0;
+        let (mut positions, mut normals) = (Vec::new(), Vec::new());
+        for i in 0..12 {
+            for j in 0..12 {
+                let (u, v) = (i as f64 / 11.0, j as f64 / 11.0);
+                let (p, n) = if ball {
+                    let (theta, phi) = (u * std::f64::consts::PI, v * std::f64::consts::TAU);
+                    let n = [
+                        theta.sin() * phi.cos(),
+                        theta.sin() * phi.sin(),
+                        theta.cos(),
+                    ];
+                    (std::array::from_fn(|k| centre[k] + 0.15 * n[k]), n)
+                } else {
+                    // Two faces of a box, meeting at an edge.
+                    let (face, w) = if j < 6 {
+                        (0, v * 2.0)
+                    } else {
+                        (1, (v - 0.5) * 2.0)
+                    };
+                    let n = if face == 0 {
+                        [-1.0, 0.0, 0.0]
+                    } else {
+                        [0.0, -1.0, 0.0]
+                    };
+                    let p = if face == 0 {
+                        [centre[0] - 0.15, centre[1] - 0.15 + 0.3 * w, 0.3 * u]
+                    } else {
+                        [centre[0] - 0.15 + 0.3 * w, centre[1] - 0.15, 0.3 * u]
+                    };
+                    (p, n)
+                };
+                positions.push(p);
+                normals.push(Some(n));
+            }
+        }
+        let start = all.len();
+        all.extend(positions.iter().copied());
+        segments.push(PreparedSegment {
+            scene: 0,
+            index: s,
+            members: (start..all.len()).collect(),
+            centroid: centre,
+            positions,
+            normals,
+            truth: Some(if ball { "ball" } else { "box" }.into()),
+            background: false,
+            purity: Some(1.0),
+        });
+    }
+    Prepared {
+        corpus: PathBuf::from("toy"),
+        scenes: vec![PreparedScene {
+            path: PathBuf::from("toy/scenes/000000.scan"),
+            name: "000000.scan".into(),
+            cloud: Cloud::new(all, [0.0; 3]).unwrap(),
+            complete: true,
+            scans: 1,
+            damage: None,
+            checksum: 1,
+            planes: Vec::new(),
+            oversized: Vec::new(),
+            point_objects: None,
+            truth: None,
+        }],
+        segments,
+        background_segments: 0,
+        without_normal: 0,
+    }
+}

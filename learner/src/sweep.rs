@@ -15,7 +15,9 @@
 //!   run takes the `--config` seed.
 //! - Every finished run is appended to `sweep/results.jsonl` as one [`SweepRow`] and flushed;
 //!   a sweep started again on the same folder skips the rows already there. A last line cut
-//!   off by a kill is dropped and redone.
+//!   off by a kill is dropped and redone, with a warning naming the file and the line. Before
+//!   any work the rows there are checked as `report` checks them ([`crate::report`]): a row
+//!   that is not a run of the grid, or a second row for a run, is refused with its line.
 //! - `--shard I/N` takes the feature settings whose index in grid order is `I − 1` modulo `N`
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
@@ -892,14 +894,29 @@ fn results_text(path: &Path) -> Result<String, SweepError> {
 
 /// [`read_results`] on the file's text.
 fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
-    let (rows, good) = parse_numbered(text, path)?;
-    Ok((rows.into_iter().map(|(_, row)| row).collect(), good))
+    let parsed = parse_numbered(text, path)?;
+    Ok((
+        parsed.rows.into_iter().map(|(_, row)| row).collect(),
+        parsed.good,
+    ))
 }
 
-/// [`parse_results`], each row with its 1-based line.
-fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u64), SweepError> {
+/// A results file's text as parsed by [`parse_numbered`].
+struct Numbered {
+    /// Each row with its 1-based line.
+    rows: Vec<(usize, SweepRow)>,
+    /// The bytes of the complete lines (where to cut the file before appending).
+    good: u64,
+    /// The 1-based line of a last line cut off mid-row (without its line break, not a row),
+    /// which is left out.
+    torn: Option<usize>,
+}
+
+/// [`parse_results`], each row with its 1-based line, and the line of a cut-off last line.
+fn parse_numbered(text: &str, path: &Path) -> Result<Numbered, SweepError> {
     let mut rows = Vec::new();
     let mut good = 0u64;
+    let mut torn = None;
     let mut offset = 0usize;
     for (n, line) in text.split_inclusive('\n').enumerate() {
         offset += line.len();
@@ -918,7 +935,10 @@ fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u6
                 rows.push((n + 1, row));
                 good = offset as u64;
             }
-            Err(_) if !complete => break,
+            Err(_) if !complete => {
+                torn = Some(n + 1);
+                break;
+            }
             Err(e) => {
                 return Err(SweepError::Results {
                     path: path.to_path_buf(),
@@ -928,7 +948,7 @@ fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u6
             }
         }
     }
-    Ok((rows, good))
+    Ok(Numbered { rows, good, torn })
 }
 
 /// Sorts rows in grid order: type, support, raster, levels, stop-word threshold, then LDA by
@@ -972,6 +992,9 @@ pub struct SweepOutcome {
     pub results: PathBuf,
     /// Runs that were already there (resumed).
     pub resumed: usize,
+    /// The 1-based line of the results file's last line, cut off mid-row (by a kill), that
+    /// was dropped and its run done again.
+    pub dropped_line: Option<usize>,
     /// Runs this invocation added.
     pub added: usize,
     /// Feature settings whose words were computed (not read from the cache).
@@ -1005,6 +1028,14 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
         }
     }
     out
+}
+
+/// The result rows the jobs of [`todo`] write that `done` does not hold.
+fn missing_rows(work: &[(FeatureSet, Vec<Job>)], done: &HashSet<RowKey>) -> usize {
+    work.iter()
+        .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+        .filter(|r| !done.contains(&key(r)))
+        .count()
 }
 
 /// The result rows the jobs of [`todo`] write.
@@ -1086,12 +1117,23 @@ pub fn sweep(
 ) -> Result<SweepOutcome, SweepError> {
     checked_spec(corpus, prepared, base, grid, shard, out)?;
     let lock = SweepLock::acquire(out)?;
-    sweep_locked(&lock, corpus, prepared, base, grid, shard, progress)
+    sweep_locked(
+        &lock,
+        corpus,
+        prepared,
+        base,
+        grid,
+        shard,
+        progress,
+        &|_| {},
+    )
 }
 
 /// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
 /// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
-/// under it).
+/// under it). `warn` is called, before any run, with what the caller should be told: a cut-off
+/// last line of the results file that is dropped (also in [`SweepOutcome::dropped_line`]).
+#[allow(clippy::too_many_arguments)]
 pub fn sweep_locked(
     lock: &SweepLock,
     corpus: &str,
@@ -1100,6 +1142,7 @@ pub fn sweep_locked(
     grid: &Grid,
     shard: Option<Shard>,
     progress: &(dyn Fn(Progress) + Sync),
+    warn: &dyn Fn(&str),
 ) -> Result<SweepOutcome, SweepError> {
     let start = Instant::now();
     let out = lock.out();
@@ -1119,11 +1162,31 @@ pub fn sweep_locked(
 
     let results = dir.join(RESULTS_FILE);
     let text = results_text(&results)?;
-    let (rows, good) = parse_results(&text, &results)?;
+    let Numbered { rows, good, torn } = parse_numbered(&text, &results)?;
+    // Every row must be a run of this sweep, each once, as `report` will check: a row of
+    // another grid would be taken for work done (and the report refuse the file at the end).
+    let grid_keys = spec.run_keys();
+    let mut check = crate::report::RowCheck::new(Some(&grid_keys));
+    for (line, row) in &rows {
+        check
+            .row(*line, row)
+            .map_err(|message| SweepError::Results {
+                path: results.clone(),
+                line: *line,
+                message,
+            })?;
+    }
+    if let Some(line) = torn {
+        warn(&format!(
+            "{}: line {line} is cut off (the sweep was stopped while writing it): dropped, and \
+             its run is done again",
+            results.display()
+        ));
+    }
     // A complete last row without its line break gets one before the next row.
     let needs_break = good > 0 && !text[..good as usize].ends_with('\n');
     drop(text);
-    let done: HashSet<RowKey> = rows.iter().map(key).collect();
+    let done: HashSet<RowKey> = rows.iter().map(|(_, row)| key(row)).collect();
     let file = OpenOptions::new()
         .create(true)
         .append(true)
@@ -1140,8 +1203,10 @@ pub fn sweep_locked(
     let writer = Mutex::new(writer);
 
     let work = todo(grid, shard, &done);
-    let total = rows_of(&work);
-    let resumed = spec.runs().saturating_sub(total);
+    // The rows still missing: a job partly done (a linkage row cut off by a kill, the other
+    // two there) writes only its missing rows.
+    let total = missing_rows(&work, &done);
+    let resumed = done.len();
     let finished = std::sync::atomic::AtomicUsize::new(0);
     let computed = std::sync::atomic::AtomicUsize::new(0);
     progress(Progress {
@@ -1150,9 +1215,12 @@ pub fn sweep_locked(
         resumed,
     });
 
-    let append = |new: &[SweepRow]| -> Result<(), SweepError> {
+    // Appends the rows of `new` not there yet; how many.
+    let append = |new: &[SweepRow]| -> Result<usize, SweepError> {
         let mut lines = String::new();
+        let mut count = 0;
         for row in new.iter().filter(|row| !done.contains(&key(row))) {
+            count += 1;
             let line = serde_json::to_string(row).map_err(|e| SweepError::Io {
                 path: results.clone(),
                 message: e.to_string(),
@@ -1165,7 +1233,8 @@ pub fn sweep_locked(
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         w.write_all(lines.as_bytes()).map_err(io_err(&results))?;
-        w.flush().map_err(io_err(&results))
+        w.flush().map_err(io_err(&results))?;
+        Ok(count)
     };
 
     work.par_iter().try_for_each(|(set, jobs)| {
@@ -1184,9 +1253,8 @@ pub fn sweep_locked(
                 r.inter = inter;
                 r.ratio = ratio;
             }
-            append(&rows)?;
-            let done =
-                finished.fetch_add(rows.len(), std::sync::atomic::Ordering::Relaxed) + rows.len();
+            let added = append(&rows)?;
+            let done = finished.fetch_add(added, std::sync::atomic::Ordering::Relaxed) + added;
             progress(Progress {
                 done,
                 todo: total,
@@ -1202,7 +1270,8 @@ pub fn sweep_locked(
     w.get_ref().sync_all().map_err(io_err(&results))?;
     Ok(SweepOutcome {
         results,
-        resumed: rows.len(),
+        resumed,
+        dropped_line: torn,
         added: finished.into_inner(),
         features_computed: computed.into_inner(),
         seconds: start.elapsed().as_secs_f64(),
@@ -1462,7 +1531,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
 /// everything else), and refused with its line otherwise.
 fn distinct_rows(path: &Path) -> Result<(Vec<SweepRow>, usize), SweepError> {
     let text = results_text(path)?;
-    let (numbered, _) = parse_numbered(&text, path)?;
+    let numbered = parse_numbered(&text, path)?.rows;
     let mut first: std::collections::HashMap<RowKey, (usize, usize)> =
         std::collections::HashMap::new();
     let mut rows: Vec<SweepRow> = Vec::with_capacity(numbered.len());
@@ -1839,5 +1908,131 @@ mod tests {
             [(3, "lda"), (3, "lda"), (3, "average"), (4, "single")]
         );
         assert_eq!(rows[0].alpha, Some(0.1));
+    }
+
+    /// The grid of 5 runs on [`crate::method::toy_prepared`]: two LDA runs and the three linkages.
+    fn toy_grid() -> Grid {
+        Grid {
+            types: vec![2],
+            supports: vec![0.2],
+            rasters: vec![3],
+            levels: vec![13],
+            alphas: vec![0.1, 0.2],
+            betas: vec![0.05],
+            linkages: true,
+            max_document_frequencies: Vec::new(),
+            seeds: Vec::new(),
+        }
+    }
+
+    fn toy_config() -> RunConfig {
+        let mut base = RunConfig::thesis(2).unwrap();
+        base.lda.iterations = 10;
+        base.lda.burn_in = 5;
+        base.lda.chains = 1;
+        base
+    }
+
+    /// A finished sweep of [`toy_grid`] in `out`; its results file's rows in grid order.
+    fn toy_sweep(prepared: &Prepared, out: &Path) -> Vec<SweepRow> {
+        let outcome = sweep(
+            "toy",
+            prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            out,
+            &|_| {},
+        )
+        .unwrap();
+        assert_eq!(outcome.added, 5);
+        let (mut rows, _) = read_results(&outcome.results).unwrap();
+        sort_rows(&mut rows);
+        rows
+    }
+
+    #[test]
+    fn a_resumed_sweep_refuses_a_row_its_grid_does_not_have_before_any_work() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let out = tmp.path().join("out");
+        let rows = toy_sweep(&prepared, &out);
+        let results = out.join(SWEEP_DIR).join(RESULTS_FILE);
+        // A valid row, but of levels 9: not a run of this sweep.
+        let foreign = SweepRow {
+            levels: 9,
+            ..rows[0].clone()
+        };
+        let mut text: String = rows.iter().map(|r| json(r) + "\n").collect();
+        text.push_str(&(json(&foreign) + "\n"));
+        std::fs::write(&results, &text).unwrap();
+        let called = std::sync::atomic::AtomicBool::new(false);
+        let e = sweep(
+            "toy",
+            &prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            &out,
+            &|_| called.store(true, std::sync::atomic::Ordering::Relaxed),
+        )
+        .unwrap_err()
+        .to_string();
+        // The report's words for it.
+        assert_eq!(
+            e,
+            format!(
+                "{}: line 6: a run the sweep's grid (in sweep.json) does not have: type 2, \
+                 support 0.2, raster 3, levels 9, lda alpha 0.1 beta 0.05",
+                results.display()
+            )
+        );
+        assert!(!called.into_inner(), "the refused sweep started");
+        assert_eq!(std::fs::read_to_string(&results).unwrap(), text);
+    }
+
+    #[test]
+    fn a_partly_done_linkage_job_counts_only_its_missing_rows() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let out = tmp.path().join("out");
+        let rows = toy_sweep(&prepared, &out);
+        assert_eq!(rows[4].method, "single");
+        let results = out.join(SWEEP_DIR).join(RESULTS_FILE);
+        // The last line (the third linkage's) cut off mid-row by a kill.
+        let mut text: String = rows[..4].iter().map(|r| json(r) + "\n").collect();
+        let last = json(&rows[4]);
+        text.push_str(&last[..last.len() / 2]);
+        std::fs::write(&results, &text).unwrap();
+        let seen = Mutex::new(Vec::new());
+        let warnings = Mutex::new(Vec::new());
+        let lock = SweepLock::acquire(&out).unwrap();
+        let outcome = sweep_locked(
+            &lock,
+            "toy",
+            &prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            &|p| {
+                seen.lock().unwrap().push((p.done, p.todo, p.resumed));
+            },
+            &|w| warnings.lock().unwrap().push(w.to_owned()),
+        )
+        .unwrap();
+        assert_eq!(seen.into_inner().unwrap(), [(0, 1, 4), (1, 1, 4)]);
+        assert_eq!((outcome.added, outcome.resumed), (1, 4));
+        // The dropped line is said, once, with the file and the line.
+        assert_eq!(outcome.dropped_line, Some(5));
+        assert_eq!(
+            warnings.into_inner().unwrap(),
+            [format!(
+                "{}: line 5 is cut off (the sweep was stopped while writing it): dropped, and \
+                 its run is done again",
+                results.display()
+            )]
+        );
+        let (again, _) = read_results(&results).unwrap();
+        assert_eq!(again.len(), 5);
     }
 }

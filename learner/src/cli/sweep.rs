@@ -29,7 +29,9 @@ pub struct Args {
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
     /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
-    /// run, the report is drawn again); a folder holding another sweep (another corpus, grid
+    /// run, the report is drawn again; a results.jsonl row that is not a run of this grid is
+    /// refused with its line before any run, and a last line cut off by a kill is dropped with
+    /// a warning and done again); a folder holding another sweep (another corpus, grid
     /// or fixed settings) or a run of other segments (another corpus, or other
     /// `[background]`/`[segment]` settings) is refused. One sweep at a time: a second sweep
     /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
@@ -222,6 +224,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         &grid,
         args.shard,
         &|p| display.update(p),
+        &|warning| eprintln!("warning: {warning}"),
     )?;
     display.finish();
     eprintln!(

@@ -334,8 +334,7 @@ fn parse_rows(
     grid: Option<&std::collections::HashSet<crate::sweep::RowKey>>,
 ) -> Result<Vec<SweepRow>, ReportError> {
     let mut rows = Vec::new();
-    let mut seen: std::collections::HashMap<crate::sweep::RowKey, usize> =
-        std::collections::HashMap::new();
+    let mut check = RowCheck::new(grid);
     for (k, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -346,49 +345,74 @@ fn parse_rows(
             problem,
         };
         let row: SweepRow = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+        check.row(k + 1, &row).map_err(bad)?;
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// The check of the rows of a results file, line by line, that `report` makes and a resumed
+/// `sweep` makes before any work: each row is one `tiltscan-learn sweep` writes (an accuracy
+/// in 0..1; "lda" with alpha and beta, or a linkage without them), a run of the sweep's grid
+/// when that is known, and not a second row for a run of an earlier line.
+pub(crate) struct RowCheck<'a> {
+    grid: Option<&'a std::collections::HashSet<crate::sweep::RowKey>>,
+    seen: std::collections::HashMap<crate::sweep::RowKey, usize>,
+}
+
+impl<'a> RowCheck<'a> {
+    /// A check against the run identities of `grid` (any run without it).
+    pub(crate) fn new(grid: Option<&'a std::collections::HashSet<crate::sweep::RowKey>>) -> Self {
+        Self {
+            grid,
+            seen: std::collections::HashMap::new(),
+        }
+    }
+
+    /// Checks `row`, on 1-based line `line`; what is wrong with it.
+    pub(crate) fn row(&mut self, line: usize, row: &SweepRow) -> Result<(), String> {
         if !(0.0..=1.0).contains(&row.accuracy) {
-            return Err(bad(format!(
+            return Err(format!(
                 "accuracy {} is not a fraction in 0..1",
                 row.accuracy
-            )));
+            ));
         }
         let linkage = crate::method::LINKAGES
             .iter()
             .any(|(name, _)| *name == row.method);
         if row.method == "lda" {
             if row.alpha.is_none() || row.beta.is_none() {
-                return Err(bad("an lda row needs its alpha and beta".into()));
+                return Err("an lda row needs its alpha and beta".into());
             }
         } else if linkage {
             if row.alpha.is_some() || row.beta.is_some() || row.seed.is_some() {
-                return Err(bad(format!(
+                return Err(format!(
                     "a {} linkage row has no alpha, beta or seed",
                     row.method
-                )));
+                ));
             }
         } else {
-            return Err(bad(format!(
+            return Err(format!(
                 "unknown method {:?} (a sweep writes lda, single, average or complete)",
                 row.method
-            )));
+            ));
         }
-        let key = crate::sweep::key(&row);
-        if grid.is_some_and(|g| !g.contains(&key)) {
-            return Err(bad(format!(
+        let key = crate::sweep::key(row);
+        if self.grid.is_some_and(|g| !g.contains(&key)) {
+            return Err(format!(
                 "a run the sweep's grid (in {}) does not have: {}",
                 crate::sweep::SPEC_FILE,
-                describe_run(&row)
-            )));
+                describe_run(row)
+            ));
         }
-        if let Some(first) = seen.insert(key, k + 1) {
-            return Err(bad(format!(
+        if let Some(first) = self.seen.insert(key, line) {
+            return Err(format!(
                 "{}; a run is counted once, so remove one of them",
-                second_row(first, &row)
-            )));
+                second_row(first, row)
+            ));
         }
-        rows.push(row);
+        Ok(())
     }
-    Ok(rows)
 }
 
 /// The headline numbers of a run (and its sweep).
