@@ -51,9 +51,38 @@ pub enum ClassifyError {
     /// The method failed on the scans.
     #[error(transparent)]
     Method(#[from] MethodError),
+    /// A scan is given twice: it would be classified and counted twice.
+    #[error(
+        "{} is given twice (also as {}): give each scan once",
+        second.display(),
+        first.display()
+    )]
+    Repeated {
+        /// The scan as first given.
+        first: PathBuf,
+        /// As given again.
+        second: PathBuf,
+    },
     /// Fold-in or scoring failed.
     #[error("{0}")]
     Other(String),
+}
+
+/// Refuses a scan given twice ([`ClassifyError::Repeated`]): the same file by its canonical
+/// path (`a/000001.scan` and `./a/000001.scan` are one), or by the path as given where it has
+/// none (a file not there, which reading names).
+pub fn check_distinct(files: &[PathBuf]) -> Result<(), ClassifyError> {
+    let mut seen: std::collections::HashMap<PathBuf, &PathBuf> = std::collections::HashMap::new();
+    for file in files {
+        let canonical = file.canonicalize().unwrap_or_else(|_| file.clone());
+        if let Some(first) = seen.insert(canonical, file) {
+            return Err(ClassifyError::Repeated {
+                first: first.clone(),
+                second: file.clone(),
+            });
+        }
+    }
+    Ok(())
 }
 
 impl From<RunError> for ClassifyError {
@@ -140,6 +169,7 @@ impl Classifier {
         seed: u64,
     ) -> Result<Classified, ClassifyError> {
         self.check(prepare)?;
+        check_distinct(files)?;
         let name = Path::new("unseen scans");
         let prepared = method::prepare_files(name, files, prepare)?;
         let mut unknown_words = 0;
@@ -232,5 +262,30 @@ impl Classified {
             &self.inference.doc_topic(),
             |d| self.inference.assignments(d),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scan_given_twice_is_refused_by_its_file_not_its_spelling() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = tmp.path().join("a");
+        std::fs::create_dir_all(&a).unwrap();
+        let scan = a.join("000001.scan");
+        std::fs::write(&scan, b"x").unwrap();
+        let other = tmp.path().join("000001.scan");
+        std::fs::write(&other, b"x").unwrap();
+        // Two files of one name are two scans.
+        assert!(check_distinct(&[scan.clone(), other.clone()]).is_ok());
+        let again = a.join(".").join("000001.scan");
+        let e = check_distinct(&[scan.clone(), other, again.clone()]).unwrap_err();
+        assert!(
+            matches!(&e, ClassifyError::Repeated { first, second } if *first == scan && *second == again),
+            "{e}"
+        );
+        assert!(e.to_string().contains("is given twice"), "{e}");
     }
 }

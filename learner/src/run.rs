@@ -715,6 +715,36 @@ fn ply_name(scene: &str) -> PathBuf {
     Path::new(scene).with_extension("ply")
 }
 
+/// The labelled PLY file name of each scene, in scene order: its file name with `.ply`
+/// (`000001.scan` → `000001.ply`), or, when an earlier scene took that name (scans of one file
+/// name from several folders), the name with the first free suffix `-2`, `-3`, ...
+/// (`000001-2.ply`). Every name is distinct, and the same scenes give the same names.
+pub fn ply_names(prepared: &Prepared) -> Vec<PathBuf> {
+    let mut taken = std::collections::HashSet::new();
+    prepared
+        .scenes
+        .iter()
+        .map(|scene| {
+            let base = ply_name(&scene.name);
+            if taken.insert(base.clone()) {
+                return base;
+            }
+            let stem = base
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let mut k = 2usize;
+            loop {
+                let candidate = PathBuf::from(format!("{stem}-{k}.ply"));
+                if taken.insert(candidate.clone()) {
+                    return candidate;
+                }
+                k += 1;
+            }
+        })
+        .collect()
+}
+
 /// Writes the run's files into `out` (created if missing), first removing what an earlier run
 /// there wrote and this one would not replace ([`clear`]); the report is written separately
 /// by [`crate::report::write`].
@@ -845,7 +875,9 @@ pub fn read_topic_classes(path: &Path) -> Result<BTreeMap<usize, String>, RunErr
 }
 
 /// Writes `DIR/NNNNNN.ply` for every scene: its points with segment ids, topic labels and
-/// topic colours (background grey). `topics` is per scene, per point.
+/// topic colours (background grey). `topics` is per scene, per point. Each scene gets a file of
+/// its own ([`ply_names`]): scans of one file name from several folders are not written over
+/// each other. Returns the files in scene order.
 pub fn write_labelled_ply(
     dir: &Path,
     prepared: &Prepared,
@@ -853,8 +885,11 @@ pub fn write_labelled_ply(
 ) -> Result<Vec<PathBuf>, RunError> {
     std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(&e))?;
     let mut written = Vec::new();
-    for (s_index, (scene, topic)) in prepared.scenes.iter().zip(topics).enumerate() {
-        let path = dir.join(ply_name(&scene.name));
+    let names = ply_names(prepared);
+    for (s_index, ((scene, topic), name)) in
+        prepared.scenes.iter().zip(topics).zip(names).enumerate()
+    {
+        let path = dir.join(name);
         let mut segment = vec![None; scene.cloud.len()];
         for s in prepared.segments.iter().filter(|s| s.scene == s_index) {
             for &i in &s.members {
@@ -928,6 +963,42 @@ mod tests {
         let mut config = RunConfig::thesis(5)?;
         config.apply(&toml::from_str(text).unwrap())?;
         Ok(config)
+    }
+
+    /// [`crate::method::toy_prepared`] as two scans of the same file name from two folders
+    /// (and a third of another name), three segments each but for the third.
+    fn same_named_scans() -> Prepared {
+        let mut p = method::toy_prepared();
+        let mut second = p.scenes[0].clone();
+        second.path = PathBuf::from("other/scenes/000000.scan");
+        let mut third = p.scenes[0].clone();
+        third.path = PathBuf::from("other/scenes/000000-2.scan");
+        third.name = "000000-2.scan".into();
+        p.scenes.extend([second, third]);
+        for s in &mut p.segments[3..] {
+            s.scene = 1;
+        }
+        p
+    }
+
+    #[test]
+    fn labelled_ply_files_of_scans_of_one_name_get_names_of_their_own() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = same_named_scans();
+        let topics: Vec<Vec<Option<u16>>> = prepared
+            .scenes
+            .iter()
+            .map(|s| vec![Some(1); s.cloud.len()])
+            .collect();
+        let written = write_labelled_ply(tmp.path(), &prepared, &topics).unwrap();
+        let names: Vec<String> = written
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        // In the order given; a name taken is suffixed, and the suffixed name is not reused.
+        assert_eq!(names, ["000000.ply", "000000-2.ply", "000000-2-2.ply"]);
+        let on_disk = std::fs::read_dir(tmp.path()).unwrap().count();
+        assert_eq!(on_disk, 3);
     }
 
     #[test]

@@ -23,10 +23,15 @@ pub struct Args {
     pub scans: Vec<PathBuf>,
     /// Settings over the training's: scans are prepared with the background, segmentation and
     /// normals settings the model records (those `run` trained it with); a --config file
-    /// changes some of them (`[background]`, `[segment]`; the words' settings cannot change).
+    /// changes some of them (`[background]`, `[segment]`). The words' settings cannot change:
+    /// a `[features]` or `[lda]` section (a `run` config reused) is ignored with a warning
+    /// naming the file, and a `[normals] radius` other than the model's is refused.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Write each scan's points with their labels as PLY into this folder.
+    /// Write each scan's points with their labels as PLY into this folder, one file per scan
+    /// named by its file name (`000001.scan` → `000001.ply`); scans of one file name from
+    /// several folders get `-2`, `-3`, ... in the order given (`000001-2.ply`), each said on
+    /// stderr. A scan given twice is refused.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Fold-in seed.
@@ -62,6 +67,34 @@ struct Output {
     damaged_scenes: Vec<DamagedScene>,
 }
 
+/// The sections of a `classify --config` file that classify does not use, one warning each,
+/// naming the file: `[features]` (the words are made with the model's settings) and `[lda]`
+/// (the scans are folded into the model's topics).
+fn ignored_sections(
+    config: &std::path::Path,
+    model: &std::path::Path,
+    file: &RunConfigFile,
+) -> Vec<String> {
+    let mut lines = Vec::new();
+    if file.features.is_some() {
+        lines.push(format!(
+            "{}: [features] is ignored: classify makes the words with the settings the model \
+             records ({}: spin-image type, support, raster, levels, stop words)",
+            config.display(),
+            model.display()
+        ));
+    }
+    if file.lda.is_some() {
+        lines.push(format!(
+            "{}: [lda] is ignored: classify folds the scans into the model's topics ({}; the \
+             fold-in is seeded by --seed)",
+            config.display(),
+            model.display()
+        ));
+    }
+    lines
+}
+
 /// Runs `classify`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let classifier = Classifier::load(&args.model)?;
@@ -76,8 +109,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         )?)
         .with_context(|| format!("{}: the training's settings", args.model.display()))?;
     if let Some(path) = &args.config {
+        let file = RunConfigFile::read(path)?;
+        for warning in ignored_sections(path, &args.model, &file) {
+            eprintln!("warning: {warning}");
+        }
+        let used = RunConfigFile {
+            features: None,
+            lda: None,
+            ..file
+        };
         config
-            .apply(&RunConfigFile::read(path)?)
+            .apply(&used)
             .with_context(|| path.display().to_string())?;
     }
     let classified = classifier
@@ -121,10 +163,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let written =
             run::write_labelled_ply(dir, &classified.prepared, &classified.point_topics())?;
         eprintln!(
-            "wrote {} labelled PLY files to {}",
+            "wrote {} labelled PLY {} to {}",
             written.len(),
+            if written.len() == 1 { "file" } else { "files" },
             dir.display()
         );
+        // Scans of one file name from several folders: say which file is which.
+        for (scene, path) in classified.prepared.scenes.iter().zip(&written) {
+            let name = path.file_name().map(|n| n.to_string_lossy());
+            let stem = std::path::Path::new(&scene.name).with_extension("ply");
+            if name.as_deref() != stem.to_str() {
+                eprintln!(
+                    "{}: written as {} (an earlier scan has its file name)",
+                    scene.path.display(),
+                    path.display()
+                );
+            }
+        }
     }
     let output = Output {
         unknown_words: classified.unknown_words,
@@ -192,4 +247,35 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     print!("{text}");
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_configs_features_and_lda_sections_are_named_as_ignored() {
+        let file: RunConfigFile =
+            toml::from_str("[segment]\ngap = 0.1\n[features]\nsupport = 0.3\n[lda]\nalpha = 1.0")
+                .unwrap();
+        let lines = ignored_sections(
+            std::path::Path::new("room.toml"),
+            std::path::Path::new("run/model.tslda"),
+            &file,
+        );
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(
+            lines[0].starts_with("room.toml: [features] is ignored: "),
+            "{lines:?}"
+        );
+        assert!(
+            lines[1].starts_with("room.toml: [lda] is ignored: "),
+            "{lines:?}"
+        );
+        let file: RunConfigFile = toml::from_str("[segment]\ngap = 0.1").unwrap();
+        assert!(
+            ignored_sections(std::path::Path::new("a"), std::path::Path::new("b"), &file)
+                .is_empty()
+        );
+    }
 }
