@@ -26,7 +26,7 @@ use crate::cloud::{Cloud, centroid};
 use crate::evaluate::{self, Score, ScoreError};
 use crate::hclust::{self, HclustError, Linkage};
 use crate::io::ReadError;
-use crate::io::scene::{Damage, corpus_scene_files, read_file as read_scene_file};
+use crate::io::scene::{Damage, corpus_scenes, read_file as read_scene_file};
 use crate::lda::{self, LdaError, LdaFit, LdaParams};
 use crate::ldac::Document;
 use crate::normals::{self, NormalError, NormalParams};
@@ -49,6 +49,12 @@ pub enum MethodError {
     /// The corpus has no scene files.
     #[error("{}: no scene files in scenes/", .0.display())]
     Empty(PathBuf),
+    /// The corpus folder is not there.
+    #[error("{}: no such file or folder", .0.display())]
+    NoCorpus(PathBuf),
+    /// The path is not a corpus folder (a folder with `scenes/` in it).
+    #[error("{}: not a corpus folder (no scenes/ folder in it)", .0.display())]
+    NotCorpus(PathBuf),
     /// A scene's truth does not fit its scene file.
     #[error("{}: {reason}", path.display())]
     TruthMismatch {
@@ -245,6 +251,9 @@ pub struct Prepared {
     pub background_segments: usize,
     /// Segment points without a normal (fewer than 3 neighbours or degenerate).
     pub without_normal: usize,
+    /// Partial scene files passed over because the closed file of their scene is there, as
+    /// `(partial, closed)` ([`crate::io::scene::CorpusScenes::superseded`]).
+    pub superseded: Vec<(PathBuf, PathBuf)>,
 }
 
 impl Prepared {
@@ -305,6 +314,79 @@ impl Prepared {
                 })
             })
             .collect()
+    }
+
+    /// Every warning about the corpus, one line each: the damaged or cut-off scene files
+    /// ([`Prepared::damage_warnings`]), the partial files passed over for the closed file of
+    /// their scene, and, where some scenes have truth, the scenes without a truth file, whose
+    /// segments are not scored.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut lines = self.damage_warnings();
+        for (partial, closed) in &self.superseded {
+            lines.push(format!(
+                "{}: passed over: the closed file of the same scene, {}, is read instead",
+                partial.display(),
+                closed.display()
+            ));
+        }
+        if let Some(line) = self.truth_warning() {
+            lines.push(line);
+        }
+        lines
+    }
+
+    /// When some scenes have truth and others do not: the scenes without, and how many
+    /// segments that leaves unscored.
+    fn truth_warning(&self) -> Option<String> {
+        if self.scenes.iter().all(|s| s.truth.is_none()) {
+            return None;
+        }
+        let without: Vec<usize> = (0..self.scenes.len())
+            .filter(|&i| self.scenes[i].truth.is_none())
+            .collect();
+        if without.is_empty() {
+            return None;
+        }
+        let segments = self
+            .segments
+            .iter()
+            .filter(|s| without.contains(&s.scene))
+            .count();
+        const NAMED: usize = 10;
+        let mut names: Vec<String> = without
+            .iter()
+            .take(NAMED)
+            .map(|&i| self.scenes[i].path.display().to_string())
+            .collect();
+        if without.len() > NAMED {
+            names.push(format!("and {} more", without.len() - NAMED));
+        }
+        let scenes = if without.len() == 1 {
+            "scene"
+        } else {
+            "scenes"
+        };
+        let these = if segments == 1 { "segment" } else { "segments" };
+        Some(format!(
+            "{} {scenes} without a truth file ({TRUTH_DIR}/NNNNNN.json), while the others have \
+             one: {segments} {these} not scored: {}",
+            without.len(),
+            names.join(", ")
+        ))
+    }
+
+    /// Why nothing is scored, when [`Prepared::scored`] is empty: no truth at all, or every
+    /// segment with truth mostly background (floor, walls).
+    pub fn unscored_reason(&self) -> String {
+        let with_truth = self.segments.iter().filter(|s| s.truth.is_some()).count();
+        if with_truth == 0 {
+            "no ground truth in the corpus (truth/)".to_owned()
+        } else {
+            format!(
+                "all {with_truth} segments with ground truth are mostly background (floor, \
+                 walls): no segment of an object to score; check the [background] settings"
+            )
+        }
     }
 
     /// The distinct true classes of the scored segments, sorted.
@@ -368,12 +450,15 @@ pub fn truth_path(scene: &Path) -> Option<PathBuf> {
     )
 }
 
+/// A scene and its segments (each its points, as indices into the scene's cloud).
+type SceneSegments = (PreparedScene, Vec<Vec<usize>>);
+
 /// Reads one scene and its truth, removes the background and segments it.
 fn prepare_scene(
     path: &Path,
     params: &PrepareParams,
     seed: u64,
-) -> Result<(PreparedScene, Vec<Vec<usize>>), MethodError> {
+) -> Result<SceneSegments, MethodError> {
     let file = read_scene_file(path)?;
     let scene = file.scene;
     let name = path
@@ -453,12 +538,27 @@ fn segment_truth(scene: &PreparedScene, members: &[usize]) -> Option<(String, bo
 /// Reads every scene of `corpus`, removes its background, segments it and estimates the
 /// normals of every segment. Scenes are processed in parallel; the result does not depend on
 /// the number of threads.
+///
+/// The scene files are [`corpus_scenes`]'s (a partial file beside the closed one of its scene
+/// is passed over, in [`Prepared::superseded`]). A scene file or truth file that cannot be
+/// used is an error naming the first such file in scene order.
 pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, MethodError> {
-    let files = corpus_scene_files(corpus)?;
-    if files.is_empty() {
+    match std::fs::metadata(corpus) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(MethodError::NoCorpus(corpus.to_path_buf()));
+        }
+        Ok(m) if !m.is_dir() || !corpus.join(tiltscan_protocol::corpus::SCENES_DIR).is_dir() => {
+            return Err(MethodError::NotCorpus(corpus.to_path_buf()));
+        }
+        _ => {}
+    }
+    let found = corpus_scenes(corpus)?;
+    if found.files.is_empty() {
         return Err(MethodError::Empty(corpus.to_path_buf()));
     }
-    prepare_files(corpus, &files, params)
+    let mut prepared = prepare_files(corpus, &found.files, params)?;
+    prepared.superseded = found.superseded;
+    Ok(prepared)
 }
 
 /// [`prepare`] for a list of scene files (each file's truth is looked up beside it, in
@@ -468,11 +568,14 @@ pub fn prepare_files(
     files: &[PathBuf],
     params: &PrepareParams,
 ) -> Result<Prepared, MethodError> {
-    let per_scene: Vec<(PreparedScene, Vec<Vec<usize>>)> = files
+    // Every result is kept, then the first error in scene order taken: collecting into a
+    // `Result` would give whichever error a worker thread met first.
+    let per_scene: Vec<Result<SceneSegments, MethodError>> = files
         .par_iter()
         .enumerate()
         .map(|(i, path)| prepare_scene(path, params, params.seed.wrapping_add(i as u64)))
-        .collect::<Result<_, _>>()?;
+        .collect();
+    let per_scene = per_scene.into_iter().collect::<Result<Vec<_>, _>>()?;
 
     let mut scenes = Vec::with_capacity(per_scene.len());
     let mut jobs = Vec::new();
@@ -510,6 +613,8 @@ pub fn prepare_files(
                 n.too_few + n.degenerate,
             ))
         })
+        .collect::<Vec<Result<_, MethodError>>>()
+        .into_iter()
         .collect::<Result<_, MethodError>>()?;
     if segments.is_empty() {
         return Err(MethodError::NoSegments);
@@ -523,6 +628,7 @@ pub fn prepare_files(
         segments,
         background_segments,
         without_normal,
+        superseded: Vec::new(),
     })
 }
 
@@ -829,5 +935,72 @@ pub(crate) fn toy_prepared() -> Prepared {
         segments,
         background_segments: 0,
         without_normal: 0,
+        superseded: Vec::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn some_truth() -> SceneTruth {
+        SceneTruth {
+            format: tiltscan_protocol::truth::TRUTH_FORMAT.into(),
+            version: tiltscan_protocol::truth::TRUTH_VERSION,
+            world: "toy".into(),
+            world_file: None,
+            seed: 0,
+            objects: Vec::new(),
+            scans: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn scenes_without_truth_beside_scenes_with_and_superseded_partials_are_warned_about() {
+        let mut p = toy_prepared();
+        assert!(p.warnings().is_empty(), "no truth at all is no warning");
+        let mut second = p.scenes[0].clone();
+        second.path = PathBuf::from("toy/scenes/000001.scan");
+        second.name = "000001.scan".into();
+        p.scenes[0].truth = Some(some_truth());
+        p.scenes.push(second);
+        for s in &mut p.segments[3..] {
+            s.scene = 1;
+            s.truth = None;
+        }
+        p.superseded.push((
+            PathBuf::from("toy/scenes/000002.scan.partial"),
+            PathBuf::from("toy/scenes/000002.scan"),
+        ));
+        assert_eq!(
+            p.warnings(),
+            [
+                "toy/scenes/000002.scan.partial: passed over: the closed file of the same scene, \
+                 toy/scenes/000002.scan, is read instead",
+                "1 scene without a truth file (truth/NNNNNN.json), while the others have one: 3 \
+                 segments not scored: toy/scenes/000001.scan"
+            ]
+        );
+    }
+
+    #[test]
+    fn nothing_scored_says_whether_there_is_no_truth_or_only_background() {
+        let mut p = toy_prepared();
+        for s in &mut p.segments {
+            s.background = true;
+        }
+        assert!(p.scored().is_empty());
+        assert_eq!(
+            p.unscored_reason(),
+            "all 6 segments with ground truth are mostly background (floor, walls): no segment \
+             of an object to score; check the [background] settings"
+        );
+        for s in &mut p.segments {
+            s.truth = None;
+        }
+        assert_eq!(
+            p.unscored_reason(),
+            "no ground truth in the corpus (truth/)"
+        );
     }
 }

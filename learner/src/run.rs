@@ -927,7 +927,11 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
     let mut out = String::new();
     let ev = &outcome.evaluation;
     let Some(lda) = &ev.lda_score else {
-        let _ = writeln!(out, "no ground truth in the corpus: nothing to score");
+        let _ = writeln!(
+            out,
+            "{}: nothing to score",
+            outcome.prepared.unscored_reason()
+        );
         return out;
     };
     let scored = outcome.prepared.scored().len();

@@ -136,9 +136,10 @@ pub enum SweepError {
     /// Merging found shards missing, repeated or from different sweeps.
     #[error("merge: {0}")]
     Merge(String),
-    /// The corpus has no ground truth to score against.
-    #[error("{0}: a sweep scores every run against the truth, and this corpus has none (truth/)")]
-    NoTruth(String),
+    /// The corpus has nothing to score against: no ground truth, or only background segments
+    /// (the second field says which).
+    #[error("{0}: a sweep scores every run against the truth, and there is nothing to score: {1}")]
+    NoTruth(String, String),
     /// The method failed.
     #[error(transparent)]
     Method(#[from] MethodError),
@@ -1288,7 +1289,10 @@ fn checked_spec(
     out: &Path,
 ) -> Result<SweepSpec, SweepError> {
     if prepared.scored().is_empty() {
-        return Err(SweepError::NoTruth(corpus.to_owned()));
+        return Err(SweepError::NoTruth(
+            corpus.to_owned(),
+            prepared.unscored_reason(),
+        ));
     }
     grid.validate().map_err(|message| SweepError::Grid {
         path: PathBuf::from("grid"),

@@ -125,7 +125,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let classified = classifier
         .classify(&args.scans, &config.prepare, args.seed)
         .context("classify")?;
-    for warning in classified.prepared.damage_warnings() {
+    for warning in classified.prepared.warnings() {
         eprintln!("warning: {warning}");
     }
     // Named by their paths: unseen scans may come from several folders.

@@ -52,7 +52,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let start = Instant::now();
     let context = || format!("run on {}", args.corpus.display());
     let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
-    for warning in prepared.damage_warnings() {
+    for warning in prepared.warnings() {
         eprintln!("warning: {warning}");
     }
     // A sweep of another corpus in --out would mix into the report.

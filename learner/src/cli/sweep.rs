@@ -153,7 +153,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
         .with_context(|| format!("prepare {}", corpus.display()))?;
-    for warning in prepared.damage_warnings() {
+    for warning in prepared.warnings() {
         eprintln!("warning: {warning}");
     }
     let classes = match args.classes {
@@ -162,8 +162,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             let names = prepared.classes();
             if names.is_empty() {
                 bail!(
-                    "{}: no ground truth (truth/), which a sweep scores against",
-                    corpus.display()
+                    "{}: {}, which a sweep scores against",
+                    corpus.display(),
+                    prepared.unscored_reason()
                 );
             }
             names.len()

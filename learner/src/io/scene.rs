@@ -13,7 +13,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_protocol::corpus::{SCENES_DIR, SceneFileName, parse_scene_file_name};
 use tiltscan_protocol::scene::{
     PitchSample, ScanRecord, Scene, SceneError, Strategy, Tail, read_scene,
 };
@@ -244,24 +244,59 @@ pub(crate) fn import(path: &Path) -> Result<Import, ReadError> {
     })
 }
 
-/// The scene files of a corpus directory (`DIR/scenes/*.scan`, partial ones included), in
-/// name order.
+/// The scene files of a corpus directory ([`corpus_scenes`]).
 pub fn corpus_scene_files(dir: &Path) -> Result<Vec<PathBuf>, ReadError> {
+    Ok(corpus_scenes(dir)?.files)
+}
+
+/// The scene files of a corpus folder, as [`corpus_scenes`] finds them.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CorpusScenes {
+    /// The scene files, in scene order.
+    pub files: Vec<PathBuf>,
+    /// Partial files passed over because the closed file of the same scene is there: each as
+    /// `(partial, closed)`.
+    pub superseded: Vec<(PathBuf, PathBuf)>,
+}
+
+/// The scene files of a corpus directory: in `DIR/scenes/`, the files named as `tiltscand`
+/// names scenes (`NNNNNN.scan`, six digits or more, or `NNNNNN.scan.partial`, one still being
+/// written or left by a crash; [`tiltscan_protocol::corpus::parse_scene_file_name`]), in scene
+/// order. Other names, such as `._000001.scan` (a macOS resource fork) or `notes.scan`, are not
+/// scenes. When a scene has both files, the closed one is read and the partial one passed over
+/// (in [`CorpusScenes::superseded`]).
+pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
     let scenes = dir.join(SCENES_DIR);
     let io_err = |source| ReadError::Io {
         path: scenes.clone(),
         source,
     };
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&scenes)
-        .map_err(io_err)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            name.ends_with(".scan") || name.ends_with(".scan.partial")
-        })
-        .collect();
-    files.sort();
-    Ok(files)
+    let mut by_scene: std::collections::BTreeMap<u64, (Option<PathBuf>, Option<PathBuf>)> =
+        std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(&scenes).map_err(io_err)? {
+        let Ok(entry) = entry else { continue };
+        let path = entry.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+            continue;
+        };
+        match parse_scene_file_name(name) {
+            Some(SceneFileName::Closed(n)) => by_scene.entry(n).or_default().0 = Some(path),
+            Some(SceneFileName::Partial(n)) => by_scene.entry(n).or_default().1 = Some(path),
+            None => {}
+        }
+    }
+    let mut found = CorpusScenes::default();
+    for (closed, partial) in by_scene.into_values() {
+        match (closed, partial) {
+            (Some(closed), Some(partial)) => {
+                found.files.push(closed.clone());
+                found.superseded.push((partial, closed));
+            }
+            (Some(file), None) | (None, Some(file)) => found.files.push(file),
+            (None, None) => {}
+        }
+    }
+    Ok(found)
 }
 
 #[cfg(test)]
@@ -284,5 +319,38 @@ mod tests {
         assert_eq!(interpolate(&s, 50), Some(0.0));
         assert_eq!(interpolate(&s, 900), Some(1.0));
         assert_eq!(interpolate(&s[..1], 150), None);
+    }
+
+    #[test]
+    fn only_numbered_scene_files_are_scenes_and_a_closed_one_beats_its_partial() {
+        let dir = tempfile::tempdir().unwrap();
+        let scenes = dir.path().join(SCENES_DIR);
+        std::fs::create_dir_all(&scenes).unwrap();
+        for name in [
+            "._000001.scan",
+            "000002.scan",
+            "000002.scan.partial",
+            "000003.scan.partial",
+            "notes.scan",
+            "12.scan",
+            "000004.scan.bak",
+            "000005.SCAN",
+        ] {
+            std::fs::write(scenes.join(name), b"x").unwrap();
+        }
+        let files = corpus_scene_files(dir.path()).unwrap();
+        let names: Vec<&str> = files
+            .iter()
+            .filter_map(|p| p.file_name()?.to_str())
+            .collect();
+        assert_eq!(names, ["000002.scan", "000003.scan.partial"]);
+        let found = corpus_scenes(dir.path()).unwrap();
+        assert_eq!(
+            found.superseded,
+            [(
+                scenes.join("000002.scan.partial"),
+                scenes.join("000002.scan")
+            )]
+        );
     }
 }

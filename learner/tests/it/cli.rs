@@ -277,3 +277,30 @@ fn sweep_merge_refuses_an_out_of_another_sweep_or_run_and_its_own_shards() {
         assert!(!out.join("report").exists(), "{}: report", out.display());
     }
 }
+
+/// `run` and `sweep` on a corpus folder that is not there name the folder the user gave, as
+/// `inspect` does, not its `scenes/`.
+#[test]
+fn a_missing_corpus_is_named_as_given() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = tmp.path().join("nonexist");
+    let out = tmp.path().join("out");
+    for command in ["run", "sweep", "inspect"] {
+        let mut args: Vec<&std::ffi::OsStr> = vec![command.as_ref(), corpus.as_os_str()];
+        if command != "inspect" {
+            args.extend(["--out".as_ref(), out.as_os_str()]);
+        }
+        if command == "run" {
+            args.extend([std::ffi::OsStr::new("--classes"), std::ffi::OsStr::new("2")]);
+        }
+        let o = learn(&args);
+        assert!(!o.status.success());
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(
+            err.trim_end()
+                .ends_with(&format!("{}: no such file or folder", corpus.display())),
+            "{command}: {err}"
+        );
+        assert!(!err.contains("scenes"), "{command}: {err}");
+    }
+}

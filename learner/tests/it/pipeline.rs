@@ -331,3 +331,24 @@ fn features_and_segment_commands_read_a_corpus_directory() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Of several scene files the learner cannot use, `prepare` (and so `run` and `sweep`) names
+/// the first in scene order, whichever a worker thread failed on first: here scene 0 fails
+/// late (on its truth, after its scans are read) and the later ones at once.
+#[test]
+fn the_first_broken_scene_in_scene_order_is_the_one_named() {
+    use tiltscan_learner::method::{self, PrepareParams};
+    let dir = write_corpus("broken-order");
+    std::fs::create_dir_all(dir.join("truth")).unwrap();
+    std::fs::write(dir.join("truth/000000.json"), "not json").unwrap();
+    for k in 1..8u64 {
+        std::fs::write(dir.join("scenes").join(scene_file_name(k)), b"not a scene").unwrap();
+    }
+    for _ in 0..5 {
+        let e = method::prepare(&dir, &PrepareParams::for_rooms().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("000000.json"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
