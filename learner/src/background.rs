@@ -46,7 +46,7 @@ pub enum BackgroundError {
     #[error("room-axes tolerance must be in (0°, 45°), got {0}°")]
     AxisTolerance(f64),
     /// A crop range is negative, not finite, or its minimum exceeds its maximum.
-    #[error("crop range [{min}, {max}] is invalid")]
+    #[error("crop range [{min}, {max}]: {} (the range limits must be finite, with 0 <= min_range <= max_range)", range_problem(*min, *max))]
     Range {
         /// The minimum range.
         min: f64,
@@ -63,6 +63,19 @@ pub enum BackgroundError {
         /// Its maximum.
         max: f64,
     },
+}
+
+/// What is wrong with the crop range `[min, max]`.
+fn range_problem(min: f64, max: f64) -> String {
+    if !min.is_finite() {
+        format!("min_range {min} is not a finite number of metres")
+    } else if !max.is_finite() {
+        format!("max_range {max} is not a finite number of metres")
+    } else if min < 0.0 {
+        format!("min_range {min} is negative")
+    } else {
+        format!("min_range {min} is above max_range {max}")
+    }
 }
 
 /// Validated plane-removal parameters.
@@ -709,6 +722,17 @@ mod tests {
             Err(BackgroundError::Iterations)
         );
         assert!(Crop::none().with_range(2.0, 1.0).is_err());
+        // The message says the rule, not only that the range is invalid.
+        let e = Crop::none().with_range(0.3, f64::INFINITY).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "crop range [0.3, inf]: max_range inf is not a finite number of metres (the range \
+             limits must be finite, with 0 <= min_range <= max_range)"
+        );
+        let e = Crop::none().with_range(2.0, 1.0).unwrap_err().to_string();
+        assert!(e.contains("min_range 2 is above max_range 1"), "{e}");
+        let e = Crop::none().with_range(-1.0, 1.0).unwrap_err().to_string();
+        assert!(e.contains("min_range -1 is negative"), "{e}");
         assert!(Crop::none().with_box([0.0; 3], [1.0, -1.0, 1.0]).is_err());
     }
 

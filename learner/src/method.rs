@@ -121,6 +121,9 @@ pub enum MethodError {
     Similarity(#[from] SimilarityError),
 }
 
+/// The vertical segmentation gap of [`PrepareParams::for_rooms`], metres.
+pub const DEFAULT_VERTICAL_GAP: f64 = 0.3;
+
 /// What [`prepare`] needs: background, segmentation and normals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PrepareParams {
@@ -168,7 +171,7 @@ impl PrepareParams {
                     source,
                 }
             })?,
-            vertical_gap: 0.3,
+            vertical_gap: DEFAULT_VERTICAL_GAP,
             normals: NormalParams::default(),
             seed: 0,
         })

@@ -246,6 +246,14 @@ impl RunConfig {
                 "[segment]: vertical_gap {v}: must be a positive number of metres"
             )));
         }
+        let gap = self.prepare.segment.gap();
+        if v < gap {
+            return Err(RunError::Parameter(format!(
+                "[segment]: vertical_gap {v} is below gap {gap}: the vertical gap must be at \
+                 least the horizontal one (vertical_gap is {} unless set)",
+                method::DEFAULT_VERTICAL_GAP
+            )));
+        }
         self.lda
             .validate()
             .map_err(|e| RunError::Parameter(format!("[lda]: {e}")))
@@ -1147,5 +1155,18 @@ mod tests {
         assert!(quoted.is_some() && caret == quoted.map(|q| q + 1), "{e}");
         let (q, c) = (lines[quoted.unwrap()], lines[caret.unwrap()]);
         assert_eq!(c.find('^'), q.find('"'), "{e}");
+    }
+
+    #[test]
+    fn a_vertical_gap_below_the_gap_is_refused_with_the_rule() {
+        let e = applied("[segment]\ngap = 0.1\nvertical_gap = 0.05").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "[segment]: vertical_gap 0.05 is below gap 0.1: the vertical gap must be at least \
+             the horizontal one (vertical_gap is 0.3 unless set)"
+        );
+        // The default vertical gap under a larger gap: refused the same way.
+        assert!(applied("[segment]\ngap = 0.4").is_err());
+        assert!(applied("[segment]\ngap = 0.1\nvertical_gap = 0.1").is_ok());
     }
 }

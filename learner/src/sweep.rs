@@ -338,34 +338,33 @@ impl Grid {
                 "max_document_frequencies: {v} is not in (0, 1] (1 keeps every word)"
             ));
         }
-        let distinct = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<HashSet<_>>().len();
+        // The first value given a second time, by list.
+        fn repeat<T: std::fmt::Display, K: Eq + std::hash::Hash>(
+            values: &[T],
+            key: impl Fn(&T) -> K,
+        ) -> Option<String> {
+            let mut seen = HashSet::new();
+            values
+                .iter()
+                .find(|v| !seen.insert(key(v)))
+                .map(ToString::to_string)
+        }
+        let bits = |x: &f64| x.to_bits();
         let repeated = [
-            (
-                "types",
-                self.types.iter().collect::<BTreeSet<_>>().len() != self.types.len(),
-            ),
-            ("supports", distinct(&self.supports) != self.supports.len()),
-            (
-                "rasters",
-                self.rasters.iter().collect::<BTreeSet<_>>().len() != self.rasters.len(),
-            ),
-            (
-                "levels",
-                self.levels.iter().collect::<BTreeSet<_>>().len() != self.levels.len(),
-            ),
-            ("alphas", distinct(&self.alphas) != self.alphas.len()),
-            ("betas", distinct(&self.betas) != self.betas.len()),
+            ("types", repeat(&self.types, |v| *v)),
+            ("supports", repeat(&self.supports, bits)),
+            ("rasters", repeat(&self.rasters, |v| *v)),
+            ("levels", repeat(&self.levels, |v| *v)),
+            ("alphas", repeat(&self.alphas, bits)),
+            ("betas", repeat(&self.betas, bits)),
             (
                 "max_document_frequencies",
-                distinct(&self.max_document_frequencies) != self.max_document_frequencies.len(),
+                repeat(&self.max_document_frequencies, bits),
             ),
-            (
-                "seeds",
-                self.seeds.iter().collect::<BTreeSet<_>>().len() != self.seeds.len(),
-            ),
+            ("seeds", repeat(&self.seeds, |v| *v)),
         ];
-        if let Some((name, _)) = repeated.iter().find(|(_, r)| *r) {
-            return Err(format!("{name}: a value is repeated"));
+        if let Some((name, Some(value))) = repeated.iter().find(|(_, r)| r.is_some()) {
+            return Err(format!("{name}: {value} is repeated; give each value once"));
         }
         Ok(())
     }
@@ -629,45 +628,100 @@ impl SweepSpec {
     }
 
     /// The first difference from `other` that makes them different sweeps (the corpus path
-    /// may differ; its scene files may not).
-    fn difference(&self, other: &Self) -> Option<String> {
+    /// may differ; its scene files may not), with both values: this one's as `its`, the
+    /// other's after `whose` ("this sweep's").
+    fn difference(&self, other: &Self, whose: &str) -> Option<String> {
         if let Some(message) = self.other_corpus(other) {
             return Some(message);
         }
-        let a = Self {
+        let shard = |s: &Option<Shard>| {
+            s.map_or_else(|| "none (the whole grid)".to_owned(), |s| s.to_string())
+        };
+        let stop = |m: &Option<f64>| m.map_or_else(|| "none".to_owned(), |m| m.to_string());
+        let (a, b) = (self, other);
+        let list = |v: &dyn std::fmt::Debug| format!("{v:?}");
+        let (ga, gb) = (&a.grid, &b.grid);
+        let fields: [(&str, &str, String, String); 17] = [
+            ("grid's types", "are", list(&ga.types), list(&gb.types)),
+            (
+                "grid's supports",
+                "are",
+                list(&ga.supports),
+                list(&gb.supports),
+            ),
+            (
+                "grid's rasters",
+                "are",
+                list(&ga.rasters),
+                list(&gb.rasters),
+            ),
+            ("grid's levels", "are", list(&ga.levels), list(&gb.levels)),
+            ("grid's alphas", "are", list(&ga.alphas), list(&gb.alphas)),
+            ("grid's betas", "are", list(&ga.betas), list(&gb.betas)),
+            (
+                "grid's linkages",
+                "are",
+                list(&ga.linkages),
+                list(&gb.linkages),
+            ),
+            (
+                "grid's max_document_frequencies",
+                "are",
+                list(&ga.max_document_frequencies),
+                list(&gb.max_document_frequencies),
+            ),
+            ("grid's seeds", "are", list(&ga.seeds), list(&gb.seeds)),
+            (
+                "classes",
+                "are",
+                a.classes.to_string(),
+                b.classes.to_string(),
+            ),
+            (
+                "iterations",
+                "are",
+                a.iterations.to_string(),
+                b.iterations.to_string(),
+            ),
+            (
+                "burn-in",
+                "is",
+                a.burn_in.to_string(),
+                b.burn_in.to_string(),
+            ),
+            ("seed", "is", a.seed.to_string(), b.seed.to_string()),
+            ("chains", "are", a.chains.to_string(), b.chains.to_string()),
+            (
+                "stop-word threshold (max_document_frequency)",
+                "is",
+                stop(&a.max_document_frequency),
+                stop(&b.max_document_frequency),
+            ),
+            (
+                "segments",
+                "are",
+                a.segments.to_string(),
+                b.segments.to_string(),
+            ),
+            ("shard", "is", shard(&a.shard), shard(&b.shard)),
+        ];
+        let Some((name, verb, ours, theirs)) = fields.iter().find(|(_, _, x, y)| x != y) else {
+            // Equal in every field shown, unequal as values: a float's bits (0.0 and -0.0).
+            return (self.comparable() != other.comparable())
+                .then(|| "its settings differ".to_owned());
+        };
+        Some(format!("its {name} {verb} {ours}, {whose} {theirs}"))
+    }
+
+    /// This spec without what [`SweepSpec::difference`] does not compare: the corpus's path,
+    /// fingerprint and damaged scenes.
+    fn comparable(&self) -> Self {
+        Self {
             corpus: String::new(),
             corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
             ..self.clone()
-        };
-        let b = Self {
-            corpus: String::new(),
-            corpus_fingerprint: None,
-            damaged_scenes: Vec::new(),
-            ..other.clone()
-        };
-        if a == b {
-            return None;
         }
-        let fields = [
-            ("grid", a.grid != b.grid),
-            ("classes", a.classes != b.classes),
-            ("iterations", a.iterations != b.iterations),
-            ("burn-in", a.burn_in != b.burn_in),
-            ("seed", a.seed != b.seed),
-            ("chains", a.chains != b.chains),
-            (
-                "stop words",
-                a.max_document_frequency != b.max_document_frequency,
-            ),
-            ("segments", a.segments != b.segments),
-            ("shard", a.shard != b.shard),
-        ];
-        let name = fields
-            .iter()
-            .find(|(_, d)| *d)
-            .map_or("settings", |(n, _)| *n);
-        Some(format!("its {name} differ"))
     }
 }
 
@@ -759,7 +813,7 @@ fn check_out_against(
 fn check_sweep_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
     if let Some(theirs) = SweepSpec::read_if_present(&spec_path)?
-        && let Some(message) = theirs.difference(spec)
+        && let Some(message) = theirs.difference(spec, "this sweep's")
     {
         return Err(SweepError::OtherSweep {
             path: spec_path,
@@ -1434,7 +1488,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
                 shard: s.shard.map(|s| Shard { index: 1, ..s }),
                 ..s.clone()
             };
-            if let Some(d) = whole(first).difference(&whole(&theirs)) {
+            if let Some(d) =
+                whole(&theirs).difference(&whole(first), &format!("{}'s", inputs[0].display()))
+            {
                 return Err(SweepError::Merge(format!(
                     "{} is of another sweep than {} ({d})",
                     input.display(),
@@ -2038,5 +2094,60 @@ mod tests {
         );
         let (again, _) = read_results(&results).unwrap();
         assert_eq!(again.len(), 5);
+    }
+
+    #[test]
+    fn a_repeated_grid_value_and_another_sweeps_setting_are_named_with_their_values() {
+        let grid = Grid {
+            alphas: vec![0.1, 0.2, 0.1],
+            ..Grid::thesis()
+        };
+        assert_eq!(
+            grid.validate().unwrap_err(),
+            "alphas: 0.1 is repeated; give each value once"
+        );
+        let grid = Grid {
+            levels: vec![3, 5, 5],
+            ..Grid::thesis()
+        };
+        assert_eq!(
+            grid.validate().unwrap_err(),
+            "levels: 5 is repeated; give each value once"
+        );
+        let ours = test_spec(merge_grid(), Some(Shard { index: 1, count: 2 }));
+        let theirs = SweepSpec {
+            shard: Some(Shard { index: 2, count: 2 }),
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its shard is 2/2, this sweep's 1/2"
+        );
+        let theirs = SweepSpec {
+            iterations: 99,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its iterations are 99, this sweep's 10"
+        );
+        let mut grid = merge_grid();
+        grid.levels = vec![9];
+        let theirs = SweepSpec {
+            grid,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its grid's levels are [9], this sweep's [5]"
+        );
+        let theirs = SweepSpec {
+            shard: None,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its shard is none (the whole grid), this sweep's 1/2"
+        );
     }
 }
