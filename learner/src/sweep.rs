@@ -15,7 +15,9 @@
 //!   run takes the `--config` seed.
 //! - Every finished run is appended to `sweep/results.jsonl` as one [`SweepRow`] and flushed;
 //!   a sweep started again on the same folder skips the rows already there. A last line cut
-//!   off by a kill is dropped and redone.
+//!   off by a kill is dropped and redone, with a warning naming the file and the line. Before
+//!   any work the rows there are checked as `report` checks them ([`crate::report`]): a row
+//!   that is not a run of the grid, or a second row for a run, is refused with its line.
 //! - `--shard I/N` takes the feature settings whose index in grid order is `I − 1` modulo `N`
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
@@ -134,9 +136,10 @@ pub enum SweepError {
     /// Merging found shards missing, repeated or from different sweeps.
     #[error("merge: {0}")]
     Merge(String),
-    /// The corpus has no ground truth to score against.
-    #[error("{0}: a sweep scores every run against the truth, and this corpus has none (truth/)")]
-    NoTruth(String),
+    /// The corpus has nothing to score against: no ground truth, or only background segments
+    /// (the second field says which).
+    #[error("{0}: a sweep scores every run against the truth, and there is nothing to score: {1}")]
+    NoTruth(String, String),
     /// The method failed.
     #[error(transparent)]
     Method(#[from] MethodError),
@@ -335,34 +338,33 @@ impl Grid {
                 "max_document_frequencies: {v} is not in (0, 1] (1 keeps every word)"
             ));
         }
-        let distinct = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<HashSet<_>>().len();
+        // The first value given a second time, by list.
+        fn repeat<T: std::fmt::Display, K: Eq + std::hash::Hash>(
+            values: &[T],
+            key: impl Fn(&T) -> K,
+        ) -> Option<String> {
+            let mut seen = HashSet::new();
+            values
+                .iter()
+                .find(|v| !seen.insert(key(v)))
+                .map(ToString::to_string)
+        }
+        let bits = |x: &f64| x.to_bits();
         let repeated = [
-            (
-                "types",
-                self.types.iter().collect::<BTreeSet<_>>().len() != self.types.len(),
-            ),
-            ("supports", distinct(&self.supports) != self.supports.len()),
-            (
-                "rasters",
-                self.rasters.iter().collect::<BTreeSet<_>>().len() != self.rasters.len(),
-            ),
-            (
-                "levels",
-                self.levels.iter().collect::<BTreeSet<_>>().len() != self.levels.len(),
-            ),
-            ("alphas", distinct(&self.alphas) != self.alphas.len()),
-            ("betas", distinct(&self.betas) != self.betas.len()),
+            ("types", repeat(&self.types, |v| *v)),
+            ("supports", repeat(&self.supports, bits)),
+            ("rasters", repeat(&self.rasters, |v| *v)),
+            ("levels", repeat(&self.levels, |v| *v)),
+            ("alphas", repeat(&self.alphas, bits)),
+            ("betas", repeat(&self.betas, bits)),
             (
                 "max_document_frequencies",
-                distinct(&self.max_document_frequencies) != self.max_document_frequencies.len(),
+                repeat(&self.max_document_frequencies, bits),
             ),
-            (
-                "seeds",
-                self.seeds.iter().collect::<BTreeSet<_>>().len() != self.seeds.len(),
-            ),
+            ("seeds", repeat(&self.seeds, |v| *v)),
         ];
-        if let Some((name, _)) = repeated.iter().find(|(_, r)| *r) {
-            return Err(format!("{name}: a value is repeated"));
+        if let Some((name, Some(value))) = repeated.iter().find(|(_, r)| r.is_some()) {
+            return Err(format!("{name}: {value} is repeated; give each value once"));
         }
         Ok(())
     }
@@ -626,45 +628,100 @@ impl SweepSpec {
     }
 
     /// The first difference from `other` that makes them different sweeps (the corpus path
-    /// may differ; its scene files may not).
-    fn difference(&self, other: &Self) -> Option<String> {
+    /// may differ; its scene files may not), with both values: this one's as `its`, the
+    /// other's after `whose` ("this sweep's").
+    fn difference(&self, other: &Self, whose: &str) -> Option<String> {
         if let Some(message) = self.other_corpus(other) {
             return Some(message);
         }
-        let a = Self {
+        let shard = |s: &Option<Shard>| {
+            s.map_or_else(|| "none (the whole grid)".to_owned(), |s| s.to_string())
+        };
+        let stop = |m: &Option<f64>| m.map_or_else(|| "none".to_owned(), |m| m.to_string());
+        let (a, b) = (self, other);
+        let list = |v: &dyn std::fmt::Debug| format!("{v:?}");
+        let (ga, gb) = (&a.grid, &b.grid);
+        let fields: [(&str, &str, String, String); 17] = [
+            ("grid's types", "are", list(&ga.types), list(&gb.types)),
+            (
+                "grid's supports",
+                "are",
+                list(&ga.supports),
+                list(&gb.supports),
+            ),
+            (
+                "grid's rasters",
+                "are",
+                list(&ga.rasters),
+                list(&gb.rasters),
+            ),
+            ("grid's levels", "are", list(&ga.levels), list(&gb.levels)),
+            ("grid's alphas", "are", list(&ga.alphas), list(&gb.alphas)),
+            ("grid's betas", "are", list(&ga.betas), list(&gb.betas)),
+            (
+                "grid's linkages",
+                "are",
+                list(&ga.linkages),
+                list(&gb.linkages),
+            ),
+            (
+                "grid's max_document_frequencies",
+                "are",
+                list(&ga.max_document_frequencies),
+                list(&gb.max_document_frequencies),
+            ),
+            ("grid's seeds", "are", list(&ga.seeds), list(&gb.seeds)),
+            (
+                "classes",
+                "are",
+                a.classes.to_string(),
+                b.classes.to_string(),
+            ),
+            (
+                "iterations",
+                "are",
+                a.iterations.to_string(),
+                b.iterations.to_string(),
+            ),
+            (
+                "burn-in",
+                "is",
+                a.burn_in.to_string(),
+                b.burn_in.to_string(),
+            ),
+            ("seed", "is", a.seed.to_string(), b.seed.to_string()),
+            ("chains", "are", a.chains.to_string(), b.chains.to_string()),
+            (
+                "stop-word threshold (max_document_frequency)",
+                "is",
+                stop(&a.max_document_frequency),
+                stop(&b.max_document_frequency),
+            ),
+            (
+                "segments",
+                "are",
+                a.segments.to_string(),
+                b.segments.to_string(),
+            ),
+            ("shard", "is", shard(&a.shard), shard(&b.shard)),
+        ];
+        let Some((name, verb, ours, theirs)) = fields.iter().find(|(_, _, x, y)| x != y) else {
+            // Equal in every field shown, unequal as values: a float's bits (0.0 and -0.0).
+            return (self.comparable() != other.comparable())
+                .then(|| "its settings differ".to_owned());
+        };
+        Some(format!("its {name} {verb} {ours}, {whose} {theirs}"))
+    }
+
+    /// This spec without what [`SweepSpec::difference`] does not compare: the corpus's path,
+    /// fingerprint and damaged scenes.
+    fn comparable(&self) -> Self {
+        Self {
             corpus: String::new(),
             corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
             ..self.clone()
-        };
-        let b = Self {
-            corpus: String::new(),
-            corpus_fingerprint: None,
-            damaged_scenes: Vec::new(),
-            ..other.clone()
-        };
-        if a == b {
-            return None;
         }
-        let fields = [
-            ("grid", a.grid != b.grid),
-            ("classes", a.classes != b.classes),
-            ("iterations", a.iterations != b.iterations),
-            ("burn-in", a.burn_in != b.burn_in),
-            ("seed", a.seed != b.seed),
-            ("chains", a.chains != b.chains),
-            (
-                "stop words",
-                a.max_document_frequency != b.max_document_frequency,
-            ),
-            ("segments", a.segments != b.segments),
-            ("shard", a.shard != b.shard),
-        ];
-        let name = fields
-            .iter()
-            .find(|(_, d)| *d)
-            .map_or("settings", |(n, _)| *n);
-        Some(format!("its {name} differ"))
     }
 }
 
@@ -702,46 +759,134 @@ impl SweepSpec {
 /// any, a run of the same segments ([`SweepError::OtherRun`]). Otherwise the report would mix
 /// them.
 pub fn check_out(spec: &SweepSpec, prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
+    let segments: Vec<(String, usize, usize)> = prepared
+        .segments
+        .iter()
+        .map(|s| {
+            (
+                prepared.scenes[s.scene].name.clone(),
+                s.index,
+                s.members.len(),
+            )
+        })
+        .collect();
+    check_out_against(spec, &segments, "this corpus", out)
+}
+
+/// [`check_out`] with the segments (scene file name, index in the scene, points) the run beside
+/// the sweep is of, `whose` naming them in a message.
+fn check_out_against(
+    spec: &SweepSpec,
+    segments: &[(String, usize, usize)],
+    whose: &str,
+    out: &Path,
+) -> Result<(), SweepError> {
+    check_sweep_spec(spec, out)?;
+    let run_path = out.join(RUN_FILE);
+    let other = |message| SweepError::OtherRun {
+        path: run_path.clone(),
+        message,
+    };
+    let Some(run) = read_run_if_present(&run_path, other)? else {
+        return Ok(());
+    };
+    if run.segments.len() != segments.len() {
+        return Err(other(format!(
+            "it has {} segments, {whose} {}",
+            run.segments.len(),
+            segments.len()
+        )));
+    }
+    for (d, (row, (scene, index, points))) in run.segments.iter().zip(segments).enumerate() {
+        if row.scene != *scene || row.index != *index || row.points != *points {
+            return Err(other(format!(
+                "its segment {d} is {} #{} of {} points, {whose}'s is {scene} #{index} of \
+                 {points} points",
+                row.scene, row.index, row.points,
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that `out/sweep/sweep.json`, if there is one, is of the sweep `spec`.
+fn check_sweep_spec(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
     if let Some(theirs) = SweepSpec::read_if_present(&spec_path)?
-        && let Some(message) = theirs.difference(spec)
+        && let Some(message) = theirs.difference(spec, "this sweep's")
     {
         return Err(SweepError::OtherSweep {
             path: spec_path,
             message,
         });
     }
-    let run_path = out.join(RUN_FILE);
-    let text = match std::fs::read_to_string(&run_path) {
+    Ok(())
+}
+
+/// Reads `path`, a `run.json`; `None` when there is none, `unreadable` naming what is wrong
+/// with one that is not a run.
+fn read_run_if_present(
+    path: &Path,
+    unreadable: impl Fn(String) -> SweepError,
+) -> Result<Option<RunData>, SweepError> {
+    let text = match std::fs::read_to_string(path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(io_err(&run_path)(e)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io_err(path)(e)),
     };
-    let other = |message| SweepError::OtherRun {
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| unreadable(format!("unreadable: {e}")))
+}
+
+/// Checks, before [`merge`] writes the sweep `merged` into `out`, what [`check_out`] checks
+/// before a sweep: `out` holds no other sweep, and no run of other segments than the run the
+/// shards ran beside them (the first shard's `run.json`, which the merge copies; without one,
+/// as many segments as the sweep's).
+fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), SweepError> {
+    let run_path = first.join(RUN_FILE);
+    let theirs = read_run_if_present(&run_path, |message| SweepError::Io {
         path: run_path.clone(),
         message,
-    };
-    let run: RunData =
-        serde_json::from_str(&text).map_err(|e| other(format!("unreadable: {e}")))?;
-    if run.segments.len() != prepared.segments.len() {
-        return Err(other(format!(
-            "it has {} segments, this corpus {}",
-            run.segments.len(),
-            prepared.segments.len()
-        )));
+    })?;
+    if let Some(run) = theirs {
+        let segments: Vec<(String, usize, usize)> = run
+            .segments
+            .iter()
+            .map(|s| (s.scene.clone(), s.index, s.points))
+            .collect();
+        return check_out_against(merged, &segments, "the shards' run", out);
     }
-    for (d, (row, segment)) in run.segments.iter().zip(&prepared.segments).enumerate() {
-        let scene = &prepared.scenes[segment.scene].name;
-        if row.scene != *scene || row.index != segment.index || row.points != segment.members.len()
-        {
-            return Err(other(format!(
-                "its segment {d} is {} #{} of {} points, this corpus's is {scene} #{} of {} \
-                 points",
-                row.scene,
-                row.index,
-                row.points,
-                segment.index,
-                segment.members.len()
+    // No run beside the shards: only the number of segments is known.
+    check_sweep_spec(merged, out)?;
+    let out_run = out.join(RUN_FILE);
+    let other = |message| SweepError::OtherRun {
+        path: out_run.clone(),
+        message,
+    };
+    match read_run_if_present(&out_run, other)? {
+        Some(run) if run.segments.len() != merged.segments => Err(other(format!(
+            "it has {} segments, the shards' sweep {}",
+            run.segments.len(),
+            merged.segments
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Refuses a merge into one of its own shard folders: `out` the same folder as an input (by
+/// their canonical paths; an `out` not there yet is none of them).
+fn check_out_is_no_input(inputs: &[PathBuf], out: &Path) -> Result<(), SweepError> {
+    let Ok(target) = out.canonicalize() else {
+        return Ok(());
+    };
+    for input in inputs {
+        if input.canonicalize().is_ok_and(|i| i == target) {
+            return Err(SweepError::Merge(format!(
+                "--out {} is the shard folder {} it would merge: merging into it would replace \
+                 that shard's results; give a new --out",
+                out.display(),
+                input.display()
             )));
         }
     }
@@ -804,14 +949,29 @@ fn results_text(path: &Path) -> Result<String, SweepError> {
 
 /// [`read_results`] on the file's text.
 fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepError> {
-    let (rows, good) = parse_numbered(text, path)?;
-    Ok((rows.into_iter().map(|(_, row)| row).collect(), good))
+    let parsed = parse_numbered(text, path)?;
+    Ok((
+        parsed.rows.into_iter().map(|(_, row)| row).collect(),
+        parsed.good,
+    ))
 }
 
-/// [`parse_results`], each row with its 1-based line.
-fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u64), SweepError> {
+/// A results file's text as parsed by [`parse_numbered`].
+struct Numbered {
+    /// Each row with its 1-based line.
+    rows: Vec<(usize, SweepRow)>,
+    /// The bytes of the complete lines (where to cut the file before appending).
+    good: u64,
+    /// The 1-based line of a last line cut off mid-row (without its line break, not a row),
+    /// which is left out.
+    torn: Option<usize>,
+}
+
+/// [`parse_results`], each row with its 1-based line, and the line of a cut-off last line.
+fn parse_numbered(text: &str, path: &Path) -> Result<Numbered, SweepError> {
     let mut rows = Vec::new();
     let mut good = 0u64;
+    let mut torn = None;
     let mut offset = 0usize;
     for (n, line) in text.split_inclusive('\n').enumerate() {
         offset += line.len();
@@ -830,7 +990,10 @@ fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u6
                 rows.push((n + 1, row));
                 good = offset as u64;
             }
-            Err(_) if !complete => break,
+            Err(_) if !complete => {
+                torn = Some(n + 1);
+                break;
+            }
             Err(e) => {
                 return Err(SweepError::Results {
                     path: path.to_path_buf(),
@@ -840,7 +1003,7 @@ fn parse_numbered(text: &str, path: &Path) -> Result<(Vec<(usize, SweepRow)>, u6
             }
         }
     }
-    Ok((rows, good))
+    Ok(Numbered { rows, good, torn })
 }
 
 /// Sorts rows in grid order: type, support, raster, levels, stop-word threshold, then LDA by
@@ -884,6 +1047,9 @@ pub struct SweepOutcome {
     pub results: PathBuf,
     /// Runs that were already there (resumed).
     pub resumed: usize,
+    /// The 1-based line of the results file's last line, cut off mid-row (by a kill), that
+    /// was dropped and its run done again.
+    pub dropped_line: Option<usize>,
     /// Runs this invocation added.
     pub added: usize,
     /// Feature settings whose words were computed (not read from the cache).
@@ -917,6 +1083,14 @@ fn todo(grid: &Grid, shard: Option<Shard>, done: &HashSet<RowKey>) -> Vec<(Featu
         }
     }
     out
+}
+
+/// The result rows the jobs of [`todo`] write that `done` does not hold.
+fn missing_rows(work: &[(FeatureSet, Vec<Job>)], done: &HashSet<RowKey>) -> usize {
+    work.iter()
+        .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+        .filter(|r| !done.contains(&key(r)))
+        .count()
 }
 
 /// The result rows the jobs of [`todo`] write.
@@ -998,12 +1172,23 @@ pub fn sweep(
 ) -> Result<SweepOutcome, SweepError> {
     checked_spec(corpus, prepared, base, grid, shard, out)?;
     let lock = SweepLock::acquire(out)?;
-    sweep_locked(&lock, corpus, prepared, base, grid, shard, progress)
+    sweep_locked(
+        &lock,
+        corpus,
+        prepared,
+        base,
+        grid,
+        shard,
+        progress,
+        &|_| {},
+    )
 }
 
 /// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
 /// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
-/// under it).
+/// under it). `warn` is called, before any run, with what the caller should be told: a cut-off
+/// last line of the results file that is dropped (also in [`SweepOutcome::dropped_line`]).
+#[allow(clippy::too_many_arguments)]
 pub fn sweep_locked(
     lock: &SweepLock,
     corpus: &str,
@@ -1012,6 +1197,7 @@ pub fn sweep_locked(
     grid: &Grid,
     shard: Option<Shard>,
     progress: &(dyn Fn(Progress) + Sync),
+    warn: &dyn Fn(&str),
 ) -> Result<SweepOutcome, SweepError> {
     let start = Instant::now();
     let out = lock.out();
@@ -1031,11 +1217,31 @@ pub fn sweep_locked(
 
     let results = dir.join(RESULTS_FILE);
     let text = results_text(&results)?;
-    let (rows, good) = parse_results(&text, &results)?;
+    let Numbered { rows, good, torn } = parse_numbered(&text, &results)?;
+    // Every row must be a run of this sweep, each once, as `report` will check: a row of
+    // another grid would be taken for work done (and the report refuse the file at the end).
+    let grid_keys = spec.run_keys();
+    let mut check = crate::report::RowCheck::new(Some(&grid_keys));
+    for (line, row) in &rows {
+        check
+            .row(*line, row)
+            .map_err(|message| SweepError::Results {
+                path: results.clone(),
+                line: *line,
+                message,
+            })?;
+    }
+    if let Some(line) = torn {
+        warn(&format!(
+            "{}: line {line} is cut off (the sweep was stopped while writing it): dropped, and \
+             its run is done again",
+            results.display()
+        ));
+    }
     // A complete last row without its line break gets one before the next row.
     let needs_break = good > 0 && !text[..good as usize].ends_with('\n');
     drop(text);
-    let done: HashSet<RowKey> = rows.iter().map(key).collect();
+    let done: HashSet<RowKey> = rows.iter().map(|(_, row)| key(row)).collect();
     let file = OpenOptions::new()
         .create(true)
         .append(true)
@@ -1052,8 +1258,10 @@ pub fn sweep_locked(
     let writer = Mutex::new(writer);
 
     let work = todo(grid, shard, &done);
-    let total = rows_of(&work);
-    let resumed = spec.runs().saturating_sub(total);
+    // The rows still missing: a job partly done (a linkage row cut off by a kill, the other
+    // two there) writes only its missing rows.
+    let total = missing_rows(&work, &done);
+    let resumed = done.len();
     let finished = std::sync::atomic::AtomicUsize::new(0);
     let computed = std::sync::atomic::AtomicUsize::new(0);
     progress(Progress {
@@ -1062,9 +1270,12 @@ pub fn sweep_locked(
         resumed,
     });
 
-    let append = |new: &[SweepRow]| -> Result<(), SweepError> {
+    // Appends the rows of `new` not there yet; how many.
+    let append = |new: &[SweepRow]| -> Result<usize, SweepError> {
         let mut lines = String::new();
+        let mut count = 0;
         for row in new.iter().filter(|row| !done.contains(&key(row))) {
+            count += 1;
             let line = serde_json::to_string(row).map_err(|e| SweepError::Io {
                 path: results.clone(),
                 message: e.to_string(),
@@ -1077,7 +1288,8 @@ pub fn sweep_locked(
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         w.write_all(lines.as_bytes()).map_err(io_err(&results))?;
-        w.flush().map_err(io_err(&results))
+        w.flush().map_err(io_err(&results))?;
+        Ok(count)
     };
 
     work.par_iter().try_for_each(|(set, jobs)| {
@@ -1096,9 +1308,8 @@ pub fn sweep_locked(
                 r.inter = inter;
                 r.ratio = ratio;
             }
-            append(&rows)?;
-            let done =
-                finished.fetch_add(rows.len(), std::sync::atomic::Ordering::Relaxed) + rows.len();
+            let added = append(&rows)?;
+            let done = finished.fetch_add(added, std::sync::atomic::Ordering::Relaxed) + added;
             progress(Progress {
                 done,
                 todo: total,
@@ -1114,7 +1325,8 @@ pub fn sweep_locked(
     w.get_ref().sync_all().map_err(io_err(&results))?;
     Ok(SweepOutcome {
         results,
-        resumed: rows.len(),
+        resumed,
+        dropped_line: torn,
         added: finished.into_inner(),
         features_computed: computed.into_inner(),
         seconds: start.elapsed().as_secs_f64(),
@@ -1131,7 +1343,10 @@ fn checked_spec(
     out: &Path,
 ) -> Result<SweepSpec, SweepError> {
     if prepared.scored().is_empty() {
-        return Err(SweepError::NoTruth(corpus.to_owned()));
+        return Err(SweepError::NoTruth(
+            corpus.to_owned(),
+            prepared.unscored_reason(),
+        ));
     }
     grid.validate().map_err(|message| SweepError::Grid {
         path: PathBuf::from("grid"),
@@ -1241,11 +1456,16 @@ pub struct Merged {
 /// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
 /// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
 /// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
-/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`].
+/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`]. `out` is checked as
+/// [`check_out`] checks a sweep's folder, before anything is written: one holding another sweep
+/// ([`SweepError::OtherSweep`]; the same shards merged again are the same sweep) or a run of
+/// other segments than the shards' ([`SweepError::OtherRun`]) is refused, and so is one of the
+/// shard folders itself ([`SweepError::Merge`]), whose results the merge would replace.
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Merge("no shard folders given".into()));
     }
+    check_out_is_no_input(inputs, out)?;
     let mut spec: Option<SweepSpec> = None;
     let mut seen = BTreeSet::new();
     let mut rows = Vec::new();
@@ -1268,7 +1488,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
                 shard: s.shard.map(|s| Shard { index: 1, ..s }),
                 ..s.clone()
             };
-            if let Some(d) = whole(first).difference(&whole(&theirs)) {
+            if let Some(d) =
+                whole(&theirs).difference(&whole(first), &format!("{}'s", inputs[0].display()))
+            {
                 return Err(SweepError::Merge(format!(
                     "{} is of another sweep than {} ({d})",
                     input.display(),
@@ -1324,15 +1546,20 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         )));
     }
     sort_rows(&mut rows);
-
-    // Nothing is written before the shards are checked; then nothing while a sweep (or
-    // another merge) writes into `out`.
-    let _lock = SweepLock::acquire(out)?;
-    let dir = out.join(SWEEP_DIR);
     let merged = SweepSpec {
         shard: None,
         ..spec
     };
+    // `out` holds nothing of another sweep or run (the rule of `sweep`): checked before
+    // anything is written, and again under the lock.
+    check_merge_out(&merged, &inputs[0], out)?;
+
+    // Nothing is written before the shards are checked; then nothing while a sweep (or
+    // another merge) writes into `out`.
+    let _lock = SweepLock::acquire(out)?;
+    check_out_is_no_input(inputs, out)?;
+    check_merge_out(&merged, &inputs[0], out)?;
+    let dir = out.join(SWEEP_DIR);
     let text = serde_json::to_string_pretty(&merged).map_err(|e| SweepError::Io {
         path: dir.join(SPEC_FILE),
         message: e.to_string(),
@@ -1364,7 +1591,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
 /// everything else), and refused with its line otherwise.
 fn distinct_rows(path: &Path) -> Result<(Vec<SweepRow>, usize), SweepError> {
     let text = results_text(path)?;
-    let (numbered, _) = parse_numbered(&text, path)?;
+    let numbered = parse_numbered(&text, path)?.rows;
     let mut first: std::collections::HashMap<RowKey, (usize, usize)> =
         std::collections::HashMap::new();
     let mut rows: Vec<SweepRow> = Vec::with_capacity(numbered.len());
@@ -1741,5 +1968,186 @@ mod tests {
             [(3, "lda"), (3, "lda"), (3, "average"), (4, "single")]
         );
         assert_eq!(rows[0].alpha, Some(0.1));
+    }
+
+    /// The grid of 5 runs on [`crate::method::toy_prepared`]: two LDA runs and the three linkages.
+    fn toy_grid() -> Grid {
+        Grid {
+            types: vec![2],
+            supports: vec![0.2],
+            rasters: vec![3],
+            levels: vec![13],
+            alphas: vec![0.1, 0.2],
+            betas: vec![0.05],
+            linkages: true,
+            max_document_frequencies: Vec::new(),
+            seeds: Vec::new(),
+        }
+    }
+
+    fn toy_config() -> RunConfig {
+        let mut base = RunConfig::thesis(2).unwrap();
+        base.lda.iterations = 10;
+        base.lda.burn_in = 5;
+        base.lda.chains = 1;
+        base
+    }
+
+    /// A finished sweep of [`toy_grid`] in `out`; its results file's rows in grid order.
+    fn toy_sweep(prepared: &Prepared, out: &Path) -> Vec<SweepRow> {
+        let outcome = sweep(
+            "toy",
+            prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            out,
+            &|_| {},
+        )
+        .unwrap();
+        assert_eq!(outcome.added, 5);
+        let (mut rows, _) = read_results(&outcome.results).unwrap();
+        sort_rows(&mut rows);
+        rows
+    }
+
+    #[test]
+    fn a_resumed_sweep_refuses_a_row_its_grid_does_not_have_before_any_work() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let out = tmp.path().join("out");
+        let rows = toy_sweep(&prepared, &out);
+        let results = out.join(SWEEP_DIR).join(RESULTS_FILE);
+        // A valid row, but of levels 9: not a run of this sweep.
+        let foreign = SweepRow {
+            levels: 9,
+            ..rows[0].clone()
+        };
+        let mut text: String = rows.iter().map(|r| json(r) + "\n").collect();
+        text.push_str(&(json(&foreign) + "\n"));
+        std::fs::write(&results, &text).unwrap();
+        let called = std::sync::atomic::AtomicBool::new(false);
+        let e = sweep(
+            "toy",
+            &prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            &out,
+            &|_| called.store(true, std::sync::atomic::Ordering::Relaxed),
+        )
+        .unwrap_err()
+        .to_string();
+        // The report's words for it.
+        assert_eq!(
+            e,
+            format!(
+                "{}: line 6: a run the sweep's grid (in sweep.json) does not have: type 2, \
+                 support 0.2, raster 3, levels 9, lda alpha 0.1 beta 0.05",
+                results.display()
+            )
+        );
+        assert!(!called.into_inner(), "the refused sweep started");
+        assert_eq!(std::fs::read_to_string(&results).unwrap(), text);
+    }
+
+    #[test]
+    fn a_partly_done_linkage_job_counts_only_its_missing_rows() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let out = tmp.path().join("out");
+        let rows = toy_sweep(&prepared, &out);
+        assert_eq!(rows[4].method, "single");
+        let results = out.join(SWEEP_DIR).join(RESULTS_FILE);
+        // The last line (the third linkage's) cut off mid-row by a kill.
+        let mut text: String = rows[..4].iter().map(|r| json(r) + "\n").collect();
+        let last = json(&rows[4]);
+        text.push_str(&last[..last.len() / 2]);
+        std::fs::write(&results, &text).unwrap();
+        let seen = Mutex::new(Vec::new());
+        let warnings = Mutex::new(Vec::new());
+        let lock = SweepLock::acquire(&out).unwrap();
+        let outcome = sweep_locked(
+            &lock,
+            "toy",
+            &prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            &|p| {
+                seen.lock().unwrap().push((p.done, p.todo, p.resumed));
+            },
+            &|w| warnings.lock().unwrap().push(w.to_owned()),
+        )
+        .unwrap();
+        assert_eq!(seen.into_inner().unwrap(), [(0, 1, 4), (1, 1, 4)]);
+        assert_eq!((outcome.added, outcome.resumed), (1, 4));
+        // The dropped line is said, once, with the file and the line.
+        assert_eq!(outcome.dropped_line, Some(5));
+        assert_eq!(
+            warnings.into_inner().unwrap(),
+            [format!(
+                "{}: line 5 is cut off (the sweep was stopped while writing it): dropped, and \
+                 its run is done again",
+                results.display()
+            )]
+        );
+        let (again, _) = read_results(&results).unwrap();
+        assert_eq!(again.len(), 5);
+    }
+
+    #[test]
+    fn a_repeated_grid_value_and_another_sweeps_setting_are_named_with_their_values() {
+        let grid = Grid {
+            alphas: vec![0.1, 0.2, 0.1],
+            ..Grid::thesis()
+        };
+        assert_eq!(
+            grid.validate().unwrap_err(),
+            "alphas: 0.1 is repeated; give each value once"
+        );
+        let grid = Grid {
+            levels: vec![3, 5, 5],
+            ..Grid::thesis()
+        };
+        assert_eq!(
+            grid.validate().unwrap_err(),
+            "levels: 5 is repeated; give each value once"
+        );
+        let ours = test_spec(merge_grid(), Some(Shard { index: 1, count: 2 }));
+        let theirs = SweepSpec {
+            shard: Some(Shard { index: 2, count: 2 }),
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its shard is 2/2, this sweep's 1/2"
+        );
+        let theirs = SweepSpec {
+            iterations: 99,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its iterations are 99, this sweep's 10"
+        );
+        let mut grid = merge_grid();
+        grid.levels = vec![9];
+        let theirs = SweepSpec {
+            grid,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its grid's levels are [9], this sweep's [5]"
+        );
+        let theirs = SweepSpec {
+            shard: None,
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its shard is none (the whole grid), this sweep's 1/2"
+        );
     }
 }

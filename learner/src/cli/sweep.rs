@@ -29,7 +29,9 @@ pub struct Args {
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
     /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
-    /// run, the report is drawn again); a folder holding another sweep (another corpus, grid
+    /// run, the report is drawn again; a results.jsonl row that is not a run of this grid is
+    /// refused with its line before any run, and a last line cut off by a kill is dropped with
+    /// a warning and done again); a folder holding another sweep (another corpus, grid
     /// or fixed settings) or a run of other segments (another corpus, or other
     /// `[background]`/`[segment]` settings) is refused. One sweep at a time: a second sweep
     /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
@@ -66,7 +68,10 @@ pub struct Args {
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
     Merge {
-        /// The merged output folder. Refused while a sweep or another merge writes into it.
+        /// The merged output folder. Refused while a sweep or another merge writes into it,
+        /// and, before anything is written, when it holds another sweep or a run of other
+        /// segments (as `sweep --out` is) or is one of the shard folders; the same shards
+        /// merged again into it replace the earlier merge.
         #[arg(long)]
         out: PathBuf,
         /// The shards' output folders, all of them. A shard's second row for a run with the
@@ -148,7 +153,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
         .with_context(|| format!("prepare {}", corpus.display()))?;
-    for warning in prepared.damage_warnings() {
+    for warning in prepared.warnings() {
         eprintln!("warning: {warning}");
     }
     let classes = match args.classes {
@@ -157,8 +162,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             let names = prepared.classes();
             if names.is_empty() {
                 bail!(
-                    "{}: no ground truth (truth/), which a sweep scores against",
-                    corpus.display()
+                    "{}: {}, which a sweep scores against",
+                    corpus.display(),
+                    prepared.unscored_reason()
                 );
             }
             names.len()
@@ -219,6 +225,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         &grid,
         args.shard,
         &|p| display.update(p),
+        &|warning| eprintln!("warning: {warning}"),
     )?;
     display.finish();
     eprintln!(
