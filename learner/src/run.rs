@@ -173,8 +173,16 @@ impl RunConfig {
                 s.max_points.unwrap_or(cur.max_points()),
             )
             .map_err(|e| bad("segment", &e))?;
-            if let Some(v) = s.vertical_gap {
-                self.prepare.vertical_gap = v;
+            match s.vertical_gap {
+                Some(v) => self.prepare.vertical_gap = v,
+                // Left out, it follows a gap set above it: only a vertical gap written below
+                // the gap is a mistake worth refusing.
+                None => {
+                    let gap = self.prepare.segment.gap();
+                    if self.prepare.vertical_gap < gap {
+                        self.prepare.vertical_gap = gap;
+                    }
+                }
             }
         }
         if let Some(n) = &file.normals
@@ -250,7 +258,7 @@ impl RunConfig {
         if v < gap {
             return Err(RunError::Parameter(format!(
                 "[segment]: vertical_gap {v} is below gap {gap}: the vertical gap must be at \
-                 least the horizontal one (vertical_gap is {} unless set)",
+                 least the horizontal one (left out, it is the larger of {} and gap)",
                 method::DEFAULT_VERTICAL_GAP
             )));
         }
@@ -1163,10 +1171,11 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "[segment]: vertical_gap 0.05 is below gap 0.1: the vertical gap must be at least \
-             the horizontal one (vertical_gap is 0.3 unless set)"
+             the horizontal one (left out, it is the larger of 0.3 and gap)"
         );
-        // The default vertical gap under a larger gap: refused the same way.
-        assert!(applied("[segment]\ngap = 0.4").is_err());
         assert!(applied("[segment]\ngap = 0.1\nvertical_gap = 0.1").is_ok());
+        // A gap above the default vertical gap, with the vertical gap left out: it follows.
+        let c = applied("[segment]\ngap = 0.4").unwrap();
+        assert_eq!(c.prepare.vertical_gap, 0.4);
     }
 }
