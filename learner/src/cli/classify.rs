@@ -110,6 +110,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("{}: the training's settings", args.model.display()))?;
     if let Some(path) = &args.config {
         let file = RunConfigFile::read(path)?;
+        // Every value is checked, used or not: a value out of range is a mistake wherever it
+        // stands, and the same file may be given to `run` next.
+        config
+            .clone()
+            .apply(&file)
+            .with_context(|| path.display().to_string())?;
         for warning in ignored_sections(path, &args.model, &file) {
             eprintln!("warning: {warning}");
         }
