@@ -673,6 +673,63 @@ pub struct RunFiles {
     pub ply: Vec<PathBuf>,
 }
 
+/// Checks, before any work, that an output folder can be written: it is a folder (or does
+/// not exist yet, and the nearest folder above it that does can be written into), so that a
+/// read-only or mistyped `--out` fails at once instead of after the computing. Creates
+/// nothing that stays: the test file is removed, and a folder that does not exist is left to
+/// the writing.
+pub fn check_writable(out: &Path) -> Result<(), RunError> {
+    let refuse = |message: String| RunError::Write {
+        path: out.to_path_buf(),
+        message,
+    };
+    let mut dir = out;
+    loop {
+        match std::fs::metadata(dir) {
+            Ok(m) if m.is_dir() => break,
+            Ok(_) => {
+                return Err(refuse(if dir == out {
+                    "is a file, not a folder".into()
+                } else {
+                    format!("{} is a file, not a folder", dir.display())
+                }));
+            }
+            // Not there, or under something that is not a folder (found further up).
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
+                match dir.parent() {
+                    Some(p) if !p.as_os_str().is_empty() => dir = p,
+                    _ => {
+                        dir = Path::new(".");
+                        break;
+                    }
+                }
+            }
+            Err(e) => return Err(refuse(e.to_string())),
+        }
+    }
+    let probe = dir.join(format!(".tiltscan-write-check-{}", std::process::id()));
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(refuse(if dir == out {
+            format!("cannot write here: {e}")
+        } else {
+            format!("cannot be created in {}: {e}", dir.display())
+        })),
+    }
+}
+
 fn write_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> RunError + '_ {
     move |e| RunError::Write {
         path: path.to_path_buf(),
@@ -1163,6 +1220,25 @@ mod tests {
         assert!(quoted.is_some() && caret == quoted.map(|q| q + 1), "{e}");
         let (q, c) = (lines[quoted.unwrap()], lines[caret.unwrap()]);
         assert_eq!(c.find('^'), q.find('"'), "{e}");
+    }
+
+    /// A folder nothing can be created in, even by root (CI runs as root, so permissions
+    /// cannot show it): /proc.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn an_out_nothing_can_be_written_in_is_refused() {
+        let e = check_writable(Path::new("/proc/tiltscan-out")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("/proc/tiltscan-out: cannot be created in /proc: "),
+            "{msg}"
+        );
+        let e = check_writable(Path::new("/proc")).unwrap_err();
+        assert!(e.to_string().starts_with("/proc: cannot write here: "), "{e}");
+        let tmp = tempfile::tempdir().unwrap();
+        check_writable(tmp.path()).unwrap();
+        check_writable(&tmp.path().join("a/b/c")).unwrap();
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
     }
 
     #[test]

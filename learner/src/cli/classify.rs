@@ -97,6 +97,9 @@ fn ignored_sections(
 
 /// Runs `classify`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if let Some(dir) = &args.out {
+        run::check_writable(dir)?;
+    }
     let classifier = Classifier::load(&args.model)?;
     // Only background, segmentation and normals come from the settings; the words follow the
     // model's vocabulary. They default to the training's, as the model records them; a

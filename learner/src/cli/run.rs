@@ -46,6 +46,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .with_context(|| path.display().to_string())?;
     }
     config.validate()?;
+    // A read-only or mistyped --out is found now, not after the computing.
+    run::check_writable(&args.out)?;
     // A sweep (or merge) writing into --out would report this run beside its own: refused at
     // once, before the corpus is read; held to the end, so none starts meanwhile.
     let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;

@@ -149,6 +149,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // A folder without sweep/ gets its lock after the checks below, so that a refused sweep
     // creates nothing.
     let early = sweep::SweepLock::acquire_if_present(out)?;
+    // A read-only or mistyped --out is found now, not after preparing the corpus.
+    run::check_writable(out)?;
     let start = Instant::now();
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)

@@ -278,6 +278,65 @@ fn sweep_merge_refuses_an_out_of_another_sweep_or_run_and_its_own_shards() {
     }
 }
 
+/// An `--out` that cannot be a folder is refused by `run`, `sweep` and `classify` before any
+/// work: before the corpus (here missing) or the model (here missing) is even read. An `--out`
+/// that does not exist yet passes the check and is not created by it.
+#[test]
+fn an_out_that_cannot_be_a_folder_is_refused_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = tmp.path().join("nonexist");
+    let file = tmp.path().join("afile");
+    std::fs::write(&file, b"not a folder").unwrap();
+    let under = file.join("sub");
+    let model = tmp.path().join("no-model.tslda");
+    for (out, wanted) in [
+        (
+            &file,
+            format!("{}: is a file, not a folder", file.display()),
+        ),
+        (
+            &under,
+            format!(
+                "{}: {} is a file, not a folder",
+                under.display(),
+                file.display()
+            ),
+        ),
+    ] {
+        for command in ["run", "sweep", "classify"] {
+            let mut args: Vec<&std::ffi::OsStr> = vec![command.as_ref()];
+            match command {
+                "classify" => {
+                    args.extend(["--model".as_ref(), model.as_os_str(), corpus.as_os_str()])
+                }
+                "run" => args.extend([corpus.as_os_str(), "--classes".as_ref(), "2".as_ref()]),
+                _ => args.push(corpus.as_os_str()),
+            }
+            args.extend(["--out".as_ref(), out.as_os_str()]);
+            let o = learn(&args);
+            assert!(!o.status.success());
+            let err = String::from_utf8(o.stderr).unwrap();
+            assert!(err.trim_end().ends_with(&wanted), "{command}: {err}");
+        }
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"not a folder");
+    // Not there yet: the check passes (the missing corpus is what fails) and creates nothing.
+    let fresh = tmp.path().join("fresh");
+    let o = learn(&[
+        "run".as_ref(),
+        corpus.as_os_str(),
+        "--classes".as_ref(),
+        "2".as_ref(),
+        "--out".as_ref(),
+        fresh.as_os_str(),
+    ]);
+    let err = String::from_utf8(o.stderr).unwrap();
+    assert!(err.contains("no such file or folder"), "{err}");
+    assert!(!fresh.exists());
+    let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().collect();
+    assert_eq!(left.len(), 1, "only afile: {left:?}");
+}
+
 /// `run` and `sweep` on a corpus folder that is not there name the folder the user gave, as
 /// `inspect` does, not its `scenes/`.
 #[test]
