@@ -1234,7 +1234,10 @@ mod tests {
             "{msg}"
         );
         let e = check_writable(Path::new("/proc")).unwrap_err();
-        assert!(e.to_string().starts_with("/proc: cannot write here: "), "{e}");
+        assert!(
+            e.to_string().starts_with("/proc: cannot write here: "),
+            "{e}"
+        );
         let tmp = tempfile::tempdir().unwrap();
         check_writable(tmp.path()).unwrap();
         check_writable(&tmp.path().join("a/b/c")).unwrap();
