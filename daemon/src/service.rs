@@ -13,6 +13,7 @@ use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use tiltscan_protocol::scene::SceneOutcome;
@@ -228,12 +229,20 @@ pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
     Ok(listener)
 }
 
+/// How long the accept loop pauses after a failed accept. Out of file descriptors (EMFILE),
+/// `accept` fails at once for as long as the clients stay: without the pause the loop would
+/// spin a core and write a warning for every turn.
+pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
+/// The least time between two warnings about failed accepts (each with the count since).
+const ACCEPT_WARNING_EVERY: Duration = Duration::from_secs(10);
+
 /// Accepts clients until `shutdown` turns true; each client is served by its own task.
 pub async fn serve(
     listener: UnixListener,
     control: Arc<dyn Control>,
     mut shutdown: watch::Receiver<bool>,
 ) {
+    let mut failures = AcceptFailures::default();
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
@@ -245,7 +254,10 @@ pub async fn serve(
                         }
                     });
                 }
-                Err(e) => warn!(%e, "accepting a control client"),
+                Err(e) => {
+                    failures.failed(&e, tokio::time::Instant::now());
+                    tokio::time::sleep(ACCEPT_BACKOFF).await;
+                }
             },
             changed = shutdown.changed() => {
                 if changed.is_err() || *shutdown.borrow() {
@@ -253,6 +265,36 @@ pub async fn serve(
                 }
             }
         }
+    }
+}
+
+/// Failed accepts since the last warning, and when that was.
+#[derive(Debug, Default)]
+pub struct AcceptFailures {
+    /// Failures not warned about yet.
+    pub since_warning: u64,
+    /// When the last warning was written.
+    pub warned_at: Option<tokio::time::Instant>,
+}
+
+impl AcceptFailures {
+    /// Counts a failure; warns at most every [`ACCEPT_WARNING_EVERY`], with the count.
+    /// Returns whether it warned.
+    pub fn failed(&mut self, e: &io::Error, now: tokio::time::Instant) -> bool {
+        self.since_warning += 1;
+        let due = self
+            .warned_at
+            .is_none_or(|t| now.saturating_duration_since(t) >= ACCEPT_WARNING_EVERY);
+        if due {
+            warn!(
+                %e,
+                failures = self.since_warning,
+                "accepting control clients (out of file descriptors? too many clients connected)"
+            );
+            self.since_warning = 0;
+            self.warned_at = Some(now);
+        }
+        due
     }
 }
 
@@ -441,7 +483,20 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
     loop {
         let scenes = tokio::select! {
             job = worker.jobs.recv() => match job { Some(n) => n, None => break },
-            _ = crate::capture::engine::stop_requested(&mut stop) => break,
+            _ = crate::capture::engine::stop_requested(&mut stop) => {
+                if worker.shutting_down.load(Ordering::SeqCst) {
+                    break;
+                }
+                // A `stop` of a capture accepted but not begun yet: it ends that capture, not
+                // the service. Under the status lock, so no capture is accepted meanwhile.
+                let mut s = lock(&worker.status);
+                while worker.jobs.try_recv().is_ok() {}
+                if s.state != State::Failed {
+                    s.state = State::Idle;
+                }
+                worker.stop.send_replace(false);
+                continue;
+            }
         };
         info!(scenes, "capture requested");
         for _ in 0..scenes {

@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use serde_json::Value;
 use tiltscan_daemon::service::{
-    Busy, Control, MAX_REQUEST_LEN, MAX_SKIPPED_LEN, State, Status, bind_socket, capture_job,
-    handle_line, run_job, serve,
+    ACCEPT_BACKOFF, AcceptFailures, Busy, Control, MAX_REQUEST_LEN, MAX_SKIPPED_LEN, State, Status,
+    bind_socket, capture_job, handle_line, run_job, serve,
 };
 use tiltscan_protocol::scene::{ScanField, SceneOutcome, Strategy};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -280,6 +280,63 @@ async fn the_service_captures_on_request_and_answers_a_second_client() {
     assert_eq!(second.header.scene, 1);
     // Parked after the job.
     assert_eq!(rig.lock().unwrap().ramp.to, 0.0);
+}
+
+#[test]
+fn failed_accepts_are_warned_about_every_ten_seconds_with_a_count() {
+    let mut f = AcceptFailures::default();
+    let e = std::io::Error::from_raw_os_error(24); // EMFILE
+    let t0 = tokio::time::Instant::now();
+    assert!(f.failed(&e, t0));
+    // At the backoff's pace, ten seconds of failures are one warning, then the next says 100.
+    let mut warned = 0;
+    for i in 1..100u32 {
+        warned += u32::from(f.failed(&e, t0 + ACCEPT_BACKOFF * i));
+    }
+    assert_eq!((warned, f.since_warning), (0, 99));
+    assert!(f.failed(&e, t0 + ACCEPT_BACKOFF * 100));
+    assert_eq!(f.since_warning, 0);
+}
+
+/// Waits (in virtual time) until `job`'s status satisfies `done`.
+async fn until(job: &impl Control, done: impl Fn(&Status) -> bool) -> Status {
+    tokio::time::timeout(Duration::from_secs(60), async {
+        loop {
+            let s = job.status();
+            if done(&s) {
+                return s;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await
+    .unwrap_or_else(|_| panic!("still {:?} after 60 s", job.status()))
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_stop_before_the_capture_begins_ends_that_capture_not_the_service() {
+    // Whichever the worker sees first, the job or the stop: eight rounds, so that a worker
+    // that ended on the stop would be caught.
+    for _ in 0..8 {
+        let dir = tempfile::tempdir().unwrap();
+        let rig = rig(Faults::default());
+        let s = settings(Strategy::StepAndScan, -2.0, 2.0, 1.0);
+        let mut capturer = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+        let corpus = corpus(&dir.path().join("corpus"), &capturer);
+        let (job, worker) = capture_job();
+        // Accepted, then stopped before the worker has looked at its queue.
+        job.capture(1).unwrap();
+        assert!(job.stop());
+        let worker = tokio::spawn(async move { run_job(worker, &mut capturer, &corpus).await });
+        until(&job, |s| s.state == State::Idle).await;
+        assert!(!worker.is_finished(), "the service ended on a stop");
+        // It takes the next capture and completes it.
+        job.capture(1).unwrap();
+        let s = until(&job, |s| s.state == State::Idle && s.completed == 1).await;
+        assert_eq!(s.last_outcome.as_deref(), Some("complete"));
+        job.shutdown();
+        assert!(worker.await.unwrap().is_none());
+    }
 }
 
 /// `tiltscand ctl` without a service: a missing socket and one left by a daemon that is gone
