@@ -99,6 +99,11 @@ pub struct Status {
     /// What the scanner's status bytes reported during the last scene beyond normal operation,
     /// e.g. `front screen polluted in 120 of 401 scans`; empty when nothing.
     pub scanner_warnings: Vec<String>,
+    /// Scans of the last scene the scanner did not deliver (CRC errors, a busy host), counted
+    /// from the gaps between acquisition times of a continuous sweep.
+    pub last_missing_scans: u32,
+    /// Scans of the last scene whose hinge readings were too far apart for a precise pitch.
+    pub last_wide_brackets: u32,
     /// The last error, if any.
     pub last_error: Option<String>,
 }
@@ -521,7 +526,18 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
             s.scanner_conditions.clear();
             match result {
                 Ok(report) => {
+                    if report.missing_scans > 0 || report.wide_brackets > 0 {
+                        warn!(
+                            scene = %report.path.display(),
+                            missing_scans = report.missing_scans,
+                            wide_brackets = report.wide_brackets,
+                            "scans missing (not delivered by the scanner) or with hinge \
+                             readings too far apart for a precise pitch"
+                        );
+                    }
                     s.completed += 1;
+                    s.last_missing_scans = report.missing_scans;
+                    s.last_wide_brackets = report.wide_brackets;
                     s.scanner_warnings = report.scanner_warnings();
                     s.last_scene = Some(report.path);
                     s.last_outcome = Some(match report.outcome {

@@ -195,6 +195,18 @@ fn status_text(status: &Value) -> String {
     for warning in words("scanner_warnings") {
         line(&mut out, "scanner", format!("last scene: {warning}"));
     }
+    let count = |key: &str| status[key].as_u64().unwrap_or(0);
+    let (missing, wide) = (count("last_missing_scans"), count("last_wide_brackets"));
+    if missing > 0 || wide > 0 {
+        line(
+            &mut out,
+            "scans",
+            format!(
+                "last scene: {missing} missing, {wide} with hinge readings too far apart for a \
+                 precise pitch"
+            ),
+        );
+    }
     if let Some(error) = status["last_error"].as_str() {
         line(&mut out, "last error", error.to_owned());
     }
@@ -307,6 +319,7 @@ mod tests {
             "last_outcome": "complete",
             "scanner_conditions": ["front screen polluted"],
             "scanner_warnings": ["front screen polluted in 31 of 182 scans"],
+            "last_missing_scans": 3, "last_wide_brackets": 0,
             "last_error": null
         });
         assert_eq!(
@@ -315,7 +328,9 @@ mod tests {
              job        1 of 2 scenes done\n\
              last scene /c/scenes/000006.scan: complete\n\
              scanner    now: front screen polluted\n\
-             scanner    last scene: front screen polluted in 31 of 182 scans\n"
+             scanner    last scene: front screen polluted in 31 of 182 scans\n\
+             scans      last scene: 3 missing, 0 with hinge readings too far apart for a \
+             precise pitch\n"
         );
         assert!(busy(&status));
         let idle = json!({"state": "idle", "requested": 0, "completed": 0, "scene": null,

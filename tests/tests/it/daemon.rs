@@ -822,6 +822,31 @@ impl Client {
 }
 
 #[test]
+fn the_service_reports_the_scans_a_scene_is_missing() {
+    let _real_time = crate::real_time_blocking();
+    // One scan in ten with a bad checksum: dropped by the driver, missing from the scene.
+    let sim = Sim::start(13, &["--fault", "lms:crc=0.1"]);
+    let dir = tempfile::tempdir().unwrap();
+    let service = Service::start(&sim, dir.path());
+    let mut a = Client::connect(&service.socket);
+    assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
+    let idle = a.wait_idle();
+    let missing = idle["status"]["last_missing_scans"].as_u64().unwrap();
+    assert!(missing > 0, "{idle}");
+    let out = Command::new(tiltscand())
+        .args(["ctl", "--socket"])
+        .arg(&service.socket)
+        .arg("status")
+        .output()
+        .unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains(&format!("scans      last scene: {missing} missing, ")),
+        "{text}"
+    );
+}
+
+#[test]
 fn the_service_shows_a_polluted_window_while_capturing_and_after() {
     let _real_time = crate::real_time_blocking();
     let sim = Sim::start(12, &["--fault", "lms:status=90"]);
