@@ -76,7 +76,14 @@ fn run() -> anyhow::Result<ExitCode> {
             cli::run::init_logging(tiltscan_daemon::config::LogFormat::Human, "warn");
             cli::capture::run(&args)
         }
-        Command::Run(args) => cli::run::run(&args.config),
+        Command::Run(args) => match cli::run::run(&args.config) {
+            // Said once, with a status the unit does not restart on: see EXIT_CONFIG.
+            Err(e) if cli::run::is_configuration_error(&e) => {
+                eprintln!("tiltscand: {}", tiltscan_protocol::error_line(e.as_ref()));
+                Ok(ExitCode::from(cli::run::EXIT_CONFIG))
+            }
+            other => other,
+        },
         Command::Ctl(args) => cli::ctl::run(&args),
         Command::Decode(args) => run_decode(&args),
     }

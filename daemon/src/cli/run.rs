@@ -44,6 +44,40 @@ fn colours(terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
     terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
+/// The exit status of a start-up error no restart can cure: a config that does not fit
+/// itself, the corpus it names or the module (sysexits' `EX_CONFIG`). The systemd unit lists it
+/// in `RestartPreventExitStatus=`, so such a service stops once, with the error in the journal,
+/// instead of resetting the hinge every few seconds forever.
+pub const EXIT_CONFIG: u8 = 78;
+
+/// Whether `e` is an error of the config rather than of the devices or the disk: see
+/// [`EXIT_CONFIG`].
+pub fn is_configuration_error(e: &anyhow::Error) -> bool {
+    use tiltscan_daemon::capture::CaptureError;
+    use tiltscan_daemon::config::ConfigError;
+    use tiltscan_daemon::hinge::HingeError;
+    use tiltscan_daemon::store::StoreError;
+    e.chain().any(|cause| {
+        matches!(
+            cause.downcast_ref::<ConfigError>(),
+            Some(ConfigError::Parse { .. } | ConfigError::Invalid { .. })
+        ) || matches!(
+            cause.downcast_ref::<StoreError>(),
+            Some(StoreError::BadCorpus { .. })
+        ) || matches!(
+            cause.downcast_ref::<CaptureError>(),
+            Some(CaptureError::OutOfLimits { .. } | CaptureError::Plan(_))
+        ) || matches!(
+            cause.downcast_ref::<HingeError>(),
+            Some(
+                HingeError::LimitsBeyondModule { .. }
+                    | HingeError::OutsideLimits { .. }
+                    | HingeError::BadSetting(_)
+            )
+        )
+    })
+}
+
 /// Runs the service with the config at `path`; the socket is removed at exit, also when the
 /// devices cannot be brought up.
 pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
@@ -185,7 +219,40 @@ async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static
 
 #[cfg(test)]
 mod tests {
-    use super::{colours, service_boot_wait};
+    use super::{colours, is_configuration_error, service_boot_wait};
+
+    #[test]
+    fn errors_of_the_config_are_told_from_those_of_the_devices() {
+        use tiltscan_daemon::capture::CaptureError;
+        use tiltscan_daemon::store::StoreError;
+        let bad_corpus = anyhow::Error::new(StoreError::BadCorpus {
+            path: "/c/corpus.toml".into(),
+            reason: "the corpus's capture are ...; capture into another directory".into(),
+        });
+        assert!(is_configuration_error(&bad_corpus));
+        let range = anyhow::Error::new(CaptureError::OutOfLimits {
+            from: -30.0,
+            to: 30.0,
+            min: -20.0,
+            max: 20.0,
+        })
+        .context("starting");
+        assert!(is_configuration_error(&range));
+        let config = tiltscan_daemon::config::Config::parse("x", std::path::Path::new("a.toml"))
+            .map_err(anyhow::Error::new)
+            .unwrap_err();
+        assert!(is_configuration_error(&config));
+        // Devices and disks may come back: a restart is right for them.
+        let io = anyhow::Error::new(std::io::Error::other("no such device"));
+        assert!(!is_configuration_error(&io));
+        let missing = tiltscan_daemon::config::Config::load(std::path::Path::new("/nonexistent"))
+            .map_err(anyhow::Error::new)
+            .unwrap_err();
+        assert!(
+            !is_configuration_error(&missing),
+            "a file not there yet may appear"
+        );
+    }
 
     #[test]
     fn the_service_waits_the_scanners_boot_time() {

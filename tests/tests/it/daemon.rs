@@ -469,6 +469,41 @@ fn hinge_limits_asked_for_are_set_on_the_module_and_hold_every_move() {
     assert!((h.max_rad.to_degrees() - 20.0).abs() < 1e-4, "{h:?}");
 }
 
+/// `run` with a config that cannot work exits 78 (EX_CONFIG), which the systemd unit does not
+/// restart on; a config file not there (yet) exits 1, which it does.
+#[test]
+fn run_exits_78_on_a_config_error_and_1_on_a_missing_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiltscand.toml");
+    let example = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../daemon/examples/tiltscand.toml"),
+    )
+    .unwrap();
+    let bad = example.replace("module_id = 11", "module_id = 40");
+    assert_ne!(bad, example);
+    std::fs::write(&config, bad).unwrap();
+    let out = Command::new(tiltscand())
+        .args(["run", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("hinge.module_id"), "{err}");
+    let unit = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../daemon/examples/tiltscand.service"),
+    )
+    .unwrap();
+    assert!(unit.contains("\nRestartPreventExitStatus=78\n"), "{unit}");
+    let out = Command::new(tiltscand())
+        .args(["run", "--config"])
+        .arg(dir.path().join("not-there.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+}
+
 fn sweep_args() -> Vec<&'static str> {
     vec![
         "--scenes",
