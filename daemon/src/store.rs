@@ -45,6 +45,11 @@ use std::thread;
 use tiltscan_protocol::corpus::{
     self, CORPUS_FILE, CorpusInfo, SCENES_DIR, SceneFileName, parse_scene_file_name,
 };
+
+/// The file in a corpus directory holding the number the next scene gets (one past the
+/// highest ever given), so that numbers stay unique when scenes are moved off the robot.
+/// Readers of the corpus do not need it.
+pub const NEXT_SCENE_FILE: &str = "next_scene";
 use tiltscan_protocol::scene::{
     MAGIC, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader, SceneWriteError,
     SceneWriter, Tail, Truncation,
@@ -461,16 +466,54 @@ impl Corpus {
     }
 
     /// The number the next scene gets: one past the highest number in use, closed, partial or
-    /// set aside as unreadable.
+    /// set aside as unreadable, and never below the corpus's [`NEXT_SCENE_FILE`], so that
+    /// scenes moved off the robot (to free its disk) do not have their numbers given again.
     pub fn next_scene_number(&self) -> Result<u64, StoreError> {
         let files = self.scene_files()?;
-        Ok(files
+        let present = files
             .iter()
             .map(|(n, _)| n.number())
             .chain(self.unreadable_numbers()?)
             .map(|n| n.saturating_add(1))
             .max()
-            .unwrap_or(0))
+            .unwrap_or(0);
+        Ok(present.max(self.recorded_next()?.unwrap_or(0)))
+    }
+
+    /// The number [`NEXT_SCENE_FILE`] holds, if the file is there.
+    fn recorded_next(&self) -> Result<Option<u64>, StoreError> {
+        let path = self.root.join(NEXT_SCENE_FILE);
+        match fs::read_to_string(&path) {
+            Ok(text) => text
+                .trim()
+                .parse::<u64>()
+                .map(Some)
+                .map_err(|_| StoreError::BadCorpus {
+                    path: path.clone(),
+                    reason: format!(
+                        "{:?} is not a scene number (the number the next scene gets); put the \
+                         number one past the highest scene ever captured here, or remove the \
+                         file if no scene was ever moved away",
+                        text.trim()
+                    ),
+                }),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(io_err(&path)(e)),
+        }
+    }
+
+    /// Records that `number` is taken: [`NEXT_SCENE_FILE`] becomes `number + 1` if that is
+    /// higher, by a rename, so the file always holds one whole number. Not fsynced: until the
+    /// kernel writes it, the scene file itself keeps its number in use.
+    fn record_taken(&self, number: u64) -> Result<(), StoreError> {
+        let next = number.saturating_add(1);
+        if self.recorded_next()?.is_some_and(|n| n >= next) {
+            return Ok(());
+        }
+        let path = self.root.join(NEXT_SCENE_FILE);
+        let tmp = self.root.join(format!("{NEXT_SCENE_FILE}.tmp"));
+        fs::write(&tmp, format!("{next}\n")).map_err(io_err(&tmp))?;
+        fs::rename(&tmp, &path).map_err(io_err(&path))
     }
 
     /// Closes or removes every `.partial` scene left by a crash. Call before capturing.
@@ -598,6 +641,7 @@ impl Corpus {
             }
         })?;
         sync_dir(&self.scenes)?;
+        self.record_taken(header.scene)?;
         Ok(SceneFile {
             writer,
             partial,

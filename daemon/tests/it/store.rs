@@ -4,7 +4,9 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
-use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreError, StoreOptions};
+use tiltscan_daemon::store::{
+    Corpus, CorpusLock, NEXT_SCENE_FILE, Recovered, StoreError, StoreOptions,
+};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::scene::{
     Calibration, CaptureSettings, HingeInfo, MAGIC, RangeUnit, ScanField, ScanRecord, ScannerInfo,
@@ -174,6 +176,46 @@ fn closed_scenes_get_their_final_name_only_when_complete() {
     assert_eq!(corpus.next_scene_number().unwrap(), 1);
     // A scene number is never reused.
     assert!(corpus.begin_scene(&header(0)).is_err());
+}
+
+#[test]
+fn scene_numbers_are_not_given_again_after_scenes_are_moved_away() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = Corpus::open_or_create(tmp.path(), &info(), StoreOptions::default()).unwrap();
+    for n in 0..3 {
+        let scene = corpus.begin_scene(&header(n)).unwrap();
+        scene.close(SceneOutcome::Complete).unwrap();
+    }
+    let next = tmp.path().join(NEXT_SCENE_FILE);
+    assert_eq!(fs::read_to_string(&next).unwrap(), "3\n");
+    // Offloaded to free the disk: the next scene is still 3, not 0.
+    for n in 0..3 {
+        fs::remove_file(tmp.path().join(format!("scenes/{n:06}.scan"))).unwrap();
+    }
+    assert_eq!(corpus.next_scene_number().unwrap(), 3);
+    // A corpus written before the file existed: the scenes there count, as before.
+    fs::remove_file(&next).unwrap();
+    assert_eq!(corpus.next_scene_number().unwrap(), 0);
+    corpus
+        .begin_scene(&header(5))
+        .unwrap()
+        .close(SceneOutcome::Complete)
+        .unwrap();
+    assert_eq!(corpus.next_scene_number().unwrap(), 6);
+    // Never lowered by an older number.
+    corpus
+        .begin_scene(&header(4))
+        .unwrap()
+        .close(SceneOutcome::Complete)
+        .unwrap();
+    assert_eq!(fs::read_to_string(&next).unwrap(), "6\n");
+    // A file that is not a number is an error naming it, never a reason to reuse numbers.
+    fs::write(&next, "six").unwrap();
+    let e = corpus.next_scene_number().unwrap_err().to_string();
+    assert!(
+        e.contains(NEXT_SCENE_FILE) && e.contains("not a scene number"),
+        "{e}"
+    );
 }
 
 #[test]
