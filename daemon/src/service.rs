@@ -283,7 +283,7 @@ pub struct AcceptFailures {
 }
 
 impl AcceptFailures {
-    /// Counts a failure; warns at most every [`ACCEPT_WARNING_EVERY`], with the count.
+    /// Counts a failure; warns at most every ten seconds, with the count.
     /// Returns whether it warned.
     pub fn failed(&mut self, e: &io::Error, now: tokio::time::Instant) -> bool {
         self.since_warning += 1;
