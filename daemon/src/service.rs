@@ -83,11 +83,11 @@ pub struct Status {
     pub completed: u32,
     /// The scene being captured.
     pub scene: Option<u64>,
-    /// Scans written to it so far.
+    /// Scans written to it so far (0 between scenes).
     pub scans: u32,
-    /// Scans it is planned to have.
+    /// Scans it is planned to have (0 between scenes).
     pub expected: u32,
-    /// The last scan's pitch, degrees.
+    /// Its last scan's pitch, degrees (`None` between scenes).
     pub pitch_deg: Option<f64>,
     /// What the last scan's status byte reports beyond normal operation, while a scene is
     /// being captured (e.g. `front screen polluted`); empty when nothing, or between scenes.
@@ -522,7 +522,12 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
                 .capture_scene(corpus, &mut stop, &mut progress)
                 .await;
             let mut s = lock(&worker.status);
+            // Between scenes nothing is being captured: no scan count or pitch of one, also
+            // after a scene that failed.
             s.scene = None;
+            s.scans = 0;
+            s.expected = 0;
+            s.pitch_deg = None;
             s.scanner_conditions.clear();
             match result {
                 Ok(report) => {

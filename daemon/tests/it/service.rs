@@ -253,6 +253,10 @@ async fn the_service_captures_on_request_and_answers_a_second_client() {
     let idle = a.wait_idle().await;
     assert_eq!(idle["status"]["completed"], 1);
     assert_eq!(idle["status"]["last_outcome"], "stopped by request");
+    // Nothing being captured: no scene, scan count or pitch left over from the last one.
+    assert_eq!(idle["status"]["scene"], Value::Null);
+    assert_eq!(idle["status"]["scans"], 0);
+    assert_eq!(idle["status"]["pitch_deg"], Value::Null);
     // The service takes the next job.
     assert_eq!(
         a.ask(r#"{"cmd":"capture","scenes":1}"#).await["accepted"],
