@@ -204,7 +204,8 @@ impl Drop for CorpusLock {
 impl CorpusLock {
     /// Takes the lock of the corpus at `root` (created if needed), or fails at once with
     /// [`StoreError::Locked`] if another process (or another open of it in this one) holds it.
-    /// Writes this process's id into the lock file, for the message the next one gets.
+    /// Writes this process's id into the lock file, for the message the next one gets (best
+    /// effort: a full disk must not keep the corpus from being opened).
     pub fn acquire(root: &Path) -> Result<Self, StoreError> {
         fs::create_dir_all(root).map_err(io_err(root))?;
         let path = root.join(corpus::LOCK_FILE);
@@ -221,7 +222,9 @@ impl CorpusLock {
             Err(fs::TryLockError::WouldBlock) => {
                 let mut text = String::new();
                 // The pid is only for the message: an unreadable one is left out.
-                let holder = file
+                // At most a line's worth: `pid N` is all a lock file holds.
+                let holder = (&mut file)
+                    .take(64)
                     .read_to_string(&mut text)
                     .ok()
                     .and_then(|_| text.trim().strip_prefix("pid ")?.parse().ok());
@@ -229,9 +232,15 @@ impl CorpusLock {
             }
             Err(fs::TryLockError::Error(e)) => return Err(io_err(&path)(e)),
         }
-        file.set_len(0)
+        // The lock is the kernel's; the pid is only for the next one's message. On a full disk
+        // it cannot be written, and the service must still start, so that `ctl status` can say
+        // what is wrong.
+        if let Err(e) = file
+            .set_len(0)
             .and_then(|()| writeln!(file, "pid {}", std::process::id()))
-            .map_err(io_err(&path))?;
+        {
+            tracing::warn!(path = %path.display(), %e, "cannot write the pid into the corpus lock");
+        }
         Ok(Self {
             root: root.to_path_buf(),
             file,

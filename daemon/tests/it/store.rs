@@ -178,6 +178,24 @@ fn closed_scenes_get_their_final_name_only_when_complete() {
     assert!(corpus.begin_scene(&header(0)).is_err());
 }
 
+/// A full disk: the pid cannot be written into the lock file, and the corpus still opens (so
+/// that the service starts and can report what is wrong). /dev/full fails every write with
+/// ENOSPC, as a full card does.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_lock_file_that_cannot_be_written_still_locks() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::os::unix::fs::symlink("/dev/full", tmp.path().join("corpus.lock")).unwrap();
+    let lock = CorpusLock::acquire(tmp.path()).unwrap();
+    // Still the one writer.
+    let again = CorpusLock::acquire(tmp.path()).unwrap_err();
+    assert!(
+        matches!(again, StoreError::Locked { holder: None, .. }),
+        "{again}"
+    );
+    drop(lock);
+}
+
 #[test]
 fn scene_numbers_are_not_given_again_after_scenes_are_moved_away() {
     let tmp = tempfile::tempdir().unwrap();
