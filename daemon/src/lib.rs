@@ -14,6 +14,8 @@ pub mod lms;
 
 pub mod store;
 
+pub mod throttle;
+
 pub mod transport;
 
 pub mod service;

@@ -238,9 +238,6 @@ pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
 /// `accept` fails at once for as long as the clients stay: without the pause the loop would
 /// spin a core and write a warning for every turn.
 pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
-/// The least time between two warnings about failed accepts (each with the count since).
-const ACCEPT_WARNING_EVERY: Duration = Duration::from_secs(10);
-
 /// Accepts clients until `shutdown` turns true; each client is served by its own task.
 pub async fn serve(
     listener: UnixListener,
@@ -273,33 +270,23 @@ pub async fn serve(
     }
 }
 
-/// Failed accepts since the last warning, and when that was.
-#[derive(Debug, Default)]
-pub struct AcceptFailures {
-    /// Failures not warned about yet.
-    pub since_warning: u64,
-    /// When the last warning was written.
-    pub warned_at: Option<tokio::time::Instant>,
-}
+/// Failed accepts since the last warning, and when that was: a warning every ten seconds at
+/// most.
+pub type AcceptFailures = crate::throttle::Throttle<10_000>;
 
 impl AcceptFailures {
     /// Counts a failure; warns at most every ten seconds, with the count.
     /// Returns whether it warned.
     pub fn failed(&mut self, e: &io::Error, now: tokio::time::Instant) -> bool {
-        self.since_warning += 1;
-        let due = self
-            .warned_at
-            .is_none_or(|t| now.saturating_duration_since(t) >= ACCEPT_WARNING_EVERY);
-        if due {
-            warn!(
-                %e,
-                failures = self.since_warning,
-                "accepting control clients (out of file descriptors? too many clients connected)"
-            );
-            self.since_warning = 0;
-            self.warned_at = Some(now);
-        }
-        due
+        let Some(failures) = self.count(now) else {
+            return false;
+        };
+        warn!(
+            %e,
+            failures,
+            "accepting control clients (out of file descriptors? too many clients connected)"
+        );
+        true
     }
 }
 

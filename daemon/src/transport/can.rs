@@ -389,30 +389,16 @@ pub fn error_frame_verdict(frame: socketcan::CanErrorFrame) -> ErrorFrameVerdict
 
 /// Error frames come in floods (one per unacknowledged frame): one warning a second at most,
 /// with the count since the last.
-#[derive(Debug, Default)]
-struct ErrorFrameLog {
-    since_warning: u64,
-    warned_at: Option<Instant>,
-}
+type ErrorFrameLog = crate::throttle::Throttle<1000>;
 
-/// The least time between two warnings about error frames.
-const ERROR_FRAME_WARNING_EVERY: Duration = Duration::from_secs(1);
+/// The least time between two warnings about error frames (named for the tests).
+#[cfg(test)]
+const ERROR_FRAME_WARNING_EVERY: Duration = ErrorFrameLog::EVERY;
 
 impl ErrorFrameLog {
     fn transient(&mut self, bus: &str, detail: &str, now: Instant) {
-        self.since_warning += 1;
-        let due = self
-            .warned_at
-            .is_none_or(|t| now.saturating_duration_since(t) >= ERROR_FRAME_WARNING_EVERY);
-        if due {
-            tracing::warn!(
-                bus,
-                error = detail,
-                frames = self.since_warning,
-                "CAN controller reports errors"
-            );
-            self.since_warning = 0;
-            self.warned_at = Some(now);
+        if let Some(frames) = self.count(now) {
+            tracing::warn!(bus, error = detail, frames, "CAN controller reports errors");
         }
     }
 }
