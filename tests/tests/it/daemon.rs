@@ -859,15 +859,24 @@ impl Client {
 #[test]
 fn the_service_reports_the_scans_a_scene_is_missing() {
     let _real_time = crate::real_time_blocking();
-    // One scan in ten with a bad checksum: dropped by the driver, missing from the scene.
-    let sim = Sim::start(13, &["--fault", "lms:crc=0.1"]);
+    // One frame in five with a bad checksum: a scan so hit is dropped by the driver and missing
+    // from the scene. Only a gap between two kept scans counts, and which frames fall inside
+    // the ~19-scan sweep depends on timing: a scene has no gap with a chance of about
+    // 0.8^17 ≈ 2 %, so up to four scenes are captured until one has (about 2e-7 that none does).
+    let sim = Sim::start(13, &["--fault", "lms:crc=0.2"]);
     let dir = tempfile::tempdir().unwrap();
     let service = Service::start(&sim, dir.path());
     let mut a = Client::connect(&service.socket);
-    assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
-    let idle = a.wait_idle();
-    let missing = idle["status"]["last_missing_scans"].as_u64().unwrap();
-    assert!(missing > 0, "{idle}");
+    let mut missing = 0;
+    for _ in 0..4 {
+        assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
+        let idle = a.wait_idle();
+        missing = idle["status"]["last_missing_scans"].as_u64().unwrap();
+        if missing > 0 {
+            break;
+        }
+    }
+    assert!(missing > 0, "four scenes without a gap in their scans");
     let out = Command::new(tiltscand())
         .args(["ctl", "--socket"])
         .arg(&service.socket)
