@@ -27,7 +27,9 @@ pub struct RxChunk {
 /// `recv` must be cancel-safe (drivers race it against timeouts): a chunk is either returned
 /// or stays queued.
 pub trait SerialLink: Send {
-    /// Sends the bytes at the current line rate, as one write so the device sees no gaps.
+    /// Sends the bytes at the current line rate, with no gap the device would take for the
+    /// telegram's end (a real port spaces them at 500000 baud, see [`serial`]); returns once
+    /// they are written.
     fn send(&mut self, bytes: &[u8]) -> impl Future<Output = Result<(), SerialError>> + Send;
     /// Waits for the next received bytes.
     fn recv(&mut self) -> impl Future<Output = Result<RxChunk, SerialError>> + Send;

@@ -1,16 +1,21 @@
 //! A real serial port (or a pseudo-terminal) through the `serialport` crate.
 //!
 //! A blocking reader thread owns a clone of the port and forwards what it reads, time-stamped,
-//! through a channel; writes are single `write_all` calls of a whole telegram (at most a few
-//! dozen bytes, which the kernel buffers at once), so they do not need a thread of their own.
+//! through a channel. Up to 38400 baud a write is a single `write_all` of a whole telegram (at
+//! most a few dozen bytes, which the kernel buffers at once) and needs no thread of its own.
 //!
 //! At 500000 baud a byte lasts 20 µs, and a telegram written at once leaves with its bytes
 //! 20 µs apart, while the LMS wants at least 55 µs between the bytes it is sent (TL §4.3,
 //! reference §3.2 and §8 item 10; Player busy-waits ≥ 60 µs, sicktoolbox spaces every byte
 //! 55 µs). There each byte is written on its own, drained (`tcdrain`) and followed by a pause of
-//! at least [`MIN_TX_GAP`] before the next. Requests are rare and short (7 to 41 bytes, a few
-//! milliseconds of blocking at most); the scans the LMS streams are not affected. At 38400 baud
-//! and below one byte already lasts 260 µs or more, and the telegram goes out in one write.
+//! at least [`MIN_TX_GAP`] before the next. That write blocks for as long as the bytes take to
+//! leave: 41 × (55 µs + one `tcdrain`), and a USB adapter's `tcdrain` can take a USB round trip
+//! (about a millisecond) a byte. It runs on a blocking thread of tokio's pool, on a duplicate of
+//! the port's descriptor, so the daemon's single runtime thread goes on polling the hinge
+//! meanwhile; a later send, rate change or input clear waits for it first, so telegrams never
+//! interleave, even when the sending future was dropped half-way. The scans the LMS streams are
+//! not affected. At 38400 baud and below one byte already lasts 260 µs or more, and the
+//! telegram goes out in one write.
 
 use std::io::{self, Read, Write};
 use std::sync::Arc;
@@ -129,6 +134,8 @@ pub struct SerialPortLink {
     rx: mpsc::Receiver<Result<RxChunk, io::Error>>,
     stop: Arc<AtomicBool>,
     reader: Option<JoinHandle<()>>,
+    /// A byte-spaced write still running on the blocking pool (see the module documentation).
+    writing: Option<tokio::task::JoinHandle<io::Result<()>>>,
 }
 
 impl SerialPortLink {
@@ -179,6 +186,7 @@ impl SerialPortLink {
             rx,
             stop,
             reader: Some(reader),
+            writing: None,
         })
     }
 }
@@ -231,6 +239,31 @@ fn read_loop(mut port: TTYPort, tx: &mpsc::Sender<Result<RxChunk, io::Error>>, s
     }
 }
 
+impl SerialPortLink {
+    fn io_error(&self, source: io::Error) -> SerialError {
+        SerialError::Io {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Waits for a byte-spaced write still running, and returns its error if it failed. A
+    /// caller dropped while waiting leaves the write to the next caller.
+    async fn finish_write(&mut self) -> Result<(), SerialError> {
+        let Some(writing) = self.writing.as_mut() else {
+            return Ok(());
+        };
+        let done = writing.await;
+        self.writing = None;
+        match done {
+            Ok(result) => result.map_err(|e| self.io_error(e)),
+            Err(e) => Err(self.io_error(io::Error::other(format!(
+                "the thread writing to the port failed: {e}"
+            )))),
+        }
+    }
+}
+
 impl Drop for SerialPortLink {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
@@ -243,17 +276,23 @@ impl Drop for SerialPortLink {
 
 impl SerialLink for SerialPortLink {
     async fn send(&mut self, bytes: &[u8]) -> Result<(), SerialError> {
-        // Up to 38400 baud no tcdrain here: it would block the executor for the whole
-        // transmission; the kernel sends the buffered bytes back to back. `set_baud` drains
-        // first. At 500000 baud the bytes are spaced (see the module documentation): the
-        // blocking sleep is ≥ 55 µs a byte, far below the LMS's 6 ms limit on gaps.
-        write_telegram(&mut self.port, bytes, self.baud, || {
-            std::thread::sleep(MIN_TX_GAP);
-        })
-        .map_err(|source| SerialError::Io {
-            path: self.path.clone(),
-            source,
-        })
+        self.finish_write().await?;
+        if !spaces_bytes(self.baud) {
+            // No tcdrain here: it would block the executor for the whole transmission; the
+            // kernel sends the buffered bytes back to back. `set_baud` drains first.
+            return self.port.write_all(bytes).map_err(|e| self.io_error(e));
+        }
+        // At 500000 baud the bytes are spaced (see the module documentation), off the runtime
+        // thread: ≥ 55 µs a byte, far below the LMS's 6 ms limit on gaps.
+        let mut port = self
+            .port
+            .try_clone_native()
+            .map_err(|e| self.io_error(io::Error::other(e)))?;
+        let (bytes, baud) = (bytes.to_vec(), self.baud);
+        self.writing = Some(tokio::task::spawn_blocking(move || {
+            write_telegram(&mut port, &bytes, baud, || std::thread::sleep(MIN_TX_GAP))
+        }));
+        self.finish_write().await
     }
 
     async fn recv(&mut self) -> Result<RxChunk, SerialError> {
@@ -280,6 +319,7 @@ impl SerialLink for SerialPortLink {
 
     async fn set_baud(&mut self, baud: u32) -> Result<(), SerialError> {
         // Whatever is still queued must leave at the old rate.
+        self.finish_write().await?;
         self.port.flush().map_err(|source| SerialError::Io {
             path: self.path.clone(),
             source,
@@ -295,6 +335,8 @@ impl SerialLink for SerialPortLink {
     }
 
     async fn clear_input(&mut self) -> Result<(), SerialError> {
+        // A request still leaving may yet be answered: clear after it has left.
+        self.finish_write().await?;
         self.port
             .clear(ClearBuffer::Input)
             .map_err(|e| SerialError::Io {
@@ -392,5 +434,54 @@ mod tests {
             .collect();
         assert_eq!(sent, STATUS);
         assert!(ops(&[], 500_000).is_empty());
+    }
+
+    /// Reads `n` bytes from the far end of a pseudo-terminal.
+    fn read_exactly(device: &mut TTYPort, n: usize) -> Vec<u8> {
+        device.set_timeout(Duration::from_secs(10)).unwrap();
+        let mut got = vec![0; n];
+        device.read_exact(&mut got).unwrap();
+        got
+    }
+
+    /// 800 bytes: at ≥ 55 µs a byte, the write lasts at least 44 ms.
+    fn long_telegram(first: u8) -> Vec<u8> {
+        (first..=255).chain(0..first).cycle().take(800).collect()
+    }
+
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_spaced_write_leaves_the_runtime_thread_free_and_arrives_whole() {
+        let (host, mut device) = TTYPort::pair().unwrap();
+        let mut link = SerialPortLink::from_port("pty", host, 500_000).unwrap();
+        let telegram = long_telegram(0);
+        let finished = AtomicBool::new(false);
+        let (sent, ran_while_sending) = tokio::join!(
+            async {
+                let sent = link.send(&telegram).await;
+                finished.store(true, Ordering::SeqCst);
+                sent
+            },
+            // On the one runtime thread, this runs only once the send gives the thread back.
+            async { !finished.load(Ordering::SeqCst) }
+        );
+        sent.unwrap();
+        assert!(ran_while_sending, "the send held the runtime thread");
+        assert_eq!(read_exactly(&mut device, telegram.len()), telegram);
+    }
+
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_send_dropped_half_way_is_finished_before_the_next_one_starts() {
+        let (host, mut device) = TTYPort::pair().unwrap();
+        let mut link = SerialPortLink::from_port("pty", host, 500_000).unwrap();
+        let (first, second) = (long_telegram(0), long_telegram(100));
+        tokio::select! {
+            biased;
+            _ = link.send(&first) => panic!("an 800-byte spaced write finished at once"),
+            () = std::future::ready(()) => {}
+        }
+        link.send(&second).await.unwrap();
+        let got = read_exactly(&mut device, first.len() + second.len());
+        assert_eq!(got[..first.len()], first[..], "the first telegram, whole");
+        assert_eq!(got[first.len()..], second[..], "then the second");
     }
 }
