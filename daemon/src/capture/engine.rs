@@ -268,10 +268,10 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         if *stop.borrow() {
             return Err(CaptureError::Stopped);
         }
-        let number = corpus.next_scene_number()?;
         let started = Instant::now();
-        let header = SceneHeader {
-            scene: number,
+        let mut header = SceneHeader {
+            // Numbered below, off the runtime thread: numbering reads the whole scenes/ folder.
+            scene: 0,
             started_wall_ns: store::now_wall_ns(),
             started_monotonic_ns: self.ns(started),
             scanner: self.scanner.info(),
@@ -282,7 +282,11 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
             notes: self.options.notes.clone(),
         };
         let begin = corpus.clone();
-        let mut file = off_runtime(corpus.root(), move || begin.begin_scene(&header)).await?;
+        let (number, mut file) = off_runtime(corpus.root(), move || {
+            header.scene = begin.next_scene_number()?;
+            Ok((header.scene, begin.begin_scene(&header)?))
+        })
+        .await?;
         info!(scene = number, path = %file.path().display(), strategy = ?self.options.settings.strategy, "scene started");
         let mut run = Run {
             number,
