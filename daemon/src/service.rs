@@ -238,22 +238,46 @@ pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
 /// `accept` fails at once for as long as the clients stay: without the pause the loop would
 /// spin a core and write a warning for every turn.
 pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
-/// Accepts clients until `shutdown` turns true; each client is served by its own task.
+
+/// The most control clients served at once. Each holds a file descriptor; a script that leaks
+/// connections would otherwise use up the daemon's, and the next scene file could not be
+/// opened. A client past the limit gets one error line and is hung up on.
+pub const MAX_CLIENTS: usize = 64;
+
+/// Accepts clients until `shutdown` turns true; each client is served by its own task, at most
+/// [`MAX_CLIENTS`] at once.
 pub async fn serve(
     listener: UnixListener,
     control: Arc<dyn Control>,
     mut shutdown: watch::Receiver<bool>,
 ) {
     let mut failures = AcceptFailures::default();
+    // Clients refused for being past MAX_CLIENTS: a warning every ten seconds at most.
+    let mut refused = crate::throttle::Throttle::<10_000>::default();
+    let clients = Arc::new(tokio::sync::Semaphore::new(MAX_CLIENTS));
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
                 Ok((stream, _)) => {
+                    let Ok(permit) = Arc::clone(&clients).try_acquire_owned() else {
+                        if let Some(refused) = refused.count(tokio::time::Instant::now()) {
+                            warn!(
+                                refused,
+                                max = MAX_CLIENTS,
+                                "control clients refused: as many as allowed are connected (a \
+                                 script that does not close its connections?)"
+                            );
+                        }
+                        // An empty socket buffer takes the line at once; if not, no matter.
+                        let _ = stream.try_write(too_many_clients().as_bytes());
+                        continue;
+                    };
                     let control = Arc::clone(&control);
                     tokio::spawn(async move {
                         if let Err(e) = serve_client(stream, control.as_ref()).await {
                             warn!(%e, "control client");
                         }
+                        drop(permit);
                     });
                 }
                 Err(e) => {
@@ -288,6 +312,16 @@ impl AcceptFailures {
         );
         true
     }
+}
+
+/// The line a client past [`MAX_CLIENTS`] gets.
+fn too_many_clients() -> String {
+    let mut line = serde_json::to_string(&Response::error(format!(
+        "too many control clients: {MAX_CLIENTS} are connected; close some and try again"
+    )))
+    .unwrap_or_default();
+    line.push('\n');
+    line
 }
 
 /// Serves one client: a line in, a line out, until it hangs up.

@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use serde_json::Value;
 use tiltscan_daemon::service::{
-    ACCEPT_BACKOFF, AcceptFailures, Busy, Control, MAX_REQUEST_LEN, MAX_SKIPPED_LEN, State, Status,
-    bind_socket, capture_job, handle_line, run_job, serve,
+    ACCEPT_BACKOFF, AcceptFailures, Busy, Control, MAX_CLIENTS, MAX_REQUEST_LEN, MAX_SKIPPED_LEN,
+    State, Status, bind_socket, capture_job, handle_line, run_job, serve,
 };
 use tiltscan_protocol::scene::{ScanField, SceneOutcome, Strategy};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -206,6 +206,68 @@ async fn an_over_long_line_is_skipped_a_buffer_at_a_time_and_a_runaway_one_cut_o
     // The other client is still served, and neither over-long line reached the control.
     assert_eq!(a.ask(r#"{"cmd":"stop"}"#).await["stopping"], false);
     assert_eq!(*recorder.calls.lock().unwrap(), ["status", "stop"]);
+    shutdown_tx.send_replace(true);
+    server.await.unwrap();
+}
+
+#[tokio::test]
+async fn a_client_past_the_limit_is_told_so_and_hung_up_on_and_a_freed_place_is_taken() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("control.sock");
+    let recorder = Arc::new(Recorder::default());
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let listener = bind_socket(&socket).await.unwrap();
+    let server = tokio::spawn(serve(
+        listener,
+        Arc::clone(&recorder) as Arc<dyn Control>,
+        shutdown,
+    ));
+    // As many clients as allowed, each answered (so each has been accepted).
+    let mut clients = Vec::new();
+    for _ in 0..MAX_CLIENTS {
+        let mut c = Client::connect(&socket).await;
+        assert_eq!(c.ask(r#"{"cmd":"status"}"#).await["ok"], true);
+        clients.push(c);
+    }
+    // One more: an error line without asking, then the end of the stream.
+    let mut extra = Client::connect(&socket).await;
+    let line = tokio::time::timeout(Duration::from_secs(10), extra.lines.next_line())
+        .await
+        .expect("an answer to a client past the limit")
+        .unwrap()
+        .expect("a line before the hang-up");
+    let refusal: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(refusal["ok"], false);
+    assert_eq!(
+        refusal["error"],
+        format!("too many control clients: {MAX_CLIENTS} are connected; close some and try again")
+            .as_str()
+    );
+    assert!(extra.lines.next_line().await.unwrap().is_none(), "hung up");
+    // Those connected are still served.
+    assert_eq!(clients[0].ask(r#"{"cmd":"status"}"#).await["ok"], true);
+    // One leaves: its place is free once the service has seen it go.
+    drop(clients.pop());
+    let mut served = false;
+    for _ in 0..200 {
+        let mut c = Client::connect(&socket).await;
+        c.write
+            .write_all(b"{\"cmd\":\"status\"}\n")
+            .await
+            .unwrap_or(());
+        let line = tokio::time::timeout(Duration::from_secs(10), c.lines.next_line())
+            .await
+            .unwrap()
+            .unwrap_or(None)
+            .unwrap_or_default();
+        if line.contains(r#""ok":true"#) {
+            served = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(served, "the place a client left was never given to another");
+    drop(clients);
     shutdown_tx.send_replace(true);
     server.await.unwrap();
 }
