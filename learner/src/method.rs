@@ -326,11 +326,7 @@ impl Prepared {
     pub fn warnings(&self) -> Vec<String> {
         let mut lines = self.damage_warnings();
         for (partial, closed) in &self.superseded {
-            lines.push(format!(
-                "{}: passed over: the closed file of the same scene, {}, is read instead",
-                partial.display(),
-                closed.display()
-            ));
+            lines.push(crate::io::scene::passed_over_warning(partial, closed));
         }
         if let Some(line) = self.truth_warning() {
             lines.push(line);

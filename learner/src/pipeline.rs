@@ -137,13 +137,22 @@ pub fn scene_rng(seed: u64, scene: usize) -> Xoshiro256PlusPlus {
     rng
 }
 
-/// The files a run reads: a directory is a corpus (its scene files in name order), anything
+/// The files a run reads: a directory is a corpus (its scene files in scene order), anything
 /// else is one file.
 pub fn input_files(path: &Path) -> Result<Vec<PathBuf>, ReadError> {
+    Ok(input_scenes(path)?.files)
+}
+
+/// [`input_files`], with the partial files of a corpus passed over for the closed files of
+/// their scenes ([`scene::CorpusScenes::warnings`] says which).
+pub fn input_scenes(path: &Path) -> Result<scene::CorpusScenes, ReadError> {
     if path.is_dir() {
-        scene::corpus_scene_files(path)
+        scene::corpus_scenes(path)
     } else {
-        Ok(vec![path.to_path_buf()])
+        Ok(scene::CorpusScenes {
+            files: vec![path.to_path_buf()],
+            superseded: Vec::new(),
+        })
     }
 }
 

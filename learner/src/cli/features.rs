@@ -71,7 +71,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         spin: SpinParams::new(kind, args.support, args.raster, args.levels)?,
     };
     let corpus = is_corpus(&args.path);
-    let files = pipeline::input_files(&args.path)?;
+    let found = pipeline::input_scenes(&args.path)?;
+    for warning in found.warnings() {
+        eprintln!("warning: {warning}");
+    }
+    let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.cloud_out) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

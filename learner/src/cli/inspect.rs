@@ -240,7 +240,11 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
     };
     if meta.is_dir() {
         if path.join(SCENES_DIR).is_dir() {
-            return inspect_scenes(path, Kind::Corpus, &scene::corpus_scene_files(path)?);
+            let found = scene::corpus_scenes(path)?;
+            for warning in found.warnings() {
+                eprintln!("warning: {warning}");
+            }
+            return inspect_scenes(path, Kind::Corpus, &found.files);
         }
         let files = scene_files_in(path)?;
         if files.is_empty() {

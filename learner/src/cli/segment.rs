@@ -273,7 +273,11 @@ pub fn emit(text: &str) -> anyhow::Result<()> {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.options.scene_params()?;
     let corpus = is_corpus(&args.path);
-    let files = pipeline::input_files(&args.path)?;
+    let found = pipeline::input_scenes(&args.path)?;
+    for warning in found.warnings() {
+        eprintln!("warning: {warning}");
+    }
+    let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.out) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

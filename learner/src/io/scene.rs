@@ -259,6 +259,26 @@ pub struct CorpusScenes {
     pub superseded: Vec<(PathBuf, PathBuf)>,
 }
 
+impl CorpusScenes {
+    /// One warning line per partial file passed over ([`passed_over_warning`]).
+    pub fn warnings(&self) -> Vec<String> {
+        self.superseded
+            .iter()
+            .map(|(partial, closed)| passed_over_warning(partial, closed))
+            .collect()
+    }
+}
+
+/// The warning that the partial file `partial` is not read because `closed`, the closed file of
+/// the same scene, is.
+pub fn passed_over_warning(partial: &Path, closed: &Path) -> String {
+    format!(
+        "{}: passed over: the closed file of the same scene, {}, is read instead",
+        partial.display(),
+        closed.display()
+    )
+}
+
 /// The scene files of a corpus directory: in `DIR/scenes/`, the files named as `tiltscand`
 /// names scenes (`NNNNNN.scan`, six digits or more, or `NNNNNN.scan.partial`, one still being
 /// written or left by a crash; [`tiltscan_protocol::corpus::parse_scene_file_name`]), in scene

@@ -332,6 +332,55 @@ fn features_and_segment_commands_read_a_corpus_directory() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A partial file beside the closed file of its scene (a crash after the rename was written but
+/// before the partial's removal reached the disk) is passed over by every command that reads a
+/// corpus, and each says so, as `run` does.
+#[test]
+fn inspect_segment_and_features_say_which_partial_file_they_pass_over() {
+    let dir = write_corpus("superseded");
+    let closed = dir.join("scenes/000001.scan");
+    let partial = dir.join("scenes/000001.scan.partial");
+    std::fs::copy(&closed, &partial).unwrap();
+    let warning = format!(
+        "warning: {}: passed over: the closed file of the same scene, {}, is read instead",
+        partial.display(),
+        closed.display()
+    );
+    let out = dir.join("bags");
+    let (d, o) = (dir.to_str().unwrap(), out.to_str().unwrap());
+    let segment = ["--gap", "0.08", "--min-points", "40", "--json"];
+    let spin = [
+        "--type",
+        "2",
+        "--support",
+        "0.15",
+        "--raster",
+        "3",
+        "--levels",
+        "5",
+    ];
+    let features = [&["features", d, "--out", o][..], &spin[..], &segment[..]].concat();
+    for args in [
+        vec!["inspect", d, "--json"],
+        [&["segment", d][..], &segment[..]].concat(),
+        features,
+    ] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{args:?}: {stderr}");
+        assert!(stderr.contains(&warning), "{args:?}: {stderr}");
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let scenes = v["scenes"]
+            .as_u64()
+            .or(v["scenes"].as_array().map(|a| a.len() as u64));
+        assert_eq!(scenes, Some(2), "{args:?}: the closed file only");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Of several scene files the learner cannot use, `prepare` (and so `run` and `sweep`) names
 /// the first in scene order, whichever a worker thread failed on first: here scene 0 fails
 /// late (on its truth, after its scans are read) and the later ones at once.
