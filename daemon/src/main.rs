@@ -22,7 +22,8 @@ mod cli;
         tiltscand capture --lms /dev/lms291 --can socketcan:can0 --out corpus --scenes 3\n  \
         tiltscand run --config /etc/tiltscand/tiltscand.toml\n  \
         tiltscand ctl --config /etc/tiltscand/tiltscand.toml capture 2 --wait\n\n\
-        Every error is one line naming the cause and what to check; the exit code is then 1.\n\
+        Every error is one line naming the cause and what to check; the exit code is then 1\n\
+        (78 from `run` when its config cannot work: the systemd unit does not restart on it).\n\
         Logs go to stderr; RUST_LOG sets their level (e.g. RUST_LOG=debug)."
 )]
 struct Cli {
@@ -37,6 +38,11 @@ enum Command {
     /// Capture N scenes into a corpus directory and exit.
     Capture(cli::capture::CaptureArgs),
     /// Run the capture service: a control socket takes capture, status and stop requests.
+    ///
+    /// Exits 0 on SIGTERM or Ctrl-C (after parking the hinge), 78 (EX_CONFIG) when the config
+    /// cannot work (a bad key or value, a range or park pitch outside the hinge limits, limits
+    /// beyond the module's, a corpus whose corpus.toml the settings do not fit), and 1 on any
+    /// other error (a device, the disk).
     Run(RunArgs),
     /// Ask a running service for a capture, its status or a stop, over its control socket.
     Ctl(cli::ctl::CtlArgs),
