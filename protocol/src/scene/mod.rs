@@ -378,8 +378,12 @@ fn read_raw<R: Read>(r: &mut R) -> Result<Raw, Truncation> {
     if len == 0 || len > MAX_RECORD_LEN {
         return Err(Truncation::BadLength(len));
     }
-    let mut body = vec![0u8; len as usize + 4];
-    if read_exact_or_eof(r, &mut body).map_err(io)? != body.len() {
+    // Read what is there, up to the record's end, rather than reserve `len` bytes first: a
+    // damaged length word in a short file must not cost megabytes per record.
+    let want = u64::from(len) + 4;
+    let mut body = Vec::new();
+    r.take(want).read_to_end(&mut body).map_err(io)?;
+    if body.len() as u64 != want {
         return Err(Truncation::Torn);
     }
     let (content, crc_bytes) = body.split_at(len as usize);

@@ -356,3 +356,63 @@ fn golden_scene_file_is_stable() {
     assert!(s.is_complete());
     assert_eq!(s.scans, (0..3).map(scan).collect::<Vec<_>>());
 }
+
+/// A stream that remembers the largest buffer a reader offered it: what the reader allocated
+/// for one read.
+struct Watched<'a> {
+    bytes: &'a [u8],
+    largest: usize,
+}
+
+impl std::io::Read for Watched<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.largest = self.largest.max(buf.len());
+        self.bytes.read(buf)
+    }
+}
+
+#[test]
+fn a_huge_record_length_in_a_short_file_costs_only_the_bytes_there() {
+    // A header, then a length word of MAX_RECORD_LEN (4 MiB) and 100 bytes: the reader used to
+    // allocate (and zero) the 4 MiB before finding the record torn.
+    let mut bytes = file(0, None);
+    let header_end = bytes.len() as u64;
+    bytes.extend_from_slice(&tiltscan_protocol::scene::MAX_RECORD_LEN.to_le_bytes());
+    bytes.extend_from_slice(&[7; 100]);
+    let mut watched = Watched {
+        bytes: &bytes,
+        largest: 0,
+    };
+    let scene = read_scene(&mut watched).unwrap();
+    assert_eq!(
+        scene.tail,
+        Tail::Truncated {
+            offset: header_end,
+            reason: Truncation::Torn
+        }
+    );
+    assert!(
+        watched.largest < 64 * 1024,
+        "a read of {} bytes for a 100-byte record",
+        watched.largest
+    );
+}
+
+#[test]
+fn deeply_nested_corpus_toml_is_an_error_not_a_stack_overflow() {
+    use tiltscan_protocol::corpus::CorpusInfo;
+    for depth in [1_000, 100_000] {
+        let text = format!("format = {}{}\n", "[".repeat(depth), "]".repeat(depth));
+        assert!(CorpusInfo::from_toml(&text).is_err());
+        let text = format!("format = {}1{}\n", "{a=".repeat(depth), "}".repeat(depth));
+        assert!(CorpusInfo::from_toml(&text).is_err());
+    }
+}
+
+#[test]
+fn deeply_nested_truth_json_is_an_error_not_a_stack_overflow() {
+    use tiltscan_protocol::truth::SceneTruth;
+    let text = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
+    let e = SceneTruth::from_json(&text, std::path::Path::new("t.json")).unwrap_err();
+    assert!(e.to_string().starts_with("t.json: line 1, column"), "{e}");
+}
