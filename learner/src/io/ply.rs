@@ -154,6 +154,62 @@ fn scalar_size(t: &ScalarType) -> u64 {
     }
 }
 
+/// The fewest bytes one binary record of `def` takes: its scalars, and the length word of
+/// each list (a list may be empty).
+fn min_record_size(def: &ElementDef) -> u64 {
+    def.properties
+        .values()
+        .map(|p| match &p.data_type {
+            PropertyType::Scalar(t) | PropertyType::List(t, _) => scalar_size(t),
+        })
+        .sum()
+}
+
+/// Checks the record counts of a binary header against the bytes after it, up to and including
+/// the `vertex` element (the only elements read), before any record is read: a damaged count
+/// must be a clear error, not a loop over billions of records or an allocation for them. An
+/// element without properties takes no bytes at all, so any count of it would be read "for
+/// free" forever; it is refused.
+fn check_binary_sizes(
+    path: &Path,
+    header: &Header,
+    payload_start: u64,
+    file_len: u64,
+) -> Result<(), ReadError> {
+    let available = file_len.saturating_sub(payload_start);
+    let mut needed: u64 = 0;
+    for (name, def) in &header.elements {
+        let size = min_record_size(def);
+        let count = def.count as u64;
+        if size == 0 && count > 0 {
+            return Err(ReadError::malformed(
+                path,
+                Location::Header,
+                format!("element `{name}` declares {count} records but has no properties"),
+            ));
+        }
+        needed = count
+            .checked_mul(size)
+            .and_then(|n| n.checked_add(needed))
+            .filter(|&n| n <= available)
+            .ok_or_else(|| {
+                ReadError::malformed(
+                    path,
+                    Location::Byte(file_len),
+                    format!(
+                        "truncated binary payload: the header declares {count} `{name}` records \
+                         of at least {size} bytes, the file holds {available} bytes after the \
+                         header"
+                    ),
+                )
+            })?;
+        if name == "vertex" {
+            break;
+        }
+    }
+    Ok(())
+}
+
 /// Reads a PLY file.
 pub fn read(path: &Path) -> Result<Import, ReadError> {
     let bytes = super::read_bytes(path)?;
@@ -207,6 +263,10 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Import, ReadError> {
             _ => Location::End,
         }
     };
+
+    if header.encoding != Encoding::Ascii {
+        check_binary_sizes(path, &header, payload_start, bytes.len() as u64)?;
+    }
 
     let mut vertices = None;
     for (name, def) in &header.elements {

@@ -6,6 +6,7 @@ use std::process::{Command, Output};
 
 mod cli;
 mod features;
+mod hostile;
 mod malformed;
 mod models;
 mod pipeline;

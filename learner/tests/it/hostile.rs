@@ -1,0 +1,215 @@
+//! Hostile and damaged input, beyond the real-file cuts of `malformed`: valid files made with
+//! the crate's own writers, then flipped, cut, spliced and given huge counts. Every reader must
+//! return a cloud or an error naming the file — never panic, never loop over or allocate for a
+//! count that the bytes in the file do not back.
+
+use std::path::{Path, PathBuf};
+
+use proptest::prelude::*;
+use tiltscan_learner::cloud::Cloud;
+use tiltscan_learner::io::{self, Location, ReadError};
+
+fn small_cloud() -> Cloud {
+    let mut cloud = Cloud::new(
+        vec![[1.0, 2.0, 3.0], [4.5, -1.0, 0.25], [0.0, 0.0, 7.0]],
+        [0.0; 3],
+    )
+    .unwrap();
+    cloud
+        .set_normals(vec![Some([0.0, 0.0, 1.0]), None, Some([1.0, 0.0, 0.0])])
+        .unwrap();
+    cloud.set_segments(vec![Some(0), None, Some(2)]).unwrap();
+    cloud
+}
+
+fn ply_bytes(encoding: io::ply::PlyEncoding) -> Vec<u8> {
+    let mut out = Vec::new();
+    io::ply::write_to(&mut out, &small_cloud(), encoding).unwrap();
+    out
+}
+
+/// The error of a reader that must refuse its input, checked to name the file.
+fn refused<T: std::fmt::Debug>(path: &Path, r: Result<T, ReadError>) -> (Location, String) {
+    let err = r.expect_err("a damaged file must be refused");
+    let text = err.to_string();
+    assert!(
+        text.starts_with(&format!("{}: ", path.display())),
+        "the message names the file: {text}"
+    );
+    match err {
+        ReadError::Malformed { location, .. } => (location, text),
+        other => panic!("expected a malformed-file error, got {other}"),
+    }
+}
+
+/// A reader's answer to arbitrary bytes: fine either way, but an error names the file.
+fn answered<T>(path: &Path, r: Result<T, ReadError>) {
+    if let Err(e) = r {
+        let text = e.to_string();
+        assert!(
+            text.starts_with(&format!("{}: ", path.display())),
+            "the message names the file: {text}"
+        );
+    }
+}
+
+/// One way to damage a file.
+#[derive(Debug, Clone)]
+enum Damage {
+    /// XOR the byte at this position (modulo the length).
+    Flip(usize, u8),
+    /// Cut the file here.
+    Cut(usize),
+    /// Insert bytes here.
+    Insert(usize, Vec<u8>),
+    /// Remove up to this many bytes here.
+    Remove(usize, usize),
+    /// Overwrite four bytes here with a little-endian word (a binary length or count).
+    Word(usize, u32),
+    /// Replace the n-th run of decimal digits with this number (a text header's count).
+    Number(usize, u64),
+}
+
+fn damage() -> impl Strategy<Value = Damage> {
+    let huge = prop_oneof![
+        Just(u64::from(u32::MAX)),
+        Just(1u64 << 32),
+        Just(u64::MAX),
+        Just(1u64 << 62),
+        0u64..10,
+        any::<u64>(),
+    ];
+    prop_oneof![
+        (any::<usize>(), 1u8..=255).prop_map(|(p, x)| Damage::Flip(p, x)),
+        any::<usize>().prop_map(Damage::Cut),
+        (any::<usize>(), prop::collection::vec(any::<u8>(), 1..16))
+            .prop_map(|(p, b)| Damage::Insert(p, b)),
+        (any::<usize>(), 1usize..32).prop_map(|(p, n)| Damage::Remove(p, n)),
+        (
+            any::<usize>(),
+            prop_oneof![Just(u32::MAX), Just(0x8000_0000), Just(0), any::<u32>()]
+        )
+            .prop_map(|(p, w)| Damage::Word(p, w)),
+        (0usize..40, huge).prop_map(|(n, v)| Damage::Number(n, v)),
+    ]
+}
+
+fn apply(bytes: &[u8], damages: &[Damage]) -> Vec<u8> {
+    let mut out = bytes.to_vec();
+    for d in damages {
+        let at = |p: usize, len: usize| if len == 0 { 0 } else { p % len };
+        match d {
+            Damage::Flip(p, x) if !out.is_empty() => {
+                let i = at(*p, out.len());
+                out[i] ^= x;
+            }
+            Damage::Flip(..) => {}
+            Damage::Cut(p) => out.truncate(at(*p, out.len() + 1)),
+            Damage::Insert(p, b) => {
+                let i = at(*p, out.len() + 1);
+                out.splice(i..i, b.iter().copied());
+            }
+            Damage::Remove(p, n) => {
+                let i = at(*p, out.len() + 1);
+                let end = (i + n).min(out.len());
+                out.drain(i..end);
+            }
+            Damage::Word(p, w) if out.len() >= 4 => {
+                let i = at(*p, out.len() - 3);
+                out[i..i + 4].copy_from_slice(&w.to_le_bytes());
+            }
+            Damage::Word(..) => {}
+            Damage::Number(n, v) => {
+                let mut runs = Vec::new();
+                let mut i = 0;
+                while i < out.len() {
+                    if out[i].is_ascii_digit() {
+                        let start = i;
+                        while i < out.len() && out[i].is_ascii_digit() {
+                            i += 1;
+                        }
+                        runs.push(start..i);
+                    } else {
+                        i += 1;
+                    }
+                }
+                if !runs.is_empty() {
+                    let r = runs[n % runs.len()].clone();
+                    out.splice(r, v.to_string().into_bytes());
+                }
+            }
+        }
+    }
+    out
+}
+
+fn damages() -> impl Strategy<Value = Vec<Damage>> {
+    prop::collection::vec(damage(), 1..4)
+}
+
+fn path(name: &str) -> PathBuf {
+    PathBuf::from(format!("hostile/{name}"))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(160))]
+
+    #[test]
+    fn damaged_ply_files_never_panic(d in damages(), binary in any::<bool>()) {
+        let enc = if binary {
+            io::ply::PlyEncoding::BinaryLittleEndian
+        } else {
+            io::ply::PlyEncoding::Ascii
+        };
+        let p = path("c.ply");
+        answered(&p, io::ply::parse(&p, &apply(&ply_bytes(enc), &d)));
+    }
+
+    #[test]
+    fn damaged_text_clouds_never_panic(d in damages()) {
+        let text = b"# x y z\n1 2 3\n4.5,-1,0.25\n0;0;7\n100 0 0\n0 50 0\n";
+        let bytes = apply(text, &d);
+        let p = path("c.xyz");
+        answered(&p, io::xyz::parse(&p, &bytes));
+        let p = path("c.3d");
+        answered(&p, io::uos::parse(&p, &bytes, 2));
+    }
+}
+
+#[test]
+fn ply_binary_element_without_properties_is_refused_not_looped_over() {
+    // Before the check, ply-rs read 10^12 zero-byte `junk` records (and kept each): a hang
+    // that ended when memory ran out.
+    let mut bytes = b"ply\nformat binary_little_endian 1.0\nelement junk 1000000000000\n\
+element vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+        .to_vec();
+    bytes.extend_from_slice(&[0; 12]);
+    let p = path("junk.ply");
+    let (loc, msg) = refused(&p, io::ply::parse(&p, &bytes));
+    assert_eq!(loc, Location::Header, "{msg}");
+    assert!(
+        msg.contains("`junk`") && msg.contains("no properties"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn ply_binary_count_beyond_the_file_is_refused_before_reading() {
+    // 2^32 vertices of 12 bytes in a file of about 150 bytes.
+    let mut bytes = b"ply\nformat binary_little_endian 1.0\nelement vertex 4294967296\n\
+property float x\nproperty float y\nproperty float z\nend_header\n"
+        .to_vec();
+    bytes.extend_from_slice(&[0; 24]);
+    let p = path("many.ply");
+    let (loc, msg) = refused(&p, io::ply::parse(&p, &bytes));
+    assert_eq!(loc, Location::Byte(bytes.len() as u64), "{msg}");
+    assert!(msg.contains("4294967296 `vertex` records"), "{msg}");
+    // The same in a `face` element before the vertices, with a list property.
+    let mut bytes = b"ply\nformat binary_big_endian 1.0\nelement face 4294967296\n\
+property list uchar int vertex_indices\nelement vertex 1\nproperty float x\nproperty float y\n\
+property float z\nend_header\n"
+        .to_vec();
+    bytes.extend_from_slice(&[0; 24]);
+    let (_, msg) = refused(&p, io::ply::parse(&p, &bytes));
+    assert!(msg.contains("4294967296 `face` records"), "{msg}");
+}
