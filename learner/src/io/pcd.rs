@@ -82,6 +82,52 @@ fn id_value(field: &Field) -> Option<u32> {
     (v >= 0.0 && v <= f64::from(u32::MAX) && v.fract() == 0.0).then_some(v as u32)
 }
 
+/// The bytes of one binary record, and for every encoding a check that one point's values
+/// (the `COUNT`s summed) can be in the file at all: a damaged `COUNT` must not overflow the
+/// arithmetic (here or in pcd-rs) nor make pcd-rs expect billions of values per line.
+fn record_size(
+    path: &Path,
+    bytes: &[u8],
+    data_start: usize,
+    meta: &PcdMeta,
+) -> Result<u64, ReadError> {
+    let available = (bytes.len() - data_start) as u64;
+    let mut size: u64 = 0;
+    let mut values: u64 = 0;
+    for f in meta.field_defs.iter() {
+        size = (f.kind.byte_size() as u64)
+            .checked_mul(f.count)
+            .and_then(|s| s.checked_add(size))
+            .ok_or_else(|| {
+                ReadError::malformed(
+                    path,
+                    Location::Header,
+                    format!(
+                        "COUNT {} of field `{}` is too large for any file",
+                        f.count, f.name
+                    ),
+                )
+            })?;
+        values = values.saturating_add(f.count);
+    }
+    // A point of an ascii payload takes at least a byte per value, a binary one `size` bytes;
+    // with no points at all, nothing of a point is read.
+    if meta.num_points > 0 && values > available {
+        return Err(ReadError::malformed(
+            path,
+            Location::Header,
+            format!(
+                "the fields' COUNTs add up to {values} values per point, more than the \
+                 {available} bytes after the header hold"
+            ),
+        ));
+    }
+    Ok(size)
+}
+
+/// The most bytes LZF expands one compressed byte to: a 3-byte back reference copies 264.
+const LZF_MAX_EXPANSION: u64 = 88;
+
 /// Checks the payload size the header implies against the file, so that a corrupted `POINTS`
 /// or compressed-size word is a clear error rather than a huge allocation or a short read.
 fn check_payload(
@@ -130,6 +176,18 @@ fn check_payload(
                     ),
                 ));
             }
+            // pcd-rs allocates the uncompressed size before decompressing: 4 GiB for a
+            // damaged size word, however short the file.
+            if uncompressed > compressed.saturating_mul(LZF_MAX_EXPANSION) {
+                return Err(ReadError::malformed(
+                    path,
+                    Location::Byte(data_start as u64 + 4),
+                    format!(
+                        "uncompressed size {uncompressed} is more than {compressed} compressed \
+                         bytes can hold"
+                    ),
+                ));
+            }
             if needed != Some(uncompressed) {
                 return Err(ReadError::malformed(
                     path,
@@ -165,11 +223,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Import, ReadError> {
     // The header alone first: its sizes are checked against the file before pcd-rs reads (and
     // for binary_compressed, allocates and decompresses) the payload.
     let meta = PcdMeta::from_reader(Cursor::new(bytes)).map_err(header_error)?;
-    let record_size: u64 = meta
-        .field_defs
-        .iter()
-        .map(|f| f.kind.byte_size() as u64 * f.count)
-        .sum();
+    let record_size = record_size(path, bytes, data_start, &meta)?;
     check_payload(
         path,
         bytes,

@@ -213,3 +213,77 @@ property float z\nend_header\n"
     let (_, msg) = refused(&p, io::ply::parse(&p, &bytes));
     assert!(msg.contains("4294967296 `face` records"), "{msg}");
 }
+
+// PCD
+
+fn pcd_bytes(encoding: io::pcd::PcdEncoding) -> Vec<u8> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.pcd");
+    io::pcd::write(&path, &small_cloud(), encoding).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(160))]
+
+    #[test]
+    fn damaged_pcd_files_never_panic(d in damages(), kind in 0usize..3) {
+        let enc = [
+            io::pcd::PcdEncoding::Ascii,
+            io::pcd::PcdEncoding::Binary,
+            io::pcd::PcdEncoding::BinaryCompressed,
+        ][kind];
+        let p = path("c.pcd");
+        answered(&p, io::pcd::parse(&p, &apply(&pcd_bytes(enc), &d)));
+    }
+}
+
+fn pcd_header(count: &str, points: u64, data: &str) -> Vec<u8> {
+    format!(
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT {count}\n\
+WIDTH {points}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {points}\nDATA {data}\n"
+    )
+    .into_bytes()
+}
+
+#[test]
+fn pcd_counts_that_overflow_are_refused() {
+    let p = path("count.pcd");
+    // 4 bytes × 2^62 overflows the record size (a debug-build panic, a wrapped size in release).
+    let mut bytes = pcd_header("4611686018427387904 1 1", 1, "binary");
+    bytes.extend_from_slice(&[0; 12]);
+    let (loc, msg) = refused(&p, io::pcd::parse(&p, &bytes));
+    assert_eq!(loc, Location::Header, "{msg}");
+    assert!(
+        msg.contains("COUNT 4611686018427387904 of field `x`"),
+        "{msg}"
+    );
+    // In an ascii file the summed COUNTs overflow, and pcd-rs would sum them again per line.
+    let mut bytes = pcd_header("18446744073709551615 9223372036854775807 1", 1, "ascii");
+    bytes.extend_from_slice(b"1 2 3\n");
+    let (loc, msg) = refused(&p, io::pcd::parse(&p, &bytes));
+    assert_eq!(loc, Location::Header, "{msg}");
+    // A COUNT that fits the arithmetic but not the file.
+    let mut bytes = pcd_header("1000000 1 1", 1, "ascii");
+    bytes.extend_from_slice(b"1 2 3\n");
+    let (_, msg) = refused(&p, io::pcd::parse(&p, &bytes));
+    assert!(msg.contains("1000002 values per point"), "{msg}");
+}
+
+#[test]
+fn pcd_compressed_size_words_are_checked_before_pcd_rs_allocates() {
+    // 2^28 points of 12 bytes claim a 3 GiB uncompressed payload, which pcd-rs allocated
+    // before decompressing 8 bytes (an abort where memory is not overcommitted).
+    let p = path("compressed.pcd");
+    let mut bytes = pcd_header("1 1 1", 1 << 28, "binary_compressed");
+    let payload_at = bytes.len() as u64;
+    bytes.extend_from_slice(&8u32.to_le_bytes());
+    bytes.extend_from_slice(&(3u32 << 30).to_le_bytes());
+    bytes.extend_from_slice(&[0; 8]);
+    let (loc, msg) = refused(&p, io::pcd::parse(&p, &bytes));
+    assert_eq!(loc, Location::Byte(payload_at + 4), "{msg}");
+    assert!(
+        msg.contains("more than 8 compressed bytes can hold"),
+        "{msg}"
+    );
+}
