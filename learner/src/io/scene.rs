@@ -70,15 +70,27 @@ fn interpolate(samples: &[PitchSample], t_ns: u64) -> Option<f64> {
     Some(a.pitch_rad + f * (b.pitch_rad - a.pitch_rad))
 }
 
-/// The hinge reading for value `index` of `scan`.
-fn value_pitch(scene: &Scene, scan: &ScanRecord, index: u16) -> f64 {
+/// The hinge samples of `scan` in time order, as [`value_pitch`] interpolates them: sorted once
+/// per scan (a scan may hold as many values and samples as a 4 MiB record fits, and sorting
+/// per value made that hours of work).
+fn sorted_samples(scene: &Scene, scan: &ScanRecord) -> Vec<PitchSample> {
     match scene.header.capture.strategy {
-        Strategy::StepAndScan => scan.pitch_rad,
+        Strategy::StepAndScan => Vec::new(),
         Strategy::ContinuousSweep => {
             let mut samples = scan.pitch_samples.clone();
             samples.sort_by_key(|s| s.monotonic_ns);
+            samples
+        }
+    }
+}
+
+/// The hinge reading for value `index` of `scan`, whose samples [`sorted_samples`] gave.
+fn value_pitch(scene: &Scene, scan: &ScanRecord, samples: &[PitchSample], index: u16) -> f64 {
+    match scene.header.capture.strategy {
+        Strategy::StepAndScan => scan.pitch_rad,
+        Strategy::ContinuousSweep => {
             let t = scan.value_time_ns(index, scene.header.scanner.mirror_turn_ns);
-            interpolate(&samples, t).unwrap_or(scan.pitch_rad)
+            interpolate(samples, t).unwrap_or(scan.pitch_rad)
         }
     }
 }
@@ -100,6 +112,7 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
             *conditions.entry(c).or_default() += 1;
         }
         let metres = scan.units.metres();
+        let samples = sorted_samples(scene, scan);
         for (i, &raw) in scan.ranges.iter().enumerate() {
             let Ok(i16) = u16::try_from(i) else {
                 dropped += 1;
@@ -118,7 +131,7 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
                     continue;
                 }
             };
-            let pitch = value_pitch(scene, scan, i16);
+            let pitch = value_pitch(scene, scan, &samples, i16);
             if !pitch.is_finite() {
                 dropped += 1;
                 continue;

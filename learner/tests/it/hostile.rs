@@ -287,3 +287,63 @@ fn pcd_compressed_size_words_are_checked_before_pcd_rs_allocates() {
         "{msg}"
     );
 }
+
+// Scene files
+
+fn golden_scene() -> Vec<u8> {
+    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/scenes/golden-v1.scan"))
+        .unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+
+    #[test]
+    fn damaged_scene_files_never_panic(d in damages()) {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("000001.scan");
+        std::fs::write(&p, apply(&golden_scene(), &d)).unwrap();
+        answered(&p, io::scene::read_file(&p));
+    }
+}
+
+#[test]
+fn a_scene_record_of_many_values_and_hinge_samples_reads_in_one_pass() {
+    use tiltscan_protocol::scene::{PitchSample, SceneOutcome, SceneWriter, Strategy, read_scene};
+    // One continuous-sweep scan as large as a record may be: 65 536 values and 250 000 hinge
+    // samples out of time order. Sorting the samples again for every value took minutes; this
+    // test then ran past any CI budget.
+    let golden = read_scene(golden_scene().as_slice()).unwrap();
+    let mut header = golden.header.clone();
+    header.capture.strategy = Strategy::ContinuousSweep;
+    let template = &golden.scans[0];
+    let mut scan = template.clone();
+    scan.ranges = template
+        .ranges
+        .iter()
+        .copied()
+        .cycle()
+        .take(65_536)
+        .collect();
+    let n = 250_000u64;
+    let t0 = scan.acquired_monotonic_ns.saturating_sub(n);
+    scan.pitch_samples = (0..n)
+        .rev()
+        .map(|k| PitchSample {
+            monotonic_ns: t0 + k,
+            pitch_rad: 1e-6 * k as f64,
+        })
+        .collect();
+    let mut w = SceneWriter::new(Vec::new(), &header).unwrap();
+    w.write_scan(&scan).unwrap();
+    let bytes = w.finish(0, SceneOutcome::Complete).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("000001.scan");
+    std::fs::write(&p, &bytes).unwrap();
+    let read = io::scene::read_file(&p).unwrap();
+    assert!(read.damage.is_none());
+    assert!(!read.scene.cloud.is_empty());
+    let (lo, hi) = read.scene.pitch_range_rad.unwrap();
+    let off = header.calibration.pitch_offset_rad;
+    assert!(lo >= off - 1e-9 && hi <= off + 1e-6 * n as f64, "{lo} {hi}");
+}
