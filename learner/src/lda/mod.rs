@@ -61,6 +61,9 @@ use crate::ldac::Document;
 
 /// The largest number of topics: assignments are stored as `u16`.
 pub const MAX_TOPICS: usize = u16::MAX as usize;
+/// The most word × topic cells training allocates its tables for (2^28: the count table, the
+/// averaged and final phi and each worker's tables come to well over 6 GiB at this size).
+pub const MAX_TABLE_CELLS: usize = 1 << 28;
 
 /// Parameters of LDA training.
 #[derive(Debug, Clone, PartialEq)]
@@ -211,6 +214,24 @@ pub enum LdaError {
     /// The corpus has more tokens than the 32-bit counts hold.
     #[error("the corpus has {0} tokens; at most 2^31 - 1 are supported")]
     TooManyTokens(u64),
+    /// The vocabulary and the topics need larger tables than [`MAX_TABLE_CELLS`]. Without a
+    /// vocabulary size given, the size is the largest word id plus one, so a damaged id in the
+    /// corpus is where this comes from; `largest_word` says where it is.
+    #[error(
+        "{vocabulary} words × {topics} topics need more than {MAX_TABLE_CELLS} table cells{}",
+        largest_word.map_or(String::new(), |(d, w)| format!(
+            " (the vocabulary size is taken from word {w} of document {d}, 0-based: give the \
+             vocabulary size if that id is right)"
+        ))
+    )]
+    TablesTooLarge {
+        /// The vocabulary size.
+        vocabulary: usize,
+        /// The number of topics.
+        topics: usize,
+        /// When the size was taken from the corpus: the document (0-based) and the word id.
+        largest_word: Option<(usize, u32)>,
+    },
 }
 
 /// A trained model: what fold-in needs and what the model file stores.
@@ -653,6 +674,21 @@ fn train_chain(docs: &[Document], params: &LdaParams, seed: u64) -> Result<LdaFi
             .unwrap_or(0)
             .max(1)
     });
+    let cells = vocabulary.checked_mul(sampler::stride(params.topics));
+    if cells.is_none_or(|c| c > MAX_TABLE_CELLS) {
+        let largest_word = params.vocabulary.is_none().then(|| {
+            docs.iter()
+                .enumerate()
+                .filter_map(|(d, doc)| doc.entries().last().map(|&(w, _)| (d, w)))
+                .max_by_key(|&(d, w)| (w, std::cmp::Reverse(d)))
+                .unwrap_or((0, 0))
+        });
+        return Err(LdaError::TablesTooLarge {
+            vocabulary,
+            topics: params.topics,
+            largest_word,
+        });
+    }
     let layout = Layout::new(docs, vocabulary)?;
     if layout.tokens() == 0 {
         return Err(LdaError::EmptyCorpus);

@@ -347,3 +347,38 @@ fn a_scene_record_of_many_values_and_hinge_samples_reads_in_one_pass() {
     let off = header.calibration.pitch_offset_rad;
     assert!(lo >= off - 1e-9 && hi <= off + 1e-6 * n as f64, "{lo} {hi}");
 }
+
+// LDA-C bags
+
+#[test]
+fn a_damaged_word_id_does_not_size_the_lda_tables() {
+    use tiltscan_learner::lda::{LdaParams, train};
+    use tiltscan_learner::ldac;
+    // One bag whose word id lost its separator to a neighbour's digits: without a vocabulary
+    // size, W is the largest id plus one, and training reserved 4·10^9 × 8 count cells.
+    let text = "2 0:3 4000000000:1\n1 1:2\n";
+    let docs = ldac::read(text.as_bytes(), Path::new("bags.ldac")).unwrap();
+    let err = train(&docs, &LdaParams::new(2), 1).unwrap_err().to_string();
+    assert!(
+        err.starts_with("4000000001 words × 2 topics need more than")
+            && err.contains("word 4000000000 of document 0"),
+        "{err}"
+    );
+    // The command names the file.
+    let dir = tempfile::tempdir().unwrap();
+    let bags = dir.path().join("bags.ldac");
+    std::fs::write(&bags, text).unwrap();
+    let out = crate::learn(&[
+        "lda".as_ref(),
+        "--input".as_ref(),
+        bags.as_os_str(),
+        "--topics".as_ref(),
+        "2".as_ref(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains(&bags.display().to_string()) && stderr.contains("word 4000000000"),
+        "{stderr}"
+    );
+}
