@@ -83,6 +83,9 @@ pub enum LineError {
     /// The line is empty or only white space.
     #[error("blank line (an empty document is written `0`)")]
     Blank,
+    /// The line is not UTF-8 text (a binary or damaged file).
+    #[error("not UTF-8 text")]
+    NotText,
     /// The leading distinct-word count is not a number.
     #[error("the leading word count {0:?} is not a non-negative integer")]
     BadCount(String),
@@ -213,9 +216,17 @@ fn whitespace_fields(line: &str) -> impl Iterator<Item = (usize, &str)> {
 pub fn read<R: BufRead>(reader: R, name: &Path) -> Result<Vec<Document>, LdacError> {
     let mut docs = Vec::new();
     for (k, line) in reader.lines().enumerate() {
-        let line = line.map_err(|source| LdacError::Io {
-            path: name.to_path_buf(),
-            source,
+        let line = line.map_err(|source| match source.kind() {
+            // `lines` reports a line that is not UTF-8 as invalid data: say which line.
+            io::ErrorKind::InvalidData => LdacError::Line {
+                path: name.to_path_buf(),
+                line: k + 1,
+                error: LineError::NotText,
+            },
+            _ => LdacError::Io {
+                path: name.to_path_buf(),
+                source,
+            },
         })?;
         let doc = parse_line(&line).map_err(|error| LdacError::Line {
             path: name.to_path_buf(),

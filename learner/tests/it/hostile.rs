@@ -382,3 +382,28 @@ fn a_damaged_word_id_does_not_size_the_lda_tables() {
         "{stderr}"
     );
 }
+
+// LDA-C text
+
+#[test]
+fn a_bag_file_that_is_not_text_names_the_line() {
+    use tiltscan_learner::ldac;
+    let bytes = b"1 0:1\n2 1:1 2:\xff\xfe\n";
+    let err = ldac::read(&bytes[..], Path::new("bags.ldac")).unwrap_err();
+    assert_eq!(err.to_string(), "bags.ldac:2: not UTF-8 text");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    #[test]
+    fn damaged_bag_files_never_panic(d in damages()) {
+        use tiltscan_learner::ldac;
+        let text = b"3 0:1 5:2 7:1\n0\n2 1:4 3:1\n";
+        let bytes = apply(text, &d);
+        if let Err(e) = ldac::read(bytes.as_slice(), Path::new("bags.ldac")) {
+            let msg = e.to_string();
+            prop_assert!(msg.starts_with("bags.ldac"), "{}", msg);
+        }
+    }
+}
