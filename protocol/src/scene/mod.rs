@@ -381,7 +381,8 @@ fn read_raw<R: Read>(r: &mut R) -> Result<Raw, Truncation> {
     // Read what is there, up to the record's end, rather than reserve `len` bytes first: a
     // damaged length word in a short file must not cost megabytes per record.
     let want = u64::from(len) + 4;
-    let mut body = Vec::new();
+    // A scan record (under 2 KiB) in one allocation; a damaged word gets at most 16 KiB.
+    let mut body = Vec::with_capacity(want.min(1 << 14) as usize);
     r.take(want).read_to_end(&mut body).map_err(io)?;
     if body.len() as u64 != want {
         return Err(Truncation::Torn);
