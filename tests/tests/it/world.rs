@@ -486,10 +486,15 @@ fn check_ray(s: &Scene, r: &Ray) -> Result<(), TestCaseError> {
             // The normal faces the ray, since the ray arrives from outside.
             prop_assert!(h.normal.dot(&r.dir()) <= 1e-12);
             // And it is the direction the surface's distance grows fastest (walls have no
-            // inside, so their unsigned distance has no gradient on them).
+            // inside, so their unsigned distance has no gradient on them). Measured by central
+            // differences with a step of 1e-9 m: a step reaching past an edge of the surface
+            // (a cylinder's cap, a cuboid's face) measures the distance of the edge, not of the
+            // surface, and with 1e-6 m about one aimed ray in 1e5 landed that close to an
+            // edge of the small primitives (a chair's glides): a failure in about one run in
+            // 300. The distances are exact to about 1e-15 m here, so the gradient to 1e-6.
             let shape = &s.primitives()[h.primitive].shape;
             if !matches!(shape, Shape::Rect { .. }) {
-                let e = 1e-6;
+                let e = 1e-9;
                 let grad = Vector3::from_fn(|i, _| {
                     let mut step = Vector3::zeros();
                     step[i] = e;
