@@ -477,8 +477,13 @@ async fn serve_prints_its_ports_serves_the_hinge_and_stops_on_sigterm() {
 
     let url: CanUrl = format!("slcan:{can}@500k").parse().unwrap();
     let bus = tiltscan_daemon::transport::can::open(&url).await.unwrap();
+    // With 2 % of the frames lost each way an exchange fails 4 % of the time, and the driver's
+    // usual four tries all fail with a chance of 2.5e-6: over the ~250 exchanges of connecting,
+    // homing and the move, about 6e-4 that one ends in `NoReply` and fails the test. Eight
+    // tries make that about 2e-9.
     let cfg = HingeConfig {
         request_timeout: Duration::from_millis(100),
+        retries: 7,
         ..HingeConfig::new(ModuleId::new(9).unwrap())
     };
     let mut hinge = Hinge::connect(bus, cfg).await.unwrap();
