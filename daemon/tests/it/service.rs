@@ -247,8 +247,15 @@ async fn the_service_captures_on_request_and_answers_a_second_client() {
         b.ask(r#"{"cmd":"status"}"#).await["status"]["state"],
         "capturing"
     );
-    // A stop from the second client ends the first client's job after the scan in flight.
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // A stop from the second client ends the first client's job after the scan in flight,
+    // once the first scene has a scan (waited for: after a fixed pause, a loaded machine could
+    // still be travelling to the first pitch, and the scene would be stopped empty).
+    let mut polls = 0;
+    while b.ask(r#"{"cmd":"status"}"#).await["status"]["scans"].as_u64() == Some(0) {
+        polls += 1;
+        assert!(polls < 600, "no scan in 30 s");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     assert_eq!(b.ask(r#"{"cmd":"stop"}"#).await["stopping"], true);
     let idle = a.wait_idle().await;
     assert_eq!(idle["status"]["completed"], 1);
