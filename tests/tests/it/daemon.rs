@@ -666,6 +666,32 @@ fn an_estop_stops_the_capture_with_a_clear_error() {
     all_valid(&dir.path().join("c"));
 }
 
+/// Runs `child` until `done()` holds or `limit` has passed (checking every 10 ms); returns its
+/// exit status if it exited before that.
+fn run_until(child: &mut Child, limit: Duration, done: impl Fn() -> bool) -> Option<ExitStatus> {
+    let started = Instant::now();
+    while started.elapsed() < limit && !done() {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    None
+}
+
+/// How many scene files `corpus` holds, and whether one of them is a `.partial` (a scene in
+/// flight).
+fn scene_files(corpus: &Path) -> (usize, bool) {
+    let Ok(dir) = std::fs::read_dir(corpus.join("scenes")) else {
+        return (0, false);
+    };
+    let names: Vec<PathBuf> = dir.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let partial = names
+        .iter()
+        .any(|p| p.extension().is_some_and(|e| e == "partial"));
+    (names.len(), partial)
+}
+
 #[test]
 fn sigkill_at_random_moments_never_corrupts_the_corpus() {
     let _real_time = crate::real_time_blocking();
@@ -674,7 +700,12 @@ fn sigkill_at_random_moments_never_corrupts_the_corpus() {
     let corpus = dir.path().join("c");
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(2024);
     let mut killed_mid_scene = 0;
-    for round in 0..20 {
+    for round in 0..30 {
+        let no_complete = complete(&corpus).is_empty();
+        if round >= 20 && killed_mid_scene >= 5 && !no_complete {
+            break;
+        }
+        let before = scene_files(&corpus).0;
         let mut child = Command::new(tiltscand())
             .args([
                 "capture",
@@ -692,17 +723,27 @@ fn sigkill_at_random_moments_never_corrupts_the_corpus() {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        // Connecting takes about 2 s (homing, baud detection); most kills land in a sweep.
-        let at = Duration::from_millis(rng.random_range(1500..5000));
-        let started = Instant::now();
-        let mut exited: Option<ExitStatus> = None;
-        while started.elapsed() < at {
-            if let Some(s) = child.try_wait().unwrap() {
-                exited = Some(s);
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        // Twenty kills at a moment drawn from the whole run: while connecting (about 2 s:
+        // homing, baud detection), in a scene, between scenes, while one is closed, or after
+        // the capture has ended. How many of them hit a scene in flight, and whether a scene
+        // is completed before one, depends on how long connecting takes, which on a loaded
+        // machine is longer; so, only if the twenty left either short, more kills follow at a
+        // moment drawn from the first 300 ms of a scene seen begun (its .partial file there),
+        // the second scene while none is complete yet: a scene travels to its start and sweeps
+        // for over a second, so these hit it.
+        let exited = if round < 20 {
+            let at = Duration::from_millis(rng.random_range(1500..5000));
+            run_until(&mut child, at, || false)
+        } else {
+            let nth = before + 1 + usize::from(no_complete);
+            let delay = Duration::from_millis(rng.random_range(0..300));
+            // A safety net: connecting and the first scene take a few seconds.
+            run_until(&mut child, Duration::from_secs(60), || {
+                let (files, partial) = scene_files(&corpus);
+                files >= nth && partial
+            })
+            .or_else(|| run_until(&mut child, delay, || false))
+        };
         if exited.is_none() {
             child.kill().unwrap();
         }
