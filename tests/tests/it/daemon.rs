@@ -1064,7 +1064,17 @@ fn the_service_over_its_control_socket() {
     );
     // SIGTERM mid-capture: the scan in flight is finished, the scene closed, exit 0.
     assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
-    std::thread::sleep(Duration::from_millis(1500));
+    // Once the scene has scans (waited for: a fixed pause could end before the sweep begins
+    // on a loaded machine, or after the scene on an idle one, and test no capture in flight).
+    let started = Instant::now();
+    loop {
+        let s = a.ask(r#"{"cmd":"status"}"#);
+        if s["status"]["scans"].as_u64() > Some(0) {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(30), "no scan: {s}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let status = Command::new("kill")
         .args(["-TERM", &service.child.id().to_string()])
         .status()
