@@ -362,34 +362,53 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         }
     }
 
-    /// Moves the hinge to its park pitch and waits until it is still. A hinge still moving
+    /// Moves the hinge to its park pitch and waits until it is still; moves again after a
+    /// recovered hinge fault (the driver reset the module and the move was lost), up to
+    /// [`CaptureOptions::move_retries`] times, as a capture's moves do. A hinge still moving
     /// after the travel time plus a margin is halted and the park is an error
     /// ([`CaptureError::ParkTimeout`]): whoever calls this (at shutdown, between scenes) must
     /// not go on believing the hinge at rest.
     pub async fn park(&mut self) -> Result<(), CaptureError> {
         let target = self.options.park_rad;
         let started = Instant::now();
-        let deadline = started + self.move_budget(target).await;
-        self.hinge
-            .move_to(target, None)
-            .await
-            .map_err(CaptureError::Hinge)?;
-        loop {
-            let r = self.hinge.poll().await.map_err(CaptureError::Hinge)?;
-            if r.settled {
-                return Ok(());
+        let mut retries = self.options.move_retries;
+        let mut retry = |e: DeviceFault| match e {
+            DeviceFault::Recovered(reason) if retries > 0 => {
+                retries -= 1;
+                warn!(%reason, "hinge fault while parking; moving again");
+                Ok(())
             }
-            if Instant::now() >= deadline {
-                if let Err(e) = self.hinge.halt().await {
-                    warn!(%e, "halting the hinge after a park that did not finish");
+            e => Err(CaptureError::Hinge(e)),
+        };
+        'attempt: loop {
+            let deadline = Instant::now() + self.move_budget(target).await;
+            if let Err(e) = self.hinge.move_to(target, None).await {
+                retry(e)?;
+                continue 'attempt;
+            }
+            loop {
+                let r = match self.hinge.poll().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        retry(e)?;
+                        continue 'attempt;
+                    }
+                };
+                if r.settled {
+                    return Ok(());
                 }
-                return Err(CaptureError::ParkTimeout {
-                    target: target.to_degrees(),
-                    position: r.position_rad.to_degrees(),
-                    waited: started.elapsed(),
-                });
+                if Instant::now() >= deadline {
+                    if let Err(e) = self.hinge.halt().await {
+                        warn!(%e, "halting the hinge after a park that did not finish");
+                    }
+                    return Err(CaptureError::ParkTimeout {
+                        target: target.to_degrees(),
+                        position: r.position_rad.to_degrees(),
+                        waited: started.elapsed(),
+                    });
+                }
+                tokio::time::sleep(self.options.poll_interval).await;
             }
-            tokio::time::sleep(self.options.poll_interval).await;
         }
     }
 

@@ -730,6 +730,32 @@ async fn a_stop_request_finishes_the_scan_in_flight_and_closes_the_scene() {
     assert_eq!(r.to, 0.0);
 }
 
+/// A park whose hinge driver recovers the module mid-move (a reset after four unanswered
+/// requests: the move is lost) moves again, as a capture's moves do, instead of failing a
+/// capture whose scenes are all done.
+#[tokio::test(start_paused = true)]
+async fn a_recovered_hinge_fault_while_parking_is_retried() {
+    let rig = rig(Faults::default());
+    let s = settings(Strategy::StepAndScan, -5.0, 5.0, 1.0);
+    let c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let mut options = c.options().clone();
+    options.park_rad = deg(5.0);
+    let (scanner, hinge) = c.into_devices();
+    let mut c = Capturer::new(scanner, hinge, options, Instant::now());
+    {
+        let mut r = rig.lock().unwrap();
+        r.ramp = Ramp::at_rest(deg(-10.0));
+        // The fifth poll from now: the park's first (for its time budget), then mid-move.
+        let n = r.polls + 5;
+        r.faults.hinge_poll = Some((n, DeviceFault::Recovered("no answer".into())));
+    }
+    c.park().await.unwrap();
+    let r = rig.lock().unwrap();
+    assert!(r.faults.hinge_poll.is_none(), "fault was injected");
+    assert_eq!(r.ramp.to, deg(5.0));
+    assert_eq!(r.ramp.position(Instant::now()), deg(5.0));
+}
+
 #[tokio::test(start_paused = true)]
 async fn parking_at_an_impossible_pitch_gives_up_instead_of_panicking() {
     for park in [f64::NAN, 1e300] {
