@@ -632,9 +632,14 @@ fn a_sweep_at_38400_baud_keeps_its_pitch_step() {
 #[test]
 fn hinge_error_mid_move_and_lost_frames() {
     let _real_time = crate::real_time_blocking();
+    // Frames lost from 2 s on, once the hinge is connected (about 1.2 s: reset, homing), so
+    // in the capture's moves and its park, where the daemon resets the module and moves again.
+    // From the start, the ~60 exchanges of connecting were exposed too: four in a row lost
+    // (4 % each, 2.5e-6 in a row) fail the connect and the capture, about 1.5e-4 a run.
+    // (Losses while connecting are tested under the paused clock in hinge.rs.)
     let (out, dir) = fault_run(
         6,
-        &["hinge:error@t=4s", "hinge:lost=0.02"],
+        &["hinge:error@t=4s", "hinge:lost=0.02@t=2s"],
         &[
             "--scenes",
             "2",
