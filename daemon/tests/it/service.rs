@@ -162,18 +162,31 @@ impl Client {
     }
 }
 
-#[tokio::test]
-async fn an_over_long_line_is_skipped_a_buffer_at_a_time_and_a_runaway_one_cut_off() {
-    let dir = tempfile::tempdir().unwrap();
-    let socket = dir.path().join("control.sock");
+/// Serves the control socket at `socket` for a [`Recorder`]: the recorder, the sender that shuts
+/// the server down, and the server's task.
+async fn serve_recorder(
+    socket: &Path,
+) -> (
+    Arc<Recorder>,
+    watch::Sender<bool>,
+    tokio::task::JoinHandle<()>,
+) {
     let recorder = Arc::new(Recorder::default());
     let (shutdown_tx, shutdown) = watch::channel(false);
-    let listener = bind_socket(&socket).await.unwrap();
+    let listener = bind_socket(socket).await.unwrap();
     let server = tokio::spawn(serve(
         listener,
         Arc::clone(&recorder) as Arc<dyn Control>,
         shutdown,
     ));
+    (recorder, shutdown_tx, server)
+}
+
+#[tokio::test]
+async fn an_over_long_line_is_skipped_a_buffer_at_a_time_and_a_runaway_one_cut_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("control.sock");
+    let (recorder, shutdown_tx, server) = serve_recorder(&socket).await;
     let limit = format!("bad request: longer than {MAX_REQUEST_LEN} bytes");
 
     // Far over the limit but with a newline: an error, and the connection goes on.
@@ -214,14 +227,7 @@ async fn an_over_long_line_is_skipped_a_buffer_at_a_time_and_a_runaway_one_cut_o
 async fn a_client_past_the_limit_is_told_so_and_hung_up_on_and_a_freed_place_is_taken() {
     let dir = tempfile::tempdir().unwrap();
     let socket = dir.path().join("control.sock");
-    let recorder = Arc::new(Recorder::default());
-    let (shutdown_tx, shutdown) = watch::channel(false);
-    let listener = bind_socket(&socket).await.unwrap();
-    let server = tokio::spawn(serve(
-        listener,
-        Arc::clone(&recorder) as Arc<dyn Control>,
-        shutdown,
-    ));
+    let (_recorder, shutdown_tx, server) = serve_recorder(&socket).await;
     // As many clients as allowed, each answered (so each has been accepted).
     let mut clients = Vec::new();
     for _ in 0..MAX_CLIENTS {
