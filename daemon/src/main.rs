@@ -41,8 +41,9 @@ enum Command {
     ///
     /// Exits 0 on SIGTERM or Ctrl-C (after parking the hinge), 78 (EX_CONFIG) when the config
     /// cannot work (a bad key or value, a range or park pitch outside the hinge limits, limits
-    /// beyond the module's, a corpus whose corpus.toml the settings do not fit), and 1 on any
-    /// other error (a device, the disk).
+    /// beyond the module's, a corpus whose corpus.toml the settings do not fit, a scanner that
+    /// refuses the configuration, variant or password), and 1 on any other error (a device
+    /// not answering, the disk).
     Run(RunArgs),
     /// Ask a running service for a capture, its status or a stop, over its control socket.
     Ctl(cli::ctl::CtlArgs),

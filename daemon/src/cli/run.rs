@@ -45,9 +45,11 @@ fn colours(terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
 }
 
 /// The exit status of a start-up error no restart can cure: a config that does not fit
-/// itself, the corpus it names or the module (sysexits' `EX_CONFIG`). The systemd unit lists it
-/// in `RestartPreventExitStatus=`, so such a service stops once, with the error in the journal,
-/// instead of resetting the hinge every few seconds forever.
+/// itself, the corpus it names, the module or the scanner (sysexits' `EX_CONFIG`). The systemd
+/// unit lists it in `RestartPreventExitStatus=`, so such a service stops once, with the error
+/// in the journal, instead of resetting the hinge every few seconds forever, and, for a
+/// scanner that does not take the configuration, writing its EEPROM at every start: a write
+/// every 5 s would use up the EEPROM's write cycles in days.
 pub const EXIT_CONFIG: u8 = 78;
 
 /// Whether `e` is an error of the config rather than of the devices or the disk: see
@@ -56,6 +58,7 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
     use tiltscan_daemon::capture::CaptureError;
     use tiltscan_daemon::config::ConfigError;
     use tiltscan_daemon::hinge::HingeError;
+    use tiltscan_daemon::lms::LmsError;
     use tiltscan_daemon::store::StoreError;
     e.chain().any(|cause| {
         matches!(
@@ -73,6 +76,14 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
                 HingeError::LimitsBeyondModule { .. }
                     | HingeError::OutsideLimits { .. }
                     | HingeError::BadSetting(_)
+            )
+        ) || matches!(
+            cause.downcast_ref::<LmsError>(),
+            Some(
+                LmsError::ConfigRejected { .. }
+                    | LmsError::VariantRefused { .. }
+                    | LmsError::InvalidConfig { .. }
+                    | LmsError::PasswordRejected
             )
         )
     })
@@ -242,9 +253,24 @@ mod tests {
             .map_err(anyhow::Error::new)
             .unwrap_err();
         assert!(is_configuration_error(&config));
+        // A scanner that does not take the configuration would get an EEPROM write at every
+        // restart.
+        use tiltscan_daemon::lms::LmsError;
+        let refused = anyhow::Error::new(LmsError::ConfigRejected {
+            detail: "its F7h reply says the write was not accepted".into(),
+        })
+        .context("scanner on /dev/lms291");
+        assert!(is_configuration_error(&refused));
+        let variant = anyhow::Error::new(LmsError::VariantRefused {
+            angle: 180,
+            resolution_centideg: 25,
+        });
+        assert!(is_configuration_error(&variant));
         // Devices and disks may come back: a restart is right for them.
         let io = anyhow::Error::new(std::io::Error::other("no such device"));
         assert!(!is_configuration_error(&io));
+        let silent = anyhow::Error::new(LmsError::LostAfterBaudSwitch { requested: 500_000 });
+        assert!(!is_configuration_error(&silent), "a scanner may come back");
         let missing = tiltscan_daemon::config::Config::load(std::path::Path::new("/nonexistent"))
             .map_err(anyhow::Error::new)
             .unwrap_err();

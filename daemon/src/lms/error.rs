@@ -75,7 +75,9 @@ pub enum LmsError {
     /// configuration at most once per [`connect`](super::LmsDriver::connect) (each write is an
     /// EEPROM cycle), leaves installation mode and stops here instead of writing again.
     #[error(
-        "the LMS did not take the configuration: {detail}; it is written at most once per          start (an EEPROM cycle each): check the unit's firmware and the units and measuring          mode it supports"
+        "the LMS did not take the configuration: {detail}; it is written at most once per \
+         start (an EEPROM cycle each): check the unit's firmware and the units and measuring \
+         mode it supports"
     )]
     ConfigRejected {
         /// What went wrong.
