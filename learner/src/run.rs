@@ -1203,6 +1203,17 @@ mod tests {
         }
     }
 
+    /// `examples/run.toml` says its values are the defaults: applied over the defaults, it
+    /// must change nothing, or a user copying it gets other results than without it.
+    #[test]
+    fn the_example_config_holds_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/run.toml");
+        let file = RunConfigFile::read(&path).unwrap();
+        let mut config = RunConfig::thesis(5).unwrap();
+        config.apply(&file).unwrap();
+        assert_eq!(config, RunConfig::thesis(5).unwrap());
+    }
+
     #[test]
     fn a_toml_error_keeps_its_lines_and_caret() {
         let dir = tempfile::tempdir().unwrap();
