@@ -32,8 +32,8 @@ struct Cli {
 enum Cmd {
     /// Serves the robot until SIGINT or SIGTERM.
     ///
-    /// Prints one JSON line, `{"lms": "/dev/pts/N", "can": "/dev/pts/M", "can_protocol":
-    /// "slcan"}`, then runs in real time. The hinge sits behind a simulated slcan USB-CAN
+    /// Prints one JSON line, `{"can":"/dev/pts/M","can_protocol":"slcan","lms":"/dev/pts/N"}`,
+    /// then runs in real time. The hinge sits behind a simulated slcan USB-CAN
     /// adapter at 500 kbit/s: open it as `slcan:/dev/pts/M@500k`. The LMS291 measures the
     /// world at the simulated hinge's pitch of each mirror turn.
     #[command(after_help = FAULT_HELP)]
