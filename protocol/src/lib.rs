@@ -14,4 +14,5 @@ pub mod powercube;
 pub mod scene;
 pub mod sick;
 pub mod slcan;
+pub mod stdout;
 pub mod truth;

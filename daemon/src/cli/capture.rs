@@ -12,6 +12,7 @@ use tiltscan_daemon::config::{
 };
 use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
+use tiltscan_protocol::outln;
 use tiltscan_protocol::scene::SceneOutcome;
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -244,7 +245,7 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
         match &report.outcome {
             SceneOutcome::Complete => {
                 complete += 1;
-                println!(
+                outln!(
                     "{}: {} scans in {:.2} s",
                     report.path.display(),
                     report.scans,

@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use serde_json::{Value, json};
 use tiltscan_daemon::config::Config;
+use tiltscan_protocol::{out, outln};
 
 /// The socket of the example config and the systemd unit.
 pub const DEFAULT_SOCKET: &str = "/run/tiltscand/control.sock";
@@ -229,7 +230,7 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
     };
     let (answer, raw) = conn.ask(&request)?;
     if args.json {
-        println!("{raw}");
+        outln!("{raw}");
     }
     if let Some(why) = refused(&answer) {
         bail!("{why}");
@@ -237,13 +238,13 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
     match args.request {
         CtlRequest::Status => {
             if !args.json {
-                print!("{}", status_text(&answer["status"]));
+                out!("{}", status_text(&answer["status"]));
             }
             Ok(ExitCode::SUCCESS)
         }
         CtlRequest::Stop => {
             if !args.json {
-                println!(
+                outln!(
                     "{}",
                     if answer["stopping"].as_bool() == Some(true) {
                         "stopping after the scan in flight"
@@ -256,7 +257,7 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
         }
         CtlRequest::Capture { scenes, wait } => {
             if !args.json {
-                println!(
+                outln!(
                     "accepted {scenes} scene{}",
                     if scenes == 1 { "" } else { "s" }
                 );
@@ -283,17 +284,17 @@ fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
         if done > reported && !json {
             let scene = status["last_scene"].as_str().unwrap_or("?");
             let outcome = status["last_outcome"].as_str().unwrap_or("?");
-            println!("{scene}: {outcome}");
+            outln!("{scene}: {outcome}");
             for warning in status["scanner_warnings"].as_array().into_iter().flatten() {
                 if let Some(w) = warning.as_str() {
-                    println!("  scanner: {w}");
+                    outln!("  scanner: {w}");
                 }
             }
         }
         reported = reported.max(done);
         if !busy(status) {
             if json {
-                println!("{raw}");
+                outln!("{raw}");
             }
             if let Some(error) = status["last_error"].as_str() {
                 bail!("the capture failed: {error}");

@@ -9,6 +9,7 @@ use serde::Serialize;
 use tiltscan_learner::classify::Classifier;
 use tiltscan_learner::report::data::DamagedScene;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_protocol::{out, outln};
 
 /// Arguments of `classify`.
 #[derive(clap::Args, Debug)]
@@ -199,7 +200,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         damaged_scenes,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&output)?);
+        outln!("{}", serde_json::to_string_pretty(&output)?);
         return Ok(ExitCode::SUCCESS);
     }
     let mut text = String::new();
@@ -254,7 +255,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             100.0 * a
         )?;
     }
-    print!("{text}");
+    out!("{text}");
     Ok(ExitCode::SUCCESS)
 }
 

@@ -12,7 +12,8 @@ use tiltscan_learner::normals::NormalParams;
 use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
 use tiltscan_learner::spin::{SpinKind, SpinParams};
 
-use super::segment::{SegmentOptions, emit, export, export_path, is_corpus};
+use super::segment::{SegmentOptions, export, export_path, is_corpus};
+use tiltscan_protocol::stdout::emit;
 
 /// Arguments of `features`.
 #[derive(clap::Args, Debug)]

@@ -8,6 +8,7 @@ use serde::Serialize;
 use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::hclust::{self, Linkage};
 use tiltscan_learner::ldac;
+use tiltscan_protocol::outln;
 
 /// The linkage names on the command line.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -69,15 +70,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             linkage: name,
             labels: &labels,
         };
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     } else {
-        println!(
+        outln!(
             "{} documents in {} clusters ({name} linkage)",
             docs.len(),
             args.clusters
         );
         let l: Vec<String> = labels.iter().map(usize::to_string).collect();
-        println!("labels {}", l.join(" "));
+        outln!("labels {}", l.join(" "));
     }
     Ok(ExitCode::SUCCESS)
 }

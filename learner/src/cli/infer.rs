@@ -9,6 +9,7 @@ use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::lda::InferParams;
 use tiltscan_learner::ldac;
 use tiltscan_learner::model::{CorpusReference, ModelFile};
+use tiltscan_protocol::outln;
 
 /// Arguments of `infer`.
 #[derive(clap::Args, Debug)]
@@ -106,11 +107,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }),
             doc_topic,
         };
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("{n} documents folded into {} topics", file.model.topics());
+        outln!("{n} documents folded into {} topics", file.model.topics());
         let topics: Vec<String> = doc_topic.iter().map(usize::to_string).collect();
-        println!("doc_topic {}", topics.join(" "));
+        outln!("doc_topic {}", topics.join(" "));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -390,6 +390,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         text(&info)?
     };
-    super::segment::emit(&out)?;
+    tiltscan_protocol::stdout::emit(&out)?;
     Ok(ExitCode::SUCCESS)
 }

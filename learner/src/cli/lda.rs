@@ -11,6 +11,7 @@ use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::lda::{self, LdaParams, TracePoint};
 use tiltscan_learner::ldac;
 use tiltscan_learner::model::{CorpusReference, ModelFile, TrainingRecord, VocabularyRef};
+use tiltscan_protocol::outln;
 
 /// Arguments of `lda`.
 #[derive(clap::Args, Debug)]
@@ -197,9 +198,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         peak_rss_bytes: peak_rss_bytes(),
     };
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     } else {
-        println!(
+        outln!(
             "{} documents, {} tokens, {} words, {} topics (alpha {}, beta {})",
             report.documents,
             report.tokens,
@@ -208,7 +209,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             report.alpha,
             report.beta
         );
-        println!(
+        outln!(
             "{} sweeps in {:.2} s on {} threads ({} chunks): {:.2} M tokens/s",
             report.iterations,
             seconds,
@@ -216,12 +217,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             report.chunks,
             report.tokens_per_second / 1e6
         );
-        println!(
+        outln!(
             "log-likelihood per token {:.6} (collapsed log p(w, z)); {} states averaged",
-            report.log_likelihood_per_token, report.samples
+            report.log_likelihood_per_token,
+            report.samples
         );
         let topics: Vec<String> = doc_topic.iter().map(usize::to_string).collect();
-        println!("doc_topic {}", topics.join(" "));
+        outln!("doc_topic {}", topics.join(" "));
     }
     Ok(ExitCode::SUCCESS)
 }

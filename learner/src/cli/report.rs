@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use tiltscan_learner::report;
+use tiltscan_protocol::outln;
 
 /// Arguments of `report`.
 #[derive(clap::Args, Debug)]
@@ -28,27 +29,27 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let written = report::write(&args.dir, &out)?;
     let run_json = args.dir.join("run.json");
     match (written.sweep_rows, written.sweep_grid_runs) {
-        (Some(n), Some(m)) if n < m => println!(
+        (Some(n), Some(m)) if n < m => outln!(
             "read {} and {n} of {m} sweep runs: the sweep is unfinished, so its figures and \
              statistics cover only the runs done (run the sweep again to resume it)",
             run_json.display()
         ),
-        (Some(n), Some(m)) => println!(
+        (Some(n), Some(m)) => outln!(
             "read {} and {n} of {m} sweep runs (the whole grid)",
             run_json.display()
         ),
-        (Some(n), None) => println!(
+        (Some(n), None) => outln!(
             "read {} and {n} sweep runs (no sweep/sweep.json: the size of the grid is unknown)",
             run_json.display()
         ),
-        (None, _) => println!(
+        (None, _) => outln!(
             "read {} (no sweep/results.jsonl: no sweep figures)",
             args.dir.join("run.json").display()
         ),
     }
-    println!("wrote {}", written.html.display());
-    println!("wrote {}", written.summary.display());
-    println!(
+    outln!("wrote {}", written.html.display());
+    outln!("wrote {}", written.summary.display());
+    outln!(
         "wrote {} figures as SVG and PNG in {}",
         written.figures.len(),
         written.dir.display()
@@ -60,7 +61,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .filter_map(|p| p.file_name())
             .map(|n| n.to_string_lossy().into_owned())
             .collect();
-        println!(
+        outln!(
             "removed {} files of the earlier report in {} that this one does not draw (scenes \
              no longer in the run, or a sweep no longer there): {}",
             names.len(),
@@ -69,7 +70,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     if !written.clouds.is_empty() {
-        println!(
+        outln!(
             "wrote {} labelled point clouds (scene_*.ply, label = topic) in {}",
             written.clouds.len(),
             written.dir.display()

@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 use tiltscan_learner::{method, report, sweep};
+use tiltscan_protocol::{out, outln};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
@@ -65,10 +66,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if args.json {
         let summary = std::fs::read_to_string(&written.summary)
             .with_context(|| format!("cannot read {}", written.summary.display()))?;
-        println!("{}", summary.trim_end());
+        outln!("{}", summary.trim_end());
     } else {
-        print!("{}", run::accuracy_table(&outcome));
-        println!(
+        out!("{}", run::accuracy_table(&outcome));
+        outln!(
             "{} scenes, {} segments in {:.1} s; wrote {}, {}, {} PLY files and {}",
             outcome.prepared.scenes.len(),
             outcome.prepared.segments.len(),

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use tiltscan_learner::evaluate::{self, read_labels};
+use tiltscan_protocol::{out, outln};
 
 /// Arguments of `score`.
 #[derive(clap::Args, Debug)]
@@ -27,26 +28,28 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let s = evaluate::score(&pred, &truth)
         .with_context(|| format!("{} against {}", args.pred.display(), args.truth.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string(&s)?);
+        outln!("{}", serde_json::to_string(&s)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!(
+    outln!(
         "{:.2} % correct ({} of {}) after matching clusters to classes",
-        s.percent_correct, s.correct, s.total
+        s.percent_correct,
+        s.correct,
+        s.total
     );
-    println!(
+    outln!(
         "{:.2} % purity (each cluster taken as its most frequent class)",
         s.purity
     );
-    println!("adjusted Rand index {:.4}", s.adjusted_rand_index);
-    println!(
+    outln!("adjusted Rand index {:.4}", s.adjusted_rand_index);
+    outln!(
         "normalised mutual information {:.4} (arithmetic mean of the entropies)",
         s.normalized_mutual_information
     );
     for (cluster, class) in &s.matching {
         match class {
-            Some(c) => println!("cluster {cluster} -> class {c}"),
-            None => println!("cluster {cluster} -> unmatched (counted wrong)"),
+            Some(c) => outln!("cluster {cluster} -> class {c}"),
+            None => outln!("cluster {cluster} -> unmatched (counted wrong)"),
         }
     }
     let width = s
@@ -58,17 +61,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .max()
         .unwrap_or(1)
         .max("cluster".len());
-    print!("{:>width$}", "cluster");
+    out!("{:>width$}", "cluster");
     for c in &s.classes {
-        print!(" {:>width$}", c.to_string());
+        out!(" {:>width$}", c.to_string());
     }
-    println!();
+    outln!();
     for (cluster, row) in s.clusters.iter().zip(&s.confusion) {
-        print!("{:>width$}", cluster.to_string());
+        out!("{:>width$}", cluster.to_string());
         for n in row {
-            print!(" {n:>width$}");
+            out!(" {n:>width$}");
         }
-        println!();
+        outln!();
     }
     Ok(ExitCode::SUCCESS)
 }

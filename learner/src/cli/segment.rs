@@ -256,19 +256,6 @@ fn print_segment(out: &mut String, s: &SegmentReport) -> std::fmt::Result {
     )
 }
 
-/// Writes `text` to stdout; a closed pipe (`| head`) is not an error.
-pub fn emit(text: &str) -> anyhow::Result<()> {
-    use std::io::Write as _;
-    let mut stdout = std::io::stdout().lock();
-    match stdout
-        .write_all(text.as_bytes())
-        .and_then(|()| stdout.flush())
-    {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
-}
-
 /// Runs `segment`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.options.scene_params()?;
@@ -301,7 +288,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut out = String::new();
     if args.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
-        emit(&out)?;
+        tiltscan_protocol::stdout::emit(&out)?;
         return Ok(ExitCode::SUCCESS);
     }
     if files.is_empty() {
@@ -344,6 +331,6 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             s.undersized_components, s.undersized_points
         )?;
     }
-    emit(&out)?;
+    tiltscan_protocol::stdout::emit(&out)?;
     Ok(ExitCode::SUCCESS)
 }

@@ -11,6 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_learner::method;
 use tiltscan_learner::report::{self, data::SweepRow};
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_protocol::outln;
 
 /// Gibbs chains per LDA run of a sweep without `[lda] chains` in its config.
 const SWEEP_CHAINS: usize = 1;
@@ -97,7 +98,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
         let merged = sweep::merge(shards, out)?;
         let dropped: usize = merged.duplicates.iter().map(|(_, n)| n).sum();
-        println!(
+        outln!(
             "merged {} {}: {} rows in {} ({dropped} identical duplicate {} dropped)",
             merged.shards,
             if merged.shards == 1 {
@@ -110,7 +111,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             if dropped == 1 { "row" } else { "rows" }
         );
         for (file, n) in &merged.duplicates {
-            println!(
+            outln!(
                 "{}: {n} {} for a run already there, with the same results: dropped, the \
                  first kept",
                 file.display(),
@@ -118,8 +119,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             );
         }
         let written = report::write(out, &out.join("report"))?;
-        print_summary(&sweep::read_results(&merged.results)?.0);
-        println!("report: {}", written.html.display());
+        print_summary(&sweep::read_results(&merged.results)?.0)?;
+        outln!("report: {}", written.html.display());
         return Ok(ExitCode::SUCCESS);
     }
     let (Some(corpus), Some(out)) = (&args.corpus, &args.out) else {
@@ -239,12 +240,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outcome.results.display()
     );
     let rows = sweep::read_results(&outcome.results)?.0;
-    print_summary(&rows);
+    print_summary(&rows)?;
     if args.shard.is_none() {
         let written = report::write(out, &out.join("report"))?;
-        println!("report: {}", written.html.display());
+        outln!("report: {}", written.html.display());
     } else {
-        println!("when every shard is done: tiltscan-learn sweep merge --out DIR SHARD_DIRS...");
+        outln!("when every shard is done: tiltscan-learn sweep merge --out DIR SHARD_DIRS...");
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -333,7 +334,7 @@ fn progress_line(p: Progress, elapsed: f64) -> String {
 }
 
 /// Mean and best accuracy per method and feature type.
-fn print_summary(rows: &[SweepRow]) {
+fn print_summary(rows: &[SweepRow]) -> anyhow::Result<()> {
     let mut groups: std::collections::BTreeMap<(String, u8), Vec<&SweepRow>> =
         std::collections::BTreeMap::new();
     for r in rows {
@@ -342,9 +343,13 @@ fn print_summary(rows: &[SweepRow]) {
             .or_default()
             .push(r);
     }
-    println!(
+    outln!(
         "{:<10} {:>4} {:>7} {:>8} {:>8}  best at",
-        "method", "type", "runs", "mean", "best"
+        "method",
+        "type",
+        "runs",
+        "mean",
+        "best"
     );
     for ((method, kind), rs) in &groups {
         let mean = rs.iter().map(|r| r.accuracy).sum::<f64>() / rs.len() as f64;
@@ -361,7 +366,7 @@ fn print_summary(rows: &[SweepRow]) {
         if let Some(seed) = best.seed {
             priors.push_str(&format!(" seed {seed}"));
         }
-        println!(
+        outln!(
             "{method:<10} {kind:>4} {:>7} {:>7.1}% {:>7.1}%  support {} raster {} levels {}{priors}",
             rs.len(),
             100.0 * mean,
@@ -372,8 +377,9 @@ fn print_summary(rows: &[SweepRow]) {
         );
     }
     for line in settings_lines(rows) {
-        println!("{line}");
+        outln!("{line}");
     }
+    Ok(())
 }
 
 /// The feature setting LDA does best on (by its mean over its runs, not its luckiest run), and

@@ -363,3 +363,36 @@ fn a_missing_corpus_is_named_as_given() {
         assert!(!err.contains("scenes"), "{command}: {err}");
     }
 }
+
+/// Output into a pipe closed early (`| head`) ends quietly with success, as for any Unix tool,
+/// instead of a panic ("failed printing to stdout: Broken pipe", exit 101).
+#[test]
+fn a_closed_pipe_on_stdout_is_not_a_crash() {
+    use std::process::{Command, Stdio};
+    let tmp = tempfile::tempdir().unwrap();
+    // 400 clusters and classes: the confusion table alone is over 600 kB, far more than a
+    // pipe holds, so the command is still writing when the reading end goes away.
+    let labels: String = (0..2000).map(|i| format!("{}\n", i % 400)).collect();
+    let (pred, truth) = (tmp.path().join("pred.txt"), tmp.path().join("truth.txt"));
+    std::fs::write(&pred, &labels).unwrap();
+    std::fs::write(&truth, &labels).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
+        .arg("score")
+        .arg("--pred")
+        .arg(&pred)
+        .arg("--truth")
+        .arg(&truth)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Read a little, then close the reading end (as `head -c 100` does).
+    let mut stdout = child.stdout.take().unwrap();
+    let mut first = [0u8; 100];
+    std::io::Read::read_exact(&mut stdout, &mut first).unwrap();
+    drop(stdout);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(stderr.is_empty(), "{stderr}");
+}
