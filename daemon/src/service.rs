@@ -97,7 +97,7 @@ pub struct Status {
     /// How the last scene ended: `complete` or the interruption's reason.
     pub last_outcome: Option<String>,
     /// What the scanner's status bytes reported during the last scene beyond normal operation,
-    /// e.g. `front screen polluted in 120 of 401 scans`; empty when nothing.
+    /// e.g. `front screen polluted in 120 of 182 scans`; empty when nothing.
     pub scanner_warnings: Vec<String>,
     /// Scans of the last scene the scanner did not deliver (CRC errors, a busy host), counted
     /// from the gaps between acquisition times of a continuous sweep.

@@ -146,7 +146,7 @@ pub struct SceneReport {
 
 impl SceneReport {
     /// [`SceneReport::scanner_conditions`] in words, one per condition, e.g. `front screen
-    /// polluted in 120 of 401 scans`.
+    /// polluted in 120 of 182 scans`.
     pub fn scanner_warnings(&self) -> Vec<String> {
         self.scanner_conditions
             .iter()
