@@ -335,6 +335,17 @@ fn progress_line(p: Progress, elapsed: f64) -> String {
 
 /// Mean and best accuracy per method and feature type.
 fn print_summary(rows: &[SweepRow]) -> anyhow::Result<()> {
+    for line in summary_lines(rows) {
+        outln!("{line}");
+    }
+    Ok(())
+}
+
+/// The lines of [`print_summary`]: a table of mean and best accuracy per method and feature
+/// type, then [`settings_lines`]. The same rows in any order give the same lines (a merged
+/// sweep holds its rows in another order than one unsharded): among runs of equal accuracy
+/// the best is the one of the smallest settings.
+fn summary_lines(rows: &[SweepRow]) -> Vec<String> {
     let mut groups: std::collections::BTreeMap<(String, u8), Vec<&SweepRow>> =
         std::collections::BTreeMap::new();
     for r in rows {
@@ -343,17 +354,17 @@ fn print_summary(rows: &[SweepRow]) -> anyhow::Result<()> {
             .or_default()
             .push(r);
     }
-    outln!(
+    let mut lines = vec![format!(
         "{:<10} {:>4} {:>7} {:>8} {:>8}  best at",
-        "method",
-        "type",
-        "runs",
-        "mean",
-        "best"
-    );
+        "method", "type", "runs", "mean", "best"
+    )];
     for ((method, kind), rs) in &groups {
         let mean = rs.iter().map(|r| r.accuracy).sum::<f64>() / rs.len() as f64;
-        let Some(best) = rs.iter().max_by(|a, b| a.accuracy.total_cmp(&b.accuracy)) else {
+        let Some(best) = rs.iter().max_by(|a, b| {
+            a.accuracy
+                .total_cmp(&b.accuracy)
+                .then_with(|| settings_order(b, a))
+        }) else {
             continue;
         };
         let mut priors = match (best.alpha, best.beta) {
@@ -366,7 +377,7 @@ fn print_summary(rows: &[SweepRow]) -> anyhow::Result<()> {
         if let Some(seed) = best.seed {
             priors.push_str(&format!(" seed {seed}"));
         }
-        outln!(
+        lines.push(format!(
             "{method:<10} {kind:>4} {:>7} {:>7.1}% {:>7.1}%  support {} raster {} levels {}{priors}",
             rs.len(),
             100.0 * mean,
@@ -374,12 +385,26 @@ fn print_summary(rows: &[SweepRow]) -> anyhow::Result<()> {
             best.support,
             best.raster,
             best.levels
-        );
+        ));
     }
-    for line in settings_lines(rows) {
-        outln!("{line}");
-    }
-    Ok(())
+    lines.extend(settings_lines(rows));
+    lines
+}
+
+/// Orders two rows of one method and type by their settings, smallest first.
+fn settings_order(a: &SweepRow, b: &SweepRow) -> std::cmp::Ordering {
+    let optional = |x: Option<f64>, y: Option<f64>| match (x, y) {
+        (Some(x), Some(y)) => x.total_cmp(&y),
+        (x, y) => x.is_some().cmp(&y.is_some()),
+    };
+    a.support
+        .total_cmp(&b.support)
+        .then(a.raster.cmp(&b.raster))
+        .then(a.levels.cmp(&b.levels))
+        .then_with(|| optional(a.max_document_frequency, b.max_document_frequency))
+        .then_with(|| optional(a.alpha, b.alpha))
+        .then_with(|| optional(a.beta, b.beta))
+        .then(a.seed.cmp(&b.seed))
 }
 
 /// The feature setting LDA does best on (by its mean over its runs, not its luckiest run), and
@@ -505,5 +530,45 @@ mod tests {
              settings"
         );
         assert!(settings_lines(&rows[4..]).is_empty());
+    }
+
+    #[test]
+    fn the_summary_is_the_same_for_the_same_rows_in_any_order() {
+        let row = |support: f64, alpha: f64, accuracy: f64| SweepRow {
+            kind: 2,
+            support,
+            raster: 3,
+            levels: 13,
+            max_document_frequency: None,
+            method: "lda".into(),
+            alpha: Some(alpha),
+            beta: Some(0.05),
+            seed: None,
+            accuracy,
+            purity: None,
+            intra: None,
+            inter: None,
+            ratio: None,
+            seconds: 1.0,
+        };
+        // Three runs tie for best: the one of the smallest settings is named, whatever the
+        // order (an unsharded sweep and a merged one hold their rows in different orders).
+        let rows = vec![
+            row(0.2, 0.1, 0.9),
+            row(0.1, 0.4, 0.9),
+            row(0.3, 0.1, 0.5),
+            row(0.1, 0.2, 0.9),
+        ];
+        let lines = summary_lines(&rows);
+        assert!(
+            lines[1].ends_with("support 0.1 raster 3 levels 13 alpha 0.2 beta 0.05"),
+            "{lines:?}"
+        );
+        let mut reversed = rows.clone();
+        reversed.reverse();
+        assert_eq!(summary_lines(&reversed), lines);
+        let mut rotated = rows.clone();
+        rotated.rotate_left(1);
+        assert_eq!(summary_lines(&rotated), lines);
     }
 }
