@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use tiltscan_learner::evaluate::{self, read_labels};
-use tiltscan_protocol::{out, outln};
+use tiltscan_protocol::outln;
 
 /// Arguments of `score`.
 #[derive(clap::Args, Debug)]
@@ -61,17 +61,29 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .max()
         .unwrap_or(1)
         .max("cluster".len());
-    out!("{:>width$}", "cluster");
-    for c in &s.classes {
-        out!(" {:>width$}", c.to_string());
-    }
-    outln!();
-    for (cluster, row) in s.clusters.iter().zip(&s.confusion) {
-        out!("{:>width$}", cluster.to_string());
-        for n in row {
-            out!(" {n:>width$}");
+    // One write per table row: a write (and flush) per cell is a system call per cell.
+    let row = |first: String, cells: Vec<String>| {
+        let mut line = format!("{first:>width$}");
+        for cell in cells {
+            line.push_str(&format!(" {cell:>width$}"));
         }
-        outln!();
+        line
+    };
+    outln!(
+        "{}",
+        row(
+            "cluster".into(),
+            s.classes.iter().map(ToString::to_string).collect()
+        )
+    );
+    for (cluster, counts) in s.clusters.iter().zip(&s.confusion) {
+        outln!(
+            "{}",
+            row(
+                cluster.to_string(),
+                counts.iter().map(ToString::to_string).collect()
+            )
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
