@@ -487,16 +487,16 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_summary_names_the_best_setting_by_its_mean_and_the_thesis_cut() {
-        let row = |support: f64, method: &str, accuracy: f64| SweepRow {
+    /// A type 2, 3×3, 13-level row; LDA's with beta 0.05 and `alpha`.
+    fn sweep_row(support: f64, method: &str, alpha: f64, accuracy: f64) -> SweepRow {
+        SweepRow {
             kind: 2,
             support,
             raster: 3,
             levels: 13,
             max_document_frequency: None,
             method: method.into(),
-            alpha: (method == "lda").then_some(0.1),
+            alpha: (method == "lda").then_some(alpha),
             beta: (method == "lda").then_some(0.05),
             seed: None,
             accuracy,
@@ -505,7 +505,13 @@ mod tests {
             inter: None,
             ratio: None,
             seconds: 1.0,
-        };
+        }
+    }
+
+    #[test]
+    fn the_summary_names_the_best_setting_by_its_mean_and_the_thesis_cut() {
+        let row =
+            |support: f64, method: &str, accuracy: f64| sweep_row(support, method, 0.1, accuracy);
         // s 0.1 m has the luckiest run (0.95) but s 0.2 m the better mean.
         let rows = [
             row(0.1, "lda", 0.95),
@@ -534,23 +540,8 @@ mod tests {
 
     #[test]
     fn the_summary_is_the_same_for_the_same_rows_in_any_order() {
-        let row = |support: f64, alpha: f64, accuracy: f64| SweepRow {
-            kind: 2,
-            support,
-            raster: 3,
-            levels: 13,
-            max_document_frequency: None,
-            method: "lda".into(),
-            alpha: Some(alpha),
-            beta: Some(0.05),
-            seed: None,
-            accuracy,
-            purity: None,
-            intra: None,
-            inter: None,
-            ratio: None,
-            seconds: 1.0,
-        };
+        let row =
+            |support: f64, alpha: f64, accuracy: f64| sweep_row(support, "lda", alpha, accuracy);
         // Three runs tie for best: the one of the smallest settings is named, whatever the
         // order (an unsharded sweep and a merged one hold their rows in different orders).
         let rows = vec![
