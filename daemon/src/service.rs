@@ -345,45 +345,114 @@ fn too_many_clients() -> String {
     line
 }
 
-/// Serves one client: a line in, a line out, until it hangs up.
+/// How long a client may stay silent between requests, or take over one request line, before
+/// the service hangs up on it, with a line saying so. A script that leaks connections (or a
+/// `socat` left open in a terminal) gives its place back within this time instead of holding
+/// one of the [`MAX_CLIENTS`] for as long as the daemon runs. A client that polls the status
+/// more often than this stays connected.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(600);
+
+/// How long an answer may wait for the client to read it. A client that sends requests but
+/// never reads its answers fills the socket's buffer; past this the service hangs up on it
+/// rather than keeping the task (and the place) blocked on the write.
+pub const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Serves one client: a line in, a line out, until it hangs up, stays silent for
+/// [`IDLE_TIMEOUT`], or leaves an answer unread for [`WRITE_TIMEOUT`] (an error of kind
+/// [`io::ErrorKind::TimedOut`]).
 pub async fn serve_client(stream: UnixStream, control: &dyn Control) -> io::Result<()> {
     let (read, mut write) = stream.into_split();
     let mut reader = BufReader::new(read);
     let mut line = Vec::new();
     loop {
         line.clear();
-        let n = (&mut reader)
-            .take(MAX_REQUEST_LEN as u64 + 1)
-            .read_until(b'\n', &mut line)
-            .await?;
-        if n == 0 {
-            return Ok(());
-        }
-        let (answer, hang_up) = if line.last() != Some(&b'\n') && n > MAX_REQUEST_LEN {
-            match skip_line(&mut reader, n).await? {
-                Skipped::ToNewline => (too_long(""), false),
-                Skipped::ToEnd => (too_long(""), true),
-                Skipped::OverLimit => (
-                    too_long(&format!(
-                        "; no end of line within {MAX_SKIPPED_LEN} bytes, closing the connection"
-                    )),
-                    true,
-                ),
-            }
-        } else {
-            let text = line.strip_suffix(b"\n").unwrap_or(&line);
-            let text = text.strip_suffix(b"\r").unwrap_or(text);
-            if text.iter().all(u8::is_ascii_whitespace) {
-                continue;
-            }
-            (handle_line(text, control), false)
+        let read = tokio::time::timeout(IDLE_TIMEOUT, read_request(&mut reader, &mut line)).await;
+        let (answer, hang_up) = match read {
+            Err(_) => (idle(), true),
+            Ok(read) => match read? {
+                LineRead::End => return Ok(()),
+                LineRead::Blank => continue,
+                LineRead::Line => {
+                    let text = line.strip_suffix(b"\n").unwrap_or(&line);
+                    let text = text.strip_suffix(b"\r").unwrap_or(text);
+                    (handle_line(text, control), false)
+                }
+                LineRead::TooLong(skipped) => match skipped {
+                    Skipped::ToNewline => (too_long(""), false),
+                    Skipped::ToEnd => (too_long(""), true),
+                    Skipped::OverLimit => (
+                        too_long(&format!(
+                            "; no end of line within {MAX_SKIPPED_LEN} bytes, closing the \
+                             connection"
+                        )),
+                        true,
+                    ),
+                },
+            },
         };
-        write.write_all(answer.as_bytes()).await?;
-        write.write_all(b"\n").await?;
+        let written = tokio::time::timeout(WRITE_TIMEOUT, async {
+            write.write_all(answer.as_bytes()).await?;
+            write.write_all(b"\n").await
+        })
+        .await;
+        match written {
+            Ok(written) => written?,
+            Err(_) => {
+                return Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!(
+                        "the client left an answer unread for {} s; hung up on it",
+                        WRITE_TIMEOUT.as_secs()
+                    ),
+                ));
+            }
+        }
         if hang_up {
             return Ok(());
         }
     }
+}
+
+/// What one read of a request line found.
+enum LineRead {
+    /// The client hung up.
+    End,
+    /// A line of white space only, which gets no answer.
+    Blank,
+    /// A line within [`MAX_REQUEST_LEN`], in the buffer with its newline (if any).
+    Line,
+    /// A line over [`MAX_REQUEST_LEN`], and how the rest of it was skipped.
+    TooLong(Skipped),
+}
+
+/// Reads one request line into `line` (cleared by the caller).
+async fn read_request<R: AsyncBufRead + Unpin>(
+    reader: &mut R,
+    line: &mut Vec<u8>,
+) -> io::Result<LineRead> {
+    let n = (&mut *reader)
+        .take(MAX_REQUEST_LEN as u64 + 1)
+        .read_until(b'\n', line)
+        .await?;
+    if n == 0 {
+        return Ok(LineRead::End);
+    }
+    if line.last() != Some(&b'\n') && n > MAX_REQUEST_LEN {
+        return Ok(LineRead::TooLong(skip_line(reader, n).await?));
+    }
+    if line.iter().all(u8::is_ascii_whitespace) {
+        return Ok(LineRead::Blank);
+    }
+    Ok(LineRead::Line)
+}
+
+/// The line a client silent for [`IDLE_TIMEOUT`] gets before the service hangs up.
+fn idle() -> String {
+    serde_json::to_string(&Response::error(format!(
+        "no request for {} s; closing the connection",
+        IDLE_TIMEOUT.as_secs()
+    )))
+    .unwrap_or_default()
 }
 
 /// The answer to an over-long line.

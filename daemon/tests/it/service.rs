@@ -9,8 +9,9 @@ use std::time::Duration;
 
 use serde_json::Value;
 use tiltscan_daemon::service::{
-    ACCEPT_BACKOFF, AcceptFailures, Busy, Control, MAX_CLIENTS, MAX_REQUEST_LEN, MAX_SKIPPED_LEN,
-    State, Status, bind_socket, capture_job, handle_line, run_job, serve,
+    ACCEPT_BACKOFF, AcceptFailures, Busy, Control, IDLE_TIMEOUT, MAX_CLIENTS, MAX_REQUEST_LEN,
+    MAX_SKIPPED_LEN, State, Status, WRITE_TIMEOUT, bind_socket, capture_job, handle_line, run_job,
+    serve, serve_client,
 };
 use tiltscan_protocol::scene::{ScanField, SceneOutcome, Strategy};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -279,6 +280,89 @@ async fn a_client_past_the_limit_is_told_so_and_hung_up_on_and_a_freed_place_is_
     drop(clients);
     shutdown_tx.send_replace(true);
     server.await.unwrap();
+}
+
+/// A client end and the task serving the other end with [`serve_client`], on a socket pair.
+fn serve_pair() -> (
+    Arc<Recorder>,
+    Client,
+    tokio::task::JoinHandle<std::io::Result<()>>,
+) {
+    let recorder = Arc::new(Recorder::default());
+    let (ours, theirs) = UnixStream::pair().unwrap();
+    let control = Arc::clone(&recorder);
+    let served = tokio::spawn(async move { serve_client(theirs, control.as_ref()).await });
+    let (r, w) = ours.into_split();
+    let client = Client {
+        lines: BufReader::new(r).lines(),
+        write: w,
+    };
+    (recorder, client, served)
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_silent_client_is_told_and_hung_up_on_after_the_idle_timeout() {
+    let (recorder, mut client, served) = serve_pair();
+    // Requests a little less than the timeout apart keep the connection, each one anew.
+    let start = tokio::time::Instant::now();
+    for _ in 0..3 {
+        assert_eq!(client.ask(r#"{"cmd":"status"}"#).await["ok"], true);
+        tokio::time::sleep(IDLE_TIMEOUT - Duration::from_secs(1)).await;
+    }
+    assert_eq!(client.ask(r#"{"cmd":"status"}"#).await["ok"], true);
+    let last = tokio::time::Instant::now();
+    assert!(last - start >= 3 * (IDLE_TIMEOUT - Duration::from_secs(1)));
+    // So does half a line: the timeout is on the whole of a request, not each byte of it.
+    client.write.write_all(br#"{"cmd":"#).await.unwrap();
+    let text = client
+        .lines
+        .next_line()
+        .await
+        .unwrap()
+        .expect("a line before the hang-up");
+    let answer: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(answer["ok"], false);
+    assert_eq!(
+        answer["error"],
+        format!(
+            "no request for {} s; closing the connection",
+            IDLE_TIMEOUT.as_secs()
+        )
+        .as_str()
+    );
+    assert_eq!(tokio::time::Instant::now() - last, IDLE_TIMEOUT);
+    assert!(client.lines.next_line().await.unwrap().is_none(), "hung up");
+    served.await.unwrap().unwrap();
+    assert_eq!(recorder.calls.lock().unwrap().len(), 4);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_client_that_never_reads_its_answers_is_hung_up_on() {
+    let (recorder, client, served) = serve_pair();
+    let Client { lines, mut write } = client;
+    // Requests, and no reading: the answers fill the socket's buffers and the service's write
+    // waits. (The sender stops when the service stops reading or hangs up.)
+    let sender = tokio::spawn(async move {
+        let request = b"{\"cmd\":\"status\"}\n".repeat(1000);
+        while write.write_all(&request).await.is_ok() {}
+    });
+    let start = tokio::time::Instant::now();
+    let error = served.await.unwrap().expect_err("hung up with an error");
+    assert_eq!(error.kind(), std::io::ErrorKind::TimedOut);
+    assert_eq!(
+        error.to_string(),
+        format!(
+            "the client left an answer unread for {} s; hung up on it",
+            WRITE_TIMEOUT.as_secs()
+        )
+    );
+    assert_eq!(tokio::time::Instant::now() - start, WRITE_TIMEOUT);
+    assert!(
+        recorder.calls.lock().unwrap().len() > 100,
+        "answers were written until full"
+    );
+    drop(lines);
+    sender.await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
