@@ -13,6 +13,7 @@ pub mod hclust;
 pub mod io;
 pub mod lda;
 pub mod ldac;
+pub mod lockfile;
 pub mod method;
 pub mod model;
 pub mod normals;

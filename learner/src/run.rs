@@ -62,6 +62,66 @@ pub enum RunError {
         /// Why.
         message: String,
     },
+    /// Another process holds the output folder's [`RunLock`].
+    #[error(
+        "{}: another run (a `run`, or a `sweep` or `sweep merge` writing its run){} is writing \
+         into this folder; let it finish or stop it, or use another --out",
+        dir.display(),
+        pid.map_or_else(String::new, |p| format!(" (pid {p})"))
+    )]
+    Busy {
+        /// The output folder.
+        dir: PathBuf,
+        /// The process holding the lock, as it wrote it into the lock file; `None` when the
+        /// file does not say (yet).
+        pid: Option<u32>,
+    },
+}
+
+/// The lock file in a run's output folder ([`RunLock`]).
+pub const RUN_LOCK_FILE: &str = "run.lock";
+
+/// The exclusive right to write a run into an output folder: an advisory lock (`flock`) on
+/// `OUT/run.lock` ([`RUN_LOCK_FILE`]; [`crate::lockfile`]), held by `run` from before it reads
+/// the corpus until its report is written, and by `sweep` and `sweep merge`, which write a run
+/// and a report beside the sweep. Two of them started into one folder would otherwise write
+/// `run.json`, the model and the report over each other, leaving the files of two runs. The
+/// lock is released when the process ends, however it ends.
+#[derive(Debug)]
+pub struct RunLock {
+    _lock: crate::lockfile::FileLock,
+}
+
+impl RunLock {
+    /// Takes the lock of the output folder `out`, creating the folder when missing;
+    /// [`RunError::Busy`] when another process holds it.
+    pub fn acquire(out: &Path) -> Result<Self, RunError> {
+        std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
+        let lock = crate::lockfile::FileLock::try_acquire(
+            &out.join(RUN_LOCK_FILE),
+            "a run needs a file system with file locks (flock), so that two runs never write \
+             into one folder",
+        )
+        .map_err(|e| match e {
+            crate::lockfile::LockError::Busy { pid, .. } => RunError::Busy {
+                dir: out.to_path_buf(),
+                pid,
+            },
+            crate::lockfile::LockError::Io { path, message } => RunError::Write { path, message },
+        })?;
+        Ok(Self { _lock: lock })
+    }
+
+    /// [`RunLock::acquire`] when `out` is a folder; `None` (and nothing created) when it is
+    /// not there yet. For refusing a second run early, before the corpus is read, without
+    /// leaving a folder behind when the run is refused for another reason.
+    pub fn acquire_if_present(out: &Path) -> Result<Option<Self>, RunError> {
+        if out.is_dir() {
+            Self::acquire(out).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
 }
 
 /// Gibbs chains a run trains, keeping the one of highest log-likelihood.

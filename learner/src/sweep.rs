@@ -43,6 +43,7 @@ use serde::{Deserialize, Serialize};
 use crate::hclust;
 use crate::lda::{self, LdaParams};
 use crate::ldac::{self, Document};
+use crate::lockfile::{FileLock, LockError};
 use crate::method::{self, LINKAGES, MethodError, Prepared};
 use crate::report::data::{DamagedScene, RunData, SweepRow};
 use crate::run::RunConfig;
@@ -143,6 +144,10 @@ pub enum SweepError {
     /// The method failed.
     #[error(transparent)]
     Method(#[from] MethodError),
+    /// The run beside the sweep could not be written, or another process is writing one
+    /// ([`crate::run::RunLock`]).
+    #[error(transparent)]
+    Run(#[from] crate::run::RunError),
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
@@ -161,7 +166,7 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
 /// held it holds the holder's process id, for the message of [`SweepError::Busy`].
 #[derive(Debug)]
 pub struct SweepLock {
-    file: File,
+    _lock: FileLock,
     out: PathBuf,
 }
 
@@ -172,40 +177,17 @@ impl SweepLock {
     pub fn acquire(out: &Path) -> Result<Self, SweepError> {
         let dir = out.join(SWEEP_DIR);
         std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-        let path = dir.join(LOCK_FILE);
-        // Not truncated on opening: the file may be another holder's, with its pid.
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(io_err(&path))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                // Read without the lock: in the instant between its locking and its writing,
-                // the holder's pid is not there yet.
-                let mut text = String::new();
-                let pid = std::io::Read::read_to_string(&mut file, &mut text)
-                    .ok()
-                    .and_then(|_| text.trim().parse().ok());
-                return Err(SweepError::Busy { dir, pid });
-            }
-            Err(std::fs::TryLockError::Error(e)) => {
-                return Err(SweepError::Io {
-                    path,
-                    message: format!(
-                        "cannot lock it ({e}); a sweep needs a file system with file locks \
-                         (flock), so that two sweeps never write into one folder"
-                    ),
-                });
-            }
-        }
-        file.set_len(0).map_err(io_err(&path))?;
-        writeln!(file, "{}", std::process::id()).map_err(io_err(&path))?;
+        let lock = FileLock::try_acquire(
+            &dir.join(LOCK_FILE),
+            "a sweep needs a file system with file locks (flock), so that two sweeps never write \
+             into one folder",
+        )
+        .map_err(|e| match e {
+            LockError::Busy { pid, .. } => SweepError::Busy { dir, pid },
+            LockError::Io { path, message } => SweepError::Io { path, message },
+        })?;
         Ok(Self {
-            file,
+            _lock: lock,
             out: out.to_path_buf(),
         })
     }
@@ -223,14 +205,6 @@ impl SweepLock {
     /// The output folder whose `sweep/` this lock is of.
     pub fn out(&self) -> &Path {
         &self.out
-    }
-}
-
-impl Drop for SweepLock {
-    fn drop(&mut self) {
-        // Still held here: no pid of a process that is gone stays behind. Closing the file
-        // releases the lock.
-        let _ = self.file.set_len(0);
     }
 }
 
@@ -1435,8 +1409,10 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SweepError> {
     std::fs::rename(&tmp, path).map_err(io_err(path))
 }
 
-/// What [`merge`] joined.
-#[derive(Debug, Clone)]
+/// What [`merge`] joined. Holds `out`'s [`SweepLock`] and [`crate::run::RunLock`] until
+/// dropped, so that the caller can write the report over the merge before another sweep or run
+/// writes into `out`.
+#[derive(Debug)]
 pub struct Merged {
     /// The merged results file.
     pub results: PathBuf,
@@ -1448,6 +1424,7 @@ pub struct Merged {
     /// with the same results but for the time taken), and how many of them each held: they
     /// were dropped, each run merged once.
     pub duplicates: Vec<(PathBuf, usize)>,
+    _locks: (SweepLock, crate::run::RunLock),
 }
 
 /// Joins the `sweep/` folders of the shard output folders `inputs` into `out/sweep/`: the
@@ -1455,8 +1432,10 @@ pub struct Merged {
 /// in grid order, each run once. A shard's second row for a run is dropped when its results are
 /// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
 /// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
-/// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] is held while
-/// writing: a sweep or merge writing into `out` is [`SweepError::Busy`]. `out` is checked as
+/// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] and
+/// [`crate::run::RunLock`] are taken before writing and held by the [`Merged`] returned: a
+/// sweep or merge writing into `out` is [`SweepError::Busy`], a run writing into it
+/// [`crate::run::RunError::Busy`] (in [`SweepError::Run`]). `out` is checked as
 /// [`check_out`] checks a sweep's folder, before anything is written: one holding another sweep
 /// ([`SweepError::OtherSweep`]; the same shards merged again are the same sweep) or a run of
 /// other segments than the shards' ([`SweepError::OtherRun`]) is refused, and so is one of the
@@ -1556,7 +1535,10 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
 
     // Nothing is written before the shards are checked; then nothing while a sweep (or
     // another merge) writes into `out`.
-    let _lock = SweepLock::acquire(out)?;
+    // The run files copied beside the merge, and the report the caller writes: not while a
+    // `run` writes its own into `out`. Taken first: a refused merge creates no `sweep/`.
+    let run_lock = crate::run::RunLock::acquire(out)?;
+    let lock = SweepLock::acquire(out)?;
     check_out_is_no_input(inputs, out)?;
     check_merge_out(&merged, &inputs[0], out)?;
     let dir = out.join(SWEEP_DIR);
@@ -1582,6 +1564,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         rows: rows.len(),
         shards: seen.len(),
         duplicates,
+        _locks: (lock, run_lock),
     })
 }
 
@@ -1648,7 +1631,8 @@ fn copy_run(from: &Path, to: &Path) -> Result<(), SweepError> {
         let entry = entry.map_err(io_err(from))?;
         let src = entry.path();
         let kind = entry.file_type().map_err(io_err(&src))?;
-        if kind.is_file() {
+        // A shard's lock file is its own (and `to`'s is held by the merge).
+        if kind.is_file() && entry.file_name() != crate::run::RUN_LOCK_FILE {
             std::fs::copy(&src, to.join(entry.file_name())).map_err(io_err(&src))?;
         } else if kind.is_dir() && entry.file_name() == "ply" {
             let dst = to.join("ply");

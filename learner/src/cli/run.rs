@@ -30,7 +30,8 @@ pub struct Args {
     /// replaces the earlier run: the files it wrote for scenes this run does not have
     /// (ply/NAME.ply, report/scene_NAME.*, named by the old run.json) and topic_classes.tsv
     /// are removed first; files a run does not write are left alone. A folder holding a sweep
-    /// of another corpus is refused.
+    /// of another corpus is refused, and so is one another run or a sweep is writing into
+    /// (DIR/run.lock, DIR/sweep/lock), naming its pid.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the summary as JSON.
@@ -52,6 +53,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // A sweep (or merge) writing into --out would report this run beside its own: refused at
     // once, before the corpus is read; held to the end, so none starts meanwhile.
     let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;
+    // Another run into --out: refused now when the folder is there, else when it is made,
+    // before anything is written.
+    let early_run_lock = run::RunLock::acquire_if_present(&args.out)?;
     let start = Instant::now();
     let context = || format!("run on {}", args.corpus.display());
     let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
@@ -65,6 +69,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // A sweep of another corpus in --out would mix into the report.
     sweep::check_corpus(&prepared, &args.out)?;
     let outcome = run::run_prepared(prepared, &config).with_context(context)?;
+    // Held to the end: the run files and the report are this process's alone.
+    let _run_lock = match early_run_lock {
+        Some(lock) => lock,
+        None => run::RunLock::acquire(&args.out)?,
+    };
     let files = run::write(&args.out, &outcome)?;
     let written = report::write(&args.out, &args.out.join("report"))?;
     if args.json {

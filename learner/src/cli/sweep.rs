@@ -150,6 +150,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // A folder without sweep/ gets its lock after the checks below, so that a refused sweep
     // creates nothing.
     let early = sweep::SweepLock::acquire_if_present(out)?;
+    // And a `run` writing into it, which would write its run over the default run or report.
+    let early_run = run::RunLock::acquire_if_present(out)?;
     // A read-only or mistyped --out is found now, not after preparing the corpus.
     run::check_writable(out)?;
     let start = Instant::now();
@@ -196,6 +198,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     sweep::check_out(&spec, &prepared, out)?;
     // Held to the end: the default run, the sweep and its report are this process's alone.
+    // The run lock first: a sweep refused for a run in progress creates no sweep/.
+    let _run_lock = match early_run {
+        Some(lock) => lock,
+        None => run::RunLock::acquire(out)?,
+    };
     let lock = match early {
         Some(lock) => lock,
         None => sweep::SweepLock::acquire(out)?,

@@ -105,6 +105,93 @@ fn lda_row(alpha: f64, accuracy: f64, seconds: f64) -> String {
     )
 }
 
+/// While a run holds a folder (another `run` computing into it, or a sweep writing its default
+/// run), a `run`, a `sweep` or a `sweep merge` into it is refused at once (before the corpus is
+/// read), naming the folder and the holder's pid, and a refused merge creates nothing; once it
+/// is released, they run.
+#[test]
+fn a_second_run_into_a_folder_being_written_is_refused() {
+    use tiltscan_learner::run::{RUN_LOCK_FILE, RunLock};
+    use tiltscan_learner::sweep::SWEEP_DIR;
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let shard = tmp.path().join("shard");
+    shard_folder(&shard, &[lda_row(0.1, 0.75, 2.0), lda_row(0.2, 0.5, 2.0)]);
+    let corpus = tmp.path().join("no-corpus");
+    let run = || {
+        learn(&[
+            "run".as_ref(),
+            corpus.as_os_str(),
+            "--classes".as_ref(),
+            "2".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+    };
+    let sweep = || {
+        learn(&[
+            "sweep".as_ref(),
+            corpus.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+    };
+    let merge = || {
+        learn(&[
+            "sweep".as_ref(),
+            "merge".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            shard.as_os_str(),
+        ])
+    };
+    let busy = format!(
+        "tiltscan-learn: {}: another run (a `run`, or a `sweep` or `sweep merge` writing its run) \
+         (pid {}) is writing into this folder; let it finish or stop it, or use another --out",
+        out.display(),
+        std::process::id()
+    );
+
+    let held = RunLock::acquire(&out).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(out.join(RUN_LOCK_FILE)).unwrap(),
+        format!("{}\n", std::process::id())
+    );
+    for o in [run(), sweep(), merge()] {
+        assert!(!o.status.success());
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(err.starts_with(&busy), "{err}");
+    }
+    let left: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        [RUN_LOCK_FILE],
+        "a refused command wrote into the folder"
+    );
+    drop(held);
+
+    // Released: run and sweep get as far as the (missing) corpus, and the merge runs (a lock
+    // file the shard's own run left does not stand in its way), releasing the lock at the end.
+    for o in [run(), sweep()] {
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(
+            !o.status.success() && !err.contains("another run") && err.contains("no-corpus"),
+            "{err}"
+        );
+    }
+    std::fs::write(shard.join(RUN_LOCK_FILE), "4194999\n").unwrap();
+    let o = merge();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join(SWEEP_DIR).join("results.jsonl").is_file());
+    assert_eq!(
+        std::fs::read_to_string(out.join(RUN_LOCK_FILE)).unwrap(),
+        ""
+    );
+}
+
 /// While a sweep holds a folder, a second `sweep`, a `sweep merge` or a `run` into it is
 /// refused at once (before the corpus is read), naming the folder and the holder's pid; once it
 /// is released, they run.
