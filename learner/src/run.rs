@@ -64,8 +64,8 @@ pub enum RunError {
     },
     /// Another process holds the output folder's [`RunLock`].
     #[error(
-        "{}: another run (a `run`, or a `sweep` or `sweep merge` writing its run){} is writing \
-         into this folder; let it finish or stop it, or use another --out",
+        "{}: another run, sweep or sweep merge{} is writing a run into this folder; let it \
+         finish or stop it, or use another --out",
         dir.display(),
         pid.map_or_else(String::new, |p| format!(" (pid {p})"))
     )]

@@ -146,8 +146,8 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
         ])
     };
     let busy = format!(
-        "tiltscan-learn: {}: another run (a `run`, or a `sweep` or `sweep merge` writing its run) \
-         (pid {}) is writing into this folder; let it finish or stop it, or use another --out",
+        "tiltscan-learn: {}: another run, sweep or sweep merge (pid {}) is writing a run into this \
+         folder; let it finish or stop it, or use another --out",
         out.display(),
         std::process::id()
     );
