@@ -105,6 +105,45 @@ fn lda_row(alpha: f64, accuracy: f64, seconds: f64) -> String {
     )
 }
 
+/// `run`, `sweep` and `sweep merge` of `corpus` (and `shard`) into one `out`.
+struct Commands<'a> {
+    corpus: &'a std::path::Path,
+    out: &'a std::path::Path,
+    shard: &'a std::path::Path,
+}
+
+impl Commands<'_> {
+    fn run(&self) -> std::process::Output {
+        learn(&[
+            "run".as_ref(),
+            self.corpus.as_os_str(),
+            "--classes".as_ref(),
+            "2".as_ref(),
+            "--out".as_ref(),
+            self.out.as_os_str(),
+        ])
+    }
+
+    fn sweep(&self) -> std::process::Output {
+        learn(&[
+            "sweep".as_ref(),
+            self.corpus.as_os_str(),
+            "--out".as_ref(),
+            self.out.as_os_str(),
+        ])
+    }
+
+    fn merge(&self) -> std::process::Output {
+        learn(&[
+            "sweep".as_ref(),
+            "merge".as_ref(),
+            "--out".as_ref(),
+            self.out.as_os_str(),
+            self.shard.as_os_str(),
+        ])
+    }
+}
+
 /// While a run holds a folder (another `run` computing into it, or a sweep writing its default
 /// run), a `run`, a `sweep` or a `sweep merge` into it is refused at once (before the corpus is
 /// read), naming the folder and the holder's pid, and a refused merge creates nothing; once it
@@ -118,33 +157,12 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
     let shard = tmp.path().join("shard");
     shard_folder(&shard, &[lda_row(0.1, 0.75, 2.0), lda_row(0.2, 0.5, 2.0)]);
     let corpus = tmp.path().join("no-corpus");
-    let run = || {
-        learn(&[
-            "run".as_ref(),
-            corpus.as_os_str(),
-            "--classes".as_ref(),
-            "2".as_ref(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ])
+    let into = Commands {
+        corpus: &corpus,
+        out: &out,
+        shard: &shard,
     };
-    let sweep = || {
-        learn(&[
-            "sweep".as_ref(),
-            corpus.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ])
-    };
-    let merge = || {
-        learn(&[
-            "sweep".as_ref(),
-            "merge".as_ref(),
-            "--out".as_ref(),
-            out.as_os_str(),
-            shard.as_os_str(),
-        ])
-    };
+    let (run, sweep, merge) = (|| into.run(), || into.sweep(), || into.merge());
     let busy = format!(
         "tiltscan-learn: {}: another run, sweep or sweep merge (pid {}) is writing a run into this \
          folder; let it finish or stop it, or use another --out",
@@ -210,33 +228,12 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
         ],
     );
     let corpus = tmp.path().join("no-corpus");
-    let sweep = || {
-        learn(&[
-            "sweep".as_ref(),
-            corpus.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ])
+    let into = Commands {
+        corpus: &corpus,
+        out: &out,
+        shard: &shard,
     };
-    let merge = || {
-        learn(&[
-            "sweep".as_ref(),
-            "merge".as_ref(),
-            "--out".as_ref(),
-            out.as_os_str(),
-            shard.as_os_str(),
-        ])
-    };
-    let run = || {
-        learn(&[
-            "run".as_ref(),
-            corpus.as_os_str(),
-            "--classes".as_ref(),
-            "2".as_ref(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ])
-    };
+    let (run, sweep, merge) = (|| into.run(), || into.sweep(), || into.merge());
     let busy = format!(
         "tiltscan-learn: {}: another sweep or sweep merge (pid {}) is writing into this folder",
         out.join(SWEEP_DIR).display(),
