@@ -6,6 +6,13 @@
 //! driver could be caught out:
 //!
 //! - every command is answered: CR for success, BEL for failure or a malformed line;
+//! - an empty line (a bare CR) runs the previous command again, as the CANable firmware does
+//!   (`normaldotcom/canable-fw`, `CDC_Receive_FS`: a CR hands the line buffer to
+//!   `slcan_parse_str` with length 0, and the buffer still holds the last command, already
+//!   converted; `canable2-fw` has "FIXME: Pressing enter repeats the previous TX"): after a
+//!   `t` line it sends that frame onto the bus again; with nothing before it, BEL. With
+//!   [`AdapterSettings::empty_line_repeats`] off, an empty line is answered CR and does
+//!   nothing, as on a Lawicel CANUSB;
 //! - `O`/`L` fail when the channel is already open, `Sn`, `sxxyy` and `Zn` fail while it is
 //!   open, `C` always succeeds (CANable firmware), `F` fails while closed;
 //! - frames (`t`/`T`/`r`/`R`) are refused with BEL while the channel is closed or listen-only,
@@ -44,6 +51,9 @@ pub struct AdapterSettings {
     pub software_version: u8,
     /// `N` answer.
     pub serial: SerialNumber,
+    /// An empty line runs the previous command again (CANable firmware; see the module
+    /// documentation).
+    pub empty_line_repeats: bool,
 }
 
 impl Default for AdapterSettings {
@@ -54,6 +64,7 @@ impl Default for AdapterSettings {
             hardware_version: 0x10,
             software_version: 0x13,
             serial: SerialNumber::new("SIM1").unwrap_or_else(|| unreachable!("a valid serial")),
+            empty_line_repeats: true,
         }
     }
 }
@@ -179,6 +190,9 @@ struct Adapter {
     timestamps: bool,
     flags: StatusFlags,
     start: Instant,
+    /// The last line that was a command, for an empty line to run again
+    /// ([`AdapterSettings::empty_line_repeats`]); `None` at power-on and after a malformed line.
+    last: Option<Command>,
 }
 
 impl Adapter {
@@ -192,6 +206,20 @@ impl Adapter {
         cmd: Command,
         out: &mut Vec<u8>,
     ) -> Option<tiltscan_protocol::can::CanFrame> {
+        let cmd = match cmd {
+            Command::Empty if self.settings.empty_line_repeats => match self.last.clone() {
+                Some(last) => last,
+                None => {
+                    Response::Error.encode(out);
+                    return None;
+                }
+            },
+            Command::Empty => Command::Empty,
+            cmd => {
+                self.last = Some(cmd.clone());
+                cmd
+            }
+        };
         let closed = self.channel == Channel::Closed;
         let mut frame = None;
         let response = match cmd {
@@ -265,6 +293,7 @@ async fn serve<B: CanBus>(
         timestamps: false,
         flags: StatusFlags::default(),
         start: Instant::now(),
+        last: None,
     };
     let mut decoder = AdapterDecoder::new();
     let mut events = Vec::new();
@@ -278,7 +307,10 @@ async fn serve<B: CanBus>(
                 for ev in events.drain(..) {
                     match ev {
                         Event::Decoded(cmd) => frames.extend(adapter.command(cmd, &mut out)),
-                        Event::Malformed(_) => Response::Error.encode(&mut out),
+                        Event::Malformed(_) => {
+                            adapter.last = None;
+                            Response::Error.encode(&mut out);
+                        }
                     }
                 }
                 for f in &frames {
@@ -322,6 +354,7 @@ mod tests {
             timestamps: false,
             flags: StatusFlags::default(),
             start: Instant::now(),
+            last: None,
         }
     }
 
@@ -352,6 +385,29 @@ mod tests {
         assert_eq!(run(&mut a, Command::Close).0, b"\r");
         assert_eq!(run(&mut a, Command::ListenOnly).0, b"\r");
         assert_eq!(run(&mut a, Command::Transmit(frame)).0, b"\x07");
+    }
+
+    #[test]
+    fn an_empty_line_runs_the_last_command_again_as_on_a_canable() {
+        let mut a = adapter();
+        // Nothing before it: BEL.
+        assert_eq!(run(&mut a, Command::Empty), (b"\x07".to_vec(), None));
+        run(&mut a, Command::Open);
+        let frame: CanFrame = "0CB#0A3C".parse().unwrap();
+        run(&mut a, Command::Transmit(frame));
+        // The frame again, each time.
+        for _ in 0..2 {
+            assert_eq!(run(&mut a, Command::Empty), (b"z\r".to_vec(), Some(frame)));
+        }
+        // After a close, the close again: nothing goes onto the bus.
+        run(&mut a, Command::Close);
+        assert_eq!(run(&mut a, Command::Empty), (b"\r".to_vec(), None));
+        // A Lawicel CANUSB answers CR and does nothing.
+        let mut lawicel = adapter();
+        lawicel.settings.empty_line_repeats = false;
+        run(&mut lawicel, Command::Open);
+        run(&mut lawicel, Command::Transmit(frame));
+        assert_eq!(run(&mut lawicel, Command::Empty), (b"\r".to_vec(), None));
     }
 
     #[test]

@@ -210,7 +210,8 @@ pub struct SlcanBus<L> {
 }
 
 impl<L: SerialLink> SlcanBus<L> {
-    /// Sets the adapter up: flushes its line buffer, closes the channel, sets the bit rate and
+    /// Sets the adapter up: ends a half-typed line with `C` (never an empty line, which a
+    /// CANable takes as its last command again), closes the channel, sets the bit rate and
     /// opens the channel, checking each answer.
     pub async fn open(link: L, bitrate: Bitrate) -> Result<Self, CanBusError> {
         let mut bus = Self {
@@ -221,10 +222,14 @@ impl<L: SerialLink> SlcanBus<L> {
             buf: Vec::new(),
             refused: 0,
         };
-        // Empty lines flush a half-typed command; `C` may fail if the channel was closed already.
-        bus.link.send(b"\r\r\r").await?;
-        // Let the answers to the empty lines arrive, so the next command's clear drops them
-        // rather than mistaking one for its own answer.
+        // A `C` line ends a command half typed by a session that died mid-write, and closes the
+        // channel. Not empty lines, the usual flush: on a CANable an empty line runs the
+        // previous command again (its firmware hands the old line buffer to the parser), so
+        // after a session that died with the channel open they would send its last frame, a
+        // move, say, onto the bus once each. `C` may fail if the channel was closed already.
+        bus.link.send(&Command::Close.to_bytes()).await?;
+        // Let the answer arrive, so the next command's clear drops it rather than mistaking it
+        // for its own answer.
         tokio::time::sleep(Duration::from_millis(30)).await;
         bus.command(&Command::Close, false).await?;
         bus.command(&Command::Bitrate(bitrate), true).await?;

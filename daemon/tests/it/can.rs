@@ -157,9 +157,7 @@ async fn slcan_sets_up_the_adapter_and_carries_frames() {
     assert_eq!(
         seen,
         [
-            Command::Empty,
-            Command::Empty,
-            Command::Empty,
+            Command::Close,
             Command::Close,
             Command::Bitrate(Bitrate::K500),
             Command::Open,

@@ -394,6 +394,43 @@ fn pty_rig_at(params: ModuleParams, bitrate: Bitrate) -> (SimModule, SlcanAdapte
     (sim, adapter)
 }
 
+/// A daemon that died with the adapter's channel open (a crash, a `kill -9`, a power cut of the
+/// computer but not the adapter) leaves a CANable holding its last command, which an empty line
+/// runs again: the next session's set-up must not put that frame (a move, say) on the bus again
+/// before it has connected and reset the module.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_session_on_a_canable_sends_nothing_the_last_one_sent() {
+    let _real_time = crate::REAL_TIME.lock().await;
+    let bus = InProcessBus::new();
+    let mut listener = bus.node("listener");
+    let adapter = SlcanAdapter::spawn(bus.node("adapter"), AdapterSettings::default()).unwrap();
+    let last: CanFrame = "0EB#0B3C0000003F".parse().unwrap();
+    let mut first = SlcanBus::open_path(adapter.path(), Bitrate::K500)
+        .await
+        .unwrap();
+    first.send(&last).await.unwrap();
+    let seen = tokio::time::timeout(Duration::from_secs(2), listener.recv())
+        .await
+        .expect("the first session's frame on the bus")
+        .unwrap();
+    assert_eq!(seen.frame, last);
+    // Gone without closing the channel.
+    drop(first);
+    let mut second = SlcanBus::open_path(adapter.path(), Bitrate::K500)
+        .await
+        .unwrap();
+    let again = tokio::time::timeout(Duration::from_millis(300), listener.recv()).await;
+    assert!(again.is_err(), "sent again at set-up: {again:?}");
+    // The new session works.
+    let next: CanFrame = "0EB#0A27".parse().unwrap();
+    second.send(&next).await.unwrap();
+    let seen = tokio::time::timeout(Duration::from_secs(2), listener.recv())
+        .await
+        .expect("the second session's frame on the bus")
+        .unwrap();
+    assert_eq!(seen.frame, next);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_slcan_url_without_a_rate_finds_the_modules() {
     let _real_time = crate::REAL_TIME.lock().await;
