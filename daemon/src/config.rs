@@ -65,6 +65,15 @@ pub struct HingeConfig {
     /// The highest pitch the hinge may ever be sent to, degrees (see `min_deg`).
     #[serde(default)]
     pub max_deg: Option<f64>,
+    /// How far from its target the hinge may come to rest with the move still done, degrees
+    /// (default [`crate::hinge::DEFAULT_TOLERANCE_DEG`], at most
+    /// [`crate::hinge::MAX_TOLERANCE_DEG`]); farther off, the capture fails with the position.
+    #[serde(default = "default_tolerance_deg")]
+    pub tolerance_deg: f64,
+}
+
+fn default_tolerance_deg() -> f64 {
+    crate::hinge::DEFAULT_TOLERANCE_DEG
 }
 
 impl HingeConfig {
@@ -360,6 +369,8 @@ impl Config {
             )
             .map_err(|(field, message)| invalid(field, message))?;
         }
+        crate::hinge::check_tolerance_deg(config.hinge.tolerance_deg)
+            .map_err(|m| invalid("hinge.tolerance_deg", m))?;
         if !(1..=31).contains(&config.hinge.module_id) {
             return Err(invalid(
                 "hinge.module_id",

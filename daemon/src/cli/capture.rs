@@ -12,6 +12,7 @@ use tiltscan_daemon::capture::{
 use tiltscan_daemon::config::{
     CaptureConfig, DEFAULT_MODULE_ID, StrategyName, check_limits_deg, check_within_limits,
 };
+use tiltscan_daemon::hinge::{DEFAULT_TOLERANCE_DEG, check_tolerance_deg};
 use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
 use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::outln;
@@ -74,6 +75,10 @@ pub struct CaptureArgs {
         allow_hyphen_values = true
     )]
     pub hinge_max: Option<f64>,
+    /// How far from its target the hinge may come to rest with a move still done, degrees
+    /// (above 0, at most 2).
+    #[arg(long, value_name = "DEG", default_value_t = DEFAULT_TOLERANCE_DEG)]
+    pub hinge_tolerance: f64,
     /// While the scanner does not answer, keep trying for up to this many seconds (it needs up
     /// to 60 s after power-up); 0 fails at once; at most 3600.
     #[arg(long, value_name = "SECONDS", default_value_t = 0,
@@ -125,6 +130,8 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         }
         _ => None,
     };
+    let tolerance_deg = check_tolerance_deg(args.hinge_tolerance)
+        .map_err(|m| anyhow::anyhow!("--hinge-tolerance: {m}"))?;
     // The corpus's lock before the devices: a service or another capture writing into the
     // same directory must be found before the hinge moves. A new directory is created (and
     // locked) only once the devices are up.
@@ -139,6 +146,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
             HingeSetup {
                 module_id: args.module_id,
                 limits_deg,
+                tolerance_deg,
             },
             std::time::Duration::from_secs(args.wait_boot),
         )

@@ -87,6 +87,8 @@ pub struct HingeSetup {
     pub module_id: u8,
     /// The soft limits to set, degrees.
     pub limits_deg: Option<(f64, f64)>,
+    /// How far from its target the hinge may come to rest, degrees (checked).
+    pub tolerance_deg: f64,
 }
 
 /// Opens the CAN bus (finding an slcan adapter's bit rate when the URL gives none) and brings
@@ -111,6 +113,7 @@ pub async fn connect_hinge(
         bus,
         HingeConfig {
             limits,
+            tolerance: hinge::tolerance_rad(setup.tolerance_deg),
             ..HingeConfig::new(id)
         },
     )

@@ -48,6 +48,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
             HingeSetup {
                 module_id: args.module_id,
                 limits_deg: None,
+                tolerance_deg: tiltscan_daemon::hinge::DEFAULT_TOLERANCE_DEG,
             },
         )
         .await?;

@@ -132,6 +132,7 @@ async fn start_and_serve(
             module_id: config.hinge.module_id,
             // Checked when the config was loaded.
             limits_deg: config.hinge.limits_deg().ok().flatten(),
+            tolerance_deg: config.hinge.tolerance_deg,
         },
         service_boot_wait(),
     )

@@ -174,8 +174,12 @@ pub enum HingeError {
     },
     /// The module came to rest away from the target.
     #[error(
-        "hinge module {module}: stopped at {position:.4} rad, off the target {target:.4} rad; \
-         check for obstructions and the soft limits"
+        "hinge module {module}: stopped at {position:.4} rad, {:.3}° off the target {target:.4} \
+         rad (tolerance {:.3}°); check for obstructions and the soft limits, and if it always \
+         comes to rest about this close, raise the tolerance (hinge.tolerance_deg, \
+         --hinge-tolerance)",
+        (position - target).abs().to_degrees(),
+        tolerance.to_degrees()
     )]
     OffTarget {
         /// The module.
@@ -184,6 +188,8 @@ pub enum HingeError {
         target: f32,
         /// Where it stopped.
         position: f32,
+        /// How far from the target a move may end, rad ([`crate::hinge::HingeConfig::tolerance`]).
+        tolerance: f32,
     },
     /// A target outside the soft limits.
     #[error(

@@ -95,10 +95,38 @@ pub struct HingeConfig {
     pub ramp_velocity: f32,
     /// Ramp acceleration for FRAMP and FVEL, rad/s².
     pub ramp_acceleration: f32,
-    /// How close to the target a finished move must be, rad.
+    /// How close to the target a finished move must be, rad ([`DEFAULT_TOLERANCE_DEG`] unless
+    /// set): a module at rest farther off is [`HingeError::OffTarget`].
     pub tolerance: f32,
     /// Angle polling period during moves (5 ms = 200 Hz; ≥ 150 Hz gives two samples per scan).
     pub poll_period: Duration,
+}
+
+/// How far from its target, degrees, the hinge may come to rest with the move still counted as
+/// done, unless configured (`hinge.tolerance_deg`, `--hinge-tolerance`): 0.115° (0.002 rad),
+/// six times a PowerCube's ±0.02° repeatability, and a tenth of a 1° scan's beam spacing.
+pub const DEFAULT_TOLERANCE_DEG: f64 = 0.115;
+
+/// The widest tolerance the daemon accepts, degrees: past this a hinge that stops short is a
+/// fault to look into, not a setting.
+pub const MAX_TOLERANCE_DEG: f64 = 2.0;
+
+/// A tolerance in degrees as the driver takes it, rad.
+#[allow(clippy::cast_possible_truncation)] // the module works in f32
+pub fn tolerance_rad(deg: f64) -> f32 {
+    deg.to_radians() as f32
+}
+
+/// Checks a tolerance given in degrees: finite, above 0 and at most [`MAX_TOLERANCE_DEG`].
+pub fn check_tolerance_deg(deg: f64) -> Result<f64, String> {
+    if deg.is_finite() && deg > 0.0 && deg <= MAX_TOLERANCE_DEG {
+        Ok(deg)
+    } else {
+        Err(format!(
+            "{deg}°: the hinge's position tolerance must be above 0° and at most \
+             {MAX_TOLERANCE_DEG}°"
+        ))
+    }
 }
 
 impl HingeConfig {
@@ -119,7 +147,7 @@ impl HingeConfig {
             max_acceleration: None,
             ramp_velocity: 0.5,
             ramp_acceleration: 1.0,
-            tolerance: 0.002,
+            tolerance: tolerance_rad(DEFAULT_TOLERANCE_DEG),
             poll_period: Duration::from_millis(5),
         }
     }
@@ -790,6 +818,7 @@ impl<B: CanBus> Hinge<B> {
                     module: self.module(),
                     target: mv.target,
                     position: sample.position,
+                    tolerance: self.cfg.tolerance,
                 });
             }
             MoveStatus::StoppedOffTarget { .. } | MoveStatus::Moving => {}

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use tiltscan_daemon::config::{Config, ConfigError, LogFormat, StrategyName, parse_variant};
+use tiltscan_daemon::hinge::DEFAULT_TOLERANCE_DEG;
 use tiltscan_protocol::scene::{HingeInfo, ScanField};
 
 fn example_path() -> std::path::PathBuf {
@@ -21,6 +22,7 @@ fn the_example_config_parses() {
     assert_eq!(c.lms.baud, 500_000);
     assert_eq!(c.hinge.can, "slcan:/dev/canable@500k");
     assert_eq!(c.hinge.module_id, 11);
+    assert_eq!(c.hinge.tolerance_deg, DEFAULT_TOLERANCE_DEG);
     assert_eq!(c.capture.strategy, StrategyName::Sweep);
     assert_eq!(c.capture.pitch_step_deg, 0.33);
     assert_eq!(
@@ -46,6 +48,7 @@ fn a_capture_table_with_some_keys_keeps_the_defaults_for_the_rest() {
     assert_eq!(c.capture.pitch_step_deg, 0.33);
     assert_eq!(c.capture.variant, "100:0.25");
     assert_eq!(c.capture.poll_hz, 200.0);
+    assert_eq!(c.hinge.tolerance_deg, DEFAULT_TOLERANCE_DEG);
 }
 
 #[test]
@@ -81,6 +84,21 @@ fn bad_values_name_their_key() {
             "hinge.can",
         ),
         ("pitch_step_deg = 0.33", "pitch_step_deg = 0.0", "capture"),
+        (
+            "tolerance_deg = 0.115",
+            "tolerance_deg = 0.0",
+            "hinge.tolerance_deg",
+        ),
+        (
+            "tolerance_deg = 0.115",
+            "tolerance_deg = 2.5",
+            "hinge.tolerance_deg",
+        ),
+        (
+            "tolerance_deg = 0.115",
+            "tolerance_deg = nan",
+            "hinge.tolerance_deg",
+        ),
     ];
     for (from, to, key) in cases {
         let text = example().replace(from, to);

@@ -54,6 +54,10 @@ pub struct ModuleParams {
     /// rule comes from m5api alone), `Some(false)` for a module whose firmware should answer it
     /// but does not.
     pub answers_pos_state_dio: Option<bool>,
+    /// Where a ramp move comes to rest relative to its target, rad: 0 for a module that
+    /// reaches its targets. A loaded axis whose position loop leaves a steady-state error
+    /// stops this far off, and still reports RAMP_END.
+    pub settle_offset: f32,
 }
 
 impl Default for ModuleParams {
@@ -76,6 +80,7 @@ impl Default for ModuleParams {
             max_following_error: 0.05,
             reply_latency: Duration::from_micros(400),
             answers_pos_state_dio: None,
+            settle_offset: 0.0,
         }
     }
 }
@@ -590,7 +595,8 @@ impl Module {
         let amax = f64::from(self.ramp_acc.min(self.max_acc));
         match motion {
             Motion::FRamp { position } => {
-                let p = profile::ramp(s.position, s.velocity, f64::from(position), vmax, amax);
+                let to = f64::from(position) + f64::from(self.params.settle_offset);
+                let p = profile::ramp(s.position, s.velocity, to, vmax, amax);
                 self.begin(now, p, SegmentKind::Ramp);
             }
             Motion::FVel { velocity } => {

@@ -351,7 +351,7 @@ fn the_probe_names_what_the_scanners_status_byte_reports() {
 fn user_errors_are_one_line_and_fail() {
     let _real_time = crate::real_time_blocking();
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (
             &[
                 "probe",
@@ -377,6 +377,20 @@ fn user_errors_are_one_line_and_fail() {
         (
             &["run", "--config", "/nonexistent.toml"],
             "/nonexistent.toml",
+        ),
+        (
+            &[
+                "capture",
+                "--lms",
+                "/dev/null",
+                "--can",
+                "slcan:/dev/null",
+                "--out",
+                "x",
+                "--hinge-tolerance",
+                "5",
+            ],
+            "--hinge-tolerance: 5°: the hinge's position tolerance must be above 0° and at most 2°",
         ),
     ];
     for (args, needle) in cases {

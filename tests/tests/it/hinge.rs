@@ -7,7 +7,7 @@ use tiltscan_daemon::capture::drivers::PowerCubeHinge;
 use tiltscan_daemon::capture::{DeviceFault, HingeDevice};
 use tiltscan_daemon::hinge::{
     ConfigPolicy, Hinge, HingeConfig, HingeError, HingeSample, Limits, interpolate, open_bus,
-    ramp_time,
+    ramp_time, tolerance_rad,
 };
 use tiltscan_daemon::transport::can::{BusNode, SlcanBus};
 use tiltscan_daemon::transport::{
@@ -72,6 +72,48 @@ async fn connect_resets_homes_and_sets_limits() {
     let now = Instant::now();
     assert!(sim.state(now).contains(State::HOME_OK | State::RAMP_END));
     assert_eq!(sim.position(now), 0.0);
+}
+
+/// A module that comes to rest a little off its targets (a loaded axis, a position loop with a
+/// steady-state error): within the tolerance the move is done; beyond it the move fails once
+/// the module is at rest, saying how far off and the tolerance, and a wider tolerance lets it
+/// through.
+#[tokio::test(start_paused = true)]
+async fn a_move_that_comes_to_rest_off_target_is_done_within_the_tolerance_only() {
+    let params = |settle_offset| ModuleParams {
+        settle_offset,
+        ..ModuleParams::default()
+    };
+    // 0.001 rad (0.057°) off: within the default 0.115°.
+    let (_sim, mut hinge) = connected(params(0.001), HingeFaults::none()).await;
+    let last = hinge.move_to(0.3).await.unwrap();
+    assert!((last.position - 0.301).abs() < 1e-5, "{}", last.position);
+
+    // 0.004 rad (0.229°) off: refused, at rest, with the numbers.
+    let (_sim, mut hinge) = connected(params(0.004), HingeFaults::none()).await;
+    let t0 = Instant::now();
+    let e = hinge.move_to(0.3).await.unwrap_err();
+    assert!(matches!(e, HingeError::OffTarget { .. }), "{e}");
+    assert!(
+        Instant::now() - t0 >= ramp_time(0.304, 0.5, 1.0),
+        "failed before the end"
+    );
+    assert_eq!(
+        e.to_string(),
+        "hinge module 11: stopped at 0.3040 rad, 0.229° off the target 0.3000 rad (tolerance \
+         0.115°); check for obstructions and the soft limits, and if it always comes to rest \
+         about this close, raise the tolerance (hinge.tolerance_deg, --hinge-tolerance)"
+    );
+
+    // The same module with 0.3° allowed.
+    let (_sim, node) = rig(params(0.004), HingeFaults::none());
+    let wide = HingeConfig {
+        tolerance: tolerance_rad(0.3),
+        ..cfg()
+    };
+    let mut hinge = Hinge::connect(node, wide).await.unwrap();
+    let last = hinge.move_to(0.3).await.unwrap();
+    assert!((last.position - 0.304).abs() < 1e-5, "{}", last.position);
 }
 
 #[tokio::test(start_paused = true)]
