@@ -192,6 +192,8 @@ fn has_capture(corpus: &Path) -> bool {
 fn main_inner() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     let start = Instant::now();
+    // One demo at a time per --out: a second would remove the first's capture under it.
+    let _lock = run::RunLock::acquire(&cli.out)?;
     let corpus = cli.out.join("corpus");
     let dir = worlds_dir(&cli);
     let worlds = world_files(&dir)?;
