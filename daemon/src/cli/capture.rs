@@ -77,7 +77,8 @@ pub struct CaptureArgs {
     pub hinge_max: Option<f64>,
     /// How far from its target the hinge may come to rest with a move still done, degrees
     /// (above 0, at most 2).
-    #[arg(long, value_name = "DEG", default_value_t = DEFAULT_TOLERANCE_DEG)]
+    #[arg(long, value_name = "DEG", default_value_t = DEFAULT_TOLERANCE_DEG,
+          allow_hyphen_values = true)]
     pub hinge_tolerance: f64,
     /// While the scanner does not answer, keep trying for up to this many seconds (it needs up
     /// to 60 s after power-up); 0 fails at once; at most 3600.

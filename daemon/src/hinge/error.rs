@@ -175,11 +175,10 @@ pub enum HingeError {
     /// The module came to rest away from the target.
     #[error(
         "hinge module {module}: stopped at {position:.4} rad, {:.3}° off the target {target:.4} \
-         rad (tolerance {:.3}°); check for obstructions and the soft limits, and if it always \
-         comes to rest about this close, raise the tolerance (hinge.tolerance_deg, \
-         --hinge-tolerance)",
+         rad (tolerance {:.3}°); check for obstructions and the soft limits{}",
         (position - target).abs().to_degrees(),
-        tolerance.to_degrees()
+        tolerance.to_degrees(),
+        off_target_hint(*position, *target)
     )]
     OffTarget {
         /// The module.
@@ -242,6 +241,17 @@ pub enum HingeError {
     /// The driver built a request the protocol refuses: a bug in this driver.
     #[error("hinge driver bug: {0}")]
     Encode(#[from] EncodeError),
+}
+
+/// The end of [`HingeError::OffTarget`]'s message: raising the tolerance is offered only when
+/// a tolerance the daemon accepts would cover the offset.
+fn off_target_hint(position: f32, target: f32) -> &'static str {
+    if f64::from((position - target).abs()).to_degrees() <= crate::hinge::MAX_TOLERANCE_DEG {
+        ", and if it always comes to rest about this close, raise the tolerance \
+         (hinge.tolerance_deg, --hinge-tolerance)"
+    } else {
+        ""
+    }
 }
 
 impl HingeError {
@@ -314,6 +324,30 @@ mod tests {
 
     fn id() -> ModuleId {
         ModuleId::new(11).unwrap()
+    }
+
+    #[test]
+    fn off_target_offers_a_wider_tolerance_only_when_one_would_do() {
+        let off = |position| {
+            HingeError::OffTarget {
+                module: id(),
+                target: 0.3,
+                position,
+                tolerance: 0.002,
+            }
+            .to_string()
+        };
+        // 0.229° off: a tolerance up to 2° would cover it.
+        assert!(off(0.304).contains("raise the tolerance"), "{}", off(0.304));
+        // 5.7° off: no tolerance the daemon takes would; look for what stopped it.
+        let far = off(0.4);
+        assert!(
+            far.ends_with(
+                "5.730° off the target 0.3000 rad (tolerance 0.115°); check for \
+                           obstructions and the soft limits"
+            ),
+            "{far}"
+        );
     }
 
     #[test]
