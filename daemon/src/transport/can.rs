@@ -210,9 +210,9 @@ pub struct SlcanBus<L> {
 }
 
 impl<L: SerialLink> SlcanBus<L> {
-    /// Sets the adapter up: ends a half-typed line with `C` (never an empty line, which a
-    /// CANable takes as its last command again), closes the channel, sets the bit rate and
-    /// opens the channel, checking each answer.
+    /// Sets the adapter up: a `C` line first (never an empty line, which a CANable takes as
+    /// its last command again), then closes the channel, sets the bit rate and opens the
+    /// channel, checking each answer.
     pub async fn open(link: L, bitrate: Bitrate) -> Result<Self, CanBusError> {
         let mut bus = Self {
             link,
@@ -222,11 +222,13 @@ impl<L: SerialLink> SlcanBus<L> {
             buf: Vec::new(),
             refused: 0,
         };
-        // A `C` line ends a command half typed by a session that died mid-write, and closes the
-        // channel. Not empty lines, the usual flush: on a CANable an empty line runs the
-        // previous command again (its firmware hands the old line buffer to the parser), so
-        // after a session that died with the channel open they would send its last frame, a
-        // move, say, onto the bus once each. `C` may fail if the channel was closed already.
+        // A `C` line closes the channel. Not empty lines, the usual flush: on a CANable an
+        // empty line runs the previous command again (its firmware hands the old line buffer
+        // to the parser), so after a session that died with the channel open they would send
+        // its last frame, a move, say, onto the bus once each. A line half typed by a session
+        // that died mid-write is run by whatever CR ends it, this one's or an empty line's (the
+        // firmware has no way to drop a line); then this `C` is part of it, and the `Close`
+        // below closes the channel. `C` may fail if the channel was closed already.
         bus.link.send(&Command::Close.to_bytes()).await?;
         // Let the answer arrive, so the next command's clear drops it rather than mistaking it
         // for its own answer.
