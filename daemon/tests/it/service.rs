@@ -312,8 +312,11 @@ async fn a_silent_client_is_told_and_hung_up_on_after_the_idle_timeout() {
     assert_eq!(client.ask(r#"{"cmd":"status"}"#).await["ok"], true);
     let last = tokio::time::Instant::now();
     assert!(last - start >= 3 * (IDLE_TIMEOUT - Duration::from_secs(1)));
-    // So does half a line: the timeout is on the whole of a request, not each byte of it.
+    // A line that never ends is hung up on IDLE_TIMEOUT after the last answer: the timeout is
+    // on the whole of a request, not restarted by each part of it.
     client.write.write_all(br#"{"cmd":"#).await.unwrap();
+    tokio::time::sleep(IDLE_TIMEOUT - Duration::from_secs(1)).await;
+    client.write.write_all(br#""sta"#).await.unwrap();
     let text = client
         .lines
         .next_line()
