@@ -46,18 +46,31 @@ impl FileLock {
     /// missing, and writes this process's id into it. `unsupported` is the advice for a file
     /// system without locks (who needs them, and why), after `cannot lock it (ERROR); `.
     pub fn try_acquire(path: &Path, unsupported: &str) -> Result<Self, LockError> {
-        let io = |e: std::io::Error| LockError::Io {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
-        // Not truncated on opening: the file may be another holder's, with its pid.
-        let mut file = OpenOptions::new()
+        let file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
+            // Not truncated on opening: the file may be another holder's, with its pid.
             .truncate(false)
             .open(path)
-            .map_err(io)?;
+            .map_err(|e| io_error(path, &e))?;
+        Self::lock(file, path, unsupported)
+    }
+
+    /// [`FileLock::try_acquire`] when `path` exists; `None`, and nothing created, when it does
+    /// not. No one holds a lock file that is not there (a holder creates it), so this refuses
+    /// a second process early without leaving a file behind for a command refused later.
+    pub fn try_acquire_existing(path: &Path, unsupported: &str) -> Result<Option<Self>, LockError> {
+        match OpenOptions::new().read(true).write(true).open(path) {
+            Ok(file) => Self::lock(file, path, unsupported).map(Some),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(io_error(path, &e)),
+        }
+    }
+
+    /// Locks the opened lock file `file` at `path` and writes this process's id into it.
+    fn lock(mut file: File, path: &Path, unsupported: &str) -> Result<Self, LockError> {
+        let io = |e: std::io::Error| io_error(path, &e);
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
@@ -81,6 +94,13 @@ impl FileLock {
         file.set_len(0).map_err(io)?;
         writeln!(file, "{}", std::process::id()).map_err(io)?;
         Ok(Self { file })
+    }
+}
+
+fn io_error(path: &Path, e: &std::io::Error) -> LockError {
+    LockError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
     }
 }
 
@@ -119,6 +139,28 @@ mod tests {
         std::fs::write(&path, "4194999\n").unwrap();
         let _again = FileLock::try_acquire(&path, "this").unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), format!("{pid}\n"));
+    }
+
+    #[test]
+    fn an_existing_lock_file_only_is_taken_early() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("lock");
+        assert!(
+            FileLock::try_acquire_existing(&path, "this")
+                .unwrap()
+                .is_none()
+        );
+        assert!(!path.exists(), "created");
+        let held = FileLock::try_acquire(&path, "this").unwrap();
+        let e = FileLock::try_acquire_existing(&path, "this").unwrap_err();
+        assert!(matches!(e, LockError::Busy { .. }), "{e}");
+        drop(held);
+        let again = FileLock::try_acquire_existing(&path, "this").unwrap();
+        assert!(again.is_some());
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("{}\n", std::process::id())
+        );
     }
 
     #[test]

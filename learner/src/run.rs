@@ -92,34 +92,40 @@ pub struct RunLock {
     _lock: crate::lockfile::FileLock,
 }
 
+/// Without file locks, what [`RunLock`] cannot promise.
+const RUN_LOCK_UNSUPPORTED: &str = "a run needs a file system with file locks (flock), so that two runs never write into one \
+     folder";
+
 impl RunLock {
-    /// Takes the lock of the output folder `out`, creating the folder when missing;
-    /// [`RunError::Busy`] when another process holds it.
+    /// Takes the lock of the output folder `out`, creating the folder and the lock file when
+    /// missing; [`RunError::Busy`] when another process holds it.
     pub fn acquire(out: &Path) -> Result<Self, RunError> {
         std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
-        let lock = crate::lockfile::FileLock::try_acquire(
+        crate::lockfile::FileLock::try_acquire(&out.join(RUN_LOCK_FILE), RUN_LOCK_UNSUPPORTED)
+            .map(|lock| Self { _lock: lock })
+            .map_err(|e| Self::error(out, e))
+    }
+
+    /// [`RunLock::acquire`] when `out/run.lock` exists; `None`, and nothing created, when it
+    /// does not (no one holds it then). For refusing a second run early, before the corpus is
+    /// read, without leaving a file behind when the command is refused for another reason;
+    /// [`RunLock::acquire`] takes it once the checks are done.
+    pub fn acquire_if_present(out: &Path) -> Result<Option<Self>, RunError> {
+        crate::lockfile::FileLock::try_acquire_existing(
             &out.join(RUN_LOCK_FILE),
-            "a run needs a file system with file locks (flock), so that two runs never write \
-             into one folder",
+            RUN_LOCK_UNSUPPORTED,
         )
-        .map_err(|e| match e {
+        .map(|lock| lock.map(|lock| Self { _lock: lock }))
+        .map_err(|e| Self::error(out, e))
+    }
+
+    fn error(out: &Path, e: crate::lockfile::LockError) -> RunError {
+        match e {
             crate::lockfile::LockError::Busy { pid, .. } => RunError::Busy {
                 dir: out.to_path_buf(),
                 pid,
             },
             crate::lockfile::LockError::Io { path, message } => RunError::Write { path, message },
-        })?;
-        Ok(Self { _lock: lock })
-    }
-
-    /// [`RunLock::acquire`] when `out` is a folder; `None` (and nothing created) when it is
-    /// not there yet. For refusing a second run early, before the corpus is read, without
-    /// leaving a folder behind when the run is refused for another reason.
-    pub fn acquire_if_present(out: &Path) -> Result<Option<Self>, RunError> {
-        if out.is_dir() {
-            Self::acquire(out).map(Some)
-        } else {
-            Ok(None)
         }
     }
 }

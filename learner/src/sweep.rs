@@ -1933,7 +1933,28 @@ mod tests {
         assert!(matches!(e, SweepError::Busy { .. }), "{e}");
         assert!(!out.join(SWEEP_DIR).join(RESULTS_FILE).exists());
         drop(held);
-        assert_eq!(merge(&[shard], &out).unwrap().rows, 2);
+        // A run writing into `out`: refused too.
+        let held = crate::run::RunLock::acquire(&out).unwrap();
+        let e = merge(std::slice::from_ref(&shard), &out).unwrap_err();
+        assert!(
+            matches!(e, SweepError::Run(crate::run::RunError::Busy { .. })),
+            "{e}"
+        );
+        drop(held);
+        // The shard's own run lock file is not copied over `out`'s, which the merge holds
+        // (with this process's id in it) until its result is dropped.
+        let lock_file = out.join(crate::run::RUN_LOCK_FILE);
+        std::fs::write(shard.join(crate::run::RUN_LOCK_FILE), "4194999\n").unwrap();
+        let merged = merge(&[shard], &out).unwrap();
+        assert_eq!(merged.rows, 2);
+        let pid = format!("{}\n", std::process::id());
+        assert_eq!(std::fs::read_to_string(&lock_file).unwrap(), pid);
+        assert!(
+            crate::run::RunLock::acquire(&out).is_err(),
+            "released early"
+        );
+        drop(merged);
+        assert_eq!(std::fs::read_to_string(&lock_file).unwrap(), "");
     }
 
     #[test]

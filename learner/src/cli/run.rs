@@ -50,12 +50,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     config.validate()?;
     // A read-only or mistyped --out is found now, not after the computing.
     run::check_writable(&args.out)?;
+    // Another run into --out (a `run`, or a sweep or merge writing its run): refused now when
+    // its lock file is there, else once the run is computed, before anything is written. Run
+    // lock first, then the sweep's, everywhere.
+    let early_run_lock = run::RunLock::acquire_if_present(&args.out)?;
     // A sweep (or merge) writing into --out would report this run beside its own: refused at
     // once, before the corpus is read; held to the end, so none starts meanwhile.
     let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;
-    // Another run into --out: refused now when the folder is there, else when it is made,
-    // before anything is written.
-    let early_run_lock = run::RunLock::acquire_if_present(&args.out)?;
     let start = Instant::now();
     let context = || format!("run on {}", args.corpus.display());
     let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
@@ -72,7 +73,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // Held to the end: the run files and the report are this process's alone.
     let _run_lock = match early_run_lock {
         Some(lock) => lock,
-        None => run::RunLock::acquire(&args.out)?,
+        None => {
+            let lock = run::RunLock::acquire(&args.out)?;
+            // A sweep of another corpus may have been started into --out meanwhile.
+            sweep::check_corpus(&outcome.prepared, &args.out)?;
+            lock
+        }
     };
     let files = run::write(&args.out, &outcome)?;
     let written = report::write(&args.out, &args.out.join("report"))?;

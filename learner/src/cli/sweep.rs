@@ -146,12 +146,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         Ok(config)
     };
-    // A sweep (or merge) already writing into the folder: refused before preparing anything.
-    // A folder without sweep/ gets its lock after the checks below, so that a refused sweep
-    // creates nothing.
-    let early = sweep::SweepLock::acquire_if_present(out)?;
-    // And a `run` writing into it, which would write its run over the default run or report.
+    // A `run` writing into the folder, which would write its run over the default run or the
+    // report, and a sweep (or merge) writing into it: refused before preparing anything. Locks
+    // not there yet are taken after the checks below, so that a refused sweep creates nothing.
     let early_run = run::RunLock::acquire_if_present(out)?;
+    let early = sweep::SweepLock::acquire_if_present(out)?;
     // A read-only or mistyped --out is found now, not after preparing the corpus.
     run::check_writable(out)?;
     let start = Instant::now();
@@ -207,6 +206,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Some(lock) => lock,
         None => sweep::SweepLock::acquire(out)?,
     };
+    // Again under the locks: a run or sweep may have written into the folder since.
+    sweep::check_out(&spec, &prepared, out)?;
 
     // The default run beside the sweep, so the report has its figures.
     if !out.join(sweep::RUN_FILE).is_file() {

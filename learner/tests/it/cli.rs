@@ -201,6 +201,23 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
         );
     }
     std::fs::write(shard.join(RUN_LOCK_FILE), "4194999\n").unwrap();
+    // A command refused for another reason leaves no lock file in a folder that had none.
+    let plain = tmp.path().join("plain");
+    std::fs::create_dir(&plain).unwrap();
+    let into_plain = Commands {
+        corpus: &corpus,
+        out: &plain,
+        shard: &shard,
+    };
+    for o in [into_plain.run(), into_plain.sweep()] {
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert!(!o.status.success() && err.contains("no-corpus"), "{err}");
+    }
+    assert_eq!(
+        std::fs::read_dir(&plain).unwrap().count(),
+        0,
+        "wrote into it"
+    );
     let o = merge();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.join(SWEEP_DIR).join("results.jsonl").is_file());

@@ -193,7 +193,14 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     let start = Instant::now();
     // One demo at a time per --out: a second would remove the first's capture under it.
-    let _lock = run::RunLock::acquire(&cli.out)?;
+    let _lock = run::RunLock::acquire(&cli.out).map_err(|e| match e {
+        run::RunError::Busy { dir, pid } => anyhow::anyhow!(
+            "{}: another tiltscan-demo{} is using this folder; let it finish, or use another --out",
+            dir.display(),
+            pid.map_or_else(String::new, |p| format!(" (pid {p})"))
+        ),
+        e => e.into(),
+    })?;
     let corpus = cli.out.join("corpus");
     let dir = worlds_dir(&cli);
     let worlds = world_files(&dir)?;
@@ -219,6 +226,8 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     let learn = Instant::now();
     let outcome = run::run(&corpus, &config)?;
     let out = cli.out.join("run");
+    // The run's own folder, as `tiltscan-learn run` locks it: not while one writes there.
+    let _run_lock = run::RunLock::acquire(&out)?;
     run::write(&out, &outcome)?;
     let written = report::write(&out, &cli.out.join("report"))?;
     println!(
