@@ -63,7 +63,15 @@ impl FileLock {
     pub fn try_acquire_existing(path: &Path, unsupported: &str) -> Result<Option<Self>, LockError> {
         match OpenOptions::new().read(true).write(true).open(path) {
             Ok(file) => Self::lock(file, path, unsupported).map(Some),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            // Not there, or under something that is not a folder: no one holds it.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
+                Ok(None)
+            }
             Err(e) => Err(io_error(path, &e)),
         }
     }

@@ -146,13 +146,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         Ok(config)
     };
+    // A read-only or mistyped --out is found now, not after preparing the corpus.
+    run::check_writable(out)?;
     // A `run` writing into the folder, which would write its run over the default run or the
     // report, and a sweep (or merge) writing into it: refused before preparing anything. Locks
     // not there yet are taken after the checks below, so that a refused sweep creates nothing.
     let early_run = run::RunLock::acquire_if_present(out)?;
     let early = sweep::SweepLock::acquire_if_present(out)?;
-    // A read-only or mistyped --out is found now, not after preparing the corpus.
-    run::check_writable(out)?;
     let start = Instant::now();
     let prepare = configure(1)?.prepare;
     let prepared = method::prepare(corpus, &prepare)
