@@ -159,6 +159,11 @@ mod tests {
                 .is_none()
         );
         assert!(!path.exists(), "created");
+        // Under a file, not a folder: not there either.
+        let file = dir.path().join("file");
+        std::fs::write(&file, "x").unwrap();
+        let under = FileLock::try_acquire_existing(&file.join("lock"), "this");
+        assert!(under.unwrap().is_none());
         let held = FileLock::try_acquire(&path, "this").unwrap();
         let e = FileLock::try_acquire_existing(&path, "this").unwrap_err();
         assert!(matches!(e, LockError::Busy { .. }), "{e}");
