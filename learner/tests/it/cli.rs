@@ -162,7 +162,6 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
         out: &out,
         shard: &shard,
     };
-    let (run, sweep, merge) = (|| into.run(), || into.sweep(), || into.merge());
     let busy = format!(
         "tiltscan-learn: {}: another run, sweep or sweep merge (pid {}) is writing a run into this \
          folder; let it finish or stop it, or use another --out",
@@ -175,7 +174,7 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
         std::fs::read_to_string(out.join(RUN_LOCK_FILE)).unwrap(),
         format!("{}\n", std::process::id())
     );
-    for o in [run(), sweep(), merge()] {
+    for o in [into.run(), into.sweep(), into.merge()] {
         assert!(!o.status.success());
         let err = String::from_utf8(o.stderr).unwrap();
         assert!(err.starts_with(&busy), "{err}");
@@ -193,7 +192,7 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
 
     // Released: run and sweep get as far as the (missing) corpus, and the merge runs (a lock
     // file the shard's own run left does not stand in its way), releasing the lock at the end.
-    for o in [run(), sweep()] {
+    for o in [into.run(), into.sweep()] {
         let err = String::from_utf8(o.stderr).unwrap();
         assert!(
             !o.status.success() && !err.contains("another run") && err.contains("no-corpus"),
@@ -218,7 +217,7 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
         0,
         "wrote into it"
     );
-    let o = merge();
+    let o = into.merge();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.join(SWEEP_DIR).join("results.jsonl").is_file());
     assert_eq!(
@@ -250,7 +249,6 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
         out: &out,
         shard: &shard,
     };
-    let (run, sweep, merge) = (|| into.run(), || into.sweep(), || into.merge());
     let busy = format!(
         "tiltscan-learn: {}: another sweep or sweep merge (pid {}) is writing into this folder",
         out.join(SWEEP_DIR).display(),
@@ -258,7 +256,7 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
     );
 
     let held = SweepLock::acquire(&out).unwrap();
-    for o in [sweep(), merge(), run()] {
+    for o in [into.sweep(), into.merge(), into.run()] {
         assert!(!o.status.success());
         let err = String::from_utf8(o.stderr).unwrap();
         assert!(err.starts_with(&busy), "{err}");
@@ -268,20 +266,20 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
 
     // Released: the sweep gets as far as the (missing) corpus, and the merge runs, saying it
     // dropped the duplicate row.
-    let o = sweep();
+    let o = into.sweep();
     let err = String::from_utf8(o.stderr).unwrap();
     assert!(
         !o.status.success() && !err.contains("another sweep"),
         "{err}"
     );
     assert!(err.contains("no-corpus"), "{err}");
-    let o = run();
+    let o = into.run();
     let err = String::from_utf8(o.stderr).unwrap();
     assert!(
         !o.status.success() && !err.contains("another sweep") && err.contains("no-corpus"),
         "{err}"
     );
-    let o = merge();
+    let o = into.merge();
     let stdout = String::from_utf8(o.stdout).unwrap();
     assert!(
         o.status.success(),

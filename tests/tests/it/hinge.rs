@@ -436,6 +436,15 @@ fn pty_rig_at(params: ModuleParams, bitrate: Bitrate) -> (SimModule, SlcanAdapte
     (sim, adapter)
 }
 
+/// The next frame `node` receives, within 2 s.
+async fn next_frame(node: &mut BusNode) -> CanFrame {
+    tokio::time::timeout(Duration::from_secs(2), node.recv())
+        .await
+        .expect("a frame on the bus within 2 s")
+        .unwrap()
+        .frame
+}
+
 /// A daemon that died with the adapter's channel open (a crash, a `kill -9`, a power cut of the
 /// computer but not the adapter) leaves a CANable holding its last command, which an empty line
 /// runs again: the next session's set-up must not put that frame (a move, say) on the bus again
@@ -451,11 +460,7 @@ async fn a_new_session_on_a_canable_sends_nothing_the_last_one_sent() {
         .await
         .unwrap();
     first.send(&last).await.unwrap();
-    let seen = tokio::time::timeout(Duration::from_secs(2), listener.recv())
-        .await
-        .expect("the first session's frame on the bus")
-        .unwrap();
-    assert_eq!(seen.frame, last);
+    assert_eq!(next_frame(&mut listener).await, last);
     // Gone without closing the channel.
     drop(first);
     let mut second = SlcanBus::open_path(adapter.path(), Bitrate::K500)
@@ -466,11 +471,7 @@ async fn a_new_session_on_a_canable_sends_nothing_the_last_one_sent() {
     // The new session works.
     let next: CanFrame = "0EB#0A27".parse().unwrap();
     second.send(&next).await.unwrap();
-    let seen = tokio::time::timeout(Duration::from_secs(2), listener.recv())
-        .await
-        .expect("the second session's frame on the bus")
-        .unwrap();
-    assert_eq!(seen.frame, next);
+    assert_eq!(next_frame(&mut listener).await, next);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
