@@ -166,6 +166,13 @@ impl Response {
             ..Self::ok()
         }
     }
+
+    /// The answer as one JSON line, without its newline.
+    fn line(&self) -> String {
+        // A derive of plain data cannot fail to serialise; fall back to a fixed line regardless.
+        serde_json::to_string(self)
+            .unwrap_or_else(|_| r#"{"ok":false,"error":"internal"}"#.to_owned())
+    }
 }
 
 /// A capture could not be started: another one is running.
@@ -212,9 +219,7 @@ pub fn handle_line(line: &[u8], control: &dyn Control) -> String {
             ..Response::ok()
         },
     };
-    // A derive of plain data cannot fail to serialise; fall back to a fixed line regardless.
-    serde_json::to_string(&response)
-        .unwrap_or_else(|_| r#"{"ok":false,"error":"internal"}"#.to_owned())
+    response.line()
 }
 
 /// Binds the control socket at `path` with owner-only permissions. A socket file left by a
@@ -337,10 +342,10 @@ impl AcceptFailures {
 
 /// The line a client past [`MAX_CLIENTS`] gets.
 fn too_many_clients() -> String {
-    let mut line = serde_json::to_string(&Response::error(format!(
+    let mut line = Response::error(format!(
         "too many control clients: {MAX_CLIENTS} are connected; close some and try again"
-    )))
-    .unwrap_or_default();
+    ))
+    .line();
     line.push('\n');
     line
 }
@@ -448,19 +453,19 @@ async fn read_request<R: AsyncBufRead + Unpin>(
 
 /// The line a client silent for [`IDLE_TIMEOUT`] gets before the service hangs up.
 fn idle() -> String {
-    serde_json::to_string(&Response::error(format!(
+    Response::error(format!(
         "no request for {} s; closing the connection",
         IDLE_TIMEOUT.as_secs()
-    )))
-    .unwrap_or_default()
+    ))
+    .line()
 }
 
 /// The answer to an over-long line.
 fn too_long(more: &str) -> String {
-    serde_json::to_string(&Response::error(format!(
+    Response::error(format!(
         "bad request: longer than {MAX_REQUEST_LEN} bytes{more}"
-    )))
-    .unwrap_or_default()
+    ))
+    .line()
 }
 
 /// How the rest of an over-long line was skipped.
