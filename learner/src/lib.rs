@@ -5,6 +5,7 @@
 //! before it works and takes a seeded RNG from the caller. Each module's documentation opens
 //! with what it does.
 
+pub mod atomic;
 pub mod background;
 pub mod classify;
 pub mod cloud;

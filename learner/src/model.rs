@@ -17,7 +17,7 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::{self, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -424,23 +424,17 @@ impl ModelFile {
         })
     }
 
-    /// Writes the file atomically: to `<path>.partial`, flushed to disk, then renamed.
+    /// Writes the file atomically ([`crate::atomic`]: to `<path>.partial`, flushed to disk,
+    /// then renamed).
     pub fn save(&self, path: &Path) -> Result<(), ModelFileError> {
-        let io_err = |p: &Path| {
-            let p = p.to_path_buf();
-            move |source| ModelFileError::Io { path: p, source }
-        };
-        let mut partial = path.as_os_str().to_owned();
-        partial.push(".partial");
-        let partial = PathBuf::from(partial);
         let bytes = self.to_bytes().map_err(|e| ModelFileError::Encode {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let mut file = fs::File::create(&partial).map_err(io_err(&partial))?;
-        file.write_all(&bytes).map_err(io_err(&partial))?;
-        file.sync_all().map_err(io_err(&partial))?;
-        fs::rename(&partial, path).map_err(io_err(path))
+        crate::atomic::write(path, &bytes).map_err(|source| ModelFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     /// Reads a model file.

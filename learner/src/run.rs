@@ -887,13 +887,25 @@ pub fn ply_names(prepared: &Prepared) -> Vec<PathBuf> {
 /// Writes the run's files into `out` (created if missing), first removing what an earlier run
 /// there wrote and this one would not replace ([`clear`]); the report is written separately
 /// by [`crate::report::write`].
+///
+/// Every file is written whole or not at all ([`crate::atomic`]), and `run.json` last, once
+/// the others are on disk: a run cut short (a kill, a full disk) leaves a folder without
+/// `run.json`, which `sweep` takes for one without its default run and writes again, never a
+/// `run.json` beside missing or cut-off files. An earlier run's `run.json` is removed first.
 pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
     std::fs::create_dir_all(out).map_err(|e| write_err(out)(&e))?;
     clear(out)?;
 
     let run_json = out.join("run.json");
     let text = serde_json::to_string(&outcome.data).map_err(|e| write_err(&run_json)(&e))?;
-    std::fs::write(&run_json, text).map_err(|e| write_err(&run_json)(&e))?;
+    match std::fs::remove_file(&run_json) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(write_err(&run_json)(&e)),
+    }
+    let put = |path: &Path, bytes: &[u8]| {
+        crate::atomic::write(path, bytes).map_err(|e| write_err(path)(&e))
+    };
 
     let vocab_path = out.join("vocabulary.txt");
     let mut vocab_bytes = Vec::new();
@@ -902,7 +914,7 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         .vocabulary
         .write(&mut vocab_bytes, &outcome.config.spin)
         .map_err(|e| write_err(&vocab_path)(&e))?;
-    std::fs::write(&vocab_path, &vocab_bytes).map_err(|e| write_err(&vocab_path)(&e))?;
+    put(&vocab_path, &vocab_bytes)?;
 
     let bags_path = out.join("bags.ldac");
     let mut bags_text = String::new();
@@ -913,7 +925,7 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         }
         bags_text.push('\n');
     }
-    std::fs::write(&bags_path, bags_text).map_err(|e| write_err(&bags_path)(&e))?;
+    put(&bags_path, bags_text.as_bytes())?;
 
     let segments_path = out.join("segments.csv");
     let mut csv = String::from("doc,scene,segment,points,truth,purity,lda_topic\n");
@@ -930,11 +942,11 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
             doc_topic[d]
         );
     }
-    std::fs::write(&segments_path, csv).map_err(|e| write_err(&segments_path)(&e))?;
+    put(&segments_path, csv.as_bytes())?;
 
     if let Some(score) = &outcome.evaluation.lda_score {
         let path = out.join(TOPIC_CLASSES_FILE);
-        std::fs::write(&path, topic_classes_text(score)).map_err(|e| write_err(&path)(&e))?;
+        put(&path, topic_classes_text(score).as_bytes())?;
     }
 
     let model_path = out.join("model.tslda");
@@ -963,6 +975,11 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
 
     let topics = point_topics(&outcome.prepared, &outcome.bags, &outcome.evaluation);
     let ply = write_labelled_ply(&out.join("ply"), &outcome.prepared, &topics)?;
+    // The files above are on disk (each was synced, and their names now are) before run.json
+    // says the run is whole.
+    crate::atomic::sync_dir(out).map_err(|e| write_err(out)(&e))?;
+    put(&run_json, text.as_bytes())?;
+    crate::atomic::sync_dir(out).map_err(|e| write_err(out)(&e))?;
     Ok(RunFiles {
         run_json,
         model: model_path,
@@ -1037,10 +1054,14 @@ pub fn write_labelled_ply(
         }
         let cloud =
             labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
-        io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian)
-            .map_err(|e| write_err(&path)(&e))?;
+        // The error names the file itself: once, not again in front of it.
+        io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian).map_err(|e| match e {
+            io::WriteError::Io { path, source } => write_err(&path)(&source),
+            io::WriteError::Encode { path, message } => RunError::Write { path, message },
+        })?;
         written.push(path);
     }
+    crate::atomic::sync_dir(dir).map_err(|e| write_err(dir)(&e))?;
     Ok(written)
 }
 

@@ -31,7 +31,7 @@
 //! must be a run of the same segments ([`check_out`]).
 
 use std::collections::{BTreeSet, HashSet};
-use std::fs::{File, OpenOptions};
+use std::fs::OpenOptions;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -118,6 +118,20 @@ pub enum SweepError {
         /// The run file.
         path: PathBuf,
         /// What differs.
+        message: String,
+    },
+    /// The folder's `run.json` is not a run: cut off or damaged. This version writes it last
+    /// and whole ([`crate::run::write`]); one written before could be cut off by a kill or a
+    /// full disk.
+    #[error(
+        "{}: not a whole run ({message}): cut off or damaged; remove it and the sweep writes the \
+         default run again (or use a new --out)",
+        path.display()
+    )]
+    UnreadableRun {
+        /// The run file.
+        path: PathBuf,
+        /// What the JSON parser found.
         message: String,
     },
     /// Another process (a sweep or `sweep merge`) holds the folder's [`SweepLock`].
@@ -761,7 +775,11 @@ fn check_out_against(
         path: run_path.clone(),
         message,
     };
-    let Some(run) = read_run_if_present(&run_path, other)? else {
+    let unreadable = |message| SweepError::UnreadableRun {
+        path: run_path.clone(),
+        message,
+    };
+    let Some(run) = read_run_if_present(&run_path, unreadable)? else {
         return Ok(());
     };
     if run.segments.len() != segments.len() {
@@ -810,7 +828,7 @@ fn read_run_if_present(
     };
     serde_json::from_str(&text)
         .map(Some)
-        .map_err(|e| unreadable(format!("unreadable: {e}")))
+        .map_err(|e| unreadable(e.to_string()))
 }
 
 /// Checks, before [`merge`] writes the sweep `merged` into `out`, what [`check_out`] checks
@@ -821,7 +839,7 @@ fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), S
     let run_path = first.join(RUN_FILE);
     let theirs = read_run_if_present(&run_path, |message| SweepError::Io {
         path: run_path.clone(),
-        message,
+        message: format!("not a whole run: {message}"),
     })?;
     if let Some(run) = theirs {
         let segments: Vec<(String, usize, usize)> = run
@@ -838,7 +856,11 @@ fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), S
         path: out_run.clone(),
         message,
     };
-    match read_run_if_present(&out_run, other)? {
+    let unreadable = |message| SweepError::UnreadableRun {
+        path: out_run.clone(),
+        message,
+    };
+    match read_run_if_present(&out_run, unreadable)? {
         Some(run) if run.segments.len() != merged.segments => Err(other(format!(
             "it has {} segments, the shards' sweep {}",
             run.segments.len(),
@@ -1402,11 +1424,7 @@ fn run_job(
 /// Writes `path` through a temporary file and a rename, so a kill leaves the old file or the
 /// new one.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), SweepError> {
-    let tmp = path.with_extension("partial");
-    let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-    f.write_all(bytes).map_err(io_err(&tmp))?;
-    f.sync_all().map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))
+    crate::atomic::write(path, bytes).map_err(io_err(path))
 }
 
 /// What [`merge`] joined. Holds `out`'s [`SweepLock`] and [`crate::run::RunLock`] until
@@ -1621,28 +1639,54 @@ fn other_results(first: &SweepRow, second: &SweepRow) -> Option<String> {
         .map(|(name, a, b)| format!("{name} {}, not {}", show(*b), show(*a)))
 }
 
-/// Copies the run files of `from` (every file at its top level, and `ply/`) into `to`.
+/// Copies the run files of `from` (every file at its top level, and `ply/`) into `to`, the
+/// way [`crate::run::write`] writes them: `to`'s `run.json` removed first, each file copied
+/// whole or not at all ([`crate::atomic`]), and `run.json` last, so that a merge cut short
+/// leaves no `run.json` beside missing or cut-off files and the next merge copies them again.
 fn copy_run(from: &Path, to: &Path) -> Result<(), SweepError> {
     if from == to {
         return Ok(());
     }
+    let run_json = to.join(RUN_FILE);
+    match std::fs::remove_file(&run_json) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io_err(&run_json)(e)),
+    }
+    let copy = |src: &Path, dst: &Path| crate::atomic::copy(src, dst).map_err(io_err(dst));
+    let sync = |dir: &Path| crate::atomic::sync_dir(dir).map_err(io_err(dir));
+    let mut has_run = false;
     let entries = std::fs::read_dir(from).map_err(io_err(from))?;
     for entry in entries {
         let entry = entry.map_err(io_err(from))?;
         let src = entry.path();
+        let name = entry.file_name();
         let kind = entry.file_type().map_err(io_err(&src))?;
-        // A shard's lock file is its own (and `to`'s is held by the merge).
-        if kind.is_file() && entry.file_name() != crate::run::RUN_LOCK_FILE {
-            std::fs::copy(&src, to.join(entry.file_name())).map_err(io_err(&src))?;
-        } else if kind.is_dir() && entry.file_name() == "ply" {
+        if kind.is_file() && name == RUN_FILE {
+            has_run = true;
+        } else if kind.is_file()
+            // A shard's lock file is its own (and `to`'s is held by the merge); a `.partial`
+            // is what a shard's own run left cut off.
+            && name != crate::run::RUN_LOCK_FILE
+            && !name.to_string_lossy().ends_with(".partial")
+        {
+            copy(&src, &to.join(&name))?;
+        } else if kind.is_dir() && name == "ply" {
             let dst = to.join("ply");
             std::fs::create_dir_all(&dst).map_err(io_err(&dst))?;
             for ply in std::fs::read_dir(&src).map_err(io_err(&src))? {
                 let ply = ply.map_err(io_err(&src))?;
-                std::fs::copy(ply.path(), dst.join(ply.file_name()))
-                    .map_err(io_err(&ply.path()))?;
+                if !ply.file_name().to_string_lossy().ends_with(".partial") {
+                    copy(&ply.path(), &dst.join(ply.file_name()))?;
+                }
             }
+            sync(&dst)?;
         }
+    }
+    if has_run {
+        sync(to)?;
+        copy(&from.join(RUN_FILE), &run_json)?;
+        sync(to)?;
     }
     Ok(())
 }

@@ -9,8 +9,7 @@
 //! the names and types PCL's `PointXYZRGBNormal` and CloudCompare/Open3D expect. A point without
 //! a normal gets `NaN` normals (PCL's own convention); `segment`/`label` are `-1` for none.
 
-use std::fs::File;
-use std::io::{BufWriter, Cursor, Write};
+use std::io::{Cursor, Write};
 use std::path::Path;
 
 use pcd_rs::{
@@ -344,19 +343,25 @@ pub fn write(path: &Path, cloud: &Cloud, encoding: PcdEncoding) -> Result<(), Wr
         path: path.to_path_buf(),
         source,
     };
-    let file = File::create(path).map_err(io_err)?;
-    let mut out = BufWriter::new(file);
-    write_to(&mut out, cloud, encoding).map_err(|e| match e {
-        pcd_rs::Error::IoError(source) => WriteError::Io {
+    // What pcd-rs could not encode, told apart from the writing's I/O errors.
+    let mut encode = None;
+    crate::atomic::write_with(path, |out| {
+        write_to(out, cloud, encoding).map_err(|e| match e {
+            pcd_rs::Error::IoError(source) => source,
+            other => {
+                let message = other.to_string();
+                encode = Some(message.clone());
+                std::io::Error::other(message)
+            }
+        })
+    })
+    .map_err(|source| match encode {
+        Some(message) => WriteError::Encode {
             path: path.to_path_buf(),
-            source,
+            message,
         },
-        other => WriteError::Encode {
-            path: path.to_path_buf(),
-            message: other.to_string(),
-        },
-    })?;
-    out.flush().map_err(io_err)
+        None => io_err(source),
+    })
 }
 
 fn write_to<W: Write + std::io::Seek>(

@@ -10,8 +10,7 @@
 //! Open3D read. A point without a normal gets `0 0 0` (MeshLab and CloudCompare mishandle NaN
 //! normals); ids are `-1` for none.
 
-use std::fs::File;
-use std::io::{BufReader, BufWriter, Cursor, Write};
+use std::io::{BufReader, Cursor, Write};
 use std::path::Path;
 
 use ply_rs_bw::parser::{Parser, Reader};
@@ -366,10 +365,7 @@ pub fn write(path: &Path, cloud: &Cloud, encoding: PlyEncoding) -> Result<(), Wr
         path: path.to_path_buf(),
         source,
     };
-    let file = File::create(path).map_err(io_err)?;
-    let mut out = BufWriter::new(file);
-    write_to(&mut out, cloud, encoding).map_err(io_err)?;
-    out.flush().map_err(io_err)
+    crate::atomic::write_with(path, |out| write_to(out, cloud, encoding)).map_err(io_err)
 }
 
 /// Writes a cloud as PLY to any writer.

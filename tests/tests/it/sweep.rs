@@ -340,3 +340,114 @@ fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
     );
     assert!(again.contains("0 runs added (2 were there)"), "{again}");
 }
+
+/// The names of the files in `dir` that end in `.partial`.
+fn partials(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".partial"))
+        .collect()
+}
+
+/// A run or a merge cut short by a full disk leaves no `run.json` (which would make a sweep
+/// take the folder's default run for done) and no cut-off file under a real name; written
+/// again, it completes. A `run.json` cut off by an earlier version is named as such, not as
+/// another corpus's run. /dev/full fails every write with ENOSPC, as a full disk does.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_run_or_merge_cut_short_by_a_full_disk_leaves_no_run_json_and_is_written_again() {
+    use std::os::unix::fs::symlink;
+    use tiltscan_learner::{atomic, run};
+    let tmp = tempfile::tempdir().unwrap();
+    let prepared = prepared_corpus(tmp.path());
+    let mut base = RunConfig::thesis(2).unwrap();
+    base.lda.iterations = 60;
+    base.lda.burn_in = 30;
+    base.lda.chains = 1;
+    let outcome = run::run_prepared(prepared.clone(), &base).unwrap();
+    let ply = run::ply_names(&prepared);
+    let last_ply = ply.last().unwrap();
+
+    // The disk fills while the last labelled PLY file is written.
+    let out = tmp.path().join("run");
+    std::fs::create_dir_all(out.join("ply")).unwrap();
+    let full = atomic::partial_name(&out.join("ply").join(last_ply));
+    symlink("/dev/full", &full).unwrap();
+    let e = run::write(&out, &outcome).unwrap_err().to_string();
+    let named = out.join("ply").join(last_ply).display().to_string();
+    assert_eq!(e, format!("{named}: No space left on device (os error 28)"));
+    assert!(
+        !out.join(sweep::RUN_FILE).exists(),
+        "run.json beside a cut run"
+    );
+    assert!(!out.join("ply").join(last_ply).exists());
+    assert!(out.join("model.tslda").is_file());
+    // So a sweep into the folder finds no default run there, and writes it.
+    let grid = Grid {
+        types: vec![2],
+        levels: vec![5, 13],
+        alphas: vec![0.025],
+        linkages: false,
+        ..small_grid()
+    };
+    let spec = sweep::SweepSpec::new("corpus", &grid, &base, &prepared, None);
+    sweep::check_out(&spec, &prepared, &out).unwrap();
+    // The cut-off copy is gone (here the link to /dev/full), giving its space back.
+    assert!(std::fs::symlink_metadata(&full).is_err());
+    let files = run::write(&out, &outcome).unwrap();
+    assert!(files.run_json.is_file());
+    assert_eq!(files.ply.len(), ply.len());
+    assert!(partials(&out).is_empty() && partials(&out.join("ply")).is_empty());
+    sweep::check_out(&spec, &prepared, &out).unwrap();
+
+    // A run.json an earlier version left cut off.
+    let text = std::fs::read(&files.run_json).unwrap();
+    let cut = tmp.path().join("cut");
+    std::fs::create_dir(&cut).unwrap();
+    std::fs::write(cut.join(sweep::RUN_FILE), &text[..text.len() / 2]).unwrap();
+    let e = sweep::check_out(&spec, &prepared, &cut)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with(&format!(
+            "{}: not a whole run (",
+            cut.join(sweep::RUN_FILE).display()
+        )) && e.ends_with(
+            "cut off or damaged; remove it and the sweep writes the default run again (or use \
+             a new --out)"
+        ),
+        "{e}"
+    );
+
+    // Shards, the first with the run beside it; the merge's copy of that run fills the disk.
+    let (one, two) = (tmp.path().join("one"), tmp.path().join("two"));
+    for (dir, index) in [(&one, 1), (&two, 2)] {
+        let shard = Some(Shard { index, count: 2 });
+        sweep::sweep("corpus", &prepared, &base, &grid, shard, dir, &|_| {}).unwrap();
+    }
+    run::write(&one, &outcome).unwrap();
+    let merged = tmp.path().join("merged");
+    std::fs::create_dir_all(merged.join("ply")).unwrap();
+    let full = atomic::partial_name(&merged.join("ply").join(last_ply));
+    symlink("/dev/full", &full).unwrap();
+    let e = sweep::merge(&[one.clone(), two.clone()], &merged)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("No space left on device"), "{e}");
+    assert!(
+        !merged.join(sweep::RUN_FILE).exists(),
+        "run.json beside a cut copy"
+    );
+    assert!(std::fs::symlink_metadata(&full).is_err());
+    sweep::merge(&[one.clone(), two], &merged).unwrap();
+    assert_eq!(
+        std::fs::read(merged.join(sweep::RUN_FILE)).unwrap(),
+        std::fs::read(one.join(sweep::RUN_FILE)).unwrap()
+    );
+    assert!(partials(&merged).is_empty() && partials(&merged.join("ply")).is_empty());
+    assert_eq!(
+        std::fs::read_dir(merged.join("ply")).unwrap().count(),
+        ply.len()
+    );
+}
