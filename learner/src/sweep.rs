@@ -26,11 +26,13 @@
 //!   [`SweepLock`] (an advisory lock on `sweep/lock`, released when the process ends), and a
 //!   second one is refused ([`SweepError::Busy`]), naming the folder and the holder's pid.
 //!
-//! `sweep/sweep.json` records the corpus (a fingerprint of its scene files), the grid, the fixed
-//! settings and the shard: a folder is resumed only by the same sweep, and a `run.json` in it
-//! must be a run of the same segments ([`check_out`]).
+//! `sweep/sweep.json` records the corpus (a fingerprint of its scene files, and one of the
+//! truth its rows are scored against), the grid, the fixed settings (LDA's, the stop words,
+//! and the `--config`'s background, segmentation, normals and topics) and the shard: a folder
+//! is resumed only by the same sweep, and a `run.json` in it must be a run of the same segments
+//! ([`check_out`]).
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::fs::OpenOptions;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -561,6 +563,58 @@ pub struct SweepSpec {
     /// absent when there were none. Not compared when a sweep is resumed: the segments are.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub damaged_scenes: Vec<DamagedScene>,
+    /// The settings a `--config` may change that no grid value covers, under the config
+    /// file's names ([`fixed_settings`]: `background.*`, `segment.*`, `normals.radius`,
+    /// `lda.topics`); empty in sweeps written before they were recorded, which are then not
+    /// compared on them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub fixed: BTreeMap<String, String>,
+    /// What tells the truth the rows are scored against from other truth
+    /// ([`truth_fingerprint`]); absent in sweeps written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_fingerprint: Option<String>,
+}
+
+/// The settings of `base` that a sweep holds fixed beyond those [`SweepSpec`] names in fields
+/// of their own, under the `--config` file's names: the background and segmentation
+/// ([`crate::run::preparation_record`], and the RANSAC seed), the normal radius, and the
+/// topics T.
+pub fn fixed_settings(base: &RunConfig) -> BTreeMap<String, String> {
+    let mut fixed = crate::run::preparation_record(&base.prepare);
+    fixed.insert("background.seed".into(), base.prepare.seed.to_string());
+    fixed.insert(
+        "normals.radius".into(),
+        base.prepare.normals.radius().to_string(),
+    );
+    fixed.insert("lda.topics".into(), base.lda.topics.to_string());
+    fixed
+}
+
+/// A fingerprint of the truth `prepared`'s segments are scored against: each segment's scene,
+/// index and class. Relabelling a scene's truth between a sweep's start and its resumption
+/// changes it.
+pub fn truth_fingerprint(prepared: &Prepared) -> String {
+    let mut hasher = crc32fast::Hasher::new();
+    let mut labelled = 0usize;
+    for s in &prepared.segments {
+        hasher.update(prepared.scenes[s.scene].name.as_bytes());
+        hasher.update(&[0]);
+        hasher.update(&(s.index as u64).to_le_bytes());
+        match &s.truth {
+            Some(class) => {
+                labelled += 1;
+                hasher.update(&[1]);
+                hasher.update(class.as_bytes());
+            }
+            None => hasher.update(&[0]),
+        }
+        hasher.update(&[0]);
+    }
+    format!(
+        "{labelled} of {} segments with a class, crc {:08x}",
+        prepared.segments.len(),
+        hasher.finalize()
+    )
 }
 
 fn one_chain() -> usize {
@@ -589,6 +643,8 @@ impl SweepSpec {
             segments: prepared.segments.len(),
             shard,
             damaged_scenes: prepared.damaged_scenes(),
+            fixed: fixed_settings(base),
+            truth_fingerprint: Some(truth_fingerprint(prepared)),
         }
     }
 
@@ -693,21 +749,44 @@ impl SweepSpec {
             ),
             ("shard", "is", shard(&a.shard), shard(&b.shard)),
         ];
-        let Some((name, verb, ours, theirs)) = fields.iter().find(|(_, _, x, y)| x != y) else {
-            // Equal in every field shown, unequal as values: a float's bits (0.0 and -0.0).
-            return (self.comparable() != other.comparable())
-                .then(|| "its settings differ".to_owned());
-        };
-        Some(format!("its {name} {verb} {ours}, {whose} {theirs}"))
+        if let Some((name, verb, ours, theirs)) = fields.iter().find(|(_, _, x, y)| x != y) {
+            return Some(format!("its {name} {verb} {ours}, {whose} {theirs}"));
+        }
+        // Recorded since 2026-12-15: compared when both sweeps have them.
+        if !a.fixed.is_empty() && !b.fixed.is_empty() {
+            let none = String::from("not set");
+            let keys: BTreeSet<&String> = a.fixed.keys().chain(b.fixed.keys()).collect();
+            for k in keys {
+                let (x, y) = (
+                    a.fixed.get(k).unwrap_or(&none),
+                    b.fixed.get(k).unwrap_or(&none),
+                );
+                if x != y {
+                    return Some(format!("its {k} is {x}, {whose} {y}"));
+                }
+            }
+        }
+        if let (Some(x), Some(y)) = (&a.truth_fingerprint, &b.truth_fingerprint)
+            && x != y
+        {
+            return Some(format!(
+                "its rows were scored against other truth: {x}, {whose} {y}"
+            ));
+        }
+        // Equal in every field shown, unequal as values: a float's bits (0.0 and -0.0).
+        (self.comparable() != other.comparable()).then(|| "its settings differ".to_owned())
     }
 
-    /// This spec without what [`SweepSpec::difference`] does not compare: the corpus's path,
-    /// fingerprint and damaged scenes.
+    /// This spec without what [`SweepSpec::difference`] does not compare as a value: the
+    /// corpus's path, fingerprint and damaged scenes, and the fixed settings and truth (compared
+    /// above only when both sweeps recorded them).
     fn comparable(&self) -> Self {
         Self {
             corpus: String::new(),
             corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
+            fixed: BTreeMap::new(),
+            truth_fingerprint: None,
             ..self.clone()
         }
     }
@@ -1719,6 +1798,8 @@ mod tests {
             shard,
             corpus_fingerprint: None,
             damaged_scenes: Vec::new(),
+            fixed: Default::default(),
+            truth_fingerprint: None,
         }
     }
 
@@ -2198,5 +2279,54 @@ mod tests {
             theirs.difference(&ours, "this sweep's").unwrap(),
             "its shard is none (the whole grid), this sweep's 1/2"
         );
+    }
+
+    /// The settings a `--config` may change that the grid does not cover (the normals' radius
+    /// among them) and the truth the rows were scored against tell sweeps apart; a sweep
+    /// written before they were recorded is compared without them.
+    #[test]
+    fn fixed_settings_and_truth_tell_sweeps_apart_when_both_recorded_them() {
+        let base = RunConfig::thesis(2).unwrap();
+        let fixed = fixed_settings(&base);
+        assert_eq!(fixed["normals.radius"], "0.15");
+        assert_eq!(fixed["lda.topics"], "2");
+        assert_eq!(fixed["segment.gap"], "0.08");
+        assert!(fixed.contains_key("background.seed"));
+        let ours = SweepSpec {
+            fixed: fixed.clone(),
+            truth_fingerprint: Some("3 of 3 segments with a class, crc 00000001".into()),
+            ..test_spec(merge_grid(), None)
+        };
+        assert_eq!(ours.difference(&ours.clone(), "this sweep's"), None);
+
+        let mut wider = base.clone();
+        wider.prepare.normals = crate::normals::NormalParams::new(0.3).unwrap();
+        let theirs = SweepSpec {
+            fixed: fixed_settings(&wider),
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its normals.radius is 0.3, this sweep's 0.15"
+        );
+        let theirs = SweepSpec {
+            truth_fingerprint: Some("3 of 3 segments with a class, crc 00000002".into()),
+            ..ours.clone()
+        };
+        assert_eq!(
+            theirs.difference(&ours, "this sweep's").unwrap(),
+            "its rows were scored against other truth: 3 of 3 segments with a class, crc \
+             00000002, this sweep's 3 of 3 segments with a class, crc 00000001"
+        );
+        // Written before either was recorded: the same sweep.
+        let old = SweepSpec {
+            fixed: BTreeMap::new(),
+            truth_fingerprint: None,
+            ..ours.clone()
+        };
+        assert_eq!(old.difference(&ours, "this sweep's"), None);
+        assert_eq!(ours.difference(&old, "this sweep's"), None);
+        let text = serde_json::to_string(&old).unwrap();
+        assert!(!text.contains("fixed") && !text.contains("truth"), "{text}");
     }
 }

@@ -32,9 +32,10 @@ pub struct Args {
     /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
     /// run, the report is drawn again; a results.jsonl row that is not a run of this grid is
     /// refused with its line before any run, and a last line cut off by a kill is dropped with
-    /// a warning and done again); a folder holding another sweep (another corpus, grid
-    /// or fixed settings) or a run of other segments (another corpus, or other
-    /// `[background]`/`[segment]` settings) is refused. One sweep at a time: a second sweep
+    /// a warning and done again; a default run cut short is written again); a folder holding
+    /// another sweep (another corpus, truth, grid or fixed settings, the first difference
+    /// named) or a run of other segments (another corpus, or other `[background]`/`[segment]`
+    /// settings) is refused. One sweep at a time: a second sweep
     /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
     /// and the running one's pid (a lock on sweep/lock, released when that process ends, even
     /// by a kill: a leftover lock file blocks nothing).
@@ -50,7 +51,8 @@ pub struct Args {
     #[arg(long)]
     pub classes: Option<usize>,
     /// The fixed settings ([background], [segment], [normals], [features]
-    /// max_document_frequency, [lda] iterations/burn_in/seed/chains), as for `run`; a sweep
+    /// max_document_frequency, [lda] topics/iterations/burn_in/seed/chains), as for `run`,
+    /// recorded in sweep/sweep.json; a sweep
     /// trains one Gibbs chain per LDA run unless [lda] chains says otherwise.
     // The brackets are TOML section names in `--help`, not links.
     #[allow(rustdoc::broken_intra_doc_links)]

@@ -83,6 +83,8 @@ fn shard_folder(dir: &std::path::Path, rows: &[String]) {
         segments: 3,
         shard: Some(Shard { index: 1, count: 1 }),
         damaged_scenes: Vec::new(),
+        fixed: Default::default(),
+        truth_fingerprint: None,
     };
     let sweep_dir = dir.join(sweep::SWEEP_DIR);
     std::fs::create_dir_all(&sweep_dir).unwrap();

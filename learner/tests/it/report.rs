@@ -622,6 +622,8 @@ fn synthetic_spec(shard: Option<Shard>) -> SweepSpec {
         shard,
         corpus_fingerprint: None,
         damaged_scenes: Vec::new(),
+        fixed: Default::default(),
+        truth_fingerprint: None,
     }
 }
 

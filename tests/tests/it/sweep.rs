@@ -353,7 +353,8 @@ fn partials(dir: &Path) -> Vec<String> {
 /// A run or a merge cut short by a full disk leaves no `run.json` (which would make a sweep
 /// take the folder's default run for done) and no cut-off file under a real name; written
 /// again, it completes. A `run.json` cut off by an earlier version is named as such, not as
-/// another corpus's run. /dev/full fails every write with ENOSPC, as a full disk does.
+/// another corpus's run. /dev/full fails every write with ENOSPC, as a full disk does. Then
+/// the shard folder refuses a resumption with another normal radius or relabelled truth.
 #[cfg(target_os = "linux")]
 #[test]
 fn a_run_or_merge_cut_short_by_a_full_disk_leaves_no_run_json_and_is_written_again() {
@@ -449,5 +450,29 @@ fn a_run_or_merge_cut_short_by_a_full_disk_leaves_no_run_json_and_is_written_aga
     assert_eq!(
         std::fs::read_dir(merged.join("ply")).unwrap().count(),
         ply.len()
+    );
+
+    // Resumed with another normal radius, or against relabelled truth: another sweep.
+    let mut wider = base.clone();
+    wider.prepare.normals = tiltscan_learner::normals::NormalParams::new(0.3).unwrap();
+    let shard = Some(Shard { index: 1, count: 2 });
+    let e = sweep::sweep("corpus", &prepared, &wider, &grid, shard, &one, &|_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(
+            "this folder holds another sweep (its normals.radius is 0.15, this sweep's 0.3)"
+        ),
+        "{e}"
+    );
+    let mut relabelled = prepared.clone();
+    let first = relabelled.scored()[0];
+    relabelled.segments[first].truth = Some("chair".into());
+    let e = sweep::sweep("corpus", &relabelled, &base, &grid, shard, &one, &|_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("its rows were scored against other truth"),
+        "{e}"
     );
 }
