@@ -11,8 +11,9 @@ use tiltscan_protocol::outln;
 pub struct Args {
     /// The run folder: `run.json` from `tiltscan-learn run`, and `sweep/results.jsonl` if a
     /// sweep wrote one (a line of an unknown method, or a second line for one run, is refused
-    /// with its line number), with `sweep/sweep.json`, whose grid says how many runs the sweep
-    /// has in all: the report of an unfinished one says "N of M runs".
+    /// with its line number; a last line cut off by a kill or a full disk is left out with a
+    /// warning), with `sweep/sweep.json`, whose grid says how many runs the sweep has in all:
+    /// the report of an unfinished one says "N of M runs".
     dir: PathBuf,
     /// Where to write the report [default: DIR/report]. Written again into the same folder,
     /// the report removes the figures and point clouds (NAME.svg, NAME.png, scene_NAME.ply)
@@ -27,6 +28,13 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
     let written = report::write(&args.dir, &out)?;
+    if let Some((results, line)) = &written.dropped_line {
+        eprintln!(
+            "warning: {}: line {line} is cut off (the sweep was stopped while writing it): left \
+             out; starting the sweep again does its run again",
+            results.display()
+        );
+    }
     let run_json = args.dir.join("run.json");
     match (written.sweep_rows, written.sweep_grid_runs) {
         (Some(n), Some(m)) if n < m => outln!(

@@ -128,6 +128,9 @@ pub struct Inputs {
     /// The size of the sweep's grid, from `sweep/sweep.json`; `None` without a sweep or without
     /// that file.
     pub grid: Option<SweepGrid>,
+    /// The 1-based line of a last line of `results.jsonl` cut off (a sweep stopped while
+    /// writing it, by a kill or a full disk), left out as `sweep` leaves it out when resumed.
+    pub dropped_line: Option<usize>,
 }
 
 /// How many runs a sweep has in all, so that a report of an unfinished one can say "N of M".
@@ -163,6 +166,7 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
             sweep: None,
             sweep_path,
             grid: None,
+            dropped_line: None,
         });
     };
     let spec_path = sweep_dir.join(crate::sweep::SPEC_FILE);
@@ -178,7 +182,7 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
         None => None,
     };
     let keys = spec.as_ref().map(crate::sweep::SweepSpec::run_keys);
-    let sweep = parse_rows(&text, &sweep_path, keys.as_ref())?;
+    let (sweep, dropped_line) = parse_rows(&text, &sweep_path, keys.as_ref())?;
     Ok(Inputs {
         run,
         run_path,
@@ -188,6 +192,7 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
             runs: s.runs(),
             shard: s.shard,
         }),
+        dropped_line,
     })
 }
 
@@ -321,22 +326,27 @@ pub(crate) fn second_row(first: usize, row: &SweepRow) -> String {
 /// every other line must be a [`SweepRow`] with an accuracy in 0..1 and a method `tiltscan-learn
 /// sweep` runs: "lda" with alpha and beta, or a linkage ("single", "average", "complete")
 /// without them. Two rows of one run (the same feature setting, method, priors and seed) are
-/// refused rather than both counted.
+/// refused rather than both counted. A last line cut off (no line break, not a row: a sweep
+/// stopped while writing it) is left out.
 pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError> {
-    parse_rows(text, path, None)
+    parse_rows(text, path, None).map(|(rows, _)| rows)
 }
 
 /// [`parse_sweep`], and with the run identities of the sweep's grid, each row must be one of
 /// them.
+/// The rows of a results file's `text`, checked, and the line of a last line cut off
+/// (without its line break, and not a row), which is left out.
 fn parse_rows(
     text: &str,
     path: &Path,
     grid: Option<&std::collections::HashSet<crate::sweep::RowKey>>,
-) -> Result<Vec<SweepRow>, ReportError> {
+) -> Result<(Vec<SweepRow>, Option<usize>), ReportError> {
     let mut rows = Vec::new();
     let mut check = RowCheck::new(grid);
-    for (k, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
+    for (k, line) in text.split_inclusive('\n').enumerate() {
+        let complete = line.ends_with('\n');
+        let line = line.trim();
+        if line.is_empty() {
             continue;
         }
         let bad = |problem: String| ReportError::SweepLine {
@@ -344,11 +354,15 @@ fn parse_rows(
             line: k + 1,
             problem,
         };
-        let row: SweepRow = serde_json::from_str(line).map_err(|e| bad(e.to_string()))?;
+        let row: SweepRow = match serde_json::from_str(line) {
+            Ok(row) => row,
+            Err(_) if !complete => return Ok((rows, Some(k + 1))),
+            Err(e) => return Err(bad(e.to_string())),
+        };
         check.row(k + 1, &row).map_err(bad)?;
         rows.push(row);
     }
-    Ok(rows)
+    Ok((rows, None))
 }
 
 /// The check of the rows of a results file, line by line, that `report` makes and a resumed
@@ -489,6 +503,8 @@ pub struct Rendered {
     /// The runs of the sweep's whole grid (or shard); `None` without a sweep or its
     /// `sweep.json`.
     pub sweep_grid_runs: Option<usize>,
+    /// The results file and line of a cut-off last line left out ([`Inputs::dropped_line`]).
+    pub dropped_line: Option<(PathBuf, usize)>,
 }
 
 /// A scene's points as a labelled, coloured binary PLY.
@@ -599,6 +615,7 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         clouds,
         sweep_rows: inputs.sweep.as_ref().map(Vec::len),
         sweep_grid_runs: summary.sweep_grid_runs,
+        dropped_line: inputs.dropped_line.map(|l| (inputs.sweep_path.clone(), l)),
     })
 }
 
@@ -652,6 +669,9 @@ pub struct Written {
     /// The files of an earlier report in the folder that this one does not write again
     /// (figures of scenes no longer in the run, of a sweep no longer there), removed.
     pub removed: Vec<PathBuf>,
+    /// The results file and 1-based line of a cut-off last line left out
+    /// ([`Inputs::dropped_line`]).
+    pub dropped_line: Option<(PathBuf, usize)>,
 }
 
 /// The files an earlier report recorded in `out/summary.json` ([`Summary::files`]); none when
@@ -749,6 +769,7 @@ impl Rendered {
             clouds,
             sweep_rows: self.sweep_rows,
             sweep_grid_runs: self.sweep_grid_runs,
+            dropped_line: self.dropped_line.clone(),
             removed,
         })
     }

@@ -744,6 +744,48 @@ fn an_unfinished_sweep_is_reported_as_n_of_m_runs() {
     assert!(v["sweep_grid_runs"].is_null());
 }
 
+/// A sweep stopped while writing a row (a kill, a full disk) leaves its last line cut off: the
+/// report leaves it out with a warning naming the file and line, as a resumed sweep does; the
+/// same cut line with a line break after it is damage, refused with its line.
+#[test]
+fn a_sweep_stopped_mid_line_is_reported_without_that_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(2, 3, true);
+    let rows = synthetic_sweep(4);
+    write_inputs(tmp.path(), &run, Some(&rows[..100]));
+    write_spec(tmp.path(), &synthetic_spec(None));
+    let results = tmp.path().join("sweep/results.jsonl");
+    let row = serde_json::to_string(&rows[100]).unwrap();
+    let mut file = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&results)
+        .unwrap();
+    std::io::Write::write_all(&mut file, &row.as_bytes()[..row.len() / 2]).unwrap();
+    drop(file);
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.trim_end(),
+        format!(
+            "warning: {}: line 101 is cut off (the sweep was stopped while writing it): left \
+             out; starting the sweep again does its run again",
+            results.display()
+        )
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(stdout.contains("100 of 360 sweep runs"), "{stdout}");
+
+    let mut text = std::fs::read_to_string(&results).unwrap();
+    text.push('\n');
+    std::fs::write(&results, text).unwrap();
+    let e = error_of(tmp.path());
+    assert!(
+        matches!(e, ReportError::SweepLine { line: 101, .. }),
+        "{e:?}"
+    );
+}
+
 #[test]
 fn the_command_writes_the_report_and_names_what_is_wrong() {
     let tmp = tempfile::tempdir().unwrap();
