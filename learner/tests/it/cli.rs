@@ -497,3 +497,73 @@ fn a_closed_pipe_on_stdout_is_not_a_crash() {
     assert!(out.status.success(), "{:?}: {stderr}", out.status);
     assert!(stderr.is_empty(), "{stderr}");
 }
+
+/// The Slurm script gives task I the shard I/N of the N on its command line, whatever the
+/// array of that submission (a failed task is run again alone, `--array=7`, where Slurm's own
+/// task count is 1), and refuses an array id that is not a shard of 1..N before any work. The
+/// learner is stood in for by a script that prints the arguments it is given.
+#[cfg(unix)]
+#[test]
+fn the_slurm_script_runs_the_shard_of_its_task_id_out_of_the_n_it_is_given() {
+    use std::os::unix::fs::PermissionsExt;
+    use std::process::Command;
+    let script =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/slurm/sweep.sbatch");
+    let tmp = tempfile::tempdir().unwrap();
+    let fake = tmp.path().join("fake-learn");
+    std::fs::write(&fake, "#!/bin/sh\necho \"args: $*\"\n").unwrap();
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let sbatch = |id: &str, args: &[&str]| {
+        let out = Command::new("bash")
+            .arg(&script)
+            .args(args)
+            .env("SLURM_ARRAY_TASK_ID", id)
+            // A task submitted again alone: Slurm's count of this array is 1.
+            .env("SLURM_ARRAY_TASK_COUNT", "1")
+            .env("SLURM_CPUS_PER_TASK", "4")
+            .env("TILTSCAN_LEARN", &fake)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, stdout, _) = sbatch("7", &["/data/c", "/scratch/s", "20"]);
+    assert_eq!(code, Some(0));
+    assert!(
+        stdout.ends_with("args: sweep /data/c --out /scratch/s/shard-7 --shard 7/20 --threads 4\n"),
+        "{stdout}"
+    );
+    let (code, stdout, _) = sbatch("2", &["/data/c", "/scratch/s", "3", "g.toml"]);
+    assert_eq!(code, Some(0));
+    assert!(
+        stdout.ends_with("--shard 2/3 --threads 4 --grid g.toml\n"),
+        "{stdout}"
+    );
+    for id in ["0", "21", "x"] {
+        let (code, stdout, stderr) = sbatch(id, &["/data/c", "/scratch/s", "20"]);
+        assert_eq!(code, Some(2), "{id}: {stdout}{stderr}");
+        assert_eq!(
+            stderr,
+            format!(
+                "sweep.sbatch: array task {id} is not a shard of 1..20: use --array with ids 1 \
+                 to 20\n"
+            )
+        );
+        assert!(!stdout.contains("args:"), "{stdout}");
+    }
+    let (code, _, stderr) = sbatch("1", &["/data/c", "/scratch/s"]);
+    assert_ne!(code, Some(0));
+    assert!(
+        stderr.contains("usage: sbatch --array=1-N sweep.sbatch CORPUS OUT N [GRID]"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = sbatch("1", &["/data/c", "/scratch/s", "g.toml"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        stderr.contains("N must be the number of shards"),
+        "{stderr}"
+    );
+}
