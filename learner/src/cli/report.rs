@@ -36,14 +36,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         );
     }
     let run_json = args.dir.join("run.json");
+    let (of, all) = match written.sweep_shard {
+        Some(shard) => (
+            format!("of shard {shard}'s"),
+            format!("all of shard {shard}"),
+        ),
+        None => ("of".to_owned(), "the whole grid".to_owned()),
+    };
     match (written.sweep_rows, written.sweep_grid_runs) {
         (Some(n), Some(m)) if n < m => outln!(
-            "read {} and {n} of {m} sweep runs: the sweep is unfinished, so its figures and \
+            "read {} and {n} {of} {m} sweep runs: the sweep is unfinished, so its figures and \
              statistics cover only the runs done (run the sweep again to resume it)",
             run_json.display()
         ),
         (Some(n), Some(m)) => outln!(
-            "read {} and {n} of {m} sweep runs (the whole grid)",
+            "read {} and {n} {of} {m} sweep runs ({all})",
             run_json.display()
         ),
         (Some(n), None) => outln!(

@@ -121,7 +121,8 @@ pub struct Inputs {
     pub run: RunData,
     /// Where the run came from.
     pub run_path: PathBuf,
-    /// The sweep's rows, in file order; `None` when the file is absent.
+    /// The sweep's rows, in grid order ([`crate::sweep::sort_rows`]); `None` when the file is
+    /// absent.
     pub sweep: Option<Vec<SweepRow>>,
     /// Where the sweep was (or would have been).
     pub sweep_path: PathBuf,
@@ -182,7 +183,12 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
         None => None,
     };
     let keys = spec.as_ref().map(crate::sweep::SweepSpec::run_keys);
-    let (sweep, dropped_line) = parse_rows(&text, &sweep_path, keys.as_ref())?;
+    let (mut sweep, dropped_line) = parse_rows(&text, &sweep_path, keys.as_ref())?;
+    // In grid order, as a merge writes them: a sweep appends its rows in the order its
+    // parallel runs end, and the statistics (sums, ties between equally good settings) would
+    // otherwise depend on that order, and a merged sweep's report differ from the unsharded
+    // one's.
+    crate::sweep::sort_rows(&mut sweep);
     Ok(Inputs {
         run,
         run_path,
@@ -505,6 +511,8 @@ pub struct Rendered {
     pub sweep_grid_runs: Option<usize>,
     /// The results file and line of a cut-off last line left out ([`Inputs::dropped_line`]).
     pub dropped_line: Option<(PathBuf, usize)>,
+    /// The shard the folder holds; `None` for a whole sweep, or without one.
+    pub sweep_shard: Option<crate::sweep::Shard>,
 }
 
 /// A scene's points as a labelled, coloured binary PLY.
@@ -616,6 +624,7 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         sweep_rows: inputs.sweep.as_ref().map(Vec::len),
         sweep_grid_runs: summary.sweep_grid_runs,
         dropped_line: inputs.dropped_line.map(|l| (inputs.sweep_path.clone(), l)),
+        sweep_shard: inputs.grid.and_then(|g| g.shard),
     })
 }
 
@@ -672,6 +681,8 @@ pub struct Written {
     /// The results file and 1-based line of a cut-off last line left out
     /// ([`Inputs::dropped_line`]).
     pub dropped_line: Option<(PathBuf, usize)>,
+    /// The shard the folder holds; `None` for a whole sweep, or without one.
+    pub sweep_shard: Option<crate::sweep::Shard>,
 }
 
 /// The files an earlier report recorded in `out/summary.json` ([`Summary::files`]); none when
@@ -770,6 +781,7 @@ impl Rendered {
             sweep_rows: self.sweep_rows,
             sweep_grid_runs: self.sweep_grid_runs,
             dropped_line: self.dropped_line.clone(),
+            sweep_shard: self.sweep_shard,
             removed,
         })
     }

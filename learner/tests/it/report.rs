@@ -415,6 +415,23 @@ fn same_input_gives_the_same_bytes() {
     for (name, bytes) in &fa {
         assert!(bytes == &fb[name], "{name} differs between two runs");
     }
+    // The same rows in another order (a sweep appends them as its parallel runs end; a merge
+    // writes them in grid order) give the same report.
+    let shuffled = tempfile::tempdir().unwrap();
+    let mut rows = synthetic_sweep(4);
+    rows.reverse();
+    rows.rotate_left(7);
+    write_inputs(shuffled.path(), &synthetic_run(4, 3, true), Some(&rows));
+    let d = shuffled.path().join("d");
+    report::write(shuffled.path(), &d).unwrap();
+    let fd = files(&d);
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fd.keys().collect::<Vec<_>>());
+    for (name, bytes) in &fa {
+        assert!(
+            bytes == &fd[name],
+            "{name} depends on the order of the rows"
+        );
+    }
     // Different data gives a different picture: the comparison can fail.
     let other = tempfile::tempdir().unwrap();
     write_inputs(other.path(), &synthetic_run(4, 4, true), None);
@@ -712,6 +729,12 @@ fn an_unfinished_sweep_is_reported_as_n_of_m_runs() {
     );
     let html = report::render(&inputs).unwrap().html;
     assert!(html.contains("Unfinished sweep: 15 of the 180 runs of shard 1/2."));
+    let out = learn(&["report".as_ref(), tmp.path().as_os_str()]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        stdout.contains("and 15 of shard 1/2's 180 sweep runs: the sweep is unfinished"),
+        "{stdout}"
+    );
 
     // A row the grid does not have is refused with its line; so is a sweep.json that is none.
     write_spec(tmp.path(), &synthetic_spec(None));
