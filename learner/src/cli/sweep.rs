@@ -132,6 +132,20 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Some(path) => Grid::read(path)?,
         None => Grid::thesis(),
     };
+    // A shard that takes no feature setting would prepare the corpus and write the default run
+    // for nothing (a Slurm array wider than the grid).
+    if let Some(shard) = args.shard {
+        let sets = grid.feature_sets().len();
+        if !(0..sets).any(|i| shard.takes(i)) {
+            bail!(
+                "--shard {shard}: the grid has {sets} feature {}, so shard {} of {} has none; \
+                 use at most {sets} shards",
+                if sets == 1 { "setting" } else { "settings" },
+                shard.index,
+                shard.count
+            );
+        }
+    }
     let file = match &args.config {
         Some(path) => Some((path, RunConfigFile::read(path)?)),
         None => None,

@@ -567,3 +567,41 @@ fn the_slurm_script_runs_the_shard_of_its_task_id_out_of_the_n_it_is_given() {
         "{stderr}"
     );
 }
+
+/// A shard that takes no feature setting of the grid (more shards than settings) is refused
+/// before the corpus is read, saying how many shards the grid can have, and writes nothing.
+#[test]
+fn a_shard_with_no_feature_setting_is_refused_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = tmp.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5, 13]\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let sweep = |shard: &str| {
+        learn(&[
+            "sweep".as_ref(),
+            tmp.path().join("no-corpus").as_os_str(),
+            "--grid".as_ref(),
+            grid.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--shard".as_ref(),
+            shard.as_ref(),
+        ])
+    };
+    let o = sweep("3/3");
+    assert!(!o.status.success());
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr),
+        "tiltscan-learn: --shard 3/3: the grid has 2 feature settings, so shard 3 of 3 has none; \
+         use at most 2 shards\n"
+    );
+    assert!(!out.exists());
+    // A shard that has one gets as far as the corpus.
+    let o = sweep("2/3");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("no-corpus"), "{err}");
+}
