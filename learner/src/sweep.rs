@@ -1259,6 +1259,37 @@ pub fn sweep(
     )
 }
 
+/// Checks the rows already in `out`'s results file, as [`sweep_locked`] checks them before
+/// any run: each a run of the sweep `spec`, each once (a last line cut off is not a row). For a
+/// caller with work of its own to do before the sweep (the default run), so that a bad row is
+/// refused before that work too.
+pub fn check_results(spec: &SweepSpec, out: &Path) -> Result<(), SweepError> {
+    let results = out.join(SWEEP_DIR).join(RESULTS_FILE);
+    let text = results_text(&results)?;
+    check_rows(spec, &results, &parse_numbered(&text, &results)?.rows)
+}
+
+/// Every row must be a run of this sweep, each once, as `report` will check: a row of another
+/// grid would be taken for work done (and the report refuse the file at the end).
+fn check_rows(
+    spec: &SweepSpec,
+    results: &Path,
+    rows: &[(usize, SweepRow)],
+) -> Result<(), SweepError> {
+    let grid_keys = spec.run_keys();
+    let mut check = crate::report::RowCheck::new(Some(&grid_keys));
+    for (line, row) in rows {
+        check
+            .row(*line, row)
+            .map_err(|message| SweepError::Results {
+                path: results.to_path_buf(),
+                line: *line,
+                message,
+            })?;
+    }
+    Ok(())
+}
+
 /// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
 /// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
 /// under it). `warn` is called, before any run, with what the caller should be told: a cut-off
@@ -1293,19 +1324,7 @@ pub fn sweep_locked(
     let results = dir.join(RESULTS_FILE);
     let text = results_text(&results)?;
     let Numbered { rows, good, torn } = parse_numbered(&text, &results)?;
-    // Every row must be a run of this sweep, each once, as `report` will check: a row of
-    // another grid would be taken for work done (and the report refuse the file at the end).
-    let grid_keys = spec.run_keys();
-    let mut check = crate::report::RowCheck::new(Some(&grid_keys));
-    for (line, row) in &rows {
-        check
-            .row(*line, row)
-            .map_err(|message| SweepError::Results {
-                path: results.clone(),
-                line: *line,
-                message,
-            })?;
-    }
+    check_rows(&spec, &results, &rows)?;
     if let Some(line) = torn {
         warn(&format!(
             "{}: line {line} is cut off (the sweep was stopped while writing it): dropped, and \

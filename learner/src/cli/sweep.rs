@@ -224,6 +224,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     // Again under the locks: a run or sweep may have written into the folder since.
     sweep::check_out(&spec, &prepared, out)?;
+    // The rows there, before the default run is computed (the sweep checks them again).
+    sweep::check_results(&spec, out)?;
 
     // The default run beside the sweep, so the report has its figures.
     if !out.join(sweep::RUN_FILE).is_file() {

@@ -476,3 +476,44 @@ fn a_run_or_merge_cut_short_by_a_full_disk_leaves_no_run_json_and_is_written_aga
         "{e}"
     );
 }
+
+/// A row in the results file that is not a run of the grid is refused before the sweep writes
+/// its default run, not after computing it: the folder is left as it was.
+#[test]
+fn a_bad_row_is_refused_before_the_default_run_is_computed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = captured_corpus(tmp.path());
+    let grid = tmp.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025]\n\
+         betas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let results = out.join(sweep::SWEEP_DIR).join(sweep::RESULTS_FILE);
+    std::fs::create_dir_all(results.parent().unwrap()).unwrap();
+    std::fs::write(&results, "{\"not\": \"a row\"}\n").unwrap();
+    let o = crate::learn::learn(&[
+        "sweep".as_ref(),
+        corpus.as_os_str(),
+        "--grid".as_ref(),
+        grid.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains(&format!("{}: line 1: ", results.display())),
+        "{err}"
+    );
+    assert!(
+        !out.join(sweep::RUN_FILE).exists(),
+        "the default run was written"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&results).unwrap(),
+        "{\"not\": \"a row\"}\n"
+    );
+}
