@@ -169,7 +169,16 @@ pub enum SweepError {
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SweepError + '_ {
     move |e| SweepError::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message: if e.kind() == std::io::ErrorKind::StorageFull {
+            // Every row and cache written so far is whole (appended and flushed, or renamed
+            // into place), and a sweep started again resumes after them.
+            format!(
+                "{e}: the disk is full; free space and run the same command again (a sweep \
+                 resumes after the runs written so far, which are kept)"
+            )
+        } else {
+            e.to_string()
+        },
     }
 }
 

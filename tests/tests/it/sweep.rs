@@ -435,7 +435,13 @@ fn a_run_or_merge_cut_short_by_a_full_disk_leaves_no_run_json_and_is_written_aga
     let e = sweep::merge(&[one.clone(), two.clone()], &merged)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("No space left on device"), "{e}");
+    assert!(
+        e.contains(
+            "No space left on device (os error 28): the disk is full; free space and run the \
+             same command again"
+        ),
+        "{e}"
+    );
     assert!(
         !merged.join(sweep::RUN_FILE).exists(),
         "run.json beside a cut copy"
