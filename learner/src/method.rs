@@ -26,7 +26,7 @@ use crate::cloud::{Cloud, centroid};
 use crate::evaluate::{self, Score, ScoreError};
 use crate::hclust::{self, HclustError, Linkage};
 use crate::io::ReadError;
-use crate::io::scene::{Damage, corpus_scenes, read_file as read_scene_file};
+use crate::io::scene::{Damage, Headerless, corpus_scenes, read_file as read_scene_file};
 use crate::lda::{self, LdaError, LdaFit, LdaParams};
 use crate::ldac::Document;
 use crate::normals::{self, NormalError, NormalParams};
@@ -257,6 +257,11 @@ pub struct Prepared {
     /// Partial scene files passed over because the closed file of their scene is there, as
     /// `(partial, closed)` ([`crate::io::scene::CorpusScenes::superseded`]).
     pub superseded: Vec<(PathBuf, PathBuf)>,
+    /// Scene files passed over because they have no intact header, so no scans to use (an
+    /// empty `.partial` a crash left as its scene started;
+    /// [`crate::io::scene::CorpusScenes::headerless`]). They are damaged scenes too:
+    /// [`Prepared::damaged_scenes`] records them, with no scans used.
+    pub headerless: Vec<Headerless>,
 }
 
 impl Prepared {
@@ -292,12 +297,39 @@ impl Prepared {
         )
     }
 
-    /// The damaged or cut-off scene files, named by their file names ([`PreparedScene::name`]).
+    /// The damaged or cut-off scene files, named by their file names ([`PreparedScene::name`]),
+    /// in scene order: those read up to the damage and those passed over without an intact
+    /// header ([`Prepared::headerless`], with 0 scans used).
     pub fn damaged_scenes(&self) -> Vec<DamagedScene> {
-        self.scenes
+        let mut damaged: Vec<DamagedScene> = self
+            .scenes
             .iter()
             .filter_map(PreparedScene::damaged_scene)
-            .collect()
+            .chain(self.headerless.iter().map(|h| {
+                DamagedScene {
+                    scene: h
+                        .path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| h.path.display().to_string()),
+                    offset: h.damage.offset,
+                    scans: 0,
+                    reason: h.damage.reason.clone(),
+                }
+            }))
+            .collect();
+        // Scene file names have the same number of digits (six, until a millionth scene), so
+        // they sort in scene order; a stable sort keeps the read order otherwise.
+        damaged.sort_by(|a, b| {
+            let number = |name: &str| {
+                name.split('.')
+                    .next()
+                    .and_then(|n| n.parse::<u64>().ok())
+                    .unwrap_or(u64::MAX)
+            };
+            number(&a.scene).cmp(&number(&b.scene))
+        });
+        damaged
     }
 
     /// One warning per damaged or cut-off scene file: the file, the byte offset of the damage,
@@ -321,13 +353,15 @@ impl Prepared {
 
     /// Every warning about the corpus, one line each: the damaged or cut-off scene files
     /// ([`Prepared::damage_warnings`]), the partial files passed over for the closed file of
-    /// their scene, and, where some scenes have truth, the scenes without a truth file, whose
-    /// segments are not scored.
+    /// their scene, the scene files passed over without an intact header
+    /// ([`Headerless::warning`]), and, where some scenes have truth, the scenes without a truth
+    /// file, whose segments are not scored.
     pub fn warnings(&self) -> Vec<String> {
         let mut lines = self.damage_warnings();
         for (partial, closed) in &self.superseded {
             lines.push(crate::io::scene::passed_over_warning(partial, closed));
         }
+        lines.extend(self.headerless.iter().map(Headerless::warning));
         if let Some(line) = self.truth_warning() {
             lines.push(line);
         }
@@ -539,8 +573,10 @@ fn segment_truth(scene: &PreparedScene, members: &[usize]) -> Option<(String, bo
 /// the number of threads.
 ///
 /// The scene files are [`corpus_scenes`]'s (a partial file beside the closed one of its scene
-/// is passed over, in [`Prepared::superseded`]). A scene file or truth file that cannot be
-/// used is an error naming the first such file in scene order.
+/// is passed over, in [`Prepared::superseded`]; so is one without an intact header, in
+/// [`Prepared::headerless`]). A scene file or truth file that cannot be used is an error naming
+/// the first such file in scene order, and so is a corpus whose every scene file is passed
+/// over ([`ReadError::NoSceneLeft`]).
 pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, MethodError> {
     match std::fs::metadata(corpus) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -557,6 +593,7 @@ pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, Method
     }
     let mut prepared = prepare_files(corpus, &found.files, params)?;
     prepared.superseded = found.superseded;
+    prepared.headerless = found.headerless;
     Ok(prepared)
 }
 
@@ -628,6 +665,7 @@ pub fn prepare_files(
         background_segments,
         without_normal,
         superseded: Vec::new(),
+        headerless: Vec::new(),
     })
 }
 
@@ -950,6 +988,7 @@ pub(crate) fn toy_prepared() -> Prepared {
         background_segments: 0,
         without_normal: 0,
         superseded: Vec::new(),
+        headerless: Vec::new(),
     }
 }
 

@@ -144,14 +144,15 @@ pub fn input_files(path: &Path) -> Result<Vec<PathBuf>, ReadError> {
 }
 
 /// [`input_files`], with the partial files of a corpus passed over for the closed files of
-/// their scenes ([`scene::CorpusScenes::warnings`] says which).
+/// their scenes, and the scene files without an intact header passed over
+/// ([`scene::corpus_scenes`]; [`scene::CorpusScenes::warnings`] says which).
 pub fn input_scenes(path: &Path) -> Result<scene::CorpusScenes, ReadError> {
     if path.is_dir() {
         scene::corpus_scenes(path)
     } else {
         Ok(scene::CorpusScenes {
             files: vec![path.to_path_buf()],
-            superseded: Vec::new(),
+            ..Default::default()
         })
     }
 }

@@ -18,8 +18,9 @@ use tiltscan_protocol::stdout::emit;
 /// Arguments of `features`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A corpus directory (its scenes/*.scan), a .scan file or a point-cloud file (.pcd, .ply,
-    /// .xyz/.txt/.pts, 3DTK .3d).
+    /// A corpus directory (its scenes/*.scan; a scene file without an intact header, such as
+    /// an empty .partial, is passed over with a warning), a .scan file or a point-cloud file
+    /// (.pcd, .ply, .xyz/.txt/.pts, 3DTK .3d).
     pub path: PathBuf,
     #[command(flatten)]
     pub segment: SegmentOptions,

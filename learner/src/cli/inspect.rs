@@ -9,7 +9,13 @@
 //! the file is a range image (3DTK scans), else `null`. `no_scans` lists the scene files that
 //! hold no scan (a capture stopped before its first one), which add no points and no sensor
 //! origin. `stopped` lists the scene files whose reading stopped at a torn or damaged record
-//! (file, byte offset, reason). `flagged` lists the scene files with scans whose status byte
+//! (file, byte offset, reason). `interrupted` lists the scenes the daemon closed as interrupted
+//! (file, and the reason its footer gives: stopped by request, an emergency stop, a cable
+//! pulled, ...): their scans are whole, the capture stopped early. `not_closed` lists the scene
+//! files without the footer that closes a scene (a `.partial` whose capture is still running or
+//! stopped by a crash). `passed_over` lists the scene files of a corpus passed over because they
+//! have no intact header, so no scans to use (an empty `.partial` a full disk or a crash left as
+//! its scene started; file, byte offset, reason): they are not among `scenes`. `flagged` lists the scene files with scans whose status byte
 //! the scanner set beyond normal operation (file, its scans, and per condition such as `front
 //! screen polluted` the scans it was on): their points are read all the same.
 
@@ -25,9 +31,11 @@ use tiltscan_protocol::corpus::SCENES_DIR;
 /// Arguments of `inspect`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A corpus folder (its scenes/*.scan, partial scenes included), a folder of .scan files,
-    /// one scene file (.scan, .scan.partial), or a point-cloud file (.pcd, .ply,
-    /// .xyz/.txt/.pts, 3DTK .3d).
+    /// A corpus folder (its scenes/*.scan, partial scenes included; scene files without an
+    /// intact header, such as an empty .partial, are passed over with a warning), a folder of
+    /// .scan files, one scene file (.scan, .scan.partial), or a point-cloud file (.pcd, .ply,
+    /// .xyz/.txt/.pts, 3DTK .3d). Scenes closed as interrupted are named with their footer's
+    /// reason.
     pub path: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
@@ -67,6 +75,12 @@ struct Inspection {
     no_scans: Vec<PathBuf>,
     /// Scenes whose reading stopped early: file, byte offset of the first unused record, why.
     stopped: Vec<Stopped>,
+    /// Scenes closed as interrupted: file, the footer's reason.
+    interrupted: Vec<Interrupted>,
+    /// Scene files without the footer that closes a scene.
+    not_closed: Vec<PathBuf>,
+    /// Scene files of a corpus passed over without an intact header: file, byte offset, why.
+    passed_over: Vec<Stopped>,
     /// Scenes with scans the scanner flagged in their status byte.
     flagged: Vec<Flagged>,
     units: &'static str,
@@ -94,6 +108,12 @@ struct FlaggedCondition {
 }
 
 #[derive(Serialize)]
+struct Interrupted {
+    file: PathBuf,
+    reason: String,
+}
+
+#[derive(Serialize)]
 struct Stopped {
     file: PathBuf,
     offset: u64,
@@ -115,6 +135,9 @@ fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<
         incomplete: 0,
         no_scans: Vec::new(),
         stopped: Vec::new(),
+        interrupted: Vec::new(),
+        not_closed: Vec::new(),
+        passed_over: Vec::new(),
         flagged: Vec::new(),
         units: "m",
         fields: vec!["range".into(), "pitch".into()],
@@ -134,6 +157,15 @@ fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<
         info.incomplete += usize::from(!s.complete);
         if s.scans == 0 {
             info.no_scans.push(f.clone());
+        }
+        if let Some(reason) = &s.interrupted {
+            info.interrupted.push(Interrupted {
+                file: f.clone(),
+                reason: reason.clone(),
+            });
+        }
+        if !s.closed {
+            info.not_closed.push(f.clone());
         }
         if !s.conditions.is_empty() {
             info.flagged.push(Flagged {
@@ -177,6 +209,26 @@ fn inspect_scenes(path: &Path, kind: Kind, files: &[PathBuf]) -> anyhow::Result<
     Ok(info)
 }
 
+/// [`inspect_scenes`] of the files found in a folder, with the files passed over without an
+/// intact header.
+fn inspect_found(
+    path: &Path,
+    kind: Kind,
+    found: scene::CorpusScenes,
+) -> anyhow::Result<Inspection> {
+    let mut info = inspect_scenes(path, kind, &found.files)?;
+    info.passed_over = found
+        .headerless
+        .into_iter()
+        .map(|h| Stopped {
+            file: h.path,
+            offset: h.damage.offset,
+            reason: h.damage.reason,
+        })
+        .collect();
+    Ok(info)
+}
+
 /// What a point-cloud file holds.
 fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
     let imp = io::read(path)?;
@@ -201,6 +253,9 @@ fn inspect_cloud(path: &Path) -> anyhow::Result<Inspection> {
         incomplete: 0,
         no_scans: Vec::new(),
         stopped: Vec::new(),
+        interrupted: Vec::new(),
+        not_closed: Vec::new(),
+        passed_over: Vec::new(),
         flagged: Vec::new(),
         units: "m",
         fields: imp.fields.clone(),
@@ -244,7 +299,7 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
             for warning in found.warnings() {
                 eprintln!("warning: {warning}");
             }
-            return inspect_scenes(path, Kind::Corpus, &found.files);
+            return inspect_found(path, Kind::Corpus, found);
         }
         let files = scene_files_in(path)?;
         if files.is_empty() {
@@ -254,7 +309,16 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
                 path.display()
             );
         }
-        return inspect_scenes(path, Kind::SceneFolder, &files);
+        // A corpus's scenes/ read as a folder passes over what reading its corpus does.
+        let mut found = scene::CorpusScenes {
+            files,
+            ..Default::default()
+        };
+        found.pass_over_headerless(path)?;
+        for warning in found.warnings() {
+            eprintln!("warning: {warning}");
+        }
+        return inspect_found(path, Kind::SceneFolder, found);
     }
     if io::Format::from_path(path) == Some(io::Format::Scene) {
         inspect_scenes(
@@ -298,14 +362,43 @@ fn text(info: &Inspection) -> anyhow::Result<String> {
                 writeln!(out, "{path}: {what}: nothing to inspect")?;
                 return Ok(out);
             }
-            writeln!(out, "{path}: {what} ({})", incomplete(info.incomplete))?;
+            let passed_over = match info.passed_over.len() {
+                0 => String::new(),
+                n => format!(
+                    "; {} passed over without an intact header, see the {}",
+                    plural(n, "file", "files"),
+                    if n == 1 { "warning" } else { "warnings" }
+                ),
+            };
+            writeln!(
+                out,
+                "{path}: {what} ({}{passed_over})",
+                incomplete(info.incomplete)
+            )?;
+            for i in &info.interrupted {
+                writeln!(out, "{}: interrupted: {}", i.file.display(), i.reason)?;
+            }
+            for f in &info.not_closed {
+                writeln!(
+                    out,
+                    "{}: not closed (its capture stopped early or is still running)",
+                    f.display()
+                )?;
+            }
         }
-        Kind::SceneFile if info.incomplete > 0 => writeln!(
-            out,
-            "{path}: scene file, incomplete (not closed: its capture stopped early or is still \
-             running)"
-        )?,
-        Kind::SceneFile => writeln!(out, "{path}: scene file, complete")?,
+        Kind::SceneFile => match (info.interrupted.first(), info.not_closed.is_empty()) {
+            (Some(i), _) => writeln!(out, "{path}: scene file, interrupted: {}", i.reason)?,
+            (None, false) => writeln!(
+                out,
+                "{path}: scene file, incomplete (not closed: its capture stopped early or is \
+                 still running)"
+            )?,
+            (None, true) if info.incomplete > 0 => writeln!(
+                out,
+                "{path}: scene file, incomplete (closed as complete, but damaged)"
+            )?,
+            (None, true) => writeln!(out, "{path}: scene file, complete")?,
+        },
         Kind::Cloud => writeln!(
             out,
             "{path}: {} file, {} ({} dropped), metres",

@@ -13,7 +13,9 @@ use tiltscan_protocol::{out, outln};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// A corpus folder (corpus.toml, scenes/, optional truth/). A damaged or cut-off scene
-    /// file is used up to the damage, with a warning; run.json lists it in damaged_scenes.
+    /// file is used up to the damage, with a warning; run.json lists it in damaged_scenes. One
+    /// without an intact header (an empty .partial a crash left as its scene started) has no
+    /// scans to use: it is passed over, with a warning, and listed there with 0 scans.
     pub corpus: PathBuf,
     /// The number of object classes K (LDA topics and baseline clusters), at most the number
     /// of segments.

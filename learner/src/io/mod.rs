@@ -71,6 +71,20 @@ pub enum ReadError {
         /// The underlying error.
         source: CloudError,
     },
+    /// Every scene file of a corpus folder was passed over, as none has an intact header
+    /// ([`scene::headerless`]): there is no scene to read.
+    #[error(
+        "{}: no scene to read: no scene file in it has an intact header, so each was passed \
+         over: {}",
+        path.display(),
+        passed_over.join("; ")
+    )]
+    NoSceneLeft {
+        /// The corpus's `scenes/` folder.
+        path: PathBuf,
+        /// Each file passed over, where and why (`FILE: damaged at byte N: REASON`).
+        passed_over: Vec<String>,
+    },
     /// The extension names no format this crate reads.
     #[error("{}: unknown point-cloud format (expected .pcd, .ply, .xyz, .txt, .pts, .3d or .scan)", path.display())]
     UnknownFormat {

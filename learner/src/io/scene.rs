@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::corpus::{SCENES_DIR, SceneFileName, parse_scene_file_name};
 use tiltscan_protocol::scene::{
-    PitchSample, ScanRecord, Scene, SceneError, Strategy, Tail, read_scene,
+    MAGIC, PitchSample, ScanRecord, Scene, SceneError, SceneOutcome, SceneReader, Strategy, Tail,
+    read_scene,
 };
 use tiltscan_protocol::sick::{Condition, MeasuringMode, Range, StatusByte};
 
@@ -40,6 +41,12 @@ pub struct SceneCloud {
     /// the byte offset of the first record not used, and the reason. Everything before it is
     /// intact and used.
     pub stopped: Option<(u64, String)>,
+    /// Whether the file holds the footer that closes a scene (a `.partial` file still being
+    /// written, or one a crash left, does not).
+    pub closed: bool,
+    /// Why the capture stopped early, when the scene was closed as interrupted (its footer's
+    /// reason: "stopped by request", an emergency stop, a cable pulled, ...).
+    pub interrupted: Option<String>,
     /// What the scanner's status bytes reported beyond normal operation (a polluted front
     /// screen, implausible values, a warning or error level: [`StatusByte::conditions`]), each
     /// with the number of scans it was on, in [`Condition`] order. Their points are in the
@@ -172,6 +179,11 @@ pub fn scene_cloud(scene: &Scene) -> Result<SceneCloud, CloudError> {
             Tail::Clean => None,
             Tail::Truncated { offset, reason } => Some((*offset, reason.to_string())),
         },
+        closed: scene.footer.is_some(),
+        interrupted: scene.footer.as_ref().and_then(|f| match &f.outcome {
+            SceneOutcome::Complete => None,
+            SceneOutcome::Interrupted { reason } => Some(reason.clone()),
+        }),
         conditions: conditions.into_iter().collect(),
     })
 }
@@ -270,15 +282,118 @@ pub struct CorpusScenes {
     /// Partial files passed over because the closed file of the same scene is there: each as
     /// `(partial, closed)`.
     pub superseded: Vec<(PathBuf, PathBuf)>,
+    /// Scene files passed over because they have no intact header, so no scans to use (an
+    /// empty `.partial` a full disk or a crash left as its scene started, one cut off inside
+    /// its header): [`headerless`]. In scene order.
+    pub headerless: Vec<Headerless>,
 }
 
 impl CorpusScenes {
-    /// One warning line per partial file passed over ([`passed_over_warning`]).
+    /// One warning line per file passed over: partial files beside the closed file of their
+    /// scene ([`passed_over_warning`]), then files without an intact header
+    /// ([`Headerless::warning`]).
     pub fn warnings(&self) -> Vec<String> {
         self.superseded
             .iter()
             .map(|(partial, closed)| passed_over_warning(partial, closed))
+            .chain(self.headerless.iter().map(Headerless::warning))
             .collect()
+    }
+}
+
+/// A scene file of a corpus passed over because it has no intact header: without the header
+/// (the scanner's geometry and calibration) none of its scans can be used, so it holds nothing
+/// to read. All a crash or a full disk can leave as a scene starts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Headerless {
+    /// The file.
+    pub path: PathBuf,
+    /// Where it is damaged or cut off (byte 0 for an empty file).
+    pub damage: Damage,
+}
+
+impl Headerless {
+    /// The warning that the file is passed over: the file, the byte offset and why, in the
+    /// words of the damaged-scene warnings.
+    pub fn warning(&self) -> String {
+        format!(
+            "{}: passed over: damaged at byte {}: {}; without an intact header it has no scans \
+             to use",
+            self.path.display(),
+            self.damage.offset,
+            self.damage.reason
+        )
+    }
+}
+
+/// Why an empty scene file is passed over.
+pub const EMPTY_FILE: &str = "the file is empty (a full disk, or a crash as its scene started)";
+
+/// Why a scene file of only zero bytes is passed over.
+pub const ZERO_FILE: &str = "the file holds only zero bytes (its first writes never reached the \
+                             disk: a crash as its scene started)";
+
+/// Why a scene file cut off inside its magic bytes is passed over.
+pub const TORN_MAGIC: &str = "the file ends inside its magic bytes (torn write)";
+
+/// Whether the scene file at `path` has no intact header, and if so where and why: it is empty,
+/// cut off inside its magic bytes, holds only zero bytes (what some file systems leave of a
+/// file whose writes a crash lost), or has the magic bytes but no valid header record after
+/// them (cut off inside it, or damaged). `None` for a file with an intact header, and for one
+/// that is no scene file at all (other magic bytes with real content), an unsupported version
+/// or a file that cannot be read: reading the file says what is wrong with those.
+///
+/// Reads the preamble and the header record only (and, for a file that starts with a zero
+/// byte where the magic should be, until a byte that is not zero).
+pub fn headerless(path: &Path) -> Option<Damage> {
+    use std::io::Read as _;
+    let file = std::fs::File::open(path).ok()?;
+    if file.metadata().ok()?.len() == 0 {
+        return Some(Damage {
+            offset: 0,
+            reason: EMPTY_FILE.to_owned(),
+        });
+    }
+    let mut reader = std::io::BufReader::new(file);
+    match SceneReader::new(&mut reader) {
+        Ok(_) => None,
+        Err(SceneError::BadHeader { offset, reason }) => Some(Damage {
+            offset,
+            reason: format!("no valid header record: {reason}"),
+        }),
+        Err(SceneError::BadMagic) => {
+            // Read again from the start: what is there where the magic should be.
+            let mut start = Vec::with_capacity(MAGIC.len());
+            let mut file = std::fs::File::open(path).ok()?;
+            (&mut file)
+                .take(MAGIC.len() as u64)
+                .read_to_end(&mut start)
+                .ok()?;
+            if start.len() < MAGIC.len() && MAGIC.starts_with(&start) {
+                return Some(Damage {
+                    offset: 0,
+                    reason: TORN_MAGIC.to_owned(),
+                });
+            }
+            if start.iter().any(|&b| b != 0) {
+                return None;
+            }
+            let mut chunk = vec![0u8; 1 << 16];
+            loop {
+                match file.read(&mut chunk) {
+                    Ok(0) => break,
+                    Ok(n) if chunk[..n].iter().all(|&b| b == 0) => {}
+                    Ok(_) => return None,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(_) => return None,
+                }
+            }
+            Some(Damage {
+                offset: 0,
+                reason: ZERO_FILE.to_owned(),
+            })
+        }
+        Err(_) => None,
     }
 }
 
@@ -297,7 +412,10 @@ pub fn passed_over_warning(partial: &Path, closed: &Path) -> String {
 /// written or left by a crash; [`tiltscan_protocol::corpus::parse_scene_file_name`]), in scene
 /// order. Other names, such as `._000001.scan` (a macOS resource fork) or `notes.scan`, are not
 /// scenes. When a scene has both files, the closed one is read and the partial one passed over
-/// (in [`CorpusScenes::superseded`]).
+/// (in [`CorpusScenes::superseded`]). A file without an intact header ([`headerless`]: an
+/// empty `.partial`, one cut off inside its header) is passed over too (in
+/// [`CorpusScenes::headerless`]); a corpus whose every scene file is passed over so is an error
+/// naming them ([`ReadError::NoSceneLeft`]), as there is nothing to read.
 pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
     let scenes = dir.join(SCENES_DIR);
     let io_err = |source| ReadError::Io {
@@ -329,7 +447,41 @@ pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
             (None, None) => {}
         }
     }
+    found.pass_over_headerless(&scenes)?;
     Ok(found)
+}
+
+impl CorpusScenes {
+    /// Moves the files without an intact header ([`headerless`]) from [`CorpusScenes::files`]
+    /// to [`CorpusScenes::headerless`], keeping the order. Fails when that leaves no file
+    /// while some were passed over ([`ReadError::NoSceneLeft`], naming `dir`, the folder they
+    /// are in).
+    pub fn pass_over_headerless(&mut self, dir: &Path) -> Result<(), ReadError> {
+        for path in std::mem::take(&mut self.files) {
+            match headerless(&path) {
+                Some(damage) => self.headerless.push(Headerless { path, damage }),
+                None => self.files.push(path),
+            }
+        }
+        if self.files.is_empty() && !self.headerless.is_empty() {
+            return Err(ReadError::NoSceneLeft {
+                path: dir.to_path_buf(),
+                passed_over: self
+                    .headerless
+                    .iter()
+                    .map(|h| {
+                        format!(
+                            "{}: damaged at byte {}: {}",
+                            h.path.display(),
+                            h.damage.offset,
+                            h.damage.reason
+                        )
+                    })
+                    .collect(),
+            });
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -956,6 +956,168 @@ mod scenes {
         serde_json::from_str(&stdout).unwrap()
     }
 
+    /// A scene the daemon closed as interrupted is named with its footer's reason, in a corpus
+    /// (text and JSON) and on its own, and not called "not closed"; a `.partial` still is. The
+    /// empty `.partial` and the cut-off header a crash as a scene starts leaves are passed over
+    /// with a warning (file, byte, why) and listed in the JSON, and the other scenes read; a
+    /// file of other content in scenes/ stays an error, and so does the empty file read on its
+    /// own.
+    #[test]
+    fn inspect_names_interrupted_scenes_and_passes_over_files_without_a_header() {
+        let field = ScanField::variant(180, 50).unwrap();
+        let whole = wall_scene(Strategy::StepAndScan, field);
+        let sc = read_scene(whole.as_slice()).unwrap();
+        let mut w = SceneWriter::new(Vec::new(), &sc.header).unwrap();
+        for scan in &sc.scans[..5] {
+            w.write_scan(scan).unwrap();
+        }
+        let stopped = SceneOutcome::Interrupted {
+            reason: "stopped by request".into(),
+        };
+        let interrupted = w.finish(1, stopped).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let corpus = tmp.path().join("corpus");
+        let scenes = corpus.join("scenes");
+        std::fs::create_dir_all(&scenes).unwrap();
+        let whole_path = scenes.join("000000.scan");
+        std::fs::write(&whole_path, &whole).unwrap();
+        let interrupted_path = scenes.join("000001.scan");
+        std::fs::write(&interrupted_path, &interrupted).unwrap();
+        let open_path = scenes.join("000002.scan.partial");
+        std::fs::write(&open_path, &whole[..whole.len() / 2]).unwrap();
+        let empty = scenes.join("000003.scan.partial");
+        std::fs::write(&empty, b"").unwrap();
+        let torn = scenes.join("000004.scan.partial");
+        std::fs::write(&torn, &whole[..40]).unwrap();
+
+        let (ok, text, stderr) = inspect(&[corpus.as_os_str()]);
+        assert!(ok, "{stderr}");
+        let first = text.lines().next().unwrap();
+        assert_eq!(
+            first,
+            format!(
+                "{}: corpus folder, 3 scenes in scenes/ (2 incomplete; 2 files passed over \
+                 without an intact header, see the warnings)",
+                corpus.display()
+            )
+        );
+        for line in [
+            format!(
+                "{}: interrupted: stopped by request",
+                interrupted_path.display()
+            ),
+            format!(
+                "{}: not closed (its capture stopped early or is still running)",
+                open_path.display()
+            ),
+        ] {
+            assert!(text.lines().any(|l| l == line), "{line:?} not in {text}");
+        }
+        assert_eq!(text.matches("not closed").count(), 1, "{text}");
+        let warnings: Vec<&str> = stderr.lines().collect();
+        assert_eq!(warnings.len(), 2, "{stderr}");
+        assert!(
+            warnings[0].starts_with(&format!(
+                "warning: {}: passed over: damaged at byte 0: the file is empty",
+                empty.display()
+            )),
+            "{stderr}"
+        );
+        assert!(
+            warnings[1].starts_with(&format!(
+                "warning: {}: passed over: damaged at byte 12: no valid header record: the \
+                 file ends inside a record (torn write)",
+                torn.display()
+            )),
+            "{stderr}"
+        );
+        let v = inspect_json(&corpus);
+        assert_eq!(v["scenes"], 3);
+        assert_eq!(v["incomplete"], 2);
+        assert_eq!(
+            v["interrupted"],
+            serde_json::json!([{"file": interrupted_path, "reason": "stopped by request"}])
+        );
+        assert_eq!(v["not_closed"], serde_json::json!([open_path]));
+        let passed_over: Vec<(String, u64)> = v["passed_over"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| {
+                (
+                    p["file"].as_str().unwrap().to_owned(),
+                    p["offset"].as_u64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            passed_over,
+            [
+                (empty.display().to_string(), 0),
+                (torn.display().to_string(), 12)
+            ]
+        );
+        // The corpus's scenes/ read as a folder passes over the same files.
+        let v = inspect_json(&scenes);
+        assert_eq!(v["scenes"], 3);
+        assert_eq!(v["passed_over"].as_array().unwrap().len(), 2);
+
+        // On its own: interrupted with its reason; a partial not closed.
+        let (ok, text, _) = inspect(&[interrupted_path.as_os_str()]);
+        assert!(ok);
+        assert_eq!(
+            text.lines().next().unwrap(),
+            format!(
+                "{}: scene file, interrupted: stopped by request",
+                interrupted_path.display()
+            )
+        );
+        let (ok, text, _) = inspect(&[open_path.as_os_str()]);
+        assert!(ok);
+        assert!(
+            text.starts_with(&format!(
+                "{}: scene file, incomplete (not closed: ",
+                open_path.display()
+            )),
+            "{text}"
+        );
+        // A file given on its own keeps its error.
+        let (ok, _, stderr) = inspect(&[empty.as_os_str()]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!(
+                "{}: byte 0: not a tiltscan scene file",
+                empty.display()
+            )),
+            "{stderr}"
+        );
+        // Real content that is no scene file is an error, not passed over.
+        let junk = scenes.join("000005.scan");
+        std::fs::write(&junk, "not a scene file at all\n".repeat(400)).unwrap();
+        let (ok, _, stderr) = inspect(&[corpus.as_os_str()]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!(
+                "{}: byte 0: not a tiltscan scene file",
+                junk.display()
+            )),
+            "{stderr}"
+        );
+        // Nothing left to read: an error naming the files passed over.
+        for f in [&whole_path, &interrupted_path, &open_path, &junk] {
+            std::fs::remove_file(f).unwrap();
+        }
+        let (ok, _, stderr) = inspect(&[corpus.as_os_str()]);
+        assert!(!ok);
+        assert!(
+            stderr.contains(&format!(
+                "{}: no scene to read: no scene file in it has an intact header",
+                scenes.display()
+            )) && stderr.contains("000004.scan.partial: damaged at byte 12"),
+            "{stderr}"
+        );
+    }
+
     /// `inspect` says what it read (a corpus folder, a folder of scene files, a scene file),
     /// names a path that is not there and a folder that is no corpus, and takes scenes without a
     /// single scan (a capture stopped before its first) without inventing a sensor origin.

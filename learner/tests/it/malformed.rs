@@ -241,3 +241,102 @@ fn damaged_scene_files_give_their_intact_scans_and_where_reading_stopped() {
         "{text}"
     );
 }
+
+/// In a corpus, a scene file without an intact header (empty, cut anywhere inside its magic,
+/// version or header record, only zero bytes, or a damaged header record) is passed over with
+/// where and why, while read on its own it stays an error; a file with its header, however
+/// little follows, and a file of other content (no scene file at all) are not passed over, so
+/// reading them says what they are.
+#[test]
+fn scene_files_without_an_intact_header_are_passed_over_in_a_corpus() {
+    let bytes = std::fs::read(fixture("scenes/golden-v1.scan")).unwrap();
+    let header_end = (1..=bytes.len())
+        .find(|&c| tiltscan_protocol::scene::read_scene(&bytes[..c]).is_ok())
+        .unwrap();
+    let dir = temp_dir();
+    let path = dir.join("000001.scan.partial");
+    for cut in 0..header_end {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let damage = scene::headerless(&path).unwrap_or_else(|| panic!("cut at {cut}"));
+        let (offset, why) = match cut {
+            0 => (0, "empty"),
+            1..8 => (0, "inside its magic bytes"),
+            8..12 => (8, "torn write"),
+            _ => (
+                12,
+                "no valid header record: the file ends inside a record (torn write)",
+            ),
+        };
+        assert_eq!(damage.offset, offset, "cut at {cut}: {damage:?}");
+        assert!(damage.reason.contains(why), "cut at {cut}: {damage:?}");
+        assert!(scene::read(&path).is_err(), "cut at {cut}: read on its own");
+    }
+    for cut in [header_end, header_end + 3, bytes.len()] {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        assert_eq!(scene::headerless(&path), None, "cut at {cut}");
+    }
+    // A damaged header record, however much follows it.
+    let mut bad = bytes.clone();
+    bad[header_end - 4] ^= 0xFF;
+    std::fs::write(&path, &bad).unwrap();
+    let damage = scene::headerless(&path).unwrap();
+    assert_eq!(damage.offset, 12);
+    assert!(damage.reason.contains("checksum"), "{damage:?}");
+    // What a crash can leave where the file system had reserved the first writes' blocks.
+    std::fs::write(&path, vec![0u8; 200_000]).unwrap();
+    let damage = scene::headerless(&path).unwrap();
+    assert_eq!(damage.offset, 0);
+    assert!(damage.reason.contains("only zero bytes"), "{damage:?}");
+    // Not a scene file: real content of another kind, or a zero byte then other content.
+    let mut other = b"ply\nformat ascii 1.0\n".repeat(500);
+    std::fs::write(&path, &other).unwrap();
+    assert_eq!(scene::headerless(&path), None);
+    other.insert(0, 0);
+    std::fs::write(&path, &other).unwrap();
+    assert_eq!(scene::headerless(&path), None);
+    // A file that cannot be opened is left to the read, which names it.
+    assert_eq!(scene::headerless(&dir.join("missing.scan")), None);
+
+    // In a corpus: the empty and the cut-off files are passed over, in scene order, with a
+    // warning each naming the file, the byte and why.
+    let corpus = dir.join("corpus");
+    let scenes = corpus.join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    std::fs::write(scenes.join("000000.scan"), &bytes).unwrap();
+    std::fs::write(scenes.join("000001.scan.partial"), b"").unwrap();
+    std::fs::write(scenes.join("000002.scan"), &bytes[..40]).unwrap();
+    let found = scene::corpus_scenes(&corpus).unwrap();
+    assert_eq!(found.files, [scenes.join("000000.scan")]);
+    assert_eq!(
+        found.warnings(),
+        [
+            format!(
+                "{}: passed over: damaged at byte 0: {}; without an intact header it has no \
+                 scans to use",
+                scenes.join("000001.scan.partial").display(),
+                scene::EMPTY_FILE
+            ),
+            format!(
+                "{}: passed over: damaged at byte 12: no valid header record: the file ends \
+                 inside a record (torn write); without an intact header it has no scans to use",
+                scenes.join("000002.scan").display()
+            ),
+        ]
+    );
+    // With nothing left to read, an error naming each file.
+    std::fs::remove_file(scenes.join("000000.scan")).unwrap();
+    let err = scene::corpus_scenes(&corpus).unwrap_err();
+    assert!(matches!(err, ReadError::NoSceneLeft { .. }), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.starts_with(&format!("{}: no scene to read: ", scenes.display())),
+        "{text}"
+    );
+    for name in [
+        "000001.scan.partial: damaged at byte 0",
+        "000002.scan: damaged at byte 12",
+    ] {
+        assert!(text.contains(name), "{name}: {text}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

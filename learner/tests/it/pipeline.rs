@@ -401,3 +401,102 @@ fn the_first_broken_scene_in_scene_order_is_the_one_named() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The empty `.partial` a full disk or a crash as a scene starts leaves, and a `.scan` cut off
+/// inside its header, are passed over by every command that reads a corpus, each with a
+/// warning (file, byte, why), and the other scenes read; `prepare` (so `run` and `sweep`)
+/// records them with the damaged scenes, no scans used. A corpus with no scene left is an
+/// error naming the files.
+#[test]
+fn scene_files_without_a_header_are_passed_over_and_recorded_as_damaged() {
+    use tiltscan_learner::io::scene::EMPTY_FILE;
+    use tiltscan_learner::method::{self, PrepareParams};
+    let dir = write_corpus("headerless");
+    let scenes = dir.join("scenes");
+    let whole = std::fs::read(scenes.join("000001.scan")).unwrap();
+    let empty = scenes.join("000002.scan.partial");
+    std::fs::write(&empty, b"").unwrap();
+    let torn = scenes.join("000003.scan");
+    std::fs::write(&torn, &whole[..40]).unwrap();
+    let warnings = [
+        format!(
+            "warning: {}: passed over: damaged at byte 0: {EMPTY_FILE}; without an intact header \
+             it has no scans to use",
+            empty.display()
+        ),
+        format!(
+            "warning: {}: passed over: damaged at byte 12: no valid header record: the file ends \
+             inside a record (torn write); without an intact header it has no scans to use",
+            torn.display()
+        ),
+    ];
+    let out = dir.join("bags");
+    let (d, o) = (dir.to_str().unwrap(), out.to_str().unwrap());
+    let segment = ["--gap", "0.08", "--min-points", "40", "--json"];
+    let spin = [
+        "--type",
+        "2",
+        "--support",
+        "0.15",
+        "--raster",
+        "3",
+        "--levels",
+        "5",
+    ];
+    let features = [&["features", d, "--out", o][..], &spin[..], &segment[..]].concat();
+    for args in [[&["segment", d][..], &segment[..]].concat(), features] {
+        let o = crate::learn(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{args:?}: {stderr}");
+        let lines: Vec<&str> = stderr.lines().collect();
+        assert_eq!(lines, warnings, "{args:?}");
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let scenes = v["scenes"]
+            .as_u64()
+            .or(v["scenes"].as_array().map(|a| a.len() as u64));
+        assert_eq!(scenes, Some(2), "{args:?}: the scenes with a header");
+    }
+
+    let mut params = PrepareParams::for_rooms().unwrap();
+    params.planes = PlaneParams::new(1, 0.02, 200).unwrap();
+    params.crop = Crop::none();
+    params.segment = SegmentParams::new(0.08, 40, 20_000).unwrap();
+    let prepared = method::prepare(&dir, &params).unwrap();
+    assert_eq!(prepared.scenes.len(), 2);
+    let recorded: Vec<(String, u64, usize)> = prepared
+        .damaged_scenes()
+        .into_iter()
+        .map(|d| (d.scene, d.offset, d.scans))
+        .collect();
+    assert_eq!(
+        recorded,
+        [
+            ("000002.scan.partial".to_owned(), 0, 0),
+            ("000003.scan".to_owned(), 12, 0)
+        ]
+    );
+    let from_prepare: Vec<String> = prepared
+        .warnings()
+        .iter()
+        .map(|w| format!("warning: {w}"))
+        .collect();
+    assert_eq!(from_prepare, warnings);
+
+    // Nothing left: an error, not an empty corpus.
+    for k in 0..2u64 {
+        std::fs::remove_file(scenes.join(scene_file_name(k))).unwrap();
+    }
+    let e = method::prepare(&dir, &params).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!(
+            "{}: no scene to read: no scene file in it has an intact header",
+            scenes.display()
+        )),
+        "{e}"
+    );
+    let o = crate::learn(&["segment", d]);
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("no scene to read"), "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
