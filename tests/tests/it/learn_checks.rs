@@ -85,14 +85,30 @@ fn recorded(v: &serde_json::Value) -> Vec<Damage> {
         .collect()
 }
 
-/// Each damaged file is warned about exactly once, with its offset and the scans used, and
-/// nothing else is.
-fn assert_warned(stderr: &str, damaged: &[(PathBuf, u64, usize)]) {
+/// Each damaged file is warned about exactly once, with its offset and the scans used, each
+/// file without an intact header once as passed over, and nothing else is.
+fn assert_warned(stderr: &str, damaged: &[(PathBuf, u64, usize)], passed_over: &[&Path]) {
     let warnings: Vec<&str> = stderr
         .lines()
         .filter(|l| l.starts_with("warning:"))
         .collect();
-    assert_eq!(warnings.len(), damaged.len(), "{stderr}");
+    assert_eq!(
+        warnings.len(),
+        damaged.len() + passed_over.len(),
+        "{stderr}"
+    );
+    for path in passed_over {
+        let about: Vec<&&str> = warnings
+            .iter()
+            .filter(|w| w.contains(&path.display().to_string()))
+            .collect();
+        assert_eq!(about.len(), 1, "{path:?} in {stderr}");
+        assert!(
+            about[0].contains("passed over: damaged at byte 0: the file is empty"),
+            "{}",
+            about[0]
+        );
+    }
     for (path, offset, scans) in damaged {
         let about: Vec<&&str> = warnings
             .iter()
@@ -111,6 +127,8 @@ fn assert_warned(stderr: &str, damaged: &[(PathBuf, u64, usize)]) {
 /// A cut-off scene file and one with a corrupt record mid-file are used up to the damage,
 /// warned about once each (file, byte offset, scans used) and recorded in run.json, in the
 /// sweep's sweep.json and in classify's output; a scene closed as interrupted is not damage.
+/// The empty `.partial` a crash as a scene starts leaves is passed over by `run` and `sweep`,
+/// warned about once and recorded with no scans used.
 #[test]
 fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
     let _cores = crate::real_time_blocking();
@@ -156,12 +174,20 @@ fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
             (name, *offset, *scans)
         })
         .collect();
+    // What a full disk or a crash as the next scene started leaves: no header, no scans.
+    let empty = corpus.join("scenes/000999.scan.partial");
+    std::fs::write(&empty, b"").unwrap();
+    let in_corpus: Vec<Damage> = by_name
+        .iter()
+        .cloned()
+        .chain([("000999.scan.partial".to_owned(), 0, 0)])
+        .collect();
 
     let run_out = dir.path().join("run");
     let o = cli(&[&"run", &corpus, &"--classes", &"2", &"--out", &run_out]);
     assert!(o.status.success());
-    assert_warned(&stderr(&o), &damaged);
-    assert_eq!(recorded(&json(&run_out.join("run.json"))), by_name);
+    assert_warned(&stderr(&o), &damaged, &[&empty]);
+    assert_eq!(recorded(&json(&run_out.join("run.json"))), in_corpus);
 
     let grid = file(dir.path(), "grid.toml", TINY_GRID);
     let fast = file(dir.path(), "fast.toml", FAST_LDA);
@@ -169,18 +195,18 @@ fn learn_cli_damaged_scenes_are_warned_once_and_recorded() {
     let o = sweep_into(&corpus, &grid, &fast, &sweep_out);
     assert!(o.status.success());
     // Once each, although the sweep also writes its default run.
-    assert_warned(&stderr(&o), &damaged);
+    assert_warned(&stderr(&o), &damaged, &[&empty]);
     assert_eq!(
         recorded(&json(&sweep_out.join("sweep/sweep.json"))),
-        by_name
+        in_corpus
     );
-    assert_eq!(recorded(&json(&sweep_out.join("run.json"))), by_name);
+    assert_eq!(recorded(&json(&sweep_out.join("run.json"))), in_corpus);
 
     let mut args: Vec<&dyn AsRef<OsStr>> = vec![&"classify", &"--json", &"--model", &model];
     args.extend(files.iter().map(|f| f as &dyn AsRef<OsStr>));
     let o = cli(&args);
     assert!(o.status.success());
-    assert_warned(&stderr(&o), &damaged);
+    assert_warned(&stderr(&o), &damaged, &[]);
     let output: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let by_path: Vec<Damage> = damaged
         .iter()
