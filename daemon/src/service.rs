@@ -61,6 +61,9 @@ fn one() -> u32 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum State {
+    /// Bringing the devices up (the scanner may take 60 s after power-up): `status` is
+    /// answered, a capture is refused with `starting`.
+    Starting,
     /// Waiting for a request.
     #[default]
     Idle,
@@ -134,7 +137,7 @@ impl Status {
 pub struct Response {
     /// Whether the request was carried out.
     pub ok: bool,
-    /// Why not: `busy`, `bad request: ...`, `failed: ...`.
+    /// Why not: `busy`, `starting` (devices not up yet), `bad request: ...`, `failed: ...`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// The status, on `status` and `busy` answers.
@@ -205,10 +208,17 @@ pub fn handle_line(line: &[u8], control: &dyn Control) -> String {
                 accepted: Some(scenes),
                 ..Response::ok()
             },
-            Err(Busy(status)) => Response {
-                status: Some(*status),
-                ..Response::error("busy".into())
-            },
+            Err(Busy(status)) => {
+                let error = if status.state == State::Starting {
+                    "starting"
+                } else {
+                    "busy"
+                };
+                Response {
+                    status: Some(*status),
+                    ..Response::error(error.into())
+                }
+            }
         },
         Ok(Request::Status) => Response {
             status: Some(control.status()),
@@ -552,7 +562,10 @@ fn lock(status: &Mutex<Status>) -> std::sync::MutexGuard<'_, Status> {
 impl Control for CaptureJob {
     fn capture(&self, scenes: u32) -> Result<(), Busy> {
         let mut status = lock(&self.status);
-        if matches!(status.state, State::Capturing | State::Stopping) {
+        if matches!(
+            status.state,
+            State::Starting | State::Capturing | State::Stopping
+        ) {
             return Err(Busy(Box::new(status.clone())));
         }
         self.jobs
@@ -582,6 +595,20 @@ impl Control for CaptureJob {
 }
 
 impl CaptureJob {
+    /// Marks the service as still bringing its devices up: `status` says `starting` and a
+    /// capture is refused with `starting`, until [`ready`](Self::ready).
+    pub fn starting(&self) {
+        lock(&self.status).state = State::Starting;
+    }
+
+    /// Marks the devices as up: from now on captures are taken.
+    pub fn ready(&self) {
+        let mut status = lock(&self.status);
+        if status.state == State::Starting {
+            status.state = State::Idle;
+        }
+    }
+
     /// Stops the capture in progress and makes the worker return (SIGTERM).
     pub fn shutdown(&self) {
         let mut status = lock(&self.status);

@@ -1,7 +1,7 @@
 //! `tiltscand ctl`: asks a running service for a capture, its status or a stop, over its control
 //! socket, so that a robot needs no `socat` and a script gets an exit code.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, ErrorKind, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -80,15 +80,15 @@ impl Connection {
     fn open(path: &Path) -> anyhow::Result<Self> {
         let stream = UnixStream::connect(path).map_err(|e| {
             let hint = match e.kind() {
-                std::io::ErrorKind::NotFound => {
+                ErrorKind::NotFound => {
                     "no such socket: is tiltscand running, with this socket in its config? \
                      (`systemctl status tiltscand`)"
                 }
-                std::io::ErrorKind::PermissionDenied => {
+                ErrorKind::PermissionDenied => {
                     "permission denied: the socket is mode 0600, so run this as the service's \
                      user (e.g. `sudo -u tiltscan tiltscand ctl ...`) or as root"
                 }
-                std::io::ErrorKind::ConnectionRefused => {
+                ErrorKind::ConnectionRefused => {
                     "nobody is listening: the socket was left by a daemon that is gone; start \
                      the service"
                 }
@@ -110,19 +110,56 @@ impl Connection {
         })
     }
 
-    /// Sends `request` and returns the answer, with the raw line.
+    /// Sends `request` and returns the answer, with the raw line. A service that hangs up
+    /// (it exited, or closed the connection) is a [`Closed`] error.
     fn ask(&mut self, request: &Value) -> anyhow::Result<(Value, String)> {
         let name = || format!("control socket {}", self.path.display());
-        writeln!(self.write, "{request}").with_context(name)?;
         let mut line = String::new();
-        let n = self.read.read_line(&mut line).with_context(name)?;
-        if n == 0 {
-            bail!("{}: the service closed the connection", name());
+        let exchanged =
+            writeln!(self.write, "{request}").and_then(|()| self.read.read_line(&mut line));
+        match exchanged {
+            Ok(0) => {
+                return Err(Closed {
+                    path: self.path.clone(),
+                }
+                .into());
+            }
+            Ok(_) => {}
+            Err(e) if hung_up(&e) => {
+                return Err(Closed {
+                    path: self.path.clone(),
+                }
+                .into());
+            }
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                bail!(
+                    "{}: the service did not answer in {} s (is it still starting, or hung? \
+                     see its log, e.g. `journalctl -u tiltscand`)",
+                    name(),
+                    ANSWER_TIMEOUT.as_secs()
+                );
+            }
+            Err(e) => return Err(e).with_context(name),
         }
         let answer: Value = serde_json::from_str(line.trim_end())
             .with_context(|| format!("{}: not a JSON answer: {:?}", name(), line.trim_end()))?;
         Ok((answer, line.trim_end().to_owned()))
     }
+}
+
+/// The service hung up before answering: it closed the connection or exited.
+#[derive(Debug, thiserror::Error)]
+#[error("control socket {}: the service closed the connection", path.display())]
+struct Closed {
+    path: PathBuf,
+}
+
+/// Whether `e` says the other end is gone (EPIPE, ECONNRESET, an end of stream mid-line).
+fn hung_up(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        ErrorKind::BrokenPipe | ErrorKind::ConnectionReset | ErrorKind::UnexpectedEof
+    )
 }
 
 /// The answer's error, when it is not `ok`.
@@ -131,7 +168,11 @@ fn refused(answer: &Value) -> Option<String> {
         return None;
     }
     let error = answer["error"].as_str().unwrap_or("no reason given");
-    Some(if error == "busy" {
+    Some(if error == "starting" {
+        "the service is still starting (bringing up the hinge and the scanner, which needs up \
+         to 60 s after power-up); try again once `tiltscand ctl status` says idle"
+            .to_owned()
+    } else if error == "busy" {
         format!(
             "the service is busy: {}",
             state_line(&answer["status"]).unwrap_or_else(|| "a capture is running".into())
@@ -280,12 +321,27 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<ExitCode> {
 fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
     let status_request = json!({"cmd": "status"});
     let mut reported = 0;
+    let mut last_seen = None;
     loop {
-        let (answer, raw) = conn.ask(&status_request)?;
+        let (answer, raw) = match conn.ask(&status_request) {
+            Ok(asked) => asked,
+            Err(e) if e.is::<Closed>() => {
+                let seen = last_seen
+                    .map(|s| format!("; last seen {s}"))
+                    .unwrap_or_default();
+                bail!(
+                    "the service closed the connection during the capture: it exited (stopped, \
+                     or a device failed){seen}; see its log for why, e.g. `journalctl -u \
+                     tiltscand`, and `tiltscand ctl status` once it is back"
+                );
+            }
+            Err(e) => return Err(e),
+        };
         if let Some(why) = refused(&answer) {
             bail!("{why}");
         }
         let status = &answer["status"];
+        last_seen = state_line(status);
         let done = status["completed"].as_u64().unwrap_or(0);
         if done > reported && !json {
             let scene = status["last_scene"].as_str().unwrap_or("?");
@@ -372,5 +428,61 @@ mod tests {
                 .unwrap(),
             "the service refused: bad request: scenes must be 1..=10000"
         );
+    }
+
+    fn pair() -> (Connection, UnixStream) {
+        let (client, service) = UnixStream::pair().unwrap();
+        let conn = Connection {
+            path: PathBuf::from("/run/t/control.sock"),
+            read: BufReader::new(client.try_clone().unwrap()),
+            write: client,
+        };
+        (conn, service)
+    }
+
+    #[test]
+    fn a_service_gone_mid_capture_is_said_so_with_where_to_look() {
+        // Gone before the poll: the request meets a closed socket (EPIPE).
+        let (mut conn, service) = pair();
+        drop(service);
+        let err = wait_for(&mut conn, true).unwrap_err().to_string();
+        assert!(
+            err.starts_with("the service closed the connection during the capture")
+                && err.contains("journalctl -u tiltscand"),
+            "{err}"
+        );
+        assert!(!err.contains("os error"), "{err}");
+        // Gone after one answer, while the next is awaited (end of stream): the last status
+        // seen is named.
+        let (mut conn, service) = pair();
+        let answering = std::thread::spawn(move || {
+            let mut read = BufReader::new(service.try_clone().unwrap());
+            let mut write = service;
+            let mut line = String::new();
+            read.read_line(&mut line).unwrap();
+            writeln!(
+                write,
+                r#"{{"ok":true,"status":{{"state":"capturing","scene":3,"scans":5,"expected":18}}}}"#
+            )
+            .unwrap();
+            line.clear();
+            read.read_line(&mut line).unwrap();
+        });
+        let err = wait_for(&mut conn, true).unwrap_err().to_string();
+        answering.join().unwrap();
+        assert!(
+            err.starts_with("the service closed the connection during the capture")
+                && err.contains("last seen capturing (scene 3: 5 of 18 scans)")
+                && err.contains("journalctl -u tiltscand"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_starting_service_is_said_to_be_starting() {
+        let why = refused(&json!({"ok": false, "error": "starting",
+            "status": {"state": "starting"}}))
+        .unwrap();
+        assert!(why.starts_with("the service is still starting"), "{why}");
     }
 }

@@ -137,15 +137,36 @@ pub async fn connect_devices(
     Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge), can))
 }
 
+/// SIGTERM and SIGINT, watched from the moment this is made: until then either kills the
+/// process (exit 143 or 130) without parking the hinge or removing the control socket.
+pub struct Signals {
+    term: tokio::signal::unix::Signal,
+    int: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    /// Starts watching both signals (inside the runtime).
+    pub fn new() -> anyhow::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            term: signal(SignalKind::terminate()).context("cannot watch SIGTERM")?,
+            int: signal(SignalKind::interrupt()).context("cannot watch SIGINT")?,
+        })
+    }
+
+    /// Resolves once SIGTERM or SIGINT arrives (one already arrived is not lost), with its
+    /// name.
+    pub async fn recv(&mut self) -> &'static str {
+        tokio::select! {
+            _ = self.term.recv() => "SIGTERM",
+            _ = self.int.recv() => "SIGINT",
+        }
+    }
+}
+
 /// Resolves once SIGINT or SIGTERM arrives.
 pub async fn terminated() -> anyhow::Result<&'static str> {
-    use tokio::signal::unix::{SignalKind, signal};
-    let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
-    let mut int = signal(SignalKind::interrupt()).context("cannot watch SIGINT")?;
-    Ok(tokio::select! {
-        _ = term.recv() => "SIGTERM",
-        _ = int.recv() => "SIGINT",
-    })
+    Ok(Signals::new()?.recv().await)
 }
 
 /// The runtime of both drivers' tasks and the engine: one thread.

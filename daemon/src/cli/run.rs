@@ -5,17 +5,23 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::Context;
+use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, ScannerDevice};
 use tiltscan_daemon::config::{Config, LogFormat};
-use tiltscan_daemon::service::{self, bind_socket, capture_job, run_job, serve};
+use tiltscan_daemon::hinge::Hinge;
+use tiltscan_daemon::service::{
+    self, CaptureJob, Worker, bind_socket, capture_job, run_job, serve,
+};
 use tiltscan_daemon::store::{Corpus, CorpusLock};
+use tiltscan_daemon::transport::can::AnyCanBus;
 use tiltscan_protocol::corpus::CorpusInfo;
 use tokio::sync::watch;
 use tokio::time::Instant;
-use tracing::{error, info};
+use tracing::{error, info, warn};
 
 use super::{
-    HingeSetup, baud_rate, connect_devices, runtime, service_boot_wait, terminated, variant,
+    HingeSetup, Signals, baud_rate, connect_hinge, connect_scanner, runtime, service_boot_wait,
+    variant,
 };
 
 /// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
@@ -98,58 +104,141 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     let variant = variant(&config.capture.variant)?;
     let settings = config.capture.settings()?;
     runtime()?.block_on(async {
+        // Before anything that takes time or leaves something behind: from here on a SIGTERM
+        // (systemd's stop) or Ctrl-C ends the service cleanly, also while it homes the hinge
+        // or waits up to a minute for the scanner to boot.
+        let mut signals = Signals::new()?;
         let epoch = Instant::now();
         // The socket first: a second daemon must fail before touching the devices.
         let listener = bind_socket(&config.service.socket)
             .await
             .with_context(|| format!("control socket {}", config.service.socket.display()))?;
-        let code = start_and_serve(path, &config, settings, baud, variant, listener, epoch).await;
+        let start = Start {
+            path,
+            config: &config,
+            settings,
+            baud,
+            variant,
+            epoch,
+        };
+        let code = start_and_serve(&start, listener, &mut signals).await;
         let _ = std::fs::remove_file(&config.service.socket);
         code
     })
 }
 
-/// Brings the devices up, opens the corpus and serves until a signal or a fatal device error.
-async fn start_and_serve(
-    path: &Path,
-    config: &Config,
+/// What the service is started with.
+struct Start<'a> {
+    path: &'a Path,
+    config: &'a Config,
     settings: tiltscan_protocol::scene::CaptureSettings,
     baud: tiltscan_protocol::sick::BaudRate,
     variant: tiltscan_protocol::sick::Variant,
-    listener: tokio::net::UnixListener,
     epoch: Instant,
+}
+
+/// Serves the control socket at once (`status` says `starting` while the devices come up),
+/// brings the devices up, opens the corpus and serves captures until a signal or a fatal
+/// device error.
+async fn start_and_serve(
+    start: &Start<'_>,
+    listener: tokio::net::UnixListener,
+    signals: &mut Signals,
 ) -> anyhow::Result<ExitCode> {
+    let (job, worker) = capture_job();
+    // A client asking while the scanner boots (up to a minute) gets an answer, not a wait
+    // for one that never comes.
+    job.starting();
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let server = tokio::spawn(serve(
+        listener,
+        Arc::new(job.clone()) as Arc<dyn service::Control>,
+        shutdown,
+    ));
+    let outcome = match bring_up(start, signals).await {
+        Ok(Some((capturer, corpus))) => {
+            job.ready();
+            info!(
+                socket = %start.config.service.socket.display(),
+                corpus = %start.config.corpus.dir.display(),
+                "tiltscand ready"
+            );
+            serve_until_signal(job, worker, capturer, corpus, signals).await
+        }
+        Ok(None) => Ok(ExitCode::SUCCESS),
+        Err(e) => Err(e),
+    };
+    shutdown_tx.send_replace(true);
+    let _ = server.await;
+    outcome
+}
+
+/// The devices brought up and the corpus opened; `None` when a signal came first (the hinge
+/// parked if it was up).
+async fn bring_up(
+    start: &Start<'_>,
+    signals: &mut Signals,
+) -> anyhow::Result<Option<(Capturer<LmsScanner, PowerCubeHinge<AnyCanBus>>, Corpus)>> {
+    let config = start.config;
     // The corpus's lock before the devices: a `tiltscand capture` writing into the same
     // directory must be found before the hinge moves. A new directory is created (and locked)
     // only once the devices are up.
     let lock = CorpusLock::acquire_if_present(&config.corpus.dir)?;
-    let (scanner, hinge, _can) = connect_devices(
-        &config.lms.path,
-        baud,
-        variant,
-        &config.hinge.can,
-        HingeSetup {
-            module_id: config.hinge.module_id,
-            // Checked when the config was loaded.
-            limits_deg: config.hinge.limits_deg().ok().flatten(),
-            tolerance_deg: config.hinge.tolerance_deg,
-        },
-        service_boot_wait(),
-    )
-    .await?;
-    let mut options = CaptureOptions::new(settings);
+    let setup = HingeSetup {
+        module_id: config.hinge.module_id,
+        // Checked when the config was loaded.
+        limits_deg: config.hinge.limits_deg().ok().flatten(),
+        tolerance_deg: config.hinge.tolerance_deg,
+    };
+    // The hinge first: a homing run takes seconds, and the scanner's stream should not be
+    // running (and dropping scans) meanwhile.
+    let (mut hinge, _can) = tokio::select! {
+        up = connect_hinge(&config.hinge.can, setup) => up?,
+        name = signals.recv() => {
+            info!(signal = name, "stopped while bringing the hinge up; exiting");
+            return Ok(None);
+        }
+    };
+    let connected = tokio::select! {
+        up = connect_scanner(&config.lms.path, start.baud, start.variant, service_boot_wait()) => {
+            up.map_err(Some)
+        }
+        name = signals.recv() => {
+            info!(signal = name, "stopped while waiting for the scanner; parking the hinge and exiting");
+            Err(None)
+        }
+    };
+    let scanner = match connected {
+        Ok(scanner) => scanner,
+        Err(e) => {
+            // The hinge is up: leave it parked, as any other exit does.
+            park_hinge(&mut hinge, config.hinge.park_deg).await;
+            return e.map_or(Ok(None), Err);
+        }
+    };
+    let mut options = CaptureOptions::new(start.settings);
     options.park_rad = config.hinge.park_deg.to_radians();
     options.poll_interval = std::time::Duration::from_secs_f64(1.0 / config.capture.poll_hz);
-    let capturer = Capturer::new(scanner, hinge, options, epoch);
-    capturer.check()?;
-    config.check_hinge_limits(path, &capturer.hinge().info())?;
-    let corpus = open_corpus(lock, config, &capturer)?;
-    info!(
-        socket = %config.service.socket.display(),
-        corpus = %config.corpus.dir.display(),
-        "tiltscand ready"
+    let capturer = Capturer::new(
+        LmsScanner::spawn(scanner),
+        PowerCubeHinge::new(hinge),
+        options,
+        start.epoch,
     );
-    serve_until_signal(listener, capturer, corpus).await
+    capturer.check()?;
+    config.check_hinge_limits(start.path, &capturer.hinge().info())?;
+    let corpus = open_corpus(lock, config, &capturer)?;
+    Ok(Some((capturer, corpus)))
+}
+
+/// Moves the hinge to its park pitch and waits for it there; a failure is logged (the service
+/// is exiting anyway).
+async fn park_hinge(hinge: &mut Hinge<AnyCanBus>, park_deg: f64) {
+    #[allow(clippy::cast_possible_truncation)] // the module works in f32
+    match hinge.move_to(park_deg.to_radians() as f32).await {
+        Ok(_) => info!(park_deg, "hinge parked"),
+        Err(e) => warn!(%e, park_deg, "parking the hinge"),
+    }
 }
 
 fn open_corpus<S: ScannerDevice, H: HingeDevice>(
@@ -175,21 +264,15 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
 }
 
 async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static>(
-    listener: tokio::net::UnixListener,
+    job: CaptureJob,
+    worker: Worker,
     mut capturer: Capturer<S, H>,
     corpus: Corpus,
+    signals: &mut Signals,
 ) -> anyhow::Result<ExitCode> {
-    let (job, worker) = capture_job();
-    let (shutdown_tx, shutdown) = watch::channel(false);
-    let server = tokio::spawn(serve(
-        listener,
-        Arc::new(job.clone()) as Arc<dyn service::Control>,
-        shutdown,
-    ));
     let mut worker = tokio::spawn(async move { run_job(worker, &mut capturer, &corpus).await });
-    let outcome = tokio::select! {
-        signal = terminated() => {
-            let name = signal?;
+    tokio::select! {
+        name = signals.recv() => {
             info!(signal = name, "finishing the scan in flight, then parking and exiting");
             job.shutdown();
             match (&mut worker).await {
@@ -208,10 +291,7 @@ async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static
             Ok(None) => Ok(ExitCode::SUCCESS),
             Err(e) => Err(anyhow::anyhow!("capture task failed: {e}")),
         },
-    };
-    shutdown_tx.send_replace(true);
-    let _ = server.await;
-    outcome
+    }
 }
 
 #[cfg(test)]

@@ -609,3 +609,24 @@ async fn a_device_failure_reports_the_scene_it_closed_as_the_last_one() {
     assert!(outcome.contains("E-stop"), "{outcome}");
     assert!(s.last_error.is_some_and(|e| e.contains("E-stop")));
 }
+
+#[test]
+fn a_starting_service_answers_status_and_refuses_captures_until_its_devices_are_up() {
+    let (job, _worker) = capture_job();
+    job.starting();
+    let status = answer(r#"{"cmd":"status"}"#, &job);
+    assert_eq!(status["status"]["state"], "starting", "{status}");
+    let refused = answer(r#"{"cmd":"capture","scenes":1}"#, &job);
+    assert_eq!(refused["ok"], false, "{refused}");
+    assert_eq!(refused["error"], "starting", "{refused}");
+    assert_eq!(answer(r#"{"cmd":"stop"}"#, &job)["stopping"], false);
+    job.ready();
+    assert_eq!(
+        answer(r#"{"cmd":"status"}"#, &job)["status"]["state"],
+        "idle"
+    );
+    assert_eq!(
+        answer(r#"{"cmd":"capture","scenes":1}"#, &job)["accepted"],
+        1
+    );
+}

@@ -828,6 +828,33 @@ impl Drop for Service {
 
 impl Service {
     fn start(sim: &Sim, dir: &Path) -> Self {
+        let service = Self::spawn(sim, dir, Stdio::null());
+        let started = Instant::now();
+        while UnixStream::connect(&service.socket).is_err() {
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "no control socket"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // The socket answers while the devices come up: ready once no longer `starting`.
+        let mut client = Client::connect(&service.socket);
+        loop {
+            let s = client.ask(r#"{"cmd":"status"}"#);
+            if s["status"]["state"] != "starting" {
+                break;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "still starting: {s}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        service
+    }
+
+    /// The service started on the simulator, its log (JSON lines) to `stderr`.
+    fn spawn(sim: &Sim, dir: &Path, stderr: Stdio) -> Self {
         let socket = dir.join("control.sock");
         let config = format!(
             r#"
@@ -862,19 +889,74 @@ log_format = "json"
         let child = Command::new(tiltscand())
             .args(["run", "--config"])
             .arg(&path)
-            .stderr(Stdio::null())
+            .stderr(stderr)
             .spawn()
             .unwrap();
-        let started = Instant::now();
-        while UnixStream::connect(&socket).is_err() {
-            assert!(
-                started.elapsed() < Duration::from_secs(30),
-                "no control socket"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
         Self { child, socket }
     }
+}
+
+/// SIGTERM while the service waits for a scanner that does not answer yet (booting): until
+/// then the control socket answers, with `starting`; the stop parks the hinge (homed before
+/// the scanner is looked for), removes the socket and exits 0, as `run --help` says.
+#[test]
+fn a_stop_while_the_service_waits_for_the_scanner_parks_and_exits_0() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(14, &["--fault", "lms:stall=60s"]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut service = Service::spawn(&sim, dir.path(), Stdio::piped());
+    let (lines_tx, lines) = std::sync::mpsc::channel();
+    let stderr = service.child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if lines_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut log = Vec::new();
+    let until = |what: &str, log: &mut Vec<String>| loop {
+        let line = lines
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|e| panic!("no {what:?} in the log ({e}): {log:#?}"));
+        let found = line.contains(what);
+        log.push(line);
+        if found {
+            return;
+        }
+    };
+    until("waiting for it to boot", &mut log);
+    let ctl = |args: &[&str]| {
+        Command::new(tiltscand())
+            .args(["ctl", "--socket"])
+            .arg(&service.socket)
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let status = ctl(&["status"]);
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success() && text.starts_with("state      starting\n"),
+        "{text}{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let refused = ctl(&["capture", "1"]);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && err.contains("the service is still starting"),
+        "{err}"
+    );
+    let kill = Command::new("kill")
+        .args(["-TERM", &service.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    until("hinge parked", &mut log);
+    let exit = service.child.wait().unwrap();
+    assert!(exit.success(), "{exit}: {log:#?}");
+    assert!(!service.socket.exists(), "socket removed at exit");
 }
 
 struct Client {
