@@ -215,6 +215,10 @@ fn run_once(daemon_bin: &Path, scenario: Scenario, seconds: u64, hz: f64) -> Mea
                 answers.read_line(&mut answer).unwrap();
                 serde_json::from_str::<serde_json::Value>(&answer).unwrap()
             };
+            // The socket answers while the devices come up (`starting`).
+            wait_for(&mut daemon, || {
+                ask(r#"{"cmd":"status"}"#)["status"]["state"] != "starting"
+            });
             assert_eq!(ask(r#"{"cmd":"capture","scenes":1}"#)["ok"], true);
             wait_for(&mut daemon, || {
                 let s = ask(r#"{"cmd":"status"}"#);
