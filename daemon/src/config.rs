@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use tiltscan_protocol::scene::{CaptureSettings, HingeInfo, ScanField, Strategy};
+use tiltscan_protocol::sick::BaudRate;
 
 use crate::capture::plan::{self, PlanError};
 use crate::store::StoreOptions;
@@ -35,7 +36,8 @@ pub struct Config {
 pub struct LmsConfig {
     /// The serial device, e.g. `/dev/lms291`.
     pub path: PathBuf,
-    /// The line rate to run at (the scanner is found at whatever rate it is at, then switched).
+    /// The line rate to run at (the scanner is found at whatever rate it is at, then switched):
+    /// 9600, 19200, 38400 or 500000, checked at load.
     #[serde(default = "default_baud")]
     pub baud: u32,
 }
@@ -332,6 +334,18 @@ impl Config {
             .map_err(|e| invalid("capture", e.to_string()))?;
         parse_variant(&config.capture.variant)
             .map_err(|e| invalid("capture.variant", e.to_string()))?;
+        if !BaudRate::ALL
+            .iter()
+            .any(|b| b.bits_per_second() == config.lms.baud)
+        {
+            return Err(invalid(
+                "lms.baud",
+                format!(
+                    "{} baud: the LMS2xx runs at 9600, 19200, 38400 or 500000",
+                    config.lms.baud
+                ),
+            ));
+        }
         if !(config.capture.poll_hz >= 150.0 && config.capture.poll_hz <= 2000.0) {
             return Err(invalid(
                 "capture.poll_hz",

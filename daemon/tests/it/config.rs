@@ -77,6 +77,7 @@ fn bad_values_name_their_key() {
             "capture.variant",
         ),
         ("poll_hz = 200.0", "poll_hz = 50.0", "capture.poll_hz"),
+        ("baud = 500000", "baud = 57600", "lms.baud"),
         ("module_id = 11", "module_id = 40", "hinge.module_id"),
         (
             "can = \"slcan:/dev/canable@500k\"",
@@ -106,6 +107,9 @@ fn bad_values_name_their_key() {
         let err = Config::parse(&text, Path::new("x.toml")).unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains(&format!("{key}:")), "{key}: {msg}");
+        // A config error (`run` exits 78 on it, the unit does not restart), naming the file.
+        assert!(matches!(err, ConfigError::Invalid { .. }), "{key}: {msg}");
+        assert!(msg.starts_with("config x.toml: "), "{key}: {msg}");
     }
     let text = example().replace("strategy = \"sweep\"", "strategy = \"nod\"");
     let msg = Config::parse(&text, Path::new("x.toml"))
