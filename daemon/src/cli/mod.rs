@@ -59,16 +59,25 @@ pub async fn connect_scanner(
         connect_wait: wait,
         ..LmsConfig::default()
     };
-    LmsDriver::connect(link, config).await.with_context(|| {
-        if wait.is_zero() {
-            format!("scanner on {name}")
-        } else {
-            format!(
-                "scanner on {name}, after waiting {} s for it",
-                wait.as_secs()
-            )
-        }
+    LmsDriver::connect(link, config).await.map_err(|e| {
+        let context = scanner_context(&name, wait, &e);
+        anyhow::Error::new(e).context(context)
     })
+}
+
+/// What a failed connection to the scanner on `name` is prefixed with: the wait only when it
+/// ran out, i.e. on an error the driver keeps retrying (no answer, a timeout, lost after the
+/// rate switch). Any other error (a stuck rate, a refusal) comes at once, however long the
+/// wait.
+fn scanner_context(name: &str, wait: Duration, e: &tiltscan_daemon::lms::LmsError) -> String {
+    if wait.is_zero() || !e.is_retryable() {
+        format!("scanner on {name}")
+    } else {
+        format!(
+            "scanner on {name}, after waiting {} s for it",
+            wait.as_secs()
+        )
+    }
 }
 
 /// How long `run` waits for a scanner that does not answer yet: its boot time. The service
@@ -181,4 +190,36 @@ pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
         .enable_all()
         .build()
         .context("cannot start the async runtime")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tiltscan_daemon::lms::LmsError;
+
+    #[test]
+    fn only_an_error_the_wait_ran_out_on_says_it_waited() {
+        let wait = Duration::from_secs(60);
+        let silent = LmsError::NoAnswerAtAnyBaud {
+            port: "/dev/pts/1".into(),
+            tried: vec![9600],
+        };
+        assert_eq!(
+            scanner_context("/dev/pts/1", wait, &silent),
+            "scanner on /dev/pts/1, after waiting 60 s for it"
+        );
+        // A unit stuck at its rate says so after a few seconds, not after the wait.
+        let stuck = LmsError::BaudSwitchIgnored {
+            requested: 500_000,
+            stays_at: 38_400,
+        };
+        assert_eq!(
+            scanner_context("/dev/pts/1", wait, &stuck),
+            "scanner on /dev/pts/1"
+        );
+        assert_eq!(
+            scanner_context("/dev/pts/1", Duration::ZERO, &silent),
+            "scanner on /dev/pts/1"
+        );
+    }
 }

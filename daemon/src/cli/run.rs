@@ -66,6 +66,7 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
     use tiltscan_daemon::hinge::HingeError;
     use tiltscan_daemon::lms::LmsError;
     use tiltscan_daemon::store::StoreError;
+    use tiltscan_daemon::transport::SerialError;
     e.chain().any(|cause| {
         matches!(
             cause.downcast_ref::<ConfigError>(),
@@ -88,15 +89,20 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
             Some(
                 LmsError::ConfigRejected { .. }
                     | LmsError::VariantRefused { .. }
+                    | LmsError::BaudSwitchIgnored { .. }
                     | LmsError::InvalidConfig { .. }
                     | LmsError::PasswordRejected
+                    | LmsError::Serial(SerialError::BaudRejected { .. })
             )
+        ) || matches!(
+            cause.downcast_ref::<SerialError>(),
+            Some(SerialError::BaudRejected { .. })
         )
     })
 }
 
 /// Runs the service with the config at `path`; the socket is removed at exit, also when the
-/// devices cannot be brought up.
+/// devices cannot be brought up or a signal stops the start-up.
 pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     let config = Config::load(path)?;
     init_logging(config.service.log_format, "info");
@@ -332,6 +338,25 @@ mod tests {
             resolution_centideg: 25,
         });
         assert!(is_configuration_error(&variant));
+        // A unit stuck at its rate stays there at every restart (each homing the hinge): the
+        // error says to configure that rate or power-cycle the unit.
+        let stuck = anyhow::Error::new(LmsError::BaudSwitchIgnored {
+            requested: 500_000,
+            stays_at: 38_400,
+        })
+        .context("scanner on /dev/lms291");
+        assert!(is_configuration_error(&stuck));
+        // So is an adapter that cannot do the rate, when opening the port and when switching.
+        use tiltscan_daemon::transport::SerialError;
+        let rejected = || SerialError::BaudRejected {
+            path: "/dev/lms291".into(),
+            requested: 500_000,
+            detail: "EINVAL".into(),
+        };
+        assert!(is_configuration_error(&anyhow::Error::new(rejected())));
+        assert!(is_configuration_error(
+            &anyhow::Error::new(LmsError::Serial(rejected())).context("scanner on /dev/lms291")
+        ));
         // Devices and disks may come back: a restart is right for them.
         let io = anyhow::Error::new(std::io::Error::other("no such device"));
         assert!(!is_configuration_error(&io));
