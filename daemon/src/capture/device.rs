@@ -113,6 +113,11 @@ pub trait HingeDevice: Send {
     fn poll(&mut self) -> impl Future<Output = Result<HingeReading, DeviceFault>> + Send;
     /// The ramp velocity and acceleration moves use when not told otherwise, rad/s and rad/s².
     fn ramp_limits(&self) -> (f64, f64);
+    /// The fastest the module moves, rad/s: a move asked to go faster goes at this speed
+    /// instead. Infinite when not known.
+    fn max_velocity(&self) -> f64 {
+        f64::INFINITY
+    }
     /// Stops the module at once, wherever it is; a later move needs the driver's recovery.
     fn halt(&mut self) -> impl Future<Output = Result<(), DeviceFault>> + Send;
 }

@@ -385,6 +385,12 @@ impl<B: CanBus> HingeDevice for PowerCubeHinge<B> {
         (f64::from(self.ramp.0), f64::from(self.ramp.1))
     }
 
+    fn max_velocity(&self) -> f64 {
+        // The module's maximum velocity in force (0x4F), read at start-up; 0 if it was not.
+        let max = f64::from(self.hinge.info().max_velocity);
+        if max > 0.0 { max } else { f64::INFINITY }
+    }
+
     async fn halt(&mut self) -> Result<(), DeviceFault> {
         self.moving = None;
         self.hinge

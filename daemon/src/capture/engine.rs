@@ -90,6 +90,27 @@ pub enum CaptureError {
         /// Upper limit, degrees.
         max: f64,
     },
+    /// A continuous sweep's step needs the hinge faster than it goes: it would sweep at its
+    /// maximum velocity instead, with the scans closer together than the step asked for.
+    #[error(
+        "pitch step {step:.2}° sweeps the hinge at {velocity:.1}°/s (a scan every \
+         {interval_ms:.2} ms), beyond its maximum velocity {max_velocity:.1}°/s; the largest \
+         step it can sweep at this scan rate is {max_step:.2}°: lower --pitch-step \
+         (capture.pitch_step_deg) to at most that, or use step-and-scan"
+    )]
+    SweepTooFast {
+        /// The step asked for, degrees.
+        step: f64,
+        /// The sweep velocity it needs, degrees per second.
+        velocity: f64,
+        /// The hinge's maximum velocity, degrees per second.
+        max_velocity: f64,
+        /// The time between scans, milliseconds.
+        interval_ms: f64,
+        /// The largest step the hinge can sweep at this scan rate, degrees (rounded down to
+        /// a hundredth).
+        max_step: f64,
+    },
     /// The scanner failed for good; the scene in flight was closed.
     #[error("scanner: {0}")]
     Scanner(DeviceFault),
@@ -240,16 +261,45 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         u64::try_from(t.saturating_duration_since(self.epoch).as_nanos()).unwrap_or(u64::MAX)
     }
 
-    /// The number of scans the current settings plan for.
+    /// The number of scans the current settings plan for ([`plan::expected_scans`]): a
+    /// continuous sweep may get one more.
     pub fn expected_scans(&self) -> Result<u32, PlanError> {
         let s = &self.options.settings;
-        Ok(plan::step_pitches(s.pitch_from_rad, s.pitch_to_rad, s.pitch_step_rad)?.len() as u32)
+        let pitches = plan::step_pitches(s.pitch_from_rad, s.pitch_to_rad, s.pitch_step_rad)?;
+        Ok(plan::expected_scans(s.strategy, pitches.len()))
     }
 
-    /// Checks the settings against the plan rules and the hinge's limits.
+    /// The time between the scans a sweep is paced by, nanoseconds. Paced by the scans as
+    /// they arrive, not by the mirror: at a low line rate the LMS sends only every n-th scan,
+    /// and a sweep at the mirror's pace would be n times sparser than the step asked for.
+    fn sweep_interval_ns(&self) -> u64 {
+        let info = self.scanner.info();
+        u64::try_from(self.scanner.scan_interval().as_nanos())
+            .unwrap_or(u64::MAX)
+            .max(plan::scan_period_ns(&info.field, info.mirror_turn_ns))
+    }
+
+    /// Checks the settings against the plan rules, the hinge's limits and, for a continuous
+    /// sweep, the hinge's maximum velocity.
     pub fn check(&self) -> Result<Vec<f64>, CaptureError> {
         let s = &self.options.settings;
         let pitches = plan::step_pitches(s.pitch_from_rad, s.pitch_to_rad, s.pitch_step_rad)?;
+        if s.strategy == Strategy::ContinuousSweep {
+            let interval_ns = self.sweep_interval_ns();
+            let velocity = plan::sweep_velocity(s.pitch_step_rad, interval_ns);
+            let max = self.hinge.max_velocity();
+            // A hair over, from rounding, is no refusal.
+            if velocity > max * (1.0 + 1e-9) {
+                let interval_s = interval_ns as f64 * 1e-9;
+                return Err(CaptureError::SweepTooFast {
+                    step: s.pitch_step_rad.to_degrees(),
+                    velocity: velocity.to_degrees(),
+                    max_velocity: max.to_degrees(),
+                    interval_ms: interval_s * 1e3,
+                    max_step: ((max * interval_s).to_degrees() * 100.0).floor() / 100.0,
+                });
+            }
+        }
         let h = self.hinge.info();
         let (lo, hi) = (
             s.pitch_from_rad.min(s.pitch_to_rad),
@@ -302,7 +352,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         info!(scene = number, path = %file.path().display(), strategy = ?self.options.settings.strategy, "scene started");
         let mut run = Run {
             number,
-            expected: pitches.len() as u32,
+            expected: plan::expected_scans(self.options.settings.strategy, pitches.len()),
             wide: 0,
             missing: 0,
             travel: Duration::ZERO,
@@ -628,13 +678,8 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         progress: &mut (dyn FnMut(Progress) + Send),
     ) -> Ending {
         let s = self.options.settings;
-        let info = self.scanner.info();
-        // Paced by the scans as they arrive, not by the mirror: at a low line rate the LMS
-        // sends only every n-th scan, and a sweep at the mirror's pace would be n times
-        // sparser than the step asked for.
-        let interval_ns = u64::try_from(self.scanner.scan_interval().as_nanos())
-            .unwrap_or(u64::MAX)
-            .max(plan::scan_period_ns(&info.field, info.mirror_turn_ns));
+        // Within the hinge's maximum velocity: checked before the scene began.
+        let interval_ns = self.sweep_interval_ns();
         let velocity = plan::sweep_velocity(s.pitch_step_rad, interval_ns);
         let acceleration = self.hinge.ramp_limits().1;
         let limits = self.hinge.info();
@@ -760,7 +805,8 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                         progress(Progress {
                             scene: run.number,
                             scans: file.scans(),
-                            expected: run.expected,
+                            // A sweep may get one more than expected.
+                            expected: run.expected.max(file.scans()),
                             pitch_rad: rec.pitch_rad,
                             status: rec.status,
                         });

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use tiltscan_protocol::scene::{PitchSample, ScanField};
+use tiltscan_protocol::scene::{PitchSample, ScanField, Strategy};
 
 /// The LMS2xx mirror period: 75 Hz nominal, 13.32 ms measured.
 pub const MIRROR_TURN_NS: u64 = 13_320_000;
@@ -76,6 +76,19 @@ pub fn scan_period_ns(field: &ScanField, mirror_turn_ns: u64) -> u64 {
 /// apart: 0.33° per 53.28 ms is about 6.2°/s.
 pub fn sweep_velocity(step_rad: f64, scan_period_ns: u64) -> f64 {
     step_rad / (scan_period_ns as f64 * 1e-9)
+}
+
+/// The number of scans a scene of `pitches` planned pitches ([`step_pitches`]) is expected to
+/// hold. Step-and-scan takes one scan at each. A continuous sweep's scans fall a step apart
+/// from wherever the first one lands, so a range of `n.f` steps holds `n` or `n + 1` of them
+/// (`n + 1` only when the first lands within `0.f` steps of the range's start): `n`, one
+/// fewer than the pitches, is the count every complete sweep reaches.
+pub fn expected_scans(strategy: Strategy, pitches: usize) -> u32 {
+    let n = match strategy {
+        Strategy::StepAndScan => pitches,
+        Strategy::ContinuousSweep => pitches.saturating_sub(1).max(1),
+    };
+    u32::try_from(n).unwrap_or(u32::MAX)
 }
 
 /// The time, in seconds, of a trapezoidal (or, when too short to reach `v_max`, triangular)

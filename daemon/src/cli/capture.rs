@@ -52,7 +52,8 @@ pub struct CaptureArgs {
     /// Last pitch, degrees.
     #[arg(long, value_name = "DEG", default_value_t = CaptureConfig::default().pitch_to_deg, allow_hyphen_values = true)]
     pub pitch_to: f64,
-    /// Pitch between scans, degrees.
+    /// Pitch between scans, degrees. A sweep moves the hinge at step / scan period, which
+    /// must be within its maximum velocity (a larger step is refused, naming the largest).
     #[arg(long, value_name = "DEG", default_value_t = CaptureConfig::default().pitch_step_deg)]
     pub pitch_step: f64,
     /// The scanner variant, ANGLE:RESOLUTION (100:0.25, 100:0.5, 100:1, 180:0.5, 180:1).

@@ -76,7 +76,11 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
             Some(StoreError::BadCorpus { .. })
         ) || matches!(
             cause.downcast_ref::<CaptureError>(),
-            Some(CaptureError::OutOfLimits { .. } | CaptureError::Plan(_))
+            Some(
+                CaptureError::OutOfLimits { .. }
+                    | CaptureError::SweepTooFast { .. }
+                    | CaptureError::Plan(_)
+            )
         ) || matches!(
             cause.downcast_ref::<HingeError>(),
             Some(

@@ -258,6 +258,8 @@ pub(crate) struct Rig {
 pub(crate) type Shared = Arc<Mutex<Rig>>;
 
 const TRANSMIT: Duration = Duration::from_millis(17);
+/// The double's hinge's maximum velocity, rad/s (85.9°/s).
+const MAX_VELOCITY: f64 = 1.5;
 const CAN_LATENCY: Duration = Duration::from_micros(400);
 
 pub(crate) struct TestHinge {
@@ -317,6 +319,10 @@ impl HingeDevice for TestHinge {
 
     fn ramp_limits(&self) -> (f64, f64) {
         (self.v, self.a)
+    }
+
+    fn max_velocity(&self) -> f64 {
+        MAX_VELOCITY
     }
 
     async fn halt(&mut self) -> Result<(), DeviceFault> {
@@ -835,6 +841,93 @@ async fn a_range_outside_the_hinge_limits_is_refused_before_any_file() {
             .count(),
         0
     );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_sweep_step_faster_than_the_hinge_goes_is_refused_naming_the_largest_it_can_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(Faults::default());
+    // 1.5° per 13.32 ms is 112.6°/s; the hinge goes at most 85.9°/s, which sweeps
+    // 85.9°/s × 13.32 ms = 1.1447° per scan.
+    let s = settings(Strategy::ContinuousSweep, -3.0, 3.0, 1.5);
+    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let corpus = corpus(dir.path(), &c);
+    let (_tx, mut stop) = watch::channel(false);
+    let err = c
+        .capture_scene(&corpus, &mut stop, &mut no_progress())
+        .await
+        .unwrap_err();
+    assert!(matches!(err, CaptureError::SweepTooFast { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(
+        msg.starts_with(
+            "pitch step 1.50° sweeps the hinge at 112.6°/s (a scan every 13.32 ms), \
+             beyond its maximum velocity 85.9°/s; the largest step it can sweep at this scan \
+             rate is 1.14°: lower --pitch-step (capture.pitch_step_deg)"
+        ),
+        "{msg}"
+    );
+    assert_eq!(
+        std::fs::read_dir(dir.path().join("scenes"))
+            .unwrap()
+            .count(),
+        0
+    );
+    assert_eq!(
+        c.hinge().rig.lock().unwrap().polls,
+        0,
+        "the hinge never moved"
+    );
+    // The largest step it names is swept; step-and-scan has no such limit; and at 0.25° a
+    // scan takes four turns, so the same step is a quarter of the speed.
+    let at = |strategy, step, res| {
+        capturer(
+            &rig,
+            ScanField::variant(100, res).unwrap(),
+            settings(strategy, -3.0, 3.0, step),
+        )
+        .check()
+        .map(|_| ())
+    };
+    assert!(at(Strategy::ContinuousSweep, 1.14, 100).is_ok());
+    assert!(at(Strategy::StepAndScan, 1.5, 100).is_ok());
+    assert!(at(Strategy::ContinuousSweep, 1.5, 25).is_ok());
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_sweep_expects_the_scans_every_complete_sweep_gets() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = rig(Faults::default());
+    let expected = |strategy, from, to, step| {
+        capturer(
+            &rig,
+            ScanField::variant(100, 100).unwrap(),
+            settings(strategy, from, to, step),
+        )
+        .expected_scans()
+        .unwrap()
+    };
+    // Step-and-scan: one scan at each of the 19 pitches -3, -2.67, ..., 2.94.
+    assert_eq!(expected(Strategy::StepAndScan, -3.0, 3.0, 0.33), 19);
+    // A sweep: 6° / 0.33° = 18.2 steps hold 18 scans a step apart, 19 only when the first
+    // lands within 0.06° of -3°; 60° / 1° hold 60, 61 only when one lands exactly on -30°.
+    assert_eq!(expected(Strategy::ContinuousSweep, -3.0, 3.0, 0.33), 18);
+    assert_eq!(expected(Strategy::ContinuousSweep, -30.0, 30.0, 1.0), 60);
+    let s = settings(Strategy::ContinuousSweep, -3.0, 3.0, 0.33);
+    let mut c = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+    let corpus = corpus(dir.path(), &c);
+    let (_tx, mut stop) = watch::channel(false);
+    let mut seen = Vec::new();
+    let report = c
+        .capture_scene(&corpus, &mut stop, &mut |p: Progress| {
+            seen.push((p.scans, p.expected))
+        })
+        .await
+        .unwrap();
+    assert_eq!(report.outcome, SceneOutcome::Complete);
+    // The progress ends at the scene's count, never beyond what it expects.
+    assert!(seen.iter().all(|(n, e)| n <= e), "{seen:?}");
+    assert_eq!(seen.last(), Some(&(report.scans, report.scans)), "{seen:?}");
 }
 
 /// A sweep's scans: every one written, in order, each at its true pitch.
