@@ -234,18 +234,21 @@ pub fn handle_line(line: &[u8], control: &dyn Control) -> String {
 
 /// Binds the control socket at `path` with owner-only permissions. A socket file left by a
 /// crashed daemon is removed; a live one (another daemon answering) or a non-socket file at
-/// the path is an error.
+/// the path is an error. Every error begins `control socket PATH: `.
 pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
+    bind_socket_at(path)
+        .await
+        .map_err(|e| io::Error::new(e.kind(), format!("control socket {}: {e}", path.display())))
+}
+
+async fn bind_socket_at(path: &Path) -> io::Result<UnixListener> {
     match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_socket() => {
             if UnixStream::connect(path).await.is_ok() {
                 return Err(io::Error::new(
                     io::ErrorKind::AddrInUse,
-                    format!(
-                        "{}: another tiltscand is listening there; stop it or choose another \
-                         [service] socket",
-                        path.display()
-                    ),
+                    "another tiltscand is listening there; stop it or choose another [service] \
+                     socket",
                 ));
             }
             std::fs::remove_file(path)?;
@@ -253,10 +256,7 @@ pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
         Ok(_) => {
             return Err(io::Error::new(
                 io::ErrorKind::AlreadyExists,
-                format!(
-                    "{}: exists and is not a socket; remove it or choose another [service] socket",
-                    path.display()
-                ),
+                "exists and is not a socket; remove it or choose another [service] socket",
             ));
         }
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}

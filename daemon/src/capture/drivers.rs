@@ -318,6 +318,10 @@ impl<B: CanBus> PowerCubeHinge<B> {
     async fn halt_after(&mut self, cause: &HingeError) {
         match self.hinge.halt().await {
             Ok(()) => warn!(%cause, "hinge halted: the capture cannot go on"),
+            // Often the same error (a bus that is gone): said once.
+            Err(e) if e.to_string() == cause.to_string() => {
+                warn!(%cause, "the hinge could not be halted either");
+            }
             Err(e) => warn!(%cause, %e, "the hinge could not be halted"),
         }
     }

@@ -115,7 +115,7 @@ pub enum CaptureError {
     #[error("scanner: {0}")]
     Scanner(DeviceFault),
     /// The hinge failed for good (E-stop, power fault); the scene in flight was closed.
-    #[error("hinge: {0}")]
+    #[error("{}", about_hinge(&.0.to_string()))]
     Hinge(DeviceFault),
     /// The hinge did not come to rest at its park pitch in the time the move should take; it
     /// was halted where it was.
@@ -553,7 +553,7 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
                 Err(Ending::Interrupted(format!("hinge kept failing: {reason}")))
             }
             fatal @ DeviceFault::Fatal(_) => {
-                let reason = format!("hinge: {fatal}");
+                let reason = about_hinge(&fatal.to_string());
                 Err(Ending::Failed(CaptureError::Hinge(fatal), reason))
             }
         }
@@ -838,6 +838,16 @@ async fn off_runtime<T: Send + 'static>(
             source: io::Error::other(format!("the thread writing it failed: {e}")),
         })
     })
+}
+
+/// `hinge: MESSAGE`, unless the message names the hinge first already (the driver's say
+/// `hinge module 11 on ...: ...` or `hinge: /dev/canable: ...`): no `hinge: hinge: ...`.
+fn about_hinge(message: &str) -> String {
+    if message.starts_with("hinge") {
+        message.to_owned()
+    } else {
+        format!("hinge: {message}")
+    }
 }
 
 /// A hinge fault that ends a sweep: a recovered module lost its velocity move, so the scene

@@ -120,9 +120,8 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
         let mut signals = Signals::new()?;
         let epoch = Instant::now();
         // The socket first: a second daemon must fail before touching the devices.
-        let listener = bind_socket(&config.service.socket)
-            .await
-            .with_context(|| format!("control socket {}", config.service.socket.display()))?;
+        // Its errors name it.
+        let listener = bind_socket(&config.service.socket).await?;
         let start = Start {
             path,
             config: &config,

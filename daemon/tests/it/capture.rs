@@ -1048,3 +1048,20 @@ async fn a_failed_fsync_fails_the_capture_and_leaves_the_scene_for_recovery() {
         }]
     );
 }
+
+#[test]
+fn a_hinge_error_that_names_the_hinge_is_not_prefixed_again() {
+    let fatal = |m: &str| CaptureError::Hinge(DeviceFault::Fatal(m.into())).to_string();
+    assert_eq!(
+        fatal("hinge: /dev/pts/0: the device was disconnected"),
+        "hinge: /dev/pts/0: the device was disconnected"
+    );
+    assert_eq!(
+        fatal("hinge module 11 on slcan:/dev/canable@500k: E-stop"),
+        "hinge module 11 on slcan:/dev/canable@500k: E-stop"
+    );
+    assert_eq!(
+        fatal("E-stop: motor voltage below minimum"),
+        "hinge: E-stop: motor voltage below minimum"
+    );
+}

@@ -115,8 +115,15 @@ async fn the_socket_is_owner_only_and_a_stale_one_is_replaced() {
     let mode = std::fs::metadata(&path).unwrap().permissions().mode();
     assert_eq!(mode & 0o777, 0o600);
     // A live daemon on the path: refused, naming the path.
-    let err = bind_socket(&path).await.unwrap_err();
-    assert!(err.to_string().contains("another tiltscand"), "{err}");
+    let err = bind_socket(&path).await.unwrap_err().to_string();
+    assert!(
+        err.starts_with(&format!(
+            "control socket {}: another tiltscand is listening there",
+            path.display()
+        )),
+        "{err}"
+    );
+    assert_eq!(err.matches(path.to_str().unwrap()).count(), 1, "{err}");
     // The daemon died without removing its socket: taken over.
     drop(first);
     assert!(std::fs::metadata(&path).unwrap().file_type().is_socket());
@@ -124,8 +131,15 @@ async fn the_socket_is_owner_only_and_a_stale_one_is_replaced() {
     // Not a socket: left alone.
     let file = dir.path().join("plain");
     std::fs::write(&file, "keep me").unwrap();
-    let err = bind_socket(&file).await.unwrap_err();
-    assert!(err.to_string().contains("not a socket"), "{err}");
+    let err = bind_socket(&file).await.unwrap_err().to_string();
+    assert_eq!(
+        err,
+        format!(
+            "control socket {}: exists and is not a socket; remove it or choose another \
+             [service] socket",
+            file.display()
+        )
+    );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
