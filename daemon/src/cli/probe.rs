@@ -68,6 +68,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
             .collect();
         let units = format!("{:?}", s.config.units);
         let mode = format!("{:?}", s.config.measuring_mode);
+        let mode_code = s.config.measuring_mode.code();
         let out = std::io::stdout();
         let mut out = out.lock();
         if args.json {
@@ -120,7 +121,7 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
                 s.variant.angle.degrees(),
                 f64::from(s.variant.resolution.centidegrees()) / 100.0
             )?;
-            writeln!(out, "  units     {units}, measuring mode {mode}")?;
+            writeln!(out, "  units     {units}, {}", mode_text(mode_code))?;
             writeln!(
                 out,
                 "  status    {} (software {software})",
@@ -146,8 +147,43 @@ pub fn run(args: &ProbeArgs) -> anyhow::Result<ExitCode> {
                 f64::from(h.max_velocity).to_degrees(),
                 f64::from(h.max_acceleration).to_degrees()
             )?;
-            writeln!(out, "  config    {} (repaired: {})", h.config, h.repaired)?;
+            writeln!(
+                out,
+                "  config    {}",
+                config_text(
+                    &h.config.to_string(),
+                    h.repaired.bits() != 0,
+                    &h.repaired.to_string()
+                )
+            )?;
         }
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// The measuring mode as the README and the telegram listing name it: `measuring mode 00h`.
+fn mode_text(code: u8) -> String {
+    format!("measuring mode {code:02X}h")
+}
+
+/// The hinge's config word, and what was repaired at start-up only when something was.
+fn config_text(config: &str, any_repaired: bool, repaired: &str) -> String {
+    if any_repaired {
+        format!("{config} (repaired: {repaired})")
+    } else {
+        config.to_owned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{config_text, mode_text};
+
+    #[test]
+    fn the_probe_names_the_mode_by_its_code_and_repairs_only_when_made() {
+        assert_eq!(mode_text(0), "measuring mode 00h");
+        assert_eq!(mode_text(0x3F), "measuring mode 3Fh");
+        assert_eq!(config_text("0x0", false, "0x0"), "0x0");
+        assert_eq!(config_text("0x1000", true, "0x8"), "0x1000 (repaired: 0x8)");
+    }
 }
