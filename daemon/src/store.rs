@@ -51,8 +51,8 @@ use tiltscan_protocol::corpus::{
 /// Readers of the corpus do not need it.
 pub const NEXT_SCENE_FILE: &str = "next_scene";
 use tiltscan_protocol::scene::{
-    MAGIC, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader, SceneWriteError,
-    SceneWriter, Tail, Truncation,
+    MAGIC, RangeUnit, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader,
+    SceneWriteError, SceneWriter, Strategy, Tail, Truncation,
 };
 
 /// A storage error, naming the file it concerns.
@@ -115,29 +115,36 @@ fn mismatch(old: &CorpusInfo, new: &CorpusInfo) -> Option<String> {
         )
     };
     let coding = |i: &CorpusInfo| {
+        let units = match i.scanner.units {
+            RangeUnit::Centimetre => "cm",
+            RangeUnit::Millimetre => "mm",
+        };
         format!(
-            "{:?}, measuring mode {:02X}h",
-            i.scanner.units, i.scanner.measuring_mode
+            "in {units}, measuring mode {:02X}h",
+            i.scanner.measuring_mode
         )
     };
     let sweep = |i: &CorpusInfo| {
         let c = &i.capture;
         format!(
-            "{:?} over {:.2}°..{:.2}° by {:.2}°",
-            c.strategy,
+            "{} over {:.2}°..{:.2}° by {:.2}°",
+            match c.strategy {
+                Strategy::StepAndScan => "a step-and-scan",
+                Strategy::ContinuousSweep => "a sweep",
+            },
             c.pitch_from_rad.to_degrees(),
             c.pitch_to_rad.to_degrees(),
             c.pitch_step_rad.to_degrees()
         )
     };
     [
-        ("scans", field(old), field(new)),
-        ("ranges", coding(old), coding(new)),
-        ("capture", sweep(old), sweep(new)),
+        ("scans have", field(old), field(new)),
+        ("ranges are", coding(old), coding(new)),
+        ("scenes are", sweep(old), sweep(new)),
     ]
     .into_iter()
     .find(|(_, a, b)| a != b)
-    .map(|(what, a, b)| format!("the corpus's {what} are {a}, this capture's {b}"))
+    .map(|(what, a, b)| format!("the corpus's {what} {a}, this capture's {b}"))
 }
 
 fn io_err(path: &Path) -> impl FnOnce(io::Error) -> StoreError + '_ {

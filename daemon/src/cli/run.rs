@@ -313,7 +313,8 @@ mod tests {
         use tiltscan_daemon::store::StoreError;
         let bad_corpus = anyhow::Error::new(StoreError::BadCorpus {
             path: "/c/corpus.toml".into(),
-            reason: "the corpus's capture are ...; capture into another directory".into(),
+            reason: "the corpus's scenes are a sweep over ...; capture into another directory"
+                .into(),
         });
         assert!(is_configuration_error(&bad_corpus));
         let range = anyhow::Error::new(CaptureError::OutOfLimits {

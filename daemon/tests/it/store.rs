@@ -105,6 +105,11 @@ fn a_corpus_takes_only_captures_that_its_description_fits() {
     finer.scanner.field = ScanField::variant(100, 100).unwrap();
     let mut wider = info();
     wider.capture.pitch_to_rad = 0.5;
+    let mut stepped = info();
+    stepped.capture.strategy = match stepped.capture.strategy {
+        Strategy::StepAndScan => Strategy::ContinuousSweep,
+        Strategy::ContinuousSweep => Strategy::StepAndScan,
+    };
     for (other, needle) in [(finer, "101 values 1.00° apart"), (wider, "28.65°")] {
         let err = Corpus::open_or_create(tmp.path(), &other, StoreOptions::default())
             .unwrap_err()
@@ -113,6 +118,24 @@ fn a_corpus_takes_only_captures_that_its_description_fits() {
         assert!(err.contains(needle), "{err}");
         assert!(err.contains("capture into another directory"), "{err}");
     }
+    // In words, as the --strategy flag names them, not as the code does.
+    let err = Corpus::open_or_create(tmp.path(), &stepped, StoreOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("the corpus's scenes are a sweep over ")
+            || err.contains("the corpus's scenes are a step-and-scan over "),
+        "{err}"
+    );
+    assert!(
+        err.contains(", this capture's a sweep over ")
+            || err.contains(", this capture's a step-and-scan over "),
+        "{err}"
+    );
+    assert!(
+        !err.contains("Sweep") && !err.contains("StepAndScan"),
+        "{err}"
+    );
 }
 
 #[test]
