@@ -54,7 +54,7 @@ pub struct CaptureArgs {
     pub pitch_to: f64,
     /// Pitch between scans, degrees. A sweep moves the hinge at step / scan period, which
     /// must be within its maximum velocity (a larger step is refused, naming the largest).
-    #[arg(long, value_name = "DEG", default_value_t = CaptureConfig::default().pitch_step_deg)]
+    #[arg(long, value_name = "DEG", default_value_t = CaptureConfig::default().pitch_step_deg, allow_hyphen_values = true)]
     pub pitch_step: f64,
     /// The scanner variant, ANGLE:RESOLUTION (100:0.25, 100:0.5, 100:1, 180:0.5, 180:1).
     #[arg(long, value_name = "A:R", default_value = "100:0.25")]
@@ -269,9 +269,9 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
             SceneOutcome::Complete => {
                 complete += 1;
                 outln!(
-                    "{}: {} scans in {:.2} s",
+                    "{}: {} in {:.2} s",
                     report.path.display(),
-                    report.scans,
+                    scans(report.scans),
                     report.duration.as_secs_f64()
                 );
             }
@@ -279,8 +279,8 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
         }
         if report.missing_scans > 0 {
             eprintln!(
-                "tiltscand: {} scans missing from {} (not delivered by the scanner)",
-                report.missing_scans,
+                "tiltscand: {} missing from {} (not delivered by the scanner)",
+                scans(report.missing_scans),
                 report.path.display()
             );
         }
@@ -291,11 +291,7 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
             );
         }
         if report.wide_brackets > 0 {
-            eprintln!(
-                "tiltscand: {} scans of {} had hinge readings too far apart for a precise pitch",
-                report.wide_brackets,
-                report.path.display()
-            );
+            eprintln!("tiltscand: {}", wide_brackets_line(&report));
         }
     }
     Ok(complete)
@@ -304,8 +300,76 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
 /// The stderr line for a scene closed as interrupted.
 fn eprintln_interrupted(report: &SceneReport, reason: &str) {
     eprintln!(
-        "tiltscand: {} interrupted after {} scans: {reason}",
+        "tiltscand: {} interrupted after {}: {reason}",
         report.path.display(),
-        report.scans
+        scans(report.scans)
     );
+}
+
+/// `1 scan`, `N scans`.
+fn scans(n: u32) -> String {
+    if n == 1 {
+        "1 scan".to_owned()
+    } else {
+        format!("{n} scans")
+    }
+}
+
+/// The line for a scene's scans whose hinge readings were too far apart.
+fn wide_brackets_line(report: &SceneReport) -> String {
+    format!(
+        "{} of {} had hinge readings too far apart for a precise pitch",
+        scans(report.wide_brackets),
+        report.path.display()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SceneReport, scans, wide_brackets_line};
+
+    #[test]
+    fn a_negative_step_is_a_value_for_the_range_check_not_an_unknown_flag() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: super::CaptureArgs,
+        }
+        let cli = Cli::try_parse_from([
+            "capture",
+            "--lms",
+            "/dev/lms291",
+            "--can",
+            "socketcan:can0",
+            "--out",
+            "c",
+            "--pitch-step",
+            "-1",
+        ])
+        .map_err(|e| e.to_string())
+        .unwrap();
+        assert_eq!(cli.args.pitch_step, -1.0);
+    }
+
+    #[test]
+    fn one_scan_is_a_scan() {
+        assert_eq!(scans(1), "1 scan");
+        assert_eq!(scans(0), "0 scans");
+        assert_eq!(scans(182), "182 scans");
+        let report = SceneReport {
+            path: "c/scenes/000002.scan".into(),
+            scans: 18,
+            outcome: tiltscan_protocol::scene::SceneOutcome::Complete,
+            wide_brackets: 1,
+            missing_scans: 0,
+            duration: std::time::Duration::from_secs(2),
+            travel: std::time::Duration::ZERO,
+            scanner_conditions: Vec::new(),
+        };
+        assert_eq!(
+            wide_brackets_line(&report),
+            "1 scan of c/scenes/000002.scan had hinge readings too far apart for a precise pitch"
+        );
+    }
 }
