@@ -52,8 +52,8 @@ pub enum CanBusError {
     },
     /// A SocketCAN interface failed.
     #[error(
-        "{bus}: {source} (is the interface up? `ip link set {bus} up type can bitrate RATE \
-         restart-ms 100`, at the module's rate)"
+        "{bus}: {source} (is the interface up? `ip link set {bus} up txqueuelen 100 type can \
+         bitrate RATE restart-ms 100`, at the module's rate)"
     )]
     SocketCan {
         /// The interface.
@@ -78,7 +78,7 @@ pub enum CanBusError {
         "{bus}: the CAN controller went bus-off ({detail}): nothing acknowledged its frames, or \
          the wiring is faulty; check that the module is powered, the bus terminated at both ends \
          and at the module's bit rate, then restart the interface (`ip link set {bus} down && ip \
-         link set {bus} up type can bitrate RATE restart-ms 100`)"
+         link set {bus} up txqueuelen 100 type can bitrate RATE restart-ms 100`)"
     )]
     BusOff {
         /// The interface.
@@ -788,5 +788,27 @@ mod tests {
         .unwrap_err();
         assert!(!full && e.raw_os_error() == Some(libc::ENETDOWN));
         assert_eq!((tries, start.elapsed()), (1, Duration::ZERO), "not retried");
+    }
+
+    #[test]
+    fn the_interface_hints_give_the_transmit_queue_the_readme_asks_for() {
+        let down = CanBusError::SocketCan {
+            bus: "can0".into(),
+            source: io::Error::from_raw_os_error(libc::ENETDOWN),
+        }
+        .to_string();
+        let off = CanBusError::BusOff {
+            bus: "can0".into(),
+            detail: "error frame".into(),
+        }
+        .to_string();
+        for message in [down, off] {
+            assert!(
+                message.contains(
+                    "ip link set can0 up txqueuelen 100 type can bitrate RATE restart-ms 100"
+                ),
+                "{message}"
+            );
+        }
     }
 }
