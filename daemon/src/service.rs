@@ -280,8 +280,13 @@ pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 /// opened. A client past the limit gets one error line and is hung up on.
 pub const MAX_CLIENTS: usize = 64;
 
+/// How long the service, exiting, waits for its clients to take their last line
+/// ([`exiting`]).
+pub const FAREWELL_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// Accepts clients until `shutdown` turns true; each client is served by its own task, at most
-/// [`MAX_CLIENTS`] at once.
+/// [`MAX_CLIENTS`] at once. At the shutdown each connected client gets a last line saying the
+/// service is exiting and why ([`exiting`]), within [`FAREWELL_TIMEOUT`].
 pub async fn serve(
     listener: UnixListener,
     control: Arc<dyn Control>,
@@ -291,6 +296,7 @@ pub async fn serve(
     // Clients refused for being past MAX_CLIENTS: a warning every ten seconds at most.
     let mut refused = crate::throttle::Throttle::<10_000>::default();
     let clients = Arc::new(tokio::sync::Semaphore::new(MAX_CLIENTS));
+    let mut tasks = tokio::task::JoinSet::new();
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
@@ -309,8 +315,12 @@ pub async fn serve(
                         continue;
                     };
                     let control = Arc::clone(&control);
-                    tokio::spawn(async move {
-                        if let Err(e) = serve_client(stream, control.as_ref()).await {
+                    let until = shutdown.clone();
+                    // Finished clients' results are dropped as they come, so the set stays
+                    // as small as the clients connected.
+                    while tasks.try_join_next().is_some() {}
+                    tasks.spawn(async move {
+                        if let Err(e) = serve_client_until(stream, control.as_ref(), until).await {
                             warn!(%e, "control client");
                         }
                         drop(permit);
@@ -323,6 +333,10 @@ pub async fn serve(
             },
             changed = shutdown.changed() => {
                 if changed.is_err() || *shutdown.borrow() {
+                    let _ = tokio::time::timeout(FAREWELL_TIMEOUT, async {
+                        while tasks.join_next().await.is_some() {}
+                    })
+                    .await;
                     return;
                 }
             }
@@ -376,12 +390,55 @@ pub const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
 /// [`IDLE_TIMEOUT`], or leaves an answer unread for [`WRITE_TIMEOUT`] (an error of kind
 /// [`io::ErrorKind::TimedOut`]).
 pub async fn serve_client(stream: UnixStream, control: &dyn Control) -> io::Result<()> {
+    let (_never, shutdown) = watch::channel(false);
+    serve_client_until(stream, control, shutdown).await
+}
+
+/// The last line a client gets when the service exits: `exiting: ` and why (the fatal error
+/// of a failed service, else that it was stopped), with the status.
+pub fn exiting(status: Status) -> String {
+    let why = match (&status.state, &status.last_error) {
+        (State::Failed, Some(e)) => e.clone(),
+        _ => "the service was stopped".to_owned(),
+    };
+    Response {
+        status: Some(status),
+        ..Response::error(format!("exiting: {why}"))
+    }
+    .line()
+}
+
+/// Resolves once `shutdown` is true (or its sender gone).
+async fn shut_down(shutdown: &mut watch::Receiver<bool>) {
+    while !*shutdown.borrow_and_update() {
+        if shutdown.changed().await.is_err() {
+            return;
+        }
+    }
+}
+
+/// [`serve_client`] until `shutdown` turns true: then, between requests, the client gets
+/// the [`exiting`] line and is hung up on.
+async fn serve_client_until(
+    stream: UnixStream,
+    control: &dyn Control,
+    mut shutdown: watch::Receiver<bool>,
+) -> io::Result<()> {
     let (read, mut write) = stream.into_split();
     let mut reader = BufReader::new(read);
     let mut line = Vec::new();
     loop {
         line.clear();
-        let read = tokio::time::timeout(IDLE_TIMEOUT, read_request(&mut reader, &mut line)).await;
+        let read = tokio::select! {
+            read = tokio::time::timeout(IDLE_TIMEOUT, read_request(&mut reader, &mut line)) => read,
+            () = shut_down(&mut shutdown) => {
+                let mut last = exiting(control.status());
+                last.push('\n');
+                // Best effort, within the time serve gives all clients.
+                let _ = write.write_all(last.as_bytes()).await;
+                return Ok(());
+            }
+        };
         let (answer, hang_up) = match read {
             Err(_) => (idle(), true),
             Ok(read) => match read? {

@@ -115,8 +115,15 @@ impl Connection {
     fn ask(&mut self, request: &Value) -> anyhow::Result<(Value, String)> {
         let name = || format!("control socket {}", self.path.display());
         let mut line = String::new();
-        let exchanged =
-            writeln!(self.write, "{request}").and_then(|()| self.read.read_line(&mut line));
+        let exchanged = match writeln!(self.write, "{request}") {
+            Ok(()) => self.read.read_line(&mut line),
+            // A service that exited has left its last line (why) in the socket: read it.
+            Err(e) if hung_up(&e) => match self.read.read_line(&mut line) {
+                Ok(n) if n > 0 => Ok(n),
+                _ => Err(e),
+            },
+            Err(e) => Err(e),
+        };
         match exchanged {
             Ok(0) => {
                 return Err(Closed {
@@ -168,7 +175,9 @@ fn refused(answer: &Value) -> Option<String> {
         return None;
     }
     let error = answer["error"].as_str().unwrap_or("no reason given");
-    Some(if error == "starting" {
+    Some(if let Some(why) = error.strip_prefix("exiting: ") {
+        format!("the service exited: {why}")
+    } else if error == "starting" {
         "the service is still starting (bringing up the hinge and the scanner, which needs up \
          to 60 s after power-up); try again once `tiltscand ctl status` says idle"
             .to_owned()
@@ -337,7 +346,14 @@ fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
             }
             Err(e) => return Err(e),
         };
-        if let Some(why) = refused(&answer) {
+        // The service's last line when it exits: why, and its status at the end.
+        let exiting = answer["error"]
+            .as_str()
+            .and_then(|e| e.strip_prefix("exiting: "))
+            .map(str::to_owned);
+        if exiting.is_none()
+            && let Some(why) = refused(&answer)
+        {
             bail!("{why}");
         }
         let status = &answer["status"];
@@ -354,6 +370,12 @@ fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
             }
         }
         reported = reported.max(done);
+        if let Some(why) = exiting {
+            bail!(
+                "the service exited during the capture: {why}; see its log, e.g. `journalctl -u \
+                 tiltscand`"
+            );
+        }
         if !busy(status) {
             if json {
                 outln!("{raw}");
@@ -475,6 +497,34 @@ mod tests {
                 && err.contains("last seen capturing (scene 3: 5 of 18 scans)")
                 && err.contains("journalctl -u tiltscand"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn a_service_exiting_mid_capture_says_why_in_its_last_line() {
+        let (mut conn, service) = pair();
+        let answering = std::thread::spawn(move || {
+            let mut read = BufReader::new(service.try_clone().unwrap());
+            let mut write = service;
+            let mut line = String::new();
+            read.read_line(&mut line).unwrap();
+            // The last line, as the service sends it at exit, then the hang-up.
+            writeln!(
+                write,
+                r#"{{"ok":false,"error":"exiting: hinge module 11: E-stop","status":{{"state":"failed","completed":1,"last_scene":"/c/scenes/000004.scan","last_outcome":"hinge module 11: E-stop","last_error":"hinge module 11: E-stop"}}}}"#
+            )
+            .unwrap();
+        });
+        let err = wait_for(&mut conn, true).unwrap_err().to_string();
+        answering.join().unwrap();
+        assert_eq!(
+            err,
+            "the service exited during the capture: hinge module 11: E-stop; see its log, e.g. \
+             `journalctl -u tiltscand`"
+        );
+        assert_eq!(
+            refused(&json!({"ok": false, "error": "exiting: the service was stopped"})).unwrap(),
+            "the service exited: the service was stopped"
         );
     }
 

@@ -644,3 +644,39 @@ fn a_starting_service_answers_status_and_refuses_captures_until_its_devices_are_
         1
     );
 }
+
+#[tokio::test]
+async fn an_exiting_service_tells_its_clients_why_in_a_last_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("control.sock");
+    let listener = bind_socket(&path).await.unwrap();
+    let (job, _worker) = capture_job();
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let server = tokio::spawn(serve(listener, Arc::new(job.clone()), shutdown));
+    let mut client = Client::connect(&path).await;
+    assert_eq!(
+        client.ask(r#"{"cmd":"status"}"#).await["status"]["state"],
+        "idle"
+    );
+    shutdown_tx.send_replace(true);
+    let last = client.lines.next_line().await.unwrap().unwrap();
+    let last: Value = serde_json::from_str(&last).unwrap();
+    assert_eq!(last["ok"], false, "{last}");
+    assert_eq!(last["error"], "exiting: the service was stopped", "{last}");
+    assert_eq!(last["status"]["state"], "idle", "{last}");
+    assert!(
+        client.lines.next_line().await.unwrap().is_none(),
+        "then hung up"
+    );
+    server.await.unwrap();
+    // A failed service says its fatal error.
+    let failed = tiltscan_daemon::service::exiting(Status {
+        state: State::Failed,
+        last_error: Some("hinge module 11: E-stop".into()),
+        ..Status::default()
+    });
+    assert!(
+        failed.starts_with(r#"{"ok":false,"error":"exiting: hinge module 11: E-stop""#),
+        "{failed}"
+    );
+}

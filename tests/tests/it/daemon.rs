@@ -1163,8 +1163,14 @@ fn the_service_over_its_control_socket() {
         ctl(&["--socket", socket, "--json", "stop"]),
         "{\"ok\":true,\"stopping\":false}\n"
     );
-    // SIGTERM mid-capture: the scan in flight is finished, the scene closed, exit 0.
-    assert_eq!(a.ask(r#"{"cmd":"capture","scenes":1}"#)["accepted"], 1);
+    // SIGTERM mid-capture: the scan in flight is finished, the scene closed, exit 0; a
+    // `ctl capture --wait` waiting for it is told, with the scene it closed.
+    let waiting = Command::new(tiltscand())
+        .args(["ctl", "--socket", socket, "capture", "1", "--wait"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // Once the scene has scans (waited for: a fixed pause could end before the sweep begins
     // on a loaded machine, or after the scene on an idle one, and test no capture in flight).
     let started = Instant::now();
@@ -1183,6 +1189,23 @@ fn the_service_over_its_control_socket() {
     assert!(status.success());
     let exit = service.child.wait().unwrap();
     assert!(exit.success(), "{exit}");
+    let waited = waiting.wait_with_output().unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&waited.stdout),
+        String::from_utf8_lossy(&waited.stderr),
+    );
+    let fourth = dir.path().join("corpus/scenes/000003.scan");
+    assert!(!waited.status.success(), "{out}{err}");
+    assert!(
+        out.contains(&format!("{}: ", fourth.display())),
+        "the scene closed at the stop: {out}{err}"
+    );
+    assert_eq!(
+        err,
+        "tiltscand: the service exited during the capture: the service was stopped; see its \
+         log, e.g. `journalctl -u tiltscand`\n",
+        "{out}"
+    );
     let all = scenes(&dir.path().join("corpus"));
     assert_eq!(all.len(), 4);
     assert!(all[..3].iter().all(|(_, s)| s.is_complete()));
