@@ -44,7 +44,8 @@ pub enum CtlRequest {
     /// What the service is doing, and how the last scene ended.
     Status,
     /// Capture N scenes (default 1). Returns once the service has accepted them, or with
-    /// `--wait` once they are done (exit 1 if the capture failed; Ctrl-C leaves it running).
+    /// `--wait` once they are done (exit 1 if the capture failed or the service exited
+    /// meanwhile, saying why; Ctrl-C leaves it running).
     Capture {
         /// Scenes to capture.
         #[arg(default_value_t = 1)]

@@ -228,16 +228,28 @@ async fn bring_up(
     let mut options = CaptureOptions::new(start.settings);
     options.park_rad = config.hinge.park_deg.to_radians();
     options.poll_interval = std::time::Duration::from_secs_f64(1.0 / config.capture.poll_hz);
-    let capturer = Capturer::new(
+    let mut capturer = Capturer::new(
         LmsScanner::spawn(scanner),
         PowerCubeHinge::new(hinge),
         options,
         start.epoch,
     );
-    capturer.check()?;
-    config.check_hinge_limits(start.path, &capturer.hinge().info())?;
-    let corpus = open_corpus(lock, config, &capturer)?;
-    Ok(Some((capturer, corpus)))
+    let checked = capturer
+        .check()
+        .map_err(anyhow::Error::new)
+        .and_then(|_| Ok(config.check_hinge_limits(start.path, &capturer.hinge().info())?))
+        .and_then(|()| open_corpus(lock, config, &capturer));
+    match checked {
+        Ok(corpus) => Ok(Some((capturer, corpus))),
+        Err(e) => {
+            // The hinge is up: leave it parked (a park pitch outside its limits is refused
+            // here, and stays where it is).
+            if let Err(park) = capturer.park().await {
+                warn!(e = %park, "parking the hinge");
+            }
+            Err(e)
+        }
+    }
 }
 
 /// Moves the hinge to its park pitch and waits for it there; a failure is logged (the service
@@ -325,6 +337,14 @@ mod tests {
         })
         .context("starting");
         assert!(is_configuration_error(&range));
+        let too_fast = anyhow::Error::new(CaptureError::SweepTooFast {
+            step: 1.0,
+            velocity: 75.1,
+            max_velocity: 57.3,
+            interval_ms: 13.32,
+            max_step: 0.76,
+        });
+        assert!(is_configuration_error(&too_fast), "the same at every restart");
         let config = tiltscan_daemon::config::Config::parse("x", std::path::Path::new("a.toml"))
             .map_err(anyhow::Error::new)
             .unwrap_err();
