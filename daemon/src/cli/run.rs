@@ -344,7 +344,10 @@ mod tests {
             interval_ms: 13.32,
             max_step: 0.76,
         });
-        assert!(is_configuration_error(&too_fast), "the same at every restart");
+        assert!(
+            is_configuration_error(&too_fast),
+            "the same at every restart"
+        );
         let config = tiltscan_daemon::config::Config::parse("x", std::path::Path::new("a.toml"))
             .map_err(anyhow::Error::new)
             .unwrap_err();
