@@ -61,6 +61,9 @@ fn one() -> u32 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum State {
+    /// Bringing the devices up (the scanner may take 60 s after power-up): `status` is
+    /// answered, a capture is refused with `starting`.
+    Starting,
     /// Waiting for a request.
     #[default]
     Idle,
@@ -134,7 +137,7 @@ impl Status {
 pub struct Response {
     /// Whether the request was carried out.
     pub ok: bool,
-    /// Why not: `busy`, `bad request: ...`, `failed: ...`.
+    /// Why not: `busy`, `starting` (devices not up yet), `bad request: ...`, `failed: ...`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
     /// The status, on `status` and `busy` answers.
@@ -205,10 +208,17 @@ pub fn handle_line(line: &[u8], control: &dyn Control) -> String {
                 accepted: Some(scenes),
                 ..Response::ok()
             },
-            Err(Busy(status)) => Response {
-                status: Some(*status),
-                ..Response::error("busy".into())
-            },
+            Err(Busy(status)) => {
+                let error = if status.state == State::Starting {
+                    "starting"
+                } else {
+                    "busy"
+                };
+                Response {
+                    status: Some(*status),
+                    ..Response::error(error.into())
+                }
+            }
         },
         Ok(Request::Status) => Response {
             status: Some(control.status()),
@@ -224,18 +234,21 @@ pub fn handle_line(line: &[u8], control: &dyn Control) -> String {
 
 /// Binds the control socket at `path` with owner-only permissions. A socket file left by a
 /// crashed daemon is removed; a live one (another daemon answering) or a non-socket file at
-/// the path is an error.
+/// the path is an error. Every error begins `control socket PATH: `.
 pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
+    bind_socket_at(path)
+        .await
+        .map_err(|e| io::Error::new(e.kind(), format!("control socket {}: {e}", path.display())))
+}
+
+async fn bind_socket_at(path: &Path) -> io::Result<UnixListener> {
     match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_socket() => {
             if UnixStream::connect(path).await.is_ok() {
                 return Err(io::Error::new(
                     io::ErrorKind::AddrInUse,
-                    format!(
-                        "{}: another tiltscand is listening there; stop it or choose another \
-                         [service] socket",
-                        path.display()
-                    ),
+                    "another tiltscand is listening there; stop it or choose another [service] \
+                     socket",
                 ));
             }
             std::fs::remove_file(path)?;
@@ -243,10 +256,7 @@ pub async fn bind_socket(path: &Path) -> io::Result<UnixListener> {
         Ok(_) => {
             return Err(io::Error::new(
                 io::ErrorKind::AlreadyExists,
-                format!(
-                    "{}: exists and is not a socket; remove it or choose another [service] socket",
-                    path.display()
-                ),
+                "exists and is not a socket; remove it or choose another [service] socket",
             ));
         }
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
@@ -270,8 +280,13 @@ pub const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 /// opened. A client past the limit gets one error line and is hung up on.
 pub const MAX_CLIENTS: usize = 64;
 
+/// How long the service, exiting, waits for its clients to take their last line
+/// ([`exiting`]).
+pub const FAREWELL_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// Accepts clients until `shutdown` turns true; each client is served by its own task, at most
-/// [`MAX_CLIENTS`] at once.
+/// [`MAX_CLIENTS`] at once. At the shutdown each connected client gets a last line saying the
+/// service is exiting and why ([`exiting`]), within [`FAREWELL_TIMEOUT`].
 pub async fn serve(
     listener: UnixListener,
     control: Arc<dyn Control>,
@@ -281,6 +296,7 @@ pub async fn serve(
     // Clients refused for being past MAX_CLIENTS: a warning every ten seconds at most.
     let mut refused = crate::throttle::Throttle::<10_000>::default();
     let clients = Arc::new(tokio::sync::Semaphore::new(MAX_CLIENTS));
+    let mut tasks = tokio::task::JoinSet::new();
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
@@ -299,8 +315,12 @@ pub async fn serve(
                         continue;
                     };
                     let control = Arc::clone(&control);
-                    tokio::spawn(async move {
-                        if let Err(e) = serve_client(stream, control.as_ref()).await {
+                    let until = shutdown.clone();
+                    // Finished clients' results are dropped as they come, so the set stays
+                    // as small as the clients connected.
+                    while tasks.try_join_next().is_some() {}
+                    tasks.spawn(async move {
+                        if let Err(e) = serve_client_until(stream, control.as_ref(), until).await {
                             warn!(%e, "control client");
                         }
                         drop(permit);
@@ -313,6 +333,10 @@ pub async fn serve(
             },
             changed = shutdown.changed() => {
                 if changed.is_err() || *shutdown.borrow() {
+                    let _ = tokio::time::timeout(FAREWELL_TIMEOUT, async {
+                        while tasks.join_next().await.is_some() {}
+                    })
+                    .await;
                     return;
                 }
             }
@@ -366,12 +390,55 @@ pub const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
 /// [`IDLE_TIMEOUT`], or leaves an answer unread for [`WRITE_TIMEOUT`] (an error of kind
 /// [`io::ErrorKind::TimedOut`]).
 pub async fn serve_client(stream: UnixStream, control: &dyn Control) -> io::Result<()> {
+    let (_never, shutdown) = watch::channel(false);
+    serve_client_until(stream, control, shutdown).await
+}
+
+/// The last line a client gets when the service exits: `exiting: ` and why (the fatal error
+/// of a failed service, else that it was stopped), with the status.
+pub fn exiting(status: Status) -> String {
+    let why = match (&status.state, &status.last_error) {
+        (State::Failed, Some(e)) => e.clone(),
+        _ => "the service was stopped".to_owned(),
+    };
+    Response {
+        status: Some(status),
+        ..Response::error(format!("exiting: {why}"))
+    }
+    .line()
+}
+
+/// Resolves once `shutdown` is true (or its sender gone).
+async fn shut_down(shutdown: &mut watch::Receiver<bool>) {
+    while !*shutdown.borrow_and_update() {
+        if shutdown.changed().await.is_err() {
+            return;
+        }
+    }
+}
+
+/// [`serve_client`] until `shutdown` turns true: then, between requests, the client gets
+/// the [`exiting`] line and is hung up on.
+async fn serve_client_until(
+    stream: UnixStream,
+    control: &dyn Control,
+    mut shutdown: watch::Receiver<bool>,
+) -> io::Result<()> {
     let (read, mut write) = stream.into_split();
     let mut reader = BufReader::new(read);
     let mut line = Vec::new();
     loop {
         line.clear();
-        let read = tokio::time::timeout(IDLE_TIMEOUT, read_request(&mut reader, &mut line)).await;
+        let read = tokio::select! {
+            read = tokio::time::timeout(IDLE_TIMEOUT, read_request(&mut reader, &mut line)) => read,
+            () = shut_down(&mut shutdown) => {
+                let mut last = exiting(control.status());
+                last.push('\n');
+                // Best effort, within the time serve gives all clients.
+                let _ = write.write_all(last.as_bytes()).await;
+                return Ok(());
+            }
+        };
         let (answer, hang_up) = match read {
             Err(_) => (idle(), true),
             Ok(read) => match read? {
@@ -552,7 +619,10 @@ fn lock(status: &Mutex<Status>) -> std::sync::MutexGuard<'_, Status> {
 impl Control for CaptureJob {
     fn capture(&self, scenes: u32) -> Result<(), Busy> {
         let mut status = lock(&self.status);
-        if matches!(status.state, State::Capturing | State::Stopping) {
+        if matches!(
+            status.state,
+            State::Starting | State::Capturing | State::Stopping
+        ) {
             return Err(Busy(Box::new(status.clone())));
         }
         self.jobs
@@ -582,6 +652,20 @@ impl Control for CaptureJob {
 }
 
 impl CaptureJob {
+    /// Marks the service as still bringing its devices up: `status` says `starting` and a
+    /// capture is refused with `starting`, until [`ready`](Self::ready).
+    pub fn starting(&self) {
+        lock(&self.status).state = State::Starting;
+    }
+
+    /// Marks the devices as up: from now on captures are taken.
+    pub fn ready(&self) {
+        let mut status = lock(&self.status);
+        if status.state == State::Starting {
+            status.state = State::Idle;
+        }
+    }
+
     /// Stops the capture in progress and makes the worker return (SIGTERM).
     pub fn shutdown(&self) {
         let mut status = lock(&self.status);

@@ -318,6 +318,10 @@ impl<B: CanBus> PowerCubeHinge<B> {
     async fn halt_after(&mut self, cause: &HingeError) {
         match self.hinge.halt().await {
             Ok(()) => warn!(%cause, "hinge halted: the capture cannot go on"),
+            // Often the same error (a bus that is gone): said once.
+            Err(e) if e.to_string() == cause.to_string() => {
+                warn!(%cause, "the hinge could not be halted either");
+            }
             Err(e) => warn!(%cause, %e, "the hinge could not be halted"),
         }
     }
@@ -383,6 +387,12 @@ impl<B: CanBus> HingeDevice for PowerCubeHinge<B> {
 
     fn ramp_limits(&self) -> (f64, f64) {
         (f64::from(self.ramp.0), f64::from(self.ramp.1))
+    }
+
+    fn max_velocity(&self) -> f64 {
+        // The module's maximum velocity in force (0x4F), read at start-up; 0 if it was not.
+        let max = f64::from(self.hinge.info().max_velocity);
+        if max > 0.0 { max } else { f64::INFINITY }
     }
 
     async fn halt(&mut self) -> Result<(), DeviceFault> {

@@ -59,16 +59,25 @@ pub async fn connect_scanner(
         connect_wait: wait,
         ..LmsConfig::default()
     };
-    LmsDriver::connect(link, config).await.with_context(|| {
-        if wait.is_zero() {
-            format!("scanner on {name}")
-        } else {
-            format!(
-                "scanner on {name}, after waiting {} s for it",
-                wait.as_secs()
-            )
-        }
+    LmsDriver::connect(link, config).await.map_err(|e| {
+        let context = scanner_context(&name, wait, &e);
+        anyhow::Error::new(e).context(context)
     })
+}
+
+/// What a failed connection to the scanner on `name` is prefixed with: the wait only when it
+/// ran out, i.e. on an error the driver keeps retrying (no answer, a timeout, lost after the
+/// rate switch). Any other error (a stuck rate, a refusal) comes at once, however long the
+/// wait.
+fn scanner_context(name: &str, wait: Duration, e: &tiltscan_daemon::lms::LmsError) -> String {
+    if wait.is_zero() || !e.is_retryable() {
+        format!("scanner on {name}")
+    } else {
+        format!(
+            "scanner on {name}, after waiting {} s for it",
+            wait.as_secs()
+        )
+    }
 }
 
 /// How long `run` waits for a scanner that does not answer yet: its boot time. The service
@@ -137,15 +146,36 @@ pub async fn connect_devices(
     Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge), can))
 }
 
+/// SIGTERM and SIGINT, watched from the moment this is made: until then either kills the
+/// process (exit 143 or 130) without parking the hinge or removing the control socket.
+pub struct Signals {
+    term: tokio::signal::unix::Signal,
+    int: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    /// Starts watching both signals (inside the runtime).
+    pub fn new() -> anyhow::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            term: signal(SignalKind::terminate()).context("cannot watch SIGTERM")?,
+            int: signal(SignalKind::interrupt()).context("cannot watch SIGINT")?,
+        })
+    }
+
+    /// Resolves once SIGTERM or SIGINT arrives (one already arrived is not lost), with its
+    /// name.
+    pub async fn recv(&mut self) -> &'static str {
+        tokio::select! {
+            _ = self.term.recv() => "SIGTERM",
+            _ = self.int.recv() => "SIGINT",
+        }
+    }
+}
+
 /// Resolves once SIGINT or SIGTERM arrives.
 pub async fn terminated() -> anyhow::Result<&'static str> {
-    use tokio::signal::unix::{SignalKind, signal};
-    let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
-    let mut int = signal(SignalKind::interrupt()).context("cannot watch SIGINT")?;
-    Ok(tokio::select! {
-        _ = term.recv() => "SIGTERM",
-        _ = int.recv() => "SIGINT",
-    })
+    Ok(Signals::new()?.recv().await)
 }
 
 /// The runtime of both drivers' tasks and the engine: one thread.
@@ -160,4 +190,36 @@ pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
         .enable_all()
         .build()
         .context("cannot start the async runtime")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tiltscan_daemon::lms::LmsError;
+
+    #[test]
+    fn only_an_error_the_wait_ran_out_on_says_it_waited() {
+        let wait = Duration::from_secs(60);
+        let silent = LmsError::NoAnswerAtAnyBaud {
+            port: "/dev/pts/1".into(),
+            tried: vec![9600],
+        };
+        assert_eq!(
+            scanner_context("/dev/pts/1", wait, &silent),
+            "scanner on /dev/pts/1, after waiting 60 s for it"
+        );
+        // A unit stuck at its rate says so after a few seconds, not after the wait.
+        let stuck = LmsError::BaudSwitchIgnored {
+            requested: 500_000,
+            stays_at: 38_400,
+        };
+        assert_eq!(
+            scanner_context("/dev/pts/1", wait, &stuck),
+            "scanner on /dev/pts/1"
+        );
+        assert_eq!(
+            scanner_context("/dev/pts/1", Duration::ZERO, &silent),
+            "scanner on /dev/pts/1"
+        );
+    }
 }

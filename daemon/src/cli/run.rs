@@ -5,17 +5,23 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::Context;
+use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, ScannerDevice};
 use tiltscan_daemon::config::{Config, LogFormat};
-use tiltscan_daemon::service::{self, bind_socket, capture_job, run_job, serve};
+use tiltscan_daemon::hinge::Hinge;
+use tiltscan_daemon::service::{
+    self, CaptureJob, Worker, bind_socket, capture_job, run_job, serve,
+};
 use tiltscan_daemon::store::{Corpus, CorpusLock};
+use tiltscan_daemon::transport::can::AnyCanBus;
 use tiltscan_protocol::corpus::CorpusInfo;
 use tokio::sync::watch;
 use tokio::time::Instant;
-use tracing::{error, info};
+use tracing::{error, info, warn};
 
 use super::{
-    HingeSetup, baud_rate, connect_devices, runtime, service_boot_wait, terminated, variant,
+    HingeSetup, Signals, baud_rate, connect_hinge, connect_scanner, runtime, service_boot_wait,
+    variant,
 };
 
 /// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
@@ -60,6 +66,7 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
     use tiltscan_daemon::hinge::HingeError;
     use tiltscan_daemon::lms::LmsError;
     use tiltscan_daemon::store::StoreError;
+    use tiltscan_daemon::transport::SerialError;
     e.chain().any(|cause| {
         matches!(
             cause.downcast_ref::<ConfigError>(),
@@ -69,7 +76,11 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
             Some(StoreError::BadCorpus { .. })
         ) || matches!(
             cause.downcast_ref::<CaptureError>(),
-            Some(CaptureError::OutOfLimits { .. } | CaptureError::Plan(_))
+            Some(
+                CaptureError::OutOfLimits { .. }
+                    | CaptureError::SweepTooFast { .. }
+                    | CaptureError::Plan(_)
+            )
         ) || matches!(
             cause.downcast_ref::<HingeError>(),
             Some(
@@ -82,15 +93,20 @@ pub fn is_configuration_error(e: &anyhow::Error) -> bool {
             Some(
                 LmsError::ConfigRejected { .. }
                     | LmsError::VariantRefused { .. }
+                    | LmsError::BaudSwitchIgnored { .. }
                     | LmsError::InvalidConfig { .. }
                     | LmsError::PasswordRejected
+                    | LmsError::Serial(SerialError::BaudRejected { .. })
             )
+        ) || matches!(
+            cause.downcast_ref::<SerialError>(),
+            Some(SerialError::BaudRejected { .. })
         )
     })
 }
 
 /// Runs the service with the config at `path`; the socket is removed at exit, also when the
-/// devices cannot be brought up.
+/// devices cannot be brought up or a signal stops the start-up.
 pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     let config = Config::load(path)?;
     init_logging(config.service.log_format, "info");
@@ -98,58 +114,152 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     let variant = variant(&config.capture.variant)?;
     let settings = config.capture.settings()?;
     runtime()?.block_on(async {
+        // Before anything that takes time or leaves something behind: from here on a SIGTERM
+        // (systemd's stop) or Ctrl-C ends the service cleanly, also while it homes the hinge
+        // or waits up to a minute for the scanner to boot.
+        let mut signals = Signals::new()?;
         let epoch = Instant::now();
         // The socket first: a second daemon must fail before touching the devices.
-        let listener = bind_socket(&config.service.socket)
-            .await
-            .with_context(|| format!("control socket {}", config.service.socket.display()))?;
-        let code = start_and_serve(path, &config, settings, baud, variant, listener, epoch).await;
+        // Its errors name it.
+        let listener = bind_socket(&config.service.socket).await?;
+        let start = Start {
+            path,
+            config: &config,
+            settings,
+            baud,
+            variant,
+            epoch,
+        };
+        let code = start_and_serve(&start, listener, &mut signals).await;
         let _ = std::fs::remove_file(&config.service.socket);
         code
     })
 }
 
-/// Brings the devices up, opens the corpus and serves until a signal or a fatal device error.
-async fn start_and_serve(
-    path: &Path,
-    config: &Config,
+/// What the service is started with.
+struct Start<'a> {
+    path: &'a Path,
+    config: &'a Config,
     settings: tiltscan_protocol::scene::CaptureSettings,
     baud: tiltscan_protocol::sick::BaudRate,
     variant: tiltscan_protocol::sick::Variant,
-    listener: tokio::net::UnixListener,
     epoch: Instant,
+}
+
+/// Serves the control socket at once (`status` says `starting` while the devices come up),
+/// brings the devices up, opens the corpus and serves captures until a signal or a fatal
+/// device error.
+async fn start_and_serve(
+    start: &Start<'_>,
+    listener: tokio::net::UnixListener,
+    signals: &mut Signals,
 ) -> anyhow::Result<ExitCode> {
+    let (job, worker) = capture_job();
+    // A client asking while the scanner boots (up to a minute) gets an answer, not a wait
+    // for one that never comes.
+    job.starting();
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let server = tokio::spawn(serve(
+        listener,
+        Arc::new(job.clone()) as Arc<dyn service::Control>,
+        shutdown,
+    ));
+    let outcome = match bring_up(start, signals).await {
+        Ok(Some((capturer, corpus))) => {
+            job.ready();
+            info!(
+                socket = %start.config.service.socket.display(),
+                corpus = %start.config.corpus.dir.display(),
+                "tiltscand ready"
+            );
+            serve_until_signal(job, worker, capturer, corpus, signals).await
+        }
+        Ok(None) => Ok(ExitCode::SUCCESS),
+        Err(e) => Err(e),
+    };
+    shutdown_tx.send_replace(true);
+    let _ = server.await;
+    outcome
+}
+
+/// The devices brought up and the corpus opened; `None` when a signal came first (the hinge
+/// parked if it was up).
+async fn bring_up(
+    start: &Start<'_>,
+    signals: &mut Signals,
+) -> anyhow::Result<Option<(Capturer<LmsScanner, PowerCubeHinge<AnyCanBus>>, Corpus)>> {
+    let config = start.config;
     // The corpus's lock before the devices: a `tiltscand capture` writing into the same
     // directory must be found before the hinge moves. A new directory is created (and locked)
     // only once the devices are up.
     let lock = CorpusLock::acquire_if_present(&config.corpus.dir)?;
-    let (scanner, hinge, _can) = connect_devices(
-        &config.lms.path,
-        baud,
-        variant,
-        &config.hinge.can,
-        HingeSetup {
-            module_id: config.hinge.module_id,
-            // Checked when the config was loaded.
-            limits_deg: config.hinge.limits_deg().ok().flatten(),
-            tolerance_deg: config.hinge.tolerance_deg,
-        },
-        service_boot_wait(),
-    )
-    .await?;
-    let mut options = CaptureOptions::new(settings);
+    let setup = HingeSetup {
+        module_id: config.hinge.module_id,
+        // Checked when the config was loaded.
+        limits_deg: config.hinge.limits_deg().ok().flatten(),
+        tolerance_deg: config.hinge.tolerance_deg,
+    };
+    // The hinge first: a homing run takes seconds, and the scanner's stream should not be
+    // running (and dropping scans) meanwhile.
+    let (mut hinge, _can) = tokio::select! {
+        up = connect_hinge(&config.hinge.can, setup) => up?,
+        name = signals.recv() => {
+            info!(signal = name, "stopped while bringing the hinge up; exiting");
+            return Ok(None);
+        }
+    };
+    let connected = tokio::select! {
+        up = connect_scanner(&config.lms.path, start.baud, start.variant, service_boot_wait()) => {
+            up.map_err(Some)
+        }
+        name = signals.recv() => {
+            info!(signal = name, "stopped while waiting for the scanner; parking the hinge and exiting");
+            Err(None)
+        }
+    };
+    let scanner = match connected {
+        Ok(scanner) => scanner,
+        Err(e) => {
+            // The hinge is up: leave it parked, as any other exit does.
+            park_hinge(&mut hinge, config.hinge.park_deg).await;
+            return e.map_or(Ok(None), Err);
+        }
+    };
+    let mut options = CaptureOptions::new(start.settings);
     options.park_rad = config.hinge.park_deg.to_radians();
     options.poll_interval = std::time::Duration::from_secs_f64(1.0 / config.capture.poll_hz);
-    let capturer = Capturer::new(scanner, hinge, options, epoch);
-    capturer.check()?;
-    config.check_hinge_limits(path, &capturer.hinge().info())?;
-    let corpus = open_corpus(lock, config, &capturer)?;
-    info!(
-        socket = %config.service.socket.display(),
-        corpus = %config.corpus.dir.display(),
-        "tiltscand ready"
+    let mut capturer = Capturer::new(
+        LmsScanner::spawn(scanner),
+        PowerCubeHinge::new(hinge),
+        options,
+        start.epoch,
     );
-    serve_until_signal(listener, capturer, corpus).await
+    let checked = capturer
+        .check()
+        .map_err(anyhow::Error::new)
+        .and_then(|_| Ok(config.check_hinge_limits(start.path, &capturer.hinge().info())?))
+        .and_then(|()| open_corpus(lock, config, &capturer));
+    match checked {
+        Ok(corpus) => Ok(Some((capturer, corpus))),
+        Err(e) => {
+            // The hinge is up: leave it parked (a park pitch outside its limits is refused
+            // here, and stays where it is).
+            if let Err(park) = capturer.park().await {
+                warn!(e = %park, "parking the hinge");
+            }
+            Err(e)
+        }
+    }
+}
+
+/// Moves the hinge to its park pitch and waits for it there; a failure is logged (the service
+/// is exiting anyway).
+async fn park_hinge(hinge: &mut Hinge<AnyCanBus>, park_deg: f64) {
+    #[allow(clippy::cast_possible_truncation)] // the module works in f32
+    match hinge.move_to(park_deg.to_radians() as f32).await {
+        Ok(_) => info!(park_deg, "hinge parked"),
+        Err(e) => warn!(%e, park_deg, "parking the hinge"),
+    }
 }
 
 fn open_corpus<S: ScannerDevice, H: HingeDevice>(
@@ -175,21 +285,15 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
 }
 
 async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static>(
-    listener: tokio::net::UnixListener,
+    job: CaptureJob,
+    worker: Worker,
     mut capturer: Capturer<S, H>,
     corpus: Corpus,
+    signals: &mut Signals,
 ) -> anyhow::Result<ExitCode> {
-    let (job, worker) = capture_job();
-    let (shutdown_tx, shutdown) = watch::channel(false);
-    let server = tokio::spawn(serve(
-        listener,
-        Arc::new(job.clone()) as Arc<dyn service::Control>,
-        shutdown,
-    ));
     let mut worker = tokio::spawn(async move { run_job(worker, &mut capturer, &corpus).await });
-    let outcome = tokio::select! {
-        signal = terminated() => {
-            let name = signal?;
+    tokio::select! {
+        name = signals.recv() => {
             info!(signal = name, "finishing the scan in flight, then parking and exiting");
             job.shutdown();
             match (&mut worker).await {
@@ -208,10 +312,7 @@ async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static
             Ok(None) => Ok(ExitCode::SUCCESS),
             Err(e) => Err(anyhow::anyhow!("capture task failed: {e}")),
         },
-    };
-    shutdown_tx.send_replace(true);
-    let _ = server.await;
-    outcome
+    }
 }
 
 #[cfg(test)]
@@ -224,7 +325,8 @@ mod tests {
         use tiltscan_daemon::store::StoreError;
         let bad_corpus = anyhow::Error::new(StoreError::BadCorpus {
             path: "/c/corpus.toml".into(),
-            reason: "the corpus's capture are ...; capture into another directory".into(),
+            reason: "the corpus's scenes are a sweep over ...; capture into another directory"
+                .into(),
         });
         assert!(is_configuration_error(&bad_corpus));
         let range = anyhow::Error::new(CaptureError::OutOfLimits {
@@ -235,6 +337,17 @@ mod tests {
         })
         .context("starting");
         assert!(is_configuration_error(&range));
+        let too_fast = anyhow::Error::new(CaptureError::SweepTooFast {
+            step: 1.0,
+            velocity: 75.1,
+            max_velocity: 57.3,
+            interval_ms: 13.32,
+            max_step: 0.76,
+        });
+        assert!(
+            is_configuration_error(&too_fast),
+            "the same at every restart"
+        );
         let config = tiltscan_daemon::config::Config::parse("x", std::path::Path::new("a.toml"))
             .map_err(anyhow::Error::new)
             .unwrap_err();
@@ -252,6 +365,25 @@ mod tests {
             resolution_centideg: 25,
         });
         assert!(is_configuration_error(&variant));
+        // A unit stuck at its rate stays there at every restart (each homing the hinge): the
+        // error says to configure that rate or power-cycle the unit.
+        let stuck = anyhow::Error::new(LmsError::BaudSwitchIgnored {
+            requested: 500_000,
+            stays_at: 38_400,
+        })
+        .context("scanner on /dev/lms291");
+        assert!(is_configuration_error(&stuck));
+        // So is an adapter that cannot do the rate, when opening the port and when switching.
+        use tiltscan_daemon::transport::SerialError;
+        let rejected = || SerialError::BaudRejected {
+            path: "/dev/lms291".into(),
+            requested: 500_000,
+            detail: "EINVAL".into(),
+        };
+        assert!(is_configuration_error(&anyhow::Error::new(rejected())));
+        assert!(is_configuration_error(
+            &anyhow::Error::new(LmsError::Serial(rejected())).context("scanner on /dev/lms291")
+        ));
         // Devices and disks may come back: a restart is right for them.
         let io = anyhow::Error::new(std::io::Error::other("no such device"));
         assert!(!is_configuration_error(&io));

@@ -115,8 +115,15 @@ async fn the_socket_is_owner_only_and_a_stale_one_is_replaced() {
     let mode = std::fs::metadata(&path).unwrap().permissions().mode();
     assert_eq!(mode & 0o777, 0o600);
     // A live daemon on the path: refused, naming the path.
-    let err = bind_socket(&path).await.unwrap_err();
-    assert!(err.to_string().contains("another tiltscand"), "{err}");
+    let err = bind_socket(&path).await.unwrap_err().to_string();
+    assert!(
+        err.starts_with(&format!(
+            "control socket {}: another tiltscand is listening there",
+            path.display()
+        )),
+        "{err}"
+    );
+    assert_eq!(err.matches(path.to_str().unwrap()).count(), 1, "{err}");
     // The daemon died without removing its socket: taken over.
     drop(first);
     assert!(std::fs::metadata(&path).unwrap().file_type().is_socket());
@@ -124,8 +131,15 @@ async fn the_socket_is_owner_only_and_a_stale_one_is_replaced() {
     // Not a socket: left alone.
     let file = dir.path().join("plain");
     std::fs::write(&file, "keep me").unwrap();
-    let err = bind_socket(&file).await.unwrap_err();
-    assert!(err.to_string().contains("not a socket"), "{err}");
+    let err = bind_socket(&file).await.unwrap_err().to_string();
+    assert_eq!(
+        err,
+        format!(
+            "control socket {}: exists and is not a socket; remove it or choose another \
+             [service] socket",
+            file.display()
+        )
+    );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
@@ -608,4 +622,61 @@ async fn a_device_failure_reports_the_scene_it_closed_as_the_last_one() {
     let outcome = s.last_outcome.unwrap_or_default();
     assert!(outcome.contains("E-stop"), "{outcome}");
     assert!(s.last_error.is_some_and(|e| e.contains("E-stop")));
+}
+
+#[test]
+fn a_starting_service_answers_status_and_refuses_captures_until_its_devices_are_up() {
+    let (job, _worker) = capture_job();
+    job.starting();
+    let status = answer(r#"{"cmd":"status"}"#, &job);
+    assert_eq!(status["status"]["state"], "starting", "{status}");
+    let refused = answer(r#"{"cmd":"capture","scenes":1}"#, &job);
+    assert_eq!(refused["ok"], false, "{refused}");
+    assert_eq!(refused["error"], "starting", "{refused}");
+    assert_eq!(answer(r#"{"cmd":"stop"}"#, &job)["stopping"], false);
+    job.ready();
+    assert_eq!(
+        answer(r#"{"cmd":"status"}"#, &job)["status"]["state"],
+        "idle"
+    );
+    assert_eq!(
+        answer(r#"{"cmd":"capture","scenes":1}"#, &job)["accepted"],
+        1
+    );
+}
+
+#[tokio::test]
+async fn an_exiting_service_tells_its_clients_why_in_a_last_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("control.sock");
+    let listener = bind_socket(&path).await.unwrap();
+    let (job, _worker) = capture_job();
+    let (shutdown_tx, shutdown) = watch::channel(false);
+    let server = tokio::spawn(serve(listener, Arc::new(job.clone()), shutdown));
+    let mut client = Client::connect(&path).await;
+    assert_eq!(
+        client.ask(r#"{"cmd":"status"}"#).await["status"]["state"],
+        "idle"
+    );
+    shutdown_tx.send_replace(true);
+    let last = client.lines.next_line().await.unwrap().unwrap();
+    let last: Value = serde_json::from_str(&last).unwrap();
+    assert_eq!(last["ok"], false, "{last}");
+    assert_eq!(last["error"], "exiting: the service was stopped", "{last}");
+    assert_eq!(last["status"]["state"], "idle", "{last}");
+    assert!(
+        client.lines.next_line().await.unwrap().is_none(),
+        "then hung up"
+    );
+    server.await.unwrap();
+    // A failed service says its fatal error.
+    let failed = tiltscan_daemon::service::exiting(Status {
+        state: State::Failed,
+        last_error: Some("hinge module 11: E-stop".into()),
+        ..Status::default()
+    });
+    assert!(
+        failed.starts_with(r#"{"ok":false,"error":"exiting: hinge module 11: E-stop""#),
+        "{failed}"
+    );
 }
