@@ -758,7 +758,21 @@ impl<B: CanBus> Hinge<B> {
         let sample = self.motion(Motion::FRamp { position: target }).await?;
         let vmax = self.cfg.ramp_velocity.min(self.info.max_velocity);
         let amax = self.cfg.ramp_acceleration.min(self.info.max_acceleration);
-        let expected = ramp_time(target - sample.position, vmax, amax);
+        let expected = if sample.state.contains(ShortState::MOTION) {
+            // Still moving (the park after a fast sweep, which ends in its run-out): at worst
+            // away from the target at the module's top speed, so it brakes first, going on
+            // past where it is, then comes back.
+            let v = self.info.max_velocity;
+            let braking = Duration::try_from_secs_f64(f64::from(v / amax)).unwrap_or(Duration::MAX);
+            let past = v * v / (2.0 * amax);
+            braking.saturating_add(ramp_time(
+                (target - sample.position).abs() + past,
+                vmax,
+                amax,
+            ))
+        } else {
+            ramp_time(target - sample.position, vmax, amax)
+        };
         // Generous: the module's own ramp may differ slightly, and replies take time.
         let allowance = expected.mul_f64(0.5) + Duration::from_millis(500);
         Ok((

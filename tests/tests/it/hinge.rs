@@ -143,6 +143,31 @@ async fn ramp_move_lands_and_takes_the_trapezoids_time() {
     assert_eq!(sim.position(Instant::now()), f64::from(-0.5f32));
 }
 
+/// A ramp move started while the module still moves (the park after a fast continuous sweep,
+/// which ends as soon as the scans pass the range, in the run-out) must first brake, going on
+/// past where it was, then come back: it is given the time for that, not only the time from
+/// rest, and is not taken for stuck.
+#[tokio::test(start_paused = true)]
+async fn a_move_started_while_still_moving_is_given_the_time_to_brake_and_come_back() {
+    let (sim, mut hinge) = connected(ModuleParams::default(), HingeFaults::none()).await;
+    // Sweep-like: at the module's 1 rad/s towards 1.1 rad, for 1 s (reaching 1 rad/s at 0.5).
+    hinge.set_ramp(1.0, 1.0).await.unwrap();
+    hinge.start_ramp(1.1).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!((sim.position(Instant::now()) - 0.5).abs() < 0.02);
+    // Back at the configured ramp, to -0.5: braking takes 1 s and 0.5 rad past 0.5, then
+    // 1.5 rad at 0.5 rad/s: 4.5 s in all, where a move of 1 rad from rest takes 2.5 s.
+    hinge.set_ramp(0.5, 1.0).await.unwrap();
+    let t0 = Instant::now();
+    let last = hinge.move_to(-0.5).await.unwrap();
+    let took = Instant::now() - t0;
+    assert!(
+        took >= Duration::from_millis(4400) && took <= Duration::from_millis(4700),
+        "{took:?}"
+    );
+    assert!((last.position + 0.5).abs() <= hinge.config().tolerance);
+}
+
 #[tokio::test(start_paused = true)]
 async fn polling_runs_above_150_hz_with_true_positions() {
     let (sim, mut hinge) = connected(ModuleParams::default(), HingeFaults::none()).await;
