@@ -1639,8 +1639,12 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         return Err(SweepError::Merge("no shard folders given".into()));
     };
     let count = spec.shard.map_or(1, |s| s.count);
+    // A shard that takes no feature setting (more shards than settings) has nothing to merge,
+    // and `tiltscan-learn sweep` writes no folder for it.
+    let sets = spec.grid.feature_sets().len();
     let missing: Vec<String> = (1..=count)
         .filter(|i| !seen.contains(i))
+        .filter(|&index| (0..sets).any(|k| Shard { index, count }.takes(k)))
         .map(|i| format!("{i}/{count}"))
         .collect();
     if !missing.is_empty() {
@@ -2073,6 +2077,23 @@ mod tests {
             "{e}"
         );
         assert!(!tmp.path().join("out2").exists(), "a refused merge wrote");
+    }
+
+    /// With more shards than feature settings, the shards that take none are not needed.
+    #[test]
+    fn merge_needs_only_the_shards_that_take_a_feature_setting() {
+        let tmp = tempfile::tempdir().unwrap();
+        let rows = shard_rows();
+        let shard = shard_folder(&tmp.path().join("shard"), &[json(&rows[0]), json(&rows[1])]);
+        // merge_grid has one feature setting: shard 1/3 takes it, 2/3 and 3/3 none.
+        let spec = test_spec(merge_grid(), Some(Shard { index: 1, count: 3 }));
+        std::fs::write(
+            shard.join(SWEEP_DIR).join(SPEC_FILE),
+            serde_json::to_string(&spec).unwrap(),
+        )
+        .unwrap();
+        let merged = merge(std::slice::from_ref(&shard), &tmp.path().join("out")).unwrap();
+        assert_eq!((merged.rows, merged.shards), (2, 1));
     }
 
     #[test]

@@ -10,8 +10,12 @@
 #       'tiltscan-learn sweep merge --out /scratch/sweep/merged /scratch/sweep/shard-*'
 #   # task 7 failed or was pre-empted: run it again alone; it resumes from its results.jsonl
 #   sbatch --array=7 learner/examples/slurm/sweep.sbatch /data/corpus_two /scratch/sweep 20
+#   # (a failed task leaves the afterok merge pending for good: scancel it and submit the
+#   # merge again once the task has ended well)
 #
-# Array ids are the shard numbers, 1 to N (an id outside them is refused before any work). The
+# Array ids are the shard numbers, 1 to N (an id outside them is refused before any work; a
+# shard that takes no feature setting, with N above the grid's number of them, ends at once
+# without failing, and the merge does not need it). The
 # shards are deterministic (feature setting i goes to shard i mod N + 1). Every shard prepares
 # the corpus itself (a minute or less), computes only its own feature settings, and writes the
 # default run (the thesis's settings, about 100 MB for corpus two) beside its results; the merge

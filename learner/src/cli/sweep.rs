@@ -132,18 +132,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Some(path) => Grid::read(path)?,
         None => Grid::thesis(),
     };
-    // A shard that takes no feature setting would prepare the corpus and write the default run
-    // for nothing (a Slurm array wider than the grid).
+    // A shard that takes no feature setting (a Slurm array wider than the grid) has nothing to
+    // do: it ends at once, writing nothing, rather than prepare the corpus and write the default
+    // run for nothing, and without failing (a merge chained on the array's success still runs,
+    // and does not need it).
     if let Some(shard) = args.shard {
         let sets = grid.feature_sets().len();
         if !(0..sets).any(|i| shard.takes(i)) {
-            bail!(
-                "--shard {shard}: the grid has {sets} feature {}, so shard {} of {} has none; \
-                 use at most {sets} shards",
+            eprintln!(
+                "--shard {shard}: the grid has {sets} feature {}, so shard {} of {} has none: \
+                 nothing to do (sweep merge does not need it; at most {sets} shards are useful)",
                 if sets == 1 { "setting" } else { "settings" },
                 shard.index,
                 shard.count
             );
+            return Ok(ExitCode::SUCCESS);
         }
     }
     let file = match &args.config {

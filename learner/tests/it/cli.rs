@@ -568,10 +568,11 @@ fn the_slurm_script_runs_the_shard_of_its_task_id_out_of_the_n_it_is_given() {
     );
 }
 
-/// A shard that takes no feature setting of the grid (more shards than settings) is refused
-/// before the corpus is read, saying how many shards the grid can have, and writes nothing.
+/// A shard that takes no feature setting of the grid (more shards than settings) ends at once
+/// without failing, before the corpus is read, saying so and how many shards are useful, and
+/// writes nothing.
 #[test]
-fn a_shard_with_no_feature_setting_is_refused_before_any_work() {
+fn a_shard_with_no_feature_setting_ends_at_once_and_writes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let grid = tmp.path().join("grid.toml");
     std::fs::write(
@@ -593,12 +594,13 @@ fn a_shard_with_no_feature_setting_is_refused_before_any_work() {
         ])
     };
     let o = sweep("3/3");
-    assert!(!o.status.success());
+    assert!(o.status.success());
     assert_eq!(
         String::from_utf8_lossy(&o.stderr),
-        "tiltscan-learn: --shard 3/3: the grid has 2 feature settings, so shard 3 of 3 has none; \
-         use at most 2 shards\n"
+        "--shard 3/3: the grid has 2 feature settings, so shard 3 of 3 has none: nothing to do \
+         (sweep merge does not need it; at most 2 shards are useful)\n"
     );
+    assert!(o.stdout.is_empty());
     assert!(!out.exists());
     // A shard that has one gets as far as the corpus.
     let o = sweep("2/3");
