@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use tiltscan_protocol::corpus::{SCENES_DIR, SceneFileName, parse_scene_file_name};
 use tiltscan_protocol::scene::{
     MAGIC, PitchSample, ScanRecord, Scene, SceneError, SceneOutcome, SceneReader, Strategy, Tail,
-    read_scene,
+    Truncation, read_scene,
 };
 use tiltscan_protocol::sick::{Condition, MeasuringMode, Range, StatusByte};
 
@@ -339,9 +339,11 @@ pub const TORN_MAGIC: &str = "the file ends inside its magic bytes (torn write)"
 /// Whether the scene file at `path` has no intact header, and if so where and why: it is empty,
 /// cut off inside its magic bytes, holds only zero bytes (what some file systems leave of a
 /// file whose writes a crash lost), or has the magic bytes but no valid header record after
-/// them (cut off inside it, or damaged). `None` for a file with an intact header, and for one
-/// that is no scene file at all (other magic bytes with real content), an unsupported version
-/// or a file that cannot be read: reading the file says what is wrong with those.
+/// them (cut off inside it, a bad checksum or record length: blocks a crash lost). `None` for
+/// a file with an intact header, and for one that is no scene file at all (other magic bytes
+/// with real content), an unsupported version, a header record that passed its checksum but
+/// does not decode or is out of its place (not a crash's doing), or a file that cannot be
+/// read: reading the file says what is wrong with those.
 ///
 /// Reads the preamble and the header record only (and, for a file that starts with a zero
 /// byte where the magic should be, until a byte that is not zero).
@@ -357,7 +359,14 @@ pub fn headerless(path: &Path) -> Option<Damage> {
     let mut reader = std::io::BufReader::new(file);
     match SceneReader::new(&mut reader) {
         Ok(_) => None,
-        Err(SceneError::BadHeader { offset, reason }) => Some(Damage {
+        // What a crash or a full disk leaves: a header record cut off, or lost blocks (a bad
+        // checksum, a length field of zeros or garbage). A record that passed its checksum and
+        // does not decode, or one out of its place, is no crash's doing (another writer, or
+        // another format): reading the file says so.
+        Err(SceneError::BadHeader {
+            offset,
+            reason: reason @ (Truncation::Torn | Truncation::BadCrc | Truncation::BadLength(_)),
+        }) => Some(Damage {
             offset,
             reason: format!("no valid header record: {reason}"),
         }),

@@ -282,6 +282,19 @@ fn scene_files_without_an_intact_header_are_passed_over_in_a_corpus() {
     let damage = scene::headerless(&path).unwrap();
     assert_eq!(damage.offset, 12);
     assert!(damage.reason.contains("checksum"), "{damage:?}");
+    // A header record whose checksum holds but which does not decode is no crash's doing
+    // (another writer, another format): left to the read, which names it.
+    let kind = bytes[16];
+    let mut record = 4u32.to_le_bytes().to_vec();
+    record.extend_from_slice(&[kind, 0xFF, 0xFF, 0xFF]);
+    let crc = crc32fast::hash(&record);
+    record.extend_from_slice(&crc.to_le_bytes());
+    let mut foreign = bytes[..12].to_vec();
+    foreign.extend_from_slice(&record);
+    std::fs::write(&path, &foreign).unwrap();
+    assert_eq!(scene::headerless(&path), None);
+    let e = scene::read(&path).unwrap_err().to_string();
+    assert!(e.contains("does not decode"), "{e}");
     // What a crash can leave where the file system had reserved the first writes' blocks.
     std::fs::write(&path, vec![0u8; 200_000]).unwrap();
     let damage = scene::headerless(&path).unwrap();
