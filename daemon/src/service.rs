@@ -658,6 +658,14 @@ impl CaptureJob {
         lock(&self.status).state = State::Starting;
     }
 
+    /// Marks the start-up as failed for good (the devices did not come up, or a check refused
+    /// the settings): the last line clients get says why ([`exiting`]).
+    pub fn failed_to_start(&self, error: String) {
+        let mut status = lock(&self.status);
+        status.state = State::Failed;
+        status.last_error = Some(error);
+    }
+
     /// Marks the devices as up: from now on captures are taken.
     pub fn ready(&self) {
         let mut status = lock(&self.status);

@@ -371,7 +371,12 @@ fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
             }
         }
         reported = reported.max(done);
-        if let Some(why) = exiting {
+        // A stop that came after the job had ended (every scene asked for closed, none failed)
+        // did not cut the capture short: that is the answer below, not the exit.
+        let finished = !busy(status)
+            && status["last_error"].is_null()
+            && status["requested"].as_u64().is_some_and(|n| done >= n);
+        if let Some(why) = exiting.filter(|_| !finished) {
             bail!(
                 "the service exited during the capture: {why}; see its log, e.g. `journalctl -u \
                  tiltscand`"
@@ -527,6 +532,22 @@ mod tests {
             refused(&json!({"ok": false, "error": "exiting: the service was stopped"})).unwrap(),
             "the service exited: the service was stopped"
         );
+        // Stopped after the job had ended, before the next poll: the capture is done.
+        let (mut conn, service) = pair();
+        let answering = std::thread::spawn(move || {
+            let mut read = BufReader::new(service.try_clone().unwrap());
+            let mut write = service;
+            let mut line = String::new();
+            read.read_line(&mut line).unwrap();
+            writeln!(
+                write,
+                r#"{{"ok":false,"error":"exiting: the service was stopped","status":{{"state":"idle","requested":2,"completed":2,"last_scene":"/c/scenes/000005.scan","last_outcome":"complete","last_error":null}}}}"#
+            )
+            .unwrap();
+        });
+        let code = wait_for(&mut conn, true).unwrap();
+        answering.join().unwrap();
+        assert_eq!(code, ExitCode::SUCCESS);
     }
 
     #[test]

@@ -175,7 +175,11 @@ async fn start_and_serve(
             serve_until_signal(job, worker, capturer, corpus, signals).await
         }
         Ok(None) => Ok(ExitCode::SUCCESS),
-        Err(e) => Err(e),
+        Err(e) => {
+            // The clients asking meanwhile are told why, not that the service was stopped.
+            job.failed_to_start(format!("{e:#}"));
+            Err(e)
+        }
     };
     shutdown_tx.send_replace(true);
     let _ = server.await;

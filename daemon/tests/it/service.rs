@@ -679,4 +679,15 @@ async fn an_exiting_service_tells_its_clients_why_in_a_last_line() {
         failed.starts_with(r#"{"ok":false,"error":"exiting: hinge module 11: E-stop""#),
         "{failed}"
     );
+    // So does one whose start-up failed (no scanner, a refused setting).
+    let (job, _worker) = capture_job();
+    job.starting();
+    job.failed_to_start("scanner on /dev/ttyUSB0: no answer".into());
+    let last = tiltscan_daemon::service::exiting(job.status());
+    assert!(
+        last.starts_with(
+            r#"{"ok":false,"error":"exiting: scanner on /dev/ttyUSB0: no answer","status":{"state":"failed""#
+        ),
+        "{last}"
+    );
 }
