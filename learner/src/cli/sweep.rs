@@ -24,8 +24,9 @@ pub struct Args {
     #[command(subcommand)]
     pub merge: Option<MergeCommand>,
     /// A corpus folder with ground truth (corpus.toml, scenes/, truth/). A damaged or cut-off
-    /// scene file is used up to the damage, with a warning; sweep/sweep.json and run.json list
-    /// it in damaged_scenes.
+    /// scene file is used up to the damage, with a warning, and one without an intact header
+    /// (an empty .partial a crash or a full disk left) is passed over with a warning;
+    /// sweep/sweep.json and run.json list them in damaged_scenes.
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
     /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
