@@ -492,7 +492,8 @@ fn prepare_scene(
     params: &PrepareParams,
     seed: u64,
 ) -> Result<SceneSegments, MethodError> {
-    let file = read_scene_file(path)?;
+    let (path, file) = read_listed_scene(path)?;
+    let path = path.as_path();
     let scene = file.scene;
     let name = path
         .file_name()
@@ -545,6 +546,25 @@ fn prepare_scene(
         },
         segments,
     ))
+}
+
+/// Reads a scene file a corpus listing found. A `.partial` the daemon closed since (renamed to
+/// its `.scan`, between the listing and this read) is read under its new name: a corpus can be
+/// read while a capture writes into it. Returns the path read.
+fn read_listed_scene(path: &Path) -> Result<(PathBuf, crate::io::scene::SceneFile), ReadError> {
+    let read = read_scene_file(path);
+    if let Err(ReadError::Io { source, .. }) = &read
+        && source.kind() == std::io::ErrorKind::NotFound
+        && let Some(closed) = path
+            .to_str()
+            .and_then(|p| p.strip_suffix(".partial"))
+            .map(PathBuf::from)
+            .filter(|c| c.is_file())
+    {
+        let file = read_scene_file(&closed)?;
+        return Ok((closed, file));
+    }
+    read.map(|f| (path.to_path_buf(), f))
 }
 
 /// The majority truth object of a segment: `(class, background, purity)`.
@@ -995,6 +1015,27 @@ pub(crate) fn toy_prepared() -> Prepared {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A `.partial` the listing found and the daemon has since closed is read as its `.scan`;
+    /// a file gone without a closed one is an error naming the file listed.
+    #[test]
+    fn a_partial_closed_after_the_listing_is_read_under_its_new_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        let golden =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/scenes/golden-v1.scan");
+        let closed = tmp.path().join("000001.scan");
+        std::fs::copy(&golden, &closed).unwrap();
+        let listed = tmp.path().join("000001.scan.partial");
+        let (read, file) = read_listed_scene(&listed).unwrap();
+        assert_eq!(read, closed);
+        assert_eq!(
+            file.checksum,
+            crc32fast::hash(&std::fs::read(&golden).unwrap())
+        );
+        let gone = tmp.path().join("000002.scan.partial");
+        let e = read_listed_scene(&gone).unwrap_err().to_string();
+        assert!(e.starts_with(&gone.display().to_string()), "{e}");
+    }
 
     #[test]
     fn more_topics_than_segments_is_warned_about() {
