@@ -43,8 +43,8 @@ enum Command {
     /// cannot work (a bad key or value, a range or park pitch outside the hinge limits, limits
     /// beyond the module's, a sweep step faster than the hinge can go, a corpus whose
     /// corpus.toml the settings do not fit, a scanner that
-    /// refuses the configuration, variant or password or stays at another rate than [lms]
-    /// baud, a serial adapter that cannot do that rate), and 1 on any other error (a device
+    /// refuses the configuration, variant or password or stays at another rate than `lms.baud`,
+    /// a serial adapter that cannot do that rate), and 1 on any other error (a device
     /// not answering, the disk). A stop while the devices come up (the scanner may need 60 s
     /// after power-up) also exits 0, parking the hinge if it is up; meanwhile the control
     /// socket answers `status` with the state `starting`.
