@@ -371,10 +371,12 @@ fn wait_for(conn: &mut Connection, json: bool) -> anyhow::Result<ExitCode> {
             }
         }
         reported = reported.max(done);
-        // A stop that came after the job had ended (every scene asked for closed, none failed)
-        // did not cut the capture short: that is the answer below, not the exit.
+        // A stop that came after the job had ended (every scene asked for closed complete,
+        // none failed or interrupted) did not cut the capture short: that is the answer below,
+        // not the exit.
         let finished = !busy(status)
             && status["last_error"].is_null()
+            && status["interrupted"].as_u64() == Some(0)
             && status["requested"].as_u64().is_some_and(|n| done >= n);
         if let Some(why) = exiting.filter(|_| !finished) {
             bail!(
@@ -458,6 +460,27 @@ mod tests {
         );
     }
 
+    /// A connection whose service answers its first request with `answer` and then hangs up
+    /// (after reading the next request, when `second` is set), on a thread to join.
+    fn answering_once(
+        answer: &'static str,
+        second: bool,
+    ) -> (Connection, std::thread::JoinHandle<()>) {
+        let (conn, service) = pair();
+        let answering = std::thread::spawn(move || {
+            let mut read = BufReader::new(service.try_clone().unwrap());
+            let mut write = service;
+            let mut line = String::new();
+            read.read_line(&mut line).unwrap();
+            writeln!(write, "{answer}").unwrap();
+            if second {
+                line.clear();
+                read.read_line(&mut line).unwrap();
+            }
+        });
+        (conn, answering)
+    }
+
     fn pair() -> (Connection, UnixStream) {
         let (client, service) = UnixStream::pair().unwrap();
         let conn = Connection {
@@ -482,20 +505,10 @@ mod tests {
         assert!(!err.contains("os error"), "{err}");
         // Gone after one answer, while the next is awaited (end of stream): the last status
         // seen is named.
-        let (mut conn, service) = pair();
-        let answering = std::thread::spawn(move || {
-            let mut read = BufReader::new(service.try_clone().unwrap());
-            let mut write = service;
-            let mut line = String::new();
-            read.read_line(&mut line).unwrap();
-            writeln!(
-                write,
-                r#"{{"ok":true,"status":{{"state":"capturing","scene":3,"scans":5,"expected":18}}}}"#
-            )
-            .unwrap();
-            line.clear();
-            read.read_line(&mut line).unwrap();
-        });
+        let (mut conn, answering) = answering_once(
+            r#"{"ok":true,"status":{"state":"capturing","scene":3,"scans":5,"expected":18}}"#,
+            true,
+        );
         let err = wait_for(&mut conn, true).unwrap_err().to_string();
         answering.join().unwrap();
         assert!(
@@ -508,19 +521,11 @@ mod tests {
 
     #[test]
     fn a_service_exiting_mid_capture_says_why_in_its_last_line() {
-        let (mut conn, service) = pair();
-        let answering = std::thread::spawn(move || {
-            let mut read = BufReader::new(service.try_clone().unwrap());
-            let mut write = service;
-            let mut line = String::new();
-            read.read_line(&mut line).unwrap();
-            // The last line, as the service sends it at exit, then the hang-up.
-            writeln!(
-                write,
-                r#"{{"ok":false,"error":"exiting: hinge module 11: E-stop","status":{{"state":"failed","completed":1,"last_scene":"/c/scenes/000004.scan","last_outcome":"hinge module 11: E-stop","last_error":"hinge module 11: E-stop"}}}}"#
-            )
-            .unwrap();
-        });
+        // The last line, as the service sends it at exit, then the hang-up.
+        let (mut conn, answering) = answering_once(
+            r#"{"ok":false,"error":"exiting: hinge module 11: E-stop","status":{"state":"failed","completed":1,"last_scene":"/c/scenes/000004.scan","last_outcome":"hinge module 11: E-stop","last_error":"hinge module 11: E-stop"}}"#,
+            false,
+        );
         let err = wait_for(&mut conn, true).unwrap_err().to_string();
         answering.join().unwrap();
         assert_eq!(
@@ -533,21 +538,24 @@ mod tests {
             "the service exited: the service was stopped"
         );
         // Stopped after the job had ended, before the next poll: the capture is done.
-        let (mut conn, service) = pair();
-        let answering = std::thread::spawn(move || {
-            let mut read = BufReader::new(service.try_clone().unwrap());
-            let mut write = service;
-            let mut line = String::new();
-            read.read_line(&mut line).unwrap();
-            writeln!(
-                write,
-                r#"{{"ok":false,"error":"exiting: the service was stopped","status":{{"state":"idle","requested":2,"completed":2,"last_scene":"/c/scenes/000005.scan","last_outcome":"complete","last_error":null}}}}"#
-            )
-            .unwrap();
-        });
+        let (mut conn, answering) = answering_once(
+            r#"{"ok":false,"error":"exiting: the service was stopped","status":{"state":"idle","requested":2,"completed":2,"interrupted":0,"last_scene":"/c/scenes/000005.scan","last_outcome":"complete","last_error":null}}"#,
+            false,
+        );
         let code = wait_for(&mut conn, true).unwrap();
         answering.join().unwrap();
         assert_eq!(code, ExitCode::SUCCESS);
+        // The stop closed the last scene as interrupted: the exit did cut it short.
+        let (mut conn, answering) = answering_once(
+            r#"{"ok":false,"error":"exiting: the service was stopped","status":{"state":"idle","requested":1,"completed":1,"interrupted":1,"last_scene":"/c/scenes/000003.scan","last_outcome":"stopped by request","last_error":null}}"#,
+            false,
+        );
+        let err = wait_for(&mut conn, true).unwrap_err().to_string();
+        answering.join().unwrap();
+        assert!(
+            err.starts_with("the service exited during the capture: the service was stopped"),
+            "{err}"
+        );
     }
 
     #[test]
