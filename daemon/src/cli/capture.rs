@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::capture::{
     CaptureOptions, Capturer, HingeDevice, Progress, ScannerDevice, SceneReport,
 };
@@ -20,7 +21,9 @@ use tiltscan_protocol::scene::SceneOutcome;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::{HingeSetup, baud_rate, connect_devices, runtime, terminated, variant};
+use super::{
+    HingeSetup, Signals, baud_rate, connect_hinge, connect_scanner, park_hinge, runtime, variant,
+};
 
 /// What to capture.
 #[derive(Debug, clap::Args)]
@@ -140,36 +143,68 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
     let lock = CorpusLock::acquire_if_present(&args.out)?;
     runtime()?.block_on(async {
         let epoch = Instant::now();
-        let (scanner, hinge, can) = connect_devices(
-            &args.lms,
-            baud,
-            variant,
-            &args.can,
-            HingeSetup {
-                module_id: args.module_id,
-                limits_deg,
-                tolerance_deg,
+        // Watched from here: a stop while the devices come up (the scanner may need a minute
+        // after power-up) leaves the hinge parked, not wherever homing left it.
+        let mut signals = Signals::new()?;
+        let park_deg = CaptureOptions::new(settings).park_rad.to_degrees();
+        let setup = HingeSetup {
+            module_id: args.module_id,
+            limits_deg,
+            tolerance_deg,
+        };
+        // The hinge first: a homing run takes seconds, and the scanner's stream should not be
+        // running (and dropping scans) meanwhile.
+        let (mut hinge, can) = tokio::select! {
+            up = connect_hinge(&args.can, setup) => up?,
+            name = signals.recv() => bail!("{name} while bringing the hinge up: nothing captured"),
+        };
+        let wait = std::time::Duration::from_secs(args.wait_boot);
+        let scanner = tokio::select! {
+            up = connect_scanner(&args.lms, baud, variant, wait) => match up {
+                Ok(scanner) => scanner,
+                Err(e) => {
+                    park_hinge(&mut hinge, park_deg).await;
+                    return Err(e);
+                }
             },
-            std::time::Duration::from_secs(args.wait_boot),
-        )
-        .await?;
+            name = signals.recv() => {
+                park_hinge(&mut hinge, park_deg).await;
+                bail!(
+                    "{name} while waiting for the scanner: the hinge is parked at {park_deg:.1}°, \
+                     nothing captured"
+                );
+            }
+        };
+        let (scanner, hinge) = (LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge));
         let mut options = CaptureOptions::new(settings);
         options
             .notes
             .insert("lms".into(), args.lms.display().to_string());
         options.notes.insert("can".into(), can.to_string());
         let mut capturer = Capturer::new(scanner, hinge, options, epoch);
-        capturer.check()?;
-        let info = CorpusInfo::new(
-            capturer.options().software.clone(),
-            capturer.scanner().info(),
-            capturer.hinge().info(),
-            settings,
-            capturer.options().calibration,
-        );
-        let corpus = match lock {
-            Some(lock) => Corpus::open_locked(lock, &info, StoreOptions::default())?,
-            None => Corpus::open_or_create(&args.out, &info, StoreOptions::default())?,
+        let opened = capturer.check().map_err(anyhow::Error::new).and_then(|_| {
+            let info = CorpusInfo::new(
+                capturer.options().software.clone(),
+                capturer.scanner().info(),
+                capturer.hinge().info(),
+                settings,
+                capturer.options().calibration,
+            );
+            Ok(match lock {
+                Some(lock) => Corpus::open_locked(lock, &info, StoreOptions::default())?,
+                None => Corpus::open_or_create(&args.out, &info, StoreOptions::default())?,
+            })
+        });
+        let corpus = match opened {
+            Ok(corpus) => corpus,
+            Err(e) => {
+                // Refused once the hinge is homed (a step too fast for it, a corpus the
+                // settings do not fit): parked before saying so.
+                if let Err(park) = capturer.park().await {
+                    eprintln!("tiltscand: warning: parking the hinge: {park}");
+                }
+                return Err(e);
+            }
         };
         for r in corpus.recover()? {
             match r {
@@ -192,10 +227,9 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         }
         let (stop_tx, mut stop) = watch::channel(false);
         let signals = tokio::spawn(async move {
-            if let Ok(name) = terminated().await {
-                eprintln!("tiltscand: {name}: finishing the scan in flight");
-                stop_tx.send_replace(true);
-            }
+            let name = signals.recv().await;
+            eprintln!("tiltscand: {name}: finishing the scan in flight");
+            stop_tx.send_replace(true);
         });
         let result = capture_all(&mut capturer, &corpus, &mut stop, args.scenes).await;
         signals.abort();

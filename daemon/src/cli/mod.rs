@@ -10,7 +10,6 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Context;
-use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::config::parse_variant;
 use tiltscan_daemon::hinge::{self, Hinge, HingeConfig, Limits};
 use tiltscan_daemon::lms::{LmsConfig, LmsDriver};
@@ -130,20 +129,14 @@ pub async fn connect_hinge(
     Ok((hinge, found))
 }
 
-/// Both devices, connected, as the engine's devices.
-pub async fn connect_devices(
-    lms: &Path,
-    baud: BaudRate,
-    variant: Variant,
-    can_url: &str,
-    hinge: HingeSetup,
-    wait_boot: Duration,
-) -> anyhow::Result<(LmsScanner, PowerCubeHinge<AnyCanBus>, CanUrl)> {
-    // The hinge first: a homing run takes seconds, and the scanner's stream should not be
-    // running (and dropping scans) meanwhile.
-    let (hinge, can) = connect_hinge(can_url, hinge).await?;
-    let scanner = connect_scanner(lms, baud, variant, wait_boot).await?;
-    Ok((LmsScanner::spawn(scanner), PowerCubeHinge::new(hinge), can))
+/// Moves the hinge to its park pitch and waits for it there; a failure is logged (the command
+/// is exiting anyway).
+pub async fn park_hinge(hinge: &mut Hinge<AnyCanBus>, park_deg: f64) {
+    #[allow(clippy::cast_possible_truncation)] // the module works in f32
+    match hinge.move_to(park_deg.to_radians() as f32).await {
+        Ok(_) => tracing::info!(park_deg, "hinge parked"),
+        Err(e) => tracing::warn!(%e, park_deg, "parking the hinge"),
+    }
 }
 
 /// SIGTERM and SIGINT, watched from the moment this is made: until then either kills the
@@ -171,11 +164,6 @@ impl Signals {
             _ = self.int.recv() => "SIGINT",
         }
     }
-}
-
-/// Resolves once SIGINT or SIGTERM arrives.
-pub async fn terminated() -> anyhow::Result<&'static str> {
-    Ok(Signals::new()?.recv().await)
 }
 
 /// The runtime of both drivers' tasks and the engine: one thread.

@@ -8,7 +8,6 @@ use anyhow::Context;
 use tiltscan_daemon::capture::drivers::{LmsScanner, PowerCubeHinge};
 use tiltscan_daemon::capture::{CaptureOptions, Capturer, HingeDevice, ScannerDevice};
 use tiltscan_daemon::config::{Config, LogFormat};
-use tiltscan_daemon::hinge::Hinge;
 use tiltscan_daemon::service::{
     self, CaptureJob, Worker, bind_socket, capture_job, run_job, serve,
 };
@@ -20,8 +19,8 @@ use tokio::time::Instant;
 use tracing::{error, info, warn};
 
 use super::{
-    HingeSetup, Signals, baud_rate, connect_hinge, connect_scanner, runtime, service_boot_wait,
-    variant,
+    HingeSetup, Signals, baud_rate, connect_hinge, connect_scanner, park_hinge, runtime,
+    service_boot_wait, variant,
 };
 
 /// Logs to stderr, human or JSON, at the level `RUST_LOG` names (default `info`). Colours only
@@ -253,16 +252,6 @@ async fn bring_up(
             }
             Err(e)
         }
-    }
-}
-
-/// Moves the hinge to its park pitch and waits for it there; a failure is logged (the service
-/// is exiting anyway).
-async fn park_hinge(hinge: &mut Hinge<AnyCanBus>, park_deg: f64) {
-    #[allow(clippy::cast_possible_truncation)] // the module works in f32
-    match hinge.move_to(park_deg.to_radians() as f32).await {
-        Ok(_) => info!(park_deg, "hinge parked"),
-        Err(e) => warn!(%e, park_deg, "parking the hinge"),
     }
 }
 

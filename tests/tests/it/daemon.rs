@@ -959,6 +959,52 @@ fn a_stop_while_the_service_waits_for_the_scanner_parks_and_exits_0() {
     assert!(!service.socket.exists(), "socket removed at exit");
 }
 
+/// `tiltscand capture` stopped while it waits for the scanner to boot parks the hinge and
+/// says so, instead of dying on the signal where homing left the hinge.
+#[test]
+fn a_capture_stopped_while_it_waits_for_the_scanner_parks_and_says_so() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(15, &["--fault", "lms:stall=60s"]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(tiltscand())
+        .args(["capture", "--lms", &sim.lms, "--can", &sim.can])
+        .args(["--module-id", MODULE, "--wait-boot", "60", "--out"])
+        .arg(dir.path().join("corpus"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        assert!(
+            stderr.read_line(&mut line).unwrap() > 0,
+            "ended before waiting: {seen}"
+        );
+        seen.push_str(&line);
+        if line.contains("waiting for it to boot") {
+            break;
+        }
+    }
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
+    let exit = child.wait().unwrap();
+    assert_eq!(exit.code(), Some(1), "{exit}: {seen}{rest}");
+    assert!(
+        rest.contains(
+            "tiltscand: SIGTERM while waiting for the scanner: the hinge is parked at 0.0°, \
+             nothing captured"
+        ),
+        "{seen}{rest}"
+    );
+}
+
 struct Client {
     read: BufReader<UnixStream>,
     write: UnixStream,
