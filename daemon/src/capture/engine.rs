@@ -237,6 +237,18 @@ impl<S: ScannerDevice, H: HingeDevice> Capturer<S, H> {
         &self.options
     }
 
+    /// What a corpus captured by this capturer records: the software, both devices, the
+    /// capture settings and the calibration.
+    pub fn corpus_info(&self) -> tiltscan_protocol::corpus::CorpusInfo {
+        tiltscan_protocol::corpus::CorpusInfo::new(
+            self.options.software.clone(),
+            self.scanner.info(),
+            self.hinge.info(),
+            self.options.settings,
+            self.options.calibration,
+        )
+    }
+
     /// Replaces the capture settings (between scenes).
     pub fn set_settings(&mut self, settings: CaptureSettings) {
         self.options.settings = settings;

@@ -15,7 +15,6 @@ use tiltscan_daemon::config::{
 };
 use tiltscan_daemon::hinge::{DEFAULT_TOLERANCE_DEG, check_tolerance_deg};
 use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
-use tiltscan_protocol::corpus::CorpusInfo;
 use tiltscan_protocol::outln;
 use tiltscan_protocol::scene::SceneOutcome;
 use tokio::sync::watch;
@@ -183,13 +182,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         options.notes.insert("can".into(), can.to_string());
         let mut capturer = Capturer::new(scanner, hinge, options, epoch);
         let opened = capturer.check().map_err(anyhow::Error::new).and_then(|_| {
-            let info = CorpusInfo::new(
-                capturer.options().software.clone(),
-                capturer.scanner().info(),
-                capturer.hinge().info(),
-                settings,
-                capturer.options().calibration,
-            );
+            let info = capturer.corpus_info();
             Ok(match lock {
                 Some(lock) => Corpus::open_locked(lock, &info, StoreOptions::default())?,
                 None => Corpus::open_or_create(&args.out, &info, StoreOptions::default())?,

@@ -13,7 +13,6 @@ use tiltscan_daemon::service::{
 };
 use tiltscan_daemon::store::{Corpus, CorpusLock};
 use tiltscan_daemon::transport::can::AnyCanBus;
-use tiltscan_protocol::corpus::CorpusInfo;
 use tokio::sync::watch;
 use tokio::time::Instant;
 use tracing::{error, info, warn};
@@ -260,13 +259,7 @@ fn open_corpus<S: ScannerDevice, H: HingeDevice>(
     config: &Config,
     capturer: &Capturer<S, H>,
 ) -> anyhow::Result<Corpus> {
-    let info = CorpusInfo::new(
-        capturer.options().software.clone(),
-        capturer.scanner().info(),
-        capturer.hinge().info(),
-        capturer.options().settings,
-        capturer.options().calibration,
-    );
+    let info = capturer.corpus_info();
     let corpus = match lock {
         Some(lock) => Corpus::open_locked(lock, &info, config.store_options())?,
         None => Corpus::open_or_create(&config.corpus.dir, &info, config.store_options())?,
