@@ -1041,18 +1041,28 @@ fn parse_results(text: &str, path: &Path) -> Result<(Vec<SweepRow>, u64), SweepE
 }
 
 /// A results file's text as parsed by [`parse_numbered`].
-struct Numbered {
+pub(crate) struct Numbered {
     /// Each row with its 1-based line.
-    rows: Vec<(usize, SweepRow)>,
+    pub(crate) rows: Vec<(usize, SweepRow)>,
     /// The bytes of the complete lines (where to cut the file before appending).
-    good: u64,
+    pub(crate) good: u64,
     /// The 1-based line of a last line cut off mid-row (without its line break, not a row),
     /// which is left out.
-    torn: Option<usize>,
+    pub(crate) torn: Option<usize>,
 }
 
 /// [`parse_results`], each row with its 1-based line, and the line of a cut-off last line.
 fn parse_numbered(text: &str, path: &Path) -> Result<Numbered, SweepError> {
+    numbered_rows(text).map_err(|(line, message)| SweepError::Results {
+        path: path.to_path_buf(),
+        line,
+        message,
+    })
+}
+
+/// [`parse_numbered`] without the file: a line that is not a row as its 1-based number and
+/// what is wrong (`report` reads a results file the same way).
+pub(crate) fn numbered_rows(text: &str) -> Result<Numbered, (usize, String)> {
     let mut rows = Vec::new();
     let mut good = 0u64;
     let mut torn = None;
@@ -1078,13 +1088,7 @@ fn parse_numbered(text: &str, path: &Path) -> Result<Numbered, SweepError> {
                 torn = Some(n + 1);
                 break;
             }
-            Err(e) => {
-                return Err(SweepError::Results {
-                    path: path.to_path_buf(),
-                    line: n + 1,
-                    message: e.to_string(),
-                });
-            }
+            Err(e) => return Err((n + 1, e.to_string())),
         }
     }
     Ok(Numbered { rows, good, torn })

@@ -341,34 +341,28 @@ pub fn parse_sweep(text: &str, path: &Path) -> Result<Vec<SweepRow>, ReportError
 /// [`parse_sweep`], and with the run identities of the sweep's grid, each row must be one of
 /// them.
 /// The rows of a results file's `text`, checked, and the line of a last line cut off
-/// (without its line break, and not a row), which is left out.
+/// (without its line break, and not a row), which is left out: read as a resumed sweep reads
+/// it ([`crate::sweep::numbered_rows`]).
 fn parse_rows(
     text: &str,
     path: &Path,
     grid: Option<&std::collections::HashSet<crate::sweep::RowKey>>,
 ) -> Result<(Vec<SweepRow>, Option<usize>), ReportError> {
-    let mut rows = Vec::new();
+    let bad = |line: usize, problem: String| ReportError::SweepLine {
+        path: path.to_path_buf(),
+        line,
+        problem,
+    };
+    let numbered = crate::sweep::numbered_rows(text).map_err(|(line, e)| bad(line, e))?;
     let mut check = RowCheck::new(grid);
-    for (k, line) in text.split_inclusive('\n').enumerate() {
-        let complete = line.ends_with('\n');
-        let line = line.trim();
-        if line.is_empty() {
-            continue;
-        }
-        let bad = |problem: String| ReportError::SweepLine {
-            path: path.to_path_buf(),
-            line: k + 1,
-            problem,
-        };
-        let row: SweepRow = match serde_json::from_str(line) {
-            Ok(row) => row,
-            Err(_) if !complete => return Ok((rows, Some(k + 1))),
-            Err(e) => return Err(bad(e.to_string())),
-        };
-        check.row(k + 1, &row).map_err(bad)?;
+    let mut rows = Vec::with_capacity(numbered.rows.len());
+    for (line, row) in numbered.rows {
+        check
+            .row(line, &row)
+            .map_err(|problem| bad(line, problem))?;
         rows.push(row);
     }
-    Ok((rows, None))
+    Ok((rows, numbered.torn))
 }
 
 /// The check of the rows of a results file, line by line, that `report` makes and a resumed
