@@ -46,8 +46,9 @@ enum Command {
     /// refuses the configuration, variant or password or stays at another rate than `lms.baud`,
     /// a serial adapter that cannot do that rate), and 1 on any other error (a device
     /// not answering, the disk). A stop while the devices come up (the scanner may need 60 s
-    /// after power-up) also exits 0, parking the hinge if it is up; meanwhile the control
-    /// socket answers `status` with the state `starting`.
+    /// after power-up) or the corpus's unfinished scenes are recovered also exits 0, parking
+    /// the hinge if it is up; meanwhile the control socket answers `status` with the state
+    /// `starting`.
     Run(RunArgs),
     /// Ask a running service for a capture, its status or a stop, over its control socket.
     Ctl(cli::ctl::CtlArgs),

@@ -13,6 +13,7 @@ use tiltscan_daemon::service::{
 };
 use tiltscan_daemon::store::{Corpus, CorpusLock};
 use tiltscan_daemon::transport::can::AnyCanBus;
+use tiltscan_protocol::corpus::CorpusInfo;
 use tokio::sync::watch;
 use tokio::time::Instant;
 use tracing::{error, info, warn};
@@ -111,7 +112,8 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     let baud = baud_rate(config.lms.baud).context("config [lms] baud")?;
     let variant = variant(&config.capture.variant)?;
     let settings = config.capture.settings()?;
-    runtime()?.block_on(async {
+    let rt = runtime()?;
+    let code = rt.block_on(async {
         // Before anything that takes time or leaves something behind: from here on a SIGTERM
         // (systemd's stop) or Ctrl-C ends the service cleanly, also while it homes the hinge
         // or waits up to a minute for the scanner to boot.
@@ -131,7 +133,11 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
         let code = start_and_serve(&start, listener, &mut signals).await;
         let _ = std::fs::remove_file(&config.service.socket);
         code
-    })
+    });
+    // Without waiting for a corpus open that a signal cut short and that still waits for the
+    // disk: the store is crash-safe, and the next start recovers what it left.
+    rt.shutdown_background();
+    code
 }
 
 /// What the service is started with.
@@ -239,35 +245,54 @@ async fn bring_up(
     let checked = capturer
         .check()
         .map_err(anyhow::Error::new)
-        .and_then(|_| Ok(config.check_hinge_limits(start.path, &capturer.hinge().info())?))
-        .and_then(|()| open_corpus(lock, config, &capturer));
-    match checked {
-        Ok(corpus) => Ok(Some((capturer, corpus))),
-        Err(e) => {
+        .and_then(|_| Ok(config.check_hinge_limits(start.path, &capturer.hinge().info())?));
+    let opened = match checked {
+        Ok(()) => tokio::select! {
+            opened = open_corpus(lock, config, capturer.corpus_info()) => opened.map(Some),
+            name = signals.recv() => {
+                info!(signal = name, "stopped while opening the corpus; parking the hinge and exiting");
+                Ok(None)
+            }
+        },
+        Err(e) => Err(e),
+    };
+    match opened {
+        Ok(Some(corpus)) => Ok(Some((capturer, corpus))),
+        other => {
             // The hinge is up: leave it parked (a park pitch outside its limits is refused
             // here, and stays where it is).
-            if let Err(park) = capturer.park().await {
-                warn!(e = %park, "parking the hinge");
+            match capturer.park().await {
+                Ok(()) => info!(park_deg = config.hinge.park_deg, "hinge parked"),
+                Err(park) => warn!(e = %park, "parking the hinge"),
             }
-            Err(e)
+            other.map(|_| None)
         }
     }
 }
 
-fn open_corpus<S: ScannerDevice, H: HingeDevice>(
+/// Opens (or creates) the corpus and recovers the scenes a crash left unfinished, on one of
+/// tokio's blocking threads: recovery reads every `.partial` scene and fsyncs, which on a slow
+/// SD card takes long enough that `status` on the single-threaded runtime would time out.
+async fn open_corpus(
     lock: Option<CorpusLock>,
     config: &Config,
-    capturer: &Capturer<S, H>,
+    info: CorpusInfo,
 ) -> anyhow::Result<Corpus> {
-    let info = capturer.corpus_info();
-    let corpus = match lock {
-        Some(lock) => Corpus::open_locked(lock, &info, config.store_options())?,
-        None => Corpus::open_or_create(&config.corpus.dir, &info, config.store_options())?,
+    let dir = config.corpus.dir.clone();
+    let options = config.store_options();
+    let open = move || -> anyhow::Result<Corpus> {
+        let corpus = match lock {
+            Some(lock) => Corpus::open_locked(lock, &info, options)?,
+            None => Corpus::open_or_create(&dir, &info, options)?,
+        };
+        for r in corpus.recover()? {
+            service::log_recovered(&r, "a crash");
+        }
+        Ok(corpus)
     };
-    for r in corpus.recover()? {
-        service::log_recovered(&r, "a crash");
-    }
-    Ok(corpus)
+    tokio::task::spawn_blocking(open)
+        .await
+        .unwrap_or_else(|e| Err(anyhow::anyhow!("the thread opening the corpus failed: {e}")))
 }
 
 async fn serve_until_signal<S: ScannerDevice + 'static, H: HingeDevice + 'static>(

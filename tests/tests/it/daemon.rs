@@ -853,6 +853,16 @@ impl Service {
         service
     }
 
+    /// `tiltscand ctl --socket SOCKET ARGS...`.
+    fn ctl(&self, args: &[&str]) -> Output {
+        Command::new(tiltscand())
+            .args(["ctl", "--socket"])
+            .arg(&self.socket)
+            .args(args)
+            .output()
+            .unwrap()
+    }
+
     /// The service started on the simulator, its log (JSON lines) to `stderr`.
     fn spawn(sim: &Sim, dir: &Path, stderr: Stdio) -> Self {
         let socket = dir.join("control.sock");
@@ -905,36 +915,9 @@ fn a_stop_while_the_service_waits_for_the_scanner_parks_and_exits_0() {
     let sim = Sim::start(14, &["--fault", "lms:stall=60s"]);
     let dir = tempfile::tempdir().unwrap();
     let mut service = Service::spawn(&sim, dir.path(), Stdio::piped());
-    let (lines_tx, lines) = std::sync::mpsc::channel();
-    let stderr = service.child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines() {
-            let Ok(line) = line else { break };
-            if lines_tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut log = Vec::new();
-    let until = |what: &str, log: &mut Vec<String>| loop {
-        let line = lines
-            .recv_timeout(Duration::from_secs(30))
-            .unwrap_or_else(|e| panic!("no {what:?} in the log ({e}): {log:#?}"));
-        let found = line.contains(what);
-        log.push(line);
-        if found {
-            return;
-        }
-    };
-    until("waiting for it to boot", &mut log);
-    let ctl = |args: &[&str]| {
-        Command::new(tiltscand())
-            .args(["ctl", "--socket"])
-            .arg(&service.socket)
-            .args(args)
-            .output()
-            .unwrap()
-    };
+    let mut log = Log::follow(&mut service.child);
+    log.until("waiting for it to boot");
+    let ctl = |args: &[&str]| service.ctl(args);
     let status = ctl(&["status"]);
     let text = String::from_utf8_lossy(&status.stdout);
     assert!(
@@ -953,10 +936,146 @@ fn a_stop_while_the_service_waits_for_the_scanner_parks_and_exits_0() {
         .status()
         .unwrap();
     assert!(kill.success());
-    until("hinge parked", &mut log);
+    log.until("hinge parked");
     let exit = service.child.wait().unwrap();
-    assert!(exit.success(), "{exit}: {log:#?}");
+    assert!(exit.success(), "{exit}: {:#?}", log.seen);
     assert!(!service.socket.exists(), "socket removed at exit");
+}
+
+/// A service's log, line by line as it comes (read on a thread of its own).
+struct Log {
+    lines: std::sync::mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Log {
+    /// Follows the stderr of `child`, which must have been spawned with it piped.
+    fn follow(child: &mut Child) -> Self {
+        let (lines_tx, lines) = std::sync::mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                if lines_tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            lines,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Reads lines until one contains `what` (30 s at most for each line).
+    fn until(&mut self, what: &str) {
+        loop {
+            let line = self
+                .lines
+                .recv_timeout(Duration::from_secs(30))
+                .unwrap_or_else(|e| panic!("no {what:?} in the log ({e}): {:#?}", self.seen));
+            let found = line.contains(what);
+            self.seen.push(line);
+            if found {
+                return;
+            }
+        }
+    }
+}
+
+/// A service started on a corpus with a scene left `.partial` whose recovery waits for the
+/// disk: a FIFO, which the recovery's read waits on for as long as the test holds its writing
+/// end open, as it would on a slow or stalled card. Returns the service, its log, and the
+/// writing end, once the recovery is waiting on it.
+fn service_recovering_from_a_stalled_disk(sim: &Sim, dir: &Path) -> (Service, Log, std::fs::File) {
+    let scenes = dir.join("corpus").join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    let fifo = scenes.join("000001.scan.partial");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let mut service = Service::spawn(sim, dir, Stdio::piped());
+    let log = Log::follow(&mut service.child);
+    // Opening a FIFO to write waits for its reader: the recovery.
+    let (opened_tx, opened) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = opened_tx.send(std::fs::OpenOptions::new().write(true).open(&fifo));
+    });
+    let writer = opened
+        .recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|e| {
+            panic!(
+                "the service never read the partial scene ({e}): {:#?}",
+                log.seen
+            )
+        })
+        .unwrap();
+    (service, log, writer)
+}
+
+/// The recovery of scenes a crash left unfinished reads and fsyncs on a thread of its own: on
+/// a card slow enough that it takes long, `status` still answers (`starting`) instead of
+/// timing out, and the service is ready once the recovery is done.
+#[test]
+fn the_service_answers_while_its_recovery_waits_for_the_disk() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(16, &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let (mut service, mut log, writer) = service_recovering_from_a_stalled_disk(&sim, dir.path());
+    let status = service.ctl(&["status"]);
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success() && text.starts_with("state      starting\n"),
+        "{text}{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    // The disk answers: an empty file, a scene whose header never reached it. (The FIFO is
+    // replaced first, because the recovery opens the file again to judge the damage.)
+    let fifo = dir.path().join("corpus/scenes/000001.scan.partial");
+    let empty = dir.path().join("empty");
+    std::fs::write(&empty, b"").unwrap();
+    std::fs::rename(&empty, &fifo).unwrap();
+    drop(writer);
+    log.until("removed a scene left unfinished whose header never reached the disk");
+    log.until("tiltscand ready");
+    let status = service.ctl(&["status"]);
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success() && text.starts_with("state      idle\n"),
+        "{text}"
+    );
+    let kill = Command::new("kill")
+        .args(["-TERM", &service.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let exit = service.child.wait().unwrap();
+    assert!(exit.success(), "{exit}: {:#?}", log.seen);
+}
+
+/// SIGTERM while the recovery waits for the disk parks the hinge and exits 0 at once, without
+/// waiting for the recovery (which the next start does again).
+#[test]
+fn a_stop_while_the_recovery_waits_for_the_disk_parks_and_exits_0() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(17, &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let (mut service, mut log, _writer) = service_recovering_from_a_stalled_disk(&sim, dir.path());
+    let kill = Command::new("kill")
+        .args(["-TERM", &service.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    log.until("stopped while opening the corpus");
+    log.until("hinge parked");
+    let exit = service.child.wait().unwrap();
+    assert!(exit.success(), "{exit}: {:#?}", log.seen);
+    assert!(!service.socket.exists(), "socket removed at exit");
+    assert!(
+        dir.path()
+            .join("corpus/scenes/000001.scan.partial")
+            .exists(),
+        "left for the next start to recover"
+    );
 }
 
 /// `tiltscand capture` stopped while it waits for the scanner to boot parks the hinge and
