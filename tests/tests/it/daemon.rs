@@ -931,15 +931,20 @@ fn a_stop_while_the_service_waits_for_the_scanner_parks_and_exits_0() {
         !refused.status.success() && err.contains("the service is still starting"),
         "{err}"
     );
-    let kill = Command::new("kill")
-        .args(["-TERM", &service.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&service.child);
     log.until("hinge parked");
     let exit = service.child.wait().unwrap();
     assert!(exit.success(), "{exit}: {:#?}", log.seen);
     assert!(!service.socket.exists(), "socket removed at exit");
+}
+
+/// Sends SIGTERM to `child`, as systemd's stop does.
+fn sigterm(child: &Child) {
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
 }
 
 /// A service's log, line by line as it comes (read on a thread of its own).
@@ -1043,11 +1048,7 @@ fn the_service_answers_while_its_recovery_waits_for_the_disk() {
         status.status.success() && text.starts_with("state      idle\n"),
         "{text}"
     );
-    let kill = Command::new("kill")
-        .args(["-TERM", &service.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&service.child);
     let exit = service.child.wait().unwrap();
     assert!(exit.success(), "{exit}: {:#?}", log.seen);
 }
@@ -1060,11 +1061,7 @@ fn a_stop_while_the_recovery_waits_for_the_disk_parks_and_exits_0() {
     let sim = Sim::start(17, &[]);
     let dir = tempfile::tempdir().unwrap();
     let (mut service, mut log, _writer) = service_recovering_from_a_stalled_disk(&sim, dir.path());
-    let kill = Command::new("kill")
-        .args(["-TERM", &service.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&service.child);
     log.until("stopped while opening the corpus");
     log.until("hinge parked");
     let exit = service.child.wait().unwrap();
@@ -1106,11 +1103,7 @@ fn a_capture_stopped_while_it_waits_for_the_scanner_parks_and_says_so() {
             break;
         }
     }
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    sigterm(&child);
     let mut rest = String::new();
     std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
     let exit = child.wait().unwrap();
@@ -1347,11 +1340,7 @@ fn the_service_over_its_control_socket() {
         assert!(started.elapsed() < Duration::from_secs(30), "no scan: {s}");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let status = Command::new("kill")
-        .args(["-TERM", &service.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    sigterm(&service.child);
     let exit = service.child.wait().unwrap();
     assert!(exit.success(), "{exit}");
     let waited = waiting.wait_with_output().unwrap();
