@@ -5,6 +5,7 @@ use std::ffi::OsStr;
 use std::process::{Command, Output};
 
 mod cli;
+mod examples;
 mod features;
 mod hostile;
 mod malformed;
