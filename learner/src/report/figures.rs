@@ -197,7 +197,14 @@ pub fn topics(run: &RunData) -> Figure {
     let plot_w = bar * order.len() as f64 + gap * groups.len().saturating_sub(1) as f64;
     let (left, top, plot_h): (f64, f64, f64) = (60.0, 50.0, 240.0);
     let legend_rows = topics.min(30);
-    let width = (left + plot_w.max(360.0) + 120.0).ceil() as u32;
+    let entries: Vec<(String, String)> = (0..legend_rows)
+        .map(|t| (category(t).to_string(), topic_label(run, t)))
+        .collect();
+    let legend_w = entries
+        .iter()
+        .map(|(_, label)| 16.0 + text_width(label, 11.0))
+        .fold(100.0, f64::max);
+    let width = (left + plot_w.max(360.0) + 20.0 + legend_w).ceil() as u32;
     let x_of = |pos: usize| -> f64 {
         let group = groups.iter().take_while(|g| g.end <= pos).count();
         left + pos as f64 * bar + group.min(groups.len().saturating_sub(1)) as f64 * gap
@@ -248,9 +255,6 @@ pub fn topics(run: &RunData) -> Figure {
             stats::Grouping::ByTopic => "segments, grouped by LDA topic (no ground truth)",
         },
     );
-    let entries: Vec<(String, String)> = (0..legend_rows)
-        .map(|t| (category(t).to_string(), format!("topic {t}")))
-        .collect();
     legend(&mut svg, left + plot_w.max(360.0) + 16.0, top, &entries);
     Figure {
         name: "topics".into(),
@@ -280,10 +284,42 @@ const SCENE_ROWS: usize = 130;
 const SCENE_MARGIN: f64 = 0.6;
 const SCENE_CELL: f64 = 2.0;
 
+/// The part of the front view (`u = −y`, `v = z`, metres) a scene figure shows: `framed`'s
+/// points with `margin` around them, but not below the lowest of `all` (the floor): nothing is
+/// drawn there. `(u0, u1, v0, v1)`.
+fn scene_view(
+    all: &[(usize, [f32; 3])],
+    framed: &[(usize, [f32; 3])],
+    margin: f64,
+) -> (f64, f64, f64, f64) {
+    let (u0, u1, v0, v1) = framed.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(u0, u1, v0, v1), (_, p)| {
+            let (u, v) = (-f64::from(p[1]), f64::from(p[2]));
+            (u0.min(u), u1.max(u), v0.min(v), v1.max(v))
+        },
+    );
+    let lowest = all
+        .iter()
+        .map(|(_, p)| f64::from(p[2]))
+        .fold(f64::INFINITY, f64::min);
+    (
+        u0 - margin,
+        u1 + margin,
+        (v0 - margin).max(lowest.min(v0)),
+        v1 + margin,
+    )
+}
+
 /// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
-/// right, z up), framed on its segments, each point coloured by its topic (named by the class
-/// most of the topic's segments have, with truth), background grey; the nearest point
-/// (smallest x) wins each cell.
+/// right, z up), framed on its segments (down to the floor, spare rows above), each point
+/// coloured by its topic (named by the class most of the topic's segments have, with truth),
+/// background grey; the nearest point (smallest x) wins each cell.
 pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     let (left, top) = (10.0, 34.0);
     let (plot_w, plot_h) = (
@@ -322,24 +358,7 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     } else {
         (&labelled, SCENE_MARGIN)
     };
-    let bounds = framed.iter().fold(
-        (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ),
-        |(u0, u1, v0, v1), (_, p)| {
-            let (u, v) = (-f64::from(p[1]), f64::from(p[2]));
-            (u0.min(u), u1.max(u), v0.min(v), v1.max(v))
-        },
-    );
-    let bounds = (
-        bounds.0 - margin,
-        bounds.1 + margin,
-        bounds.2 - margin,
-        bounds.3 + margin,
-    );
+    let bounds = scene_view(&finite, framed, margin);
     let mut used: Vec<Option<u16>> = Vec::new();
     if finite.is_empty() {
         svg.text(
@@ -355,8 +374,10 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         let m = ((u1 - u0) / SCENE_COLS as f64)
             .max((v1 - v0) / SCENE_ROWS as f64)
             .max(1e-6);
+        // Centred across; spare rows go above, where the walls are: below the segments' lowest
+        // point (and the margin) is the floor, which background removal took, and nothing else.
         let pad_u = (SCENE_COLS as f64 - (u1 - u0) / m) / 2.0;
-        let pad_v = (SCENE_ROWS as f64 - (v1 - v0) / m) / 2.0;
+        let pad_v = SCENE_ROWS as f64 - (v1 - v0) / m;
         let mut depth = vec![f32::INFINITY; SCENE_COLS * SCENE_ROWS];
         let mut colour: Vec<Option<Option<u16>>> = vec![None; SCENE_COLS * SCENE_ROWS];
         for (i, p) in &finite {
@@ -418,10 +439,7 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         .map(|t| match t {
             Some(t) => (
                 category(usize::from(*t)).to_string(),
-                match topic_class(run, usize::from(*t)) {
-                    Some(class) => format!("topic {t}: {class}"),
-                    None => format!("topic {t}"),
-                },
+                topic_label(run, usize::from(*t)),
             ),
             None => (BACKGROUND.to_string(), "background".to_string()),
         })
@@ -445,6 +463,15 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
 }
 
 /// The true class most of the segments of `topic` have, when the run has truth.
+/// A topic's name in a legend: `topic 3: chair`, named by [`topic_class`], or `topic 3` without
+/// truth.
+fn topic_label(run: &RunData, topic: usize) -> String {
+    match topic_class(run, topic) {
+        Some(class) => format!("topic {topic}: {class}"),
+        None => format!("topic {topic}"),
+    }
+}
+
 fn topic_class(run: &RunData, topic: usize) -> Option<&str> {
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for s in run.segments.iter().filter(|s| s.lda == topic) {
@@ -1624,6 +1651,28 @@ mod tests {
             |name: &str, points| super::scene(&run, &scene(name, points), "x".into()).caption;
         assert!(caption("a.scan", 1).starts_with("a.scan: 1 point, 1 segment, coloured"));
         assert!(caption("b.scan", 5).starts_with("b.scan: 5 points, 2 segments, coloured"));
+    }
+
+    #[test]
+    fn a_scene_is_framed_on_its_segments_but_not_below_the_floor() {
+        // A floor at z = 0 from y = -5 to 5, a segment from z = 0.1 to 1.0 at y = 0 .. 0.5.
+        let floor: Vec<(usize, [f32; 3])> =
+            (0..11).map(|i| (i, [2.0, i as f32 - 5.0, 0.0])).collect();
+        let object = vec![(11, [2.0, 0.0, 0.1]), (12, [2.0, 0.5, 1.0])];
+        let all: Vec<_> = floor.iter().chain(&object).copied().collect();
+        let (u0, u1, v0, v1) = scene_view(&all, &object, 0.6);
+        assert!(
+            (u0 - -1.1).abs() < 1e-6 && (u1 - 0.6).abs() < 1e-6,
+            "{u0} {u1}"
+        );
+        assert!(
+            (v0 - 0.0).abs() < 1e-6,
+            "down to the floor, not 0.6 m below the object: {v0}"
+        );
+        assert!((v1 - 1.6).abs() < 1e-6, "{v1}");
+        // With a segment the lowest point, the view starts at it: nothing would be drawn below.
+        let (_, _, v0, _) = scene_view(&object, &object, 0.6);
+        assert!((v0 - 0.1).abs() < 1e-6, "{v0}");
     }
 
     #[test]
