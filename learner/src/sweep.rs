@@ -256,12 +256,34 @@ pub struct Grid {
     /// setting is taken once per value, dropping the words found in more than that fraction
     /// of the segments; 1 keeps every word (the thesis). Empty (the default): the `--config`
     /// value (0.7 unless set), and rows without a threshold.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "given_non_empty"
+    )]
     pub max_document_frequencies: Vec<f64>,
     /// LDA seeds: every LDA run is repeated once per seed. Empty (the default): one run per
     /// prior pair, with the `--config` seed, and rows without a seed.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "given_non_empty"
+    )]
     pub seeds: Vec<u64>,
+}
+
+/// A list whose absence means something (the `--config` value): given, it must hold a value,
+/// or `seeds = []` would quietly run as if the key were left out.
+fn given_non_empty<'de, D, T>(deserializer: D) -> Result<Vec<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de>,
+{
+    let values = Vec::<T>::deserialize(deserializer)?;
+    if values.is_empty() {
+        return Err(serde::de::Error::custom(
+            "empty; give at least one value, or leave the key out for the --config value",
+        ));
+    }
+    Ok(values)
 }
 
 impl Default for Grid {
@@ -1896,6 +1918,16 @@ mod tests {
                 .to_string()
                 .contains("alphas: empty")
         );
+        // Lists whose absence means "the --config value" are refused empty too, not run as if
+        // left out.
+        for key in ["seeds", "max_document_frequencies"] {
+            std::fs::write(&path, format!("{key} = []\n")).unwrap();
+            let e = Grid::read(&path).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("{key} = []")) && e.contains("empty"),
+                "{e}"
+            );
+        }
         std::fs::write(&path, "types = [2]\nsupports = [0.2]\nrasters = [3]\n").unwrap();
         let g = Grid::read(&path).unwrap();
         assert_eq!(g.feature_sets().len(), 11);
