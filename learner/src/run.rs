@@ -30,7 +30,7 @@ use crate::method::{self, Bags, Evaluation, MethodError, PrepareParams, Prepared
 use crate::model::{self, ModelFile, TrainingRecord, VocabularyRef};
 use crate::normals::NormalParams;
 use crate::report::data::{
-    Accuracy, ClassSimilarityRow, RunData, RunSettings, ScenePoints, SegmentRow,
+    Accuracy, ClassSimilarityRow, MethodScores, RunData, RunSettings, ScenePoints, SegmentRow,
 };
 use crate::segment::SegmentParams;
 use crate::similarity;
@@ -663,6 +663,14 @@ fn run_data(
             .iter()
             .map(|(k, v)| (k.clone(), v.percent_correct / 100.0))
             .collect(),
+        scores: std::iter::once(("lda".to_owned(), MethodScores::of(s)))
+            .chain(
+                evaluation
+                    .hclust_scores
+                    .iter()
+                    .map(|(k, v)| (k.clone(), MethodScores::of(v))),
+            )
+            .collect(),
     });
     let topics = point_topics(prepared, bags, evaluation);
     let scenes = prepared
@@ -713,6 +721,8 @@ fn run_data(
             iterations: config.lda.iterations,
             seed: config.seed,
             chains: config.lda.chains,
+            burn_in: Some(config.lda.burn_in),
+            max_document_frequency: Some(config.max_document_frequency.unwrap_or(1.0)),
         },
         segments,
         similarity,

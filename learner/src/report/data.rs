@@ -75,6 +75,13 @@ pub struct RunSettings {
     /// Gibbs chains trained, the most likely kept (runs written before chains existed had one).
     #[serde(default = "one_chain")]
     pub chains: usize,
+    /// Gibbs sweeps before the samples are kept; `None` in runs written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub burn_in: Option<usize>,
+    /// Stop words: words in more than this fraction of the segments were dropped (1: every
+    /// word kept); `None` in runs written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_document_frequency: Option<f64>,
 }
 
 fn one_chain() -> usize {
@@ -118,6 +125,36 @@ pub struct Accuracy {
     pub lda: f64,
     /// The baseline's accuracy per linkage name, fractions in 0..1.
     pub hclust: BTreeMap<String, f64>,
+    /// Every score of each method (`lda` and the linkage names), as `run` prints them; empty
+    /// in runs written before they were recorded.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub scores: BTreeMap<String, MethodScores>,
+}
+
+/// One method's scores against the truth.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct MethodScores {
+    /// Segments right after the best one-to-one matching of clusters to classes (0..1).
+    pub accuracy: f64,
+    /// Segments in their cluster's most frequent class (0..1; two clusters may stand for one
+    /// class): never below `accuracy`.
+    pub purity: f64,
+    /// Adjusted Rand index (1: the same partition; about 0: chance).
+    pub adjusted_rand_index: f64,
+    /// Normalised mutual information (arithmetic mean of the entropies; 0..1).
+    pub normalized_mutual_information: f64,
+}
+
+impl MethodScores {
+    /// The scores of `s`, with its percentages as fractions.
+    pub fn of<L>(s: &crate::evaluate::Score<L>) -> Self {
+        Self {
+            accuracy: s.percent_correct / 100.0,
+            purity: s.purity / 100.0,
+            adjusted_rand_index: s.adjusted_rand_index,
+            normalized_mutual_information: s.normalized_mutual_information,
+        }
+    }
 }
 
 /// One scene's points and the topic of each, for the per-scene image.
@@ -186,6 +223,10 @@ pub struct Summary {
     pub lda_accuracy: Option<f64>,
     /// The baseline's accuracy per linkage (0..1); each `None` without ground truth.
     pub hclust_accuracy: BTreeMap<String, Option<f64>>,
+    /// Every score of each method (`lda` and the linkage names: accuracy, purity, ARI, NMI);
+    /// empty without ground truth, and for runs written before they were recorded.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub scores: BTreeMap<String, MethodScores>,
     /// Mean intra-class intersection; `None` without ground truth.
     pub intra: Option<f64>,
     /// Inter-class intersection of the most similar pair of classes; `None` without truth.

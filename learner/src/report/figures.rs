@@ -1173,6 +1173,8 @@ mod tests {
                 iterations: 1,
                 seed: 0,
                 chains: 1,
+                burn_in: None,
+                max_document_frequency: None,
             },
             segments,
             similarity,

@@ -453,6 +453,11 @@ pub fn summary(inputs: &Inputs) -> Summary {
         classes: run.classes,
         lda_accuracy: run.accuracy.as_ref().map(|a| a.lda),
         hclust_accuracy: hclust,
+        scores: run
+            .accuracy
+            .as_ref()
+            .map(|a| a.scores.clone())
+            .unwrap_or_default(),
         intra: run.class_similarity.map(|c| c.intra),
         inter: run.class_similarity.map(|c| c.inter),
         ratio: run.class_similarity.map(|c| c.ratio),

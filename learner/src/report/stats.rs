@@ -517,6 +517,8 @@ mod tests {
                 iterations: 10,
                 seed: 1,
                 chains: 1,
+                burn_in: None,
+                max_document_frequency: None,
             },
             segments,
             similarity: vec![],
@@ -818,7 +820,7 @@ mod props {
                 corpus: "p".into(),
                 classes: 4,
                 settings: RunSettings { kind: 2, support: 0.2, raster: 3, levels: 13, alpha: 0.1,
-                    beta: 0.1, topics: 1, iterations: 1, seed: 0, chains: 1 },
+                    beta: 0.1, topics: 1, iterations: 1, seed: 0, chains: 1, burn_in: None, max_document_frequency: None },
                 segments: truths.iter().enumerate().map(|(i, t)| SegmentRow {
                     scene: format!("{}", i % 3), index: i, points: 1,
                     truth: t.map(|c| format!("c{c}")), lda: 0, theta: vec![1.0],

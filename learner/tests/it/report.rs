@@ -118,6 +118,8 @@ pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
             iterations: 200,
             seed,
             chains: 1,
+            burn_in: Some(300),
+            max_document_frequency: Some(0.7),
         },
         segments: segments.into_iter().map(|(_, s)| s).collect(),
         similarity,
@@ -133,6 +135,7 @@ pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
                 .zip([0.5, 0.625, 0.75])
                 .map(|(l, a)| (l.to_string(), a))
                 .collect(),
+            scores: Default::default(),
         }),
         scenes: points_of,
         damaged_scenes: Vec::new(),

@@ -770,6 +770,28 @@ fn learn_cli_run_classify_and_report() {
         let expected = t.outcome.evaluation.hclust_scores[linkage].percent_correct / 100.0;
         assert!((a - expected).abs() < 1e-9, "{linkage}: {a} vs {expected}");
     }
+    // Every score run prints, for each method, and the settings that shaped the words.
+    let ev = &t.outcome.evaluation;
+    let printed = std::iter::once(("lda", ev.lda_score.as_ref().unwrap()))
+        .chain(ev.hclust_scores.iter().map(|(k, v)| (k.as_str(), v)));
+    for (method, score) in printed {
+        let s = &summary["scores"][method];
+        let close = |key: &str, x: f64| {
+            let got = s[key]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{method} {key} in {text}"));
+            assert!((got - x).abs() < 1e-9, "{method} {key}: {got} vs {x}");
+        };
+        close("accuracy", score.percent_correct / 100.0);
+        close("purity", score.purity / 100.0);
+        close("adjusted_rand_index", score.adjusted_rand_index);
+        close(
+            "normalized_mutual_information",
+            score.normalized_mutual_information,
+        );
+    }
+    assert_eq!(summary["settings"]["burn_in"], 300, "{text}");
+    assert_eq!(summary["settings"]["max_document_frequency"], 0.7, "{text}");
     // The typed summary reads it too.
     let typed: Summary = serde_json::from_str(&text).unwrap();
     assert_eq!(typed.segments, t.outcome.prepared.segments.len());
