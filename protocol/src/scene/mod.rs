@@ -17,13 +17,16 @@
 //! record kinds, which this reader skips after checking their CRC.
 //!
 //! The writer appends whole records and nothing else, so a file cut at any byte reads back as
-//! the records before the cut plus a [`Tail::Truncated`] naming the offset. The policy that
-//! makes files crash-safe on disk (write `.partial`, fsync, rename, fsync the directory) is the
-//! daemon's; this module only defines the bytes.
+//! the records before the cut plus a [`Tail::Truncated`] naming the offset. A file cut inside
+//! its header, or whose first blocks a power cut lost, is told from a file of other content by
+//! [`SceneReader::open`] ([`HeaderDamage`]). The policy that makes files crash-safe on disk
+//! (write `.partial`, fsync, rename, fsync the directory) is the daemon's; this module only
+//! defines the bytes.
 
 pub mod geometry;
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::io::{self, Read, Write};
 
 use serde::{Deserialize, Serialize};
@@ -420,45 +423,250 @@ fn decode<'a, T: Deserialize<'a>>(kind: u8, payload: &'a [u8]) -> Result<T, Trun
     }
 }
 
-impl<R: Read> SceneReader<R> {
-    /// Reads the magic, version and header; fails only if there is no usable header.
-    pub fn new(mut inner: R) -> Result<Self, SceneError> {
-        let mut pre = [0u8; PREAMBLE_LEN as usize];
-        let got = read_exact_or_eof(&mut inner, &mut pre)
-            .map_err(|source| SceneError::Io { offset: 0, source })?;
-        if got < MAGIC.len() || pre[..8] != MAGIC {
-            return Err(SceneError::BadMagic);
+/// What kind of damage the start of a scene file shows when it holds no usable header, for the
+/// kinds a crash or a full disk can leave there ([`SceneReader::open`] finds it). A start that
+/// shows none of them (the file is of other content, of a newer version, or its header record
+/// passes its checksum but does not decode or is of another kind, or it cannot be read) is no
+/// crash's doing: [`HeaderError::damage`] is `None` for it.
+///
+/// Two families, which callers may treat differently:
+///
+/// - *Cut off* ([`HeaderDamage::is_cut_off`]): [`Empty`](HeaderDamage::Empty),
+///   [`TornMagic`](HeaderDamage::TornMagic), [`TornVersion`](HeaderDamage::TornVersion),
+///   [`TornRecord`](HeaderDamage::TornRecord). The file ends before its header does and holds
+///   the first bytes of a header and nothing else: what a writer of this format leaves when it
+///   is killed, or its disk fills up, as its scene starts ([`SceneWriter`] appends, one whole
+///   record per write, so a file it wrote is always a prefix of what it meant to write).
+/// - *Lost blocks*: [`Zeros`](HeaderDamage::Zeros), [`BadCrc`](HeaderDamage::BadCrc),
+///   [`BadLength`](HeaderDamage::BadLength). The file is long enough but its first bytes are not
+///   the ones written: what a power cut or a system crash can leave on a file system that kept
+///   the file's size but not (all of) its data, which reads back as zero bytes or as stale
+///   content. The same bytes can have other causes, too (a damaged card, another writer).
+///
+/// Deliberately not `#[non_exhaustive]`: every caller decides for each kind, and a new kind
+/// must make each of them decide again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum HeaderDamage {
+    /// The file is empty: none of its writes reached the file.
+    Empty,
+    /// The file ends inside the magic bytes: it holds their first 1 to 7 bytes.
+    TornMagic,
+    /// The file ends inside the format version, after the whole magic.
+    TornVersion,
+    /// The file ends inside the header record (its length field, its payload or its checksum),
+    /// after the whole preamble; the reader's [`Truncation::Torn`].
+    TornRecord,
+    /// The file holds only zero bytes (one or more): its first writes never reached the disk,
+    /// where the file system had reserved blocks for them.
+    Zeros,
+    /// The header record does not match its checksum; the reader's [`Truncation::BadCrc`].
+    BadCrc,
+    /// The header record's length field is zero or above [`MAX_RECORD_LEN`] (a zeroed or stale
+    /// block); the reader's [`Truncation::BadLength`], with the length found.
+    BadLength(u32),
+}
+
+impl HeaderDamage {
+    /// The kind of damage a header record shows when the reader stopped at it for `reason`,
+    /// if it is one a crash can leave.
+    fn of_record(reason: &Truncation) -> Option<Self> {
+        match reason {
+            Truncation::Torn => Some(Self::TornRecord),
+            Truncation::BadCrc => Some(Self::BadCrc),
+            Truncation::BadLength(len) => Some(Self::BadLength(*len)),
+            Truncation::BadPayload { .. } | Truncation::OutOfOrder(_) | Truncation::Io(_) => None,
         }
-        if got < pre.len() {
-            return Err(SceneError::BadHeader {
+    }
+
+    /// Whether the file is cut off before the end of its header, holding the first bytes of
+    /// one and nothing else: what a writer killed, or stopped by a full disk, as its scene
+    /// starts leaves (the first family in [`HeaderDamage`]'s description).
+    pub fn is_cut_off(self) -> bool {
+        match self {
+            Self::Empty | Self::TornMagic | Self::TornVersion | Self::TornRecord => true,
+            Self::Zeros | Self::BadCrc | Self::BadLength(_) => false,
+        }
+    }
+
+    /// The byte offset the damage is at: 0 for the kinds found at the magic, 8 for the version
+    /// and 12 for the header record. The [`SceneError::BadHeader`] offset, for the kinds it
+    /// reports.
+    pub fn offset(self) -> u64 {
+        match self {
+            Self::Empty | Self::TornMagic | Self::Zeros => 0,
+            Self::TornVersion => MAGIC.len() as u64,
+            Self::TornRecord | Self::BadCrc | Self::BadLength(_) => PREAMBLE_LEN,
+        }
+    }
+}
+
+/// For the kinds found after the magic, the reader's reason, as in [`SceneError::BadHeader`]
+/// ([`Truncation::Torn`]'s for the version, too).
+impl fmt::Display for HeaderDamage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Empty => f.write_str("the file is empty"),
+            Self::TornMagic => f.write_str("the file ends inside its magic bytes (torn write)"),
+            Self::Zeros => f.write_str("the file holds only zero bytes"),
+            Self::TornVersion | Self::TornRecord => Truncation::Torn.fmt(f),
+            Self::BadCrc => Truncation::BadCrc.fmt(f),
+            Self::BadLength(len) => Truncation::BadLength(*len).fmt(f),
+        }
+    }
+}
+
+/// Why [`SceneReader::open`] found no usable header: the reader's error, and the kind of
+/// damage the start of the file shows.
+#[derive(Debug, thiserror::Error)]
+#[error("{error}")]
+#[non_exhaustive]
+pub struct HeaderError {
+    /// The error [`SceneReader::new`] returns for the same bytes.
+    pub error: SceneError,
+    /// The kind of damage, when it is one a crash or a full disk can leave; `None` for a file
+    /// of other content, a newer version, a header record that passes its checksum but does
+    /// not decode or is of another kind, or a read error.
+    pub damage: Option<HeaderDamage>,
+}
+
+/// The magic, version and header record at the start of a stream.
+struct Start {
+    header: SceneHeader,
+    version: (u16, u16),
+    /// The header record's length in the file.
+    len: u64,
+}
+
+/// Why a stream's start holds no usable header, as far as its preamble and header record tell.
+enum NoStart {
+    /// Damage a crash can leave, of this kind.
+    Damaged(SceneError, HeaderDamage),
+    /// Only zero bytes where the magic should be ([`SceneError::BadMagic`]):
+    /// [`HeaderDamage::Zeros`] if the rest of the stream is zero bytes too, other content if not.
+    ZeroMagic,
+    /// Not a crash's doing.
+    Other(SceneError),
+}
+
+/// Reads the magic, the version and the header record from the start of `inner`.
+fn read_start<R: Read>(inner: &mut R) -> Result<Start, NoStart> {
+    let mut pre = [0u8; PREAMBLE_LEN as usize];
+    let got = read_exact_or_eof(inner, &mut pre)
+        .map_err(|source| NoStart::Other(SceneError::Io { offset: 0, source }))?;
+    let start = &pre[..got];
+    if got < MAGIC.len() || pre[..8] != MAGIC {
+        let damaged = |kind| NoStart::Damaged(SceneError::BadMagic, kind);
+        return Err(if start.is_empty() {
+            damaged(HeaderDamage::Empty)
+        } else if got < MAGIC.len() && MAGIC.starts_with(start) {
+            damaged(HeaderDamage::TornMagic)
+        } else if start.iter().all(|&b| b == 0) {
+            NoStart::ZeroMagic
+        } else {
+            NoStart::Other(SceneError::BadMagic)
+        });
+    }
+    if got < pre.len() {
+        return Err(NoStart::Damaged(
+            SceneError::BadHeader {
                 offset: 8,
                 reason: Truncation::Torn,
-            });
-        }
-        let major = u16::from_le_bytes([pre[8], pre[9]]);
-        let minor = u16::from_le_bytes([pre[10], pre[11]]);
-        if major > VERSION_MAJOR || major == 0 {
-            return Err(SceneError::UnsupportedVersion { major, minor });
-        }
-        let bad = |reason| SceneError::BadHeader {
+            },
+            HeaderDamage::TornVersion,
+        ));
+    }
+    let major = u16::from_le_bytes([pre[8], pre[9]]);
+    let minor = u16::from_le_bytes([pre[10], pre[11]]);
+    if major > VERSION_MAJOR || major == 0 {
+        return Err(NoStart::Other(SceneError::UnsupportedVersion {
+            major,
+            minor,
+        }));
+    }
+    let bad = |reason: Truncation| {
+        let damage = HeaderDamage::of_record(&reason);
+        let error = SceneError::BadHeader {
             offset: PREAMBLE_LEN,
             reason,
         };
-        let (header, len) = match read_raw(&mut inner).map_err(bad)? {
-            Raw::End => return Err(bad(Truncation::Torn)),
-            Raw::Record { kind, payload, len } if kind == KIND_HEADER => {
-                (decode::<SceneHeader>(kind, &payload).map_err(bad)?, len)
-            }
-            Raw::Record { kind, .. } => return Err(bad(Truncation::OutOfOrder(kind))),
-        };
-        Ok(Self {
+        match damage {
+            Some(kind) => NoStart::Damaged(error, kind),
+            None => NoStart::Other(error),
+        }
+    };
+    let (header, len) = match read_raw(inner).map_err(bad)? {
+        Raw::End => return Err(bad(Truncation::Torn)),
+        Raw::Record { kind, payload, len } if kind == KIND_HEADER => {
+            (decode::<SceneHeader>(kind, &payload).map_err(bad)?, len)
+        }
+        Raw::Record { kind, .. } => return Err(bad(Truncation::OutOfOrder(kind))),
+    };
+    Ok(Start {
+        header,
+        version: (major, minor),
+        len,
+    })
+}
+
+/// Whether the rest of `inner` is zero bytes only (or nothing); `false` when it cannot be read.
+fn only_zeros<R: Read>(inner: &mut R) -> bool {
+    let mut chunk = vec![0u8; 1 << 16];
+    loop {
+        match inner.read(&mut chunk) {
+            Ok(0) => return true,
+            Ok(n) if chunk[..n].iter().all(|&b| b == 0) => {}
+            Ok(_) => return false,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(_) => return false,
+        }
+    }
+}
+
+impl<R: Read> SceneReader<R> {
+    /// Reads the magic, version and header; fails only if there is no usable header.
+    pub fn new(mut inner: R) -> Result<Self, SceneError> {
+        match read_start(&mut inner) {
+            Ok(start) => Ok(Self::started(inner, start)),
+            Err(NoStart::Damaged(error, _) | NoStart::Other(error)) => Err(error),
+            Err(NoStart::ZeroMagic) => Err(SceneError::BadMagic),
+        }
+    }
+
+    /// [`SceneReader::new`], and when there is no usable header, also the kind of damage the
+    /// start of the stream shows, if it is damage a crash or a full disk can leave
+    /// ([`HeaderDamage`]; [`HeaderError::damage`]). The error is the one
+    /// [`SceneReader::new`] returns.
+    ///
+    /// Reads what [`SceneReader::new`] reads (the preamble and the header record), and only
+    /// when zero bytes stand where the magic should be, on until a byte that is not zero (or the
+    /// end, for [`HeaderDamage::Zeros`]).
+    pub fn open(mut inner: R) -> Result<Self, HeaderError> {
+        match read_start(&mut inner) {
+            Ok(start) => Ok(Self::started(inner, start)),
+            Err(NoStart::Damaged(error, damage)) => Err(HeaderError {
+                error,
+                damage: Some(damage),
+            }),
+            Err(NoStart::ZeroMagic) => Err(HeaderError {
+                error: SceneError::BadMagic,
+                damage: only_zeros(&mut inner).then_some(HeaderDamage::Zeros),
+            }),
+            Err(NoStart::Other(error)) => Err(HeaderError {
+                error,
+                damage: None,
+            }),
+        }
+    }
+
+    fn started(inner: R, start: Start) -> Self {
+        Self {
             inner,
-            offset: PREAMBLE_LEN + len,
-            header,
-            version: (major, minor),
+            offset: PREAMBLE_LEN + start.len,
+            header: start.header,
+            version: start.version,
             footer_seen: false,
             stopped: None,
-        })
+        }
     }
 
     /// The header.

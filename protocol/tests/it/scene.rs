@@ -4,9 +4,9 @@ use std::collections::BTreeMap;
 
 use proptest::prelude::*;
 use tiltscan_protocol::scene::{
-    Calibration, CaptureSettings, HingeInfo, MAGIC, PitchSample, RangeUnit, Record, ScanField,
-    ScanRecord, ScannerInfo, SceneError, SceneHeader, SceneOutcome, SceneReader, SceneWriter,
-    Strategy as CaptureStrategy, Tail, Truncation, read_scene,
+    Calibration, CaptureSettings, HeaderDamage, HingeInfo, MAGIC, MAX_RECORD_LEN, PitchSample,
+    RangeUnit, Record, ScanField, ScanRecord, ScannerInfo, SceneError, SceneHeader, SceneOutcome,
+    SceneReader, SceneWriter, Strategy as CaptureStrategy, Tail, Truncation, read_scene,
 };
 
 fn header() -> SceneHeader {
@@ -377,7 +377,7 @@ fn a_huge_record_length_in_a_short_file_costs_only_the_bytes_there() {
     // allocate (and zero) the 4 MiB before finding the record torn.
     let mut bytes = file(0, None);
     let header_end = bytes.len() as u64;
-    bytes.extend_from_slice(&tiltscan_protocol::scene::MAX_RECORD_LEN.to_le_bytes());
+    bytes.extend_from_slice(&MAX_RECORD_LEN.to_le_bytes());
     bytes.extend_from_slice(&[7; 100]);
     let mut watched = Watched {
         bytes: &bytes,
@@ -396,6 +396,168 @@ fn a_huge_record_length_in_a_short_file_costs_only_the_bytes_there() {
         "a read of {} bytes for a 100-byte record",
         watched.largest
     );
+}
+
+/// What [`SceneReader::open`] says of `bytes`: `Ok` for an intact header, else the damage.
+/// Checks what holds for every input: its error is [`SceneReader::new`]'s, and a kind's
+/// [`HeaderDamage::offset`] and, after the magic, its text are what that error says.
+fn damage_of(bytes: &[u8]) -> Result<(), Option<HeaderDamage>> {
+    match (SceneReader::open(bytes), SceneReader::new(bytes)) {
+        (Ok(opened), Ok(new)) => {
+            assert_eq!(
+                (opened.header(), opened.version(), opened.offset()),
+                (new.header(), new.version(), new.offset())
+            );
+            Ok(())
+        }
+        (Err(e), Err(new)) => {
+            assert_eq!(e.error.to_string(), new.to_string());
+            assert_eq!(e.to_string(), new.to_string());
+            if let Some(kind) = e.damage {
+                match &e.error {
+                    SceneError::BadMagic => assert_eq!(kind.offset(), 0, "{kind:?}"),
+                    SceneError::BadHeader { offset, reason } => assert_eq!(
+                        (*offset, reason.to_string()),
+                        (kind.offset(), kind.to_string()),
+                        "{kind:?}"
+                    ),
+                    error => panic!("{kind:?} for {error}"),
+                }
+            }
+            Err(e.damage)
+        }
+        (opened, new) => panic!("open: {opened:?}, new: {new:?}"),
+    }
+}
+
+#[test]
+fn a_file_cut_off_inside_its_header_is_cut_off_damage_of_where_it_ends() {
+    let bytes = file(2, Some(SceneOutcome::Complete));
+    let header_end = boundaries(&bytes)[0];
+    for cut in 0..header_end {
+        let kind = match cut {
+            0 => HeaderDamage::Empty,
+            1..8 => HeaderDamage::TornMagic,
+            8..12 => HeaderDamage::TornVersion,
+            _ => HeaderDamage::TornRecord,
+        };
+        assert_eq!(damage_of(&bytes[..cut]), Err(Some(kind)), "cut at {cut}");
+        assert!(kind.is_cut_off(), "{kind:?}");
+    }
+    for cut in header_end..=bytes.len() {
+        assert_eq!(damage_of(&bytes[..cut]), Ok(()), "cut at {cut}");
+    }
+}
+
+#[test]
+fn lost_blocks_in_a_header_are_damage_but_not_cut_off() {
+    let bytes = file(2, Some(SceneOutcome::Complete));
+    let header_end = boundaries(&bytes)[0];
+    // Any byte of the header record after its length field flipped: kind, payload, checksum.
+    for pos in 16..header_end {
+        let mut bad = bytes.clone();
+        bad[pos] ^= 0x40;
+        assert_eq!(
+            damage_of(&bad),
+            Err(Some(HeaderDamage::BadCrc)),
+            "flip at {pos}"
+        );
+    }
+    // The header record's block zeroed, or its length field stale.
+    let mut zeroed = bytes.clone();
+    zeroed[12..header_end].fill(0);
+    assert_eq!(damage_of(&zeroed), Err(Some(HeaderDamage::BadLength(0))));
+    let mut long = bytes.clone();
+    long[12..16].copy_from_slice(&(MAX_RECORD_LEN + 1).to_le_bytes());
+    assert_eq!(
+        damage_of(&long),
+        Err(Some(HeaderDamage::BadLength(MAX_RECORD_LEN + 1)))
+    );
+    // Only zero bytes: the whole file zeroed, or fewer bytes than the magic has, or more than
+    // one read of the check takes.
+    let mut zeros = bytes.clone();
+    zeros.fill(0);
+    for len in [1, 7, 8, 12, bytes.len(), 200_000] {
+        zeros.resize(len, 0);
+        assert_eq!(damage_of(&zeros), Err(Some(HeaderDamage::Zeros)), "{len}");
+    }
+    for kind in [
+        HeaderDamage::BadCrc,
+        HeaderDamage::BadLength(0),
+        HeaderDamage::Zeros,
+    ] {
+        assert!(!kind.is_cut_off(), "{kind:?}");
+    }
+}
+
+/// A stream of `bytes` whose next read fails.
+#[derive(Debug)]
+struct Failing<'a>(&'a [u8]);
+
+impl std::io::Read for Failing<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.0.is_empty() {
+            return Err(std::io::Error::other("the card is gone"));
+        }
+        self.0.read(buf)
+    }
+}
+
+#[test]
+fn a_header_no_crash_leaves_is_no_damage() {
+    let bytes = file(2, Some(SceneOutcome::Complete));
+    let header_end = boundaries(&bytes)[0];
+    // Other content: longer or shorter than the magic, part of the magic then other bytes.
+    assert_eq!(damage_of(b"ply\nformat ascii 1.0\n"), Err(None));
+    assert_eq!(damage_of(b"ply"), Err(None));
+    assert_eq!(damage_of(&[MAGIC[0], MAGIC[1], b'x']), Err(None));
+    // Zero bytes where the magic should be, then other content, however far on.
+    for at in [3, 8, 12, 100_000] {
+        let mut zeros = vec![0u8; 150_000];
+        zeros[at] = 1;
+        assert_eq!(damage_of(&zeros), Err(None), "a 1 at {at}");
+    }
+    // A newer version, or version 0.
+    for major in [0u16, 2] {
+        let mut other = bytes.clone();
+        other[8..10].copy_from_slice(&major.to_le_bytes());
+        assert_eq!(damage_of(&other), Err(None), "version {major}");
+    }
+    // A header record that passes its checksum but does not decode, and a scan record where
+    // the header record should be: another writer's doing.
+    let mut record = 4u32.to_le_bytes().to_vec();
+    record.extend_from_slice(&[bytes[16], 0xFF, 0xFF, 0xFF]);
+    let crc = crc32fast::hash(&record);
+    record.extend_from_slice(&crc.to_le_bytes());
+    let mut foreign = bytes[..12].to_vec();
+    foreign.extend_from_slice(&record);
+    assert_eq!(damage_of(&foreign), Err(None));
+    let mut scan_first = bytes[..12].to_vec();
+    scan_first.extend_from_slice(&bytes[header_end..]);
+    assert_eq!(damage_of(&scan_first), Err(None));
+    // A read error: at the preamble, at the header record, in the zero bytes.
+    for start in [&bytes[..0], &bytes[..12], &[0; 20][..]] {
+        let e = SceneReader::open(Failing(start)).unwrap_err();
+        assert_eq!(e.damage, None, "after {} bytes: {}", start.len(), e.error);
+    }
+}
+
+proptest! {
+    #[test]
+    fn open_agrees_with_new_on_any_damage(
+        cut in 0usize..400,
+        flips in proptest::collection::vec((0usize..400, any::<u8>()), 0..3),
+    ) {
+        let mut bytes = file(1, Some(SceneOutcome::Complete));
+        for (pos, value) in flips {
+            if let Some(b) = bytes.get_mut(pos) {
+                *b = value;
+            }
+        }
+        bytes.truncate(cut);
+        // `damage_of` checks the agreement.
+        let _ = damage_of(&bytes);
+    }
 }
 
 #[test]
