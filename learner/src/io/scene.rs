@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 
 use tiltscan_protocol::corpus::{SCENES_DIR, SceneFileName, parse_scene_file_name};
 use tiltscan_protocol::scene::{
-    MAGIC, PitchSample, ScanRecord, Scene, SceneError, SceneOutcome, SceneReader, Strategy, Tail,
-    Truncation, read_scene,
+    HeaderDamage, PitchSample, ScanRecord, Scene, SceneError, SceneOutcome, SceneReader, Strategy,
+    Tail, read_scene,
 };
 use tiltscan_protocol::sick::{Condition, MeasuringMode, Range, StatusByte};
 
@@ -336,74 +336,37 @@ pub const ZERO_FILE: &str = "the file holds only zero bytes (its first writes ne
 /// Why a scene file cut off inside its magic bytes is passed over.
 pub const TORN_MAGIC: &str = "the file ends inside its magic bytes (torn write)";
 
-/// Whether the scene file at `path` has no intact header, and if so where and why: it is empty,
-/// cut off inside its magic bytes, holds only zero bytes (what some file systems leave of a
-/// file whose writes a crash lost), or has the magic bytes but no valid header record after
-/// them (cut off inside it, a bad checksum or record length: blocks a crash lost). `None` for
-/// a file with an intact header, and for one that is no scene file at all (other magic bytes
-/// with real content), an unsupported version, a header record that passed its checksum but
-/// does not decode or is out of its place (not a crash's doing), or a file that cannot be
-/// read: reading the file says what is wrong with those.
+/// Whether the scene file at `path` has no intact header, and if so where and why: its start
+/// shows damage a crash or a full disk can leave ([`SceneReader::open`], every kind of
+/// [`HeaderDamage`]): it is empty, cut off inside its magic bytes, holds only zero bytes (what
+/// some file systems leave of a file whose writes a crash lost), or has the magic bytes but no
+/// valid header record after them (cut off inside it, a bad checksum or record length: blocks a
+/// crash lost). `None` for a file with an intact header, and for one that is no scene file at
+/// all (other magic bytes with real content), an unsupported version, a header record that
+/// passed its checksum but does not decode or is out of its place (not a crash's doing), or a
+/// file that cannot be read: reading the file says what is wrong with those.
 ///
 /// Reads the preamble and the header record only (and, for a file that starts with a zero
 /// byte where the magic should be, until a byte that is not zero).
 pub fn headerless(path: &Path) -> Option<Damage> {
-    use std::io::Read as _;
     let file = std::fs::File::open(path).ok()?;
-    if file.metadata().ok()?.len() == 0 {
-        return Some(Damage {
-            offset: 0,
-            reason: EMPTY_FILE.to_owned(),
-        });
-    }
-    let mut reader = std::io::BufReader::new(file);
-    match SceneReader::new(&mut reader) {
-        Ok(_) => None,
-        // What a crash or a full disk leaves: a header record cut off, or lost blocks (a bad
-        // checksum, a length field of zeros or garbage). A record that passed its checksum and
-        // does not decode, or one out of its place, is no crash's doing (another writer, or
-        // another format): reading the file says so.
-        Err(SceneError::BadHeader {
-            offset,
-            reason: reason @ (Truncation::Torn | Truncation::BadCrc | Truncation::BadLength(_)),
-        }) => Some(Damage {
-            offset,
-            reason: format!("no valid header record: {reason}"),
-        }),
-        Err(SceneError::BadMagic) => {
-            // Read again from the start: what is there where the magic should be.
-            let mut start = Vec::with_capacity(MAGIC.len());
-            let mut file = std::fs::File::open(path).ok()?;
-            (&mut file)
-                .take(MAGIC.len() as u64)
-                .read_to_end(&mut start)
-                .ok()?;
-            if start.len() < MAGIC.len() && MAGIC.starts_with(&start) {
-                return Some(Damage {
-                    offset: 0,
-                    reason: TORN_MAGIC.to_owned(),
-                });
-            }
-            if start.iter().any(|&b| b != 0) {
-                return None;
-            }
-            let mut chunk = vec![0u8; 1 << 16];
-            loop {
-                match file.read(&mut chunk) {
-                    Ok(0) => break,
-                    Ok(n) if chunk[..n].iter().all(|&b| b == 0) => {}
-                    Ok(_) => return None,
-                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                    Err(_) => return None,
-                }
-            }
-            Some(Damage {
-                offset: 0,
-                reason: ZERO_FILE.to_owned(),
-            })
-        }
-        Err(_) => None,
-    }
+    let damage = SceneReader::open(std::io::BufReader::new(file))
+        .err()?
+        .damage?;
+    let reason = match damage {
+        HeaderDamage::Empty => EMPTY_FILE.to_owned(),
+        HeaderDamage::TornMagic => TORN_MAGIC.to_owned(),
+        HeaderDamage::Zeros => ZERO_FILE.to_owned(),
+        // In the reader's words.
+        HeaderDamage::TornVersion
+        | HeaderDamage::TornRecord
+        | HeaderDamage::BadCrc
+        | HeaderDamage::BadLength(_) => format!("no valid header record: {damage}"),
+    };
+    Some(Damage {
+        offset: damage.offset(),
+        reason,
+    })
 }
 
 /// The warning that the partial file `partial` is not read because `closed`, the closed file of
