@@ -23,9 +23,10 @@
 //!    the disk is done: async callers run them on a blocking thread, as the engine does.
 //! 5. On start-up, [`Corpus::recover`] turns every `.partial` left by a crash into a closed scene
 //!    marked *interrupted* (cut back to its last intact record), or removes it when its header
-//!    is torn, the only thing a crash while writing it can leave (an empty file, part of the
-//!    magic, the preamble and part of the header record). A `.partial` it cannot read for any
-//!    other reason (not a scene file, a newer format version, a damaged header) is never
+//!    is torn, what a crash while writing it leaves (an empty file, part of the magic, the
+//!    preamble and part of the header record: the cut-off kinds of
+//!    [`HeaderDamage`](tiltscan_protocol::scene::HeaderDamage)). A `.partial` it cannot read for
+//!    any other reason (not a scene file, a newer format version, a damaged header) is never
 //!    deleted: it is renamed to `NNNNNN.scan.partial.unreadable` (`.unreadable.2`, `.3`, ...
 //!    if that name is taken), a name nothing writes to, and its number stays in use.
 //! 6. One writer per corpus: [`CorpusLock`] holds an exclusive lock on `corpus.lock` in the
@@ -51,8 +52,8 @@ use tiltscan_protocol::corpus::{
 /// Readers of the corpus do not need it.
 pub const NEXT_SCENE_FILE: &str = "next_scene";
 use tiltscan_protocol::scene::{
-    MAGIC, RangeUnit, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader,
-    SceneWriteError, SceneWriter, Strategy, Tail, Truncation,
+    HeaderError, RangeUnit, Record, ScanRecord, SceneError, SceneHeader, SceneOutcome, SceneReader,
+    SceneWriteError, SceneWriter, Strategy, Tail,
 };
 
 /// A storage error, naming the file it concerns.
@@ -318,28 +319,6 @@ fn parse_unreadable_name(name: &str) -> Option<u64> {
     }
 }
 
-/// Whether a header that cannot be read is what a crash while writing it leaves: the file ends
-/// before the header does (nothing, part of the magic, the preamble, part of the header
-/// record). Anything else was not written by a crashed writer of this format and is kept.
-fn torn_header(e: &SceneError, path: &Path) -> Result<bool, StoreError> {
-    Ok(match e {
-        SceneError::BadHeader {
-            reason: Truncation::Torn,
-            ..
-        } => true,
-        // The reader says bad magic for a file shorter than the magic, too: torn only if what
-        // is there is the start of the magic.
-        SceneError::BadMagic => {
-            let mut head = Vec::new();
-            File::open(path)
-                .and_then(|f| f.take(MAGIC.len() as u64).read_to_end(&mut head))
-                .map_err(io_err(path))?;
-            head.len() < MAGIC.len() && MAGIC.starts_with(&head)
-        }
-        _ => false,
-    })
-}
-
 /// What [`Corpus::with_sync_hook`] runs before each fsync of a scene file.
 type SyncHook = Arc<dyn Fn(&Path) -> io::Result<()> + Send + Sync>;
 
@@ -540,22 +519,33 @@ impl Corpus {
 
     fn recover_one(&self, n: u64, path: &Path) -> Result<Recovered, StoreError> {
         let file = File::open(path).map_err(io_err(path))?;
-        let mut reader = match SceneReader::new(io::BufReader::new(file)) {
+        let mut reader = match SceneReader::open(io::BufReader::new(file)) {
             Ok(r) => r,
-            Err(SceneError::Io { source, .. }) => return Err(io_err(path)(source)),
-            Err(e) if torn_header(&e, path)? => {
+            Err(HeaderError {
+                error: SceneError::Io { source, .. },
+                ..
+            }) => return Err(io_err(path)(source)),
+            // Removed only when cut off inside its header (nothing, part of the magic, the
+            // preamble, part of the header record): what a crash while writing it leaves, with
+            // nothing of the scene's to lose. Lost blocks (only zero bytes, a bad checksum or
+            // length) may be a crash's doing, or not: kept, like anything else not written by
+            // a crashed writer of this format.
+            Err(HeaderError {
+                damage: Some(damage),
+                ..
+            }) if damage.is_cut_off() => {
                 fs::remove_file(path).map_err(io_err(path))?;
                 sync_dir(&self.scenes)?;
                 return Ok(Recovered::Removed {
                     path: path.to_path_buf(),
                 });
             }
-            Err(e) => {
+            Err(HeaderError { error, .. }) => {
                 let to = self.set_aside(path)?;
                 return Ok(Recovered::SetAside {
                     path: path.to_path_buf(),
                     to,
-                    reason: e.to_string(),
+                    reason: error.to_string(),
                 });
             }
         };

@@ -410,6 +410,35 @@ fn recovery_keeps_a_partial_that_is_not_a_scene_and_never_overwrites_an_earlier_
     assert_eq!(corpus.next_scene_number().unwrap(), 5);
 }
 
+/// Lost blocks where the header should be (what a power cut can leave on some file systems,
+/// or other damage): recovery keeps them; only a header cut off is removed.
+#[test]
+fn recovery_keeps_a_partial_whose_first_blocks_hold_only_zeros() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (corpus, partial) = corpus_with_unreadable(tmp.path(), b"");
+    let closed = fs::read(tmp.path().join("scenes/000002.scan")).unwrap();
+    // The whole file zeroed, a few zero bytes, the header record's block zeroed.
+    let mut header_zeroed = closed.clone();
+    header_zeroed[12..].fill(0);
+    for (k, bytes) in [vec![0u8; closed.len()], vec![0u8; 3], header_zeroed]
+        .into_iter()
+        .enumerate()
+    {
+        fs::write(&partial, &bytes).unwrap();
+        let done = corpus.recover().unwrap();
+        let aside = tmp.path().join(match k {
+            0 => "scenes/000004.scan.partial.unreadable".to_owned(),
+            _ => format!("scenes/000004.scan.partial.unreadable.{}", k + 1),
+        });
+        assert!(
+            matches!(&done[..], [Recovered::SetAside { to, .. }] if *to == aside),
+            "{k}: {done:?}"
+        );
+        assert_eq!(fs::read(&aside).unwrap(), bytes, "{k}: kept byte for byte");
+    }
+    assert_eq!(corpus.next_scene_number().unwrap(), 5);
+}
+
 #[test]
 fn an_existing_corpus_description_is_kept_and_checked() {
     let tmp = tempfile::tempdir().unwrap();
