@@ -21,6 +21,11 @@
 //! - `--shard I/N` takes the feature settings whose index in grid order is `I − 1` modulo `N`
 //!   (with all their runs), so shards share no feature computation; [`merge`] joins the shards'
 //!   folders into one, in grid order.
+//! - The default run beside a sweep (the whole method at the thesis's settings, for the report;
+//!   written by `tiltscan-learn sweep`, not by [`sweep`]) is written once per sweep: by a whole
+//!   sweep, and of a sharded one by shard 1/N only ([`writes_default_run`]); [`merge`] copies it
+//!   from whichever shard folder has it (the lowest shard; a folder of a version before this one
+//!   has one in every shard), and [`merge_with_run`] refuses a merge that would have none.
 //!
 //! - One process at a time writes into a sweep folder: [`sweep`] and [`merge`] hold its
 //!   [`SweepLock`] (an advisory lock on `sweep/lock`, released when the process ends), and a
@@ -57,7 +62,8 @@ pub const SWEEP_DIR: &str = "sweep";
 pub const RESULTS_FILE: &str = "results.jsonl";
 /// The record of what the sweep is, in [`SWEEP_DIR`].
 pub const SPEC_FILE: &str = "sweep.json";
-/// The run beside the sweep (written by `run`, or by `sweep` as its default run).
+/// The run beside the sweep (written by `run`, or by `sweep` as its default run: by a whole
+/// sweep, and by shard 1/N of a sharded one; [`writes_default_run`]).
 pub const RUN_FILE: &str = "run.json";
 /// The cached words of each feature setting, in [`SWEEP_DIR`].
 pub const FEATURES_DIR: &str = "features";
@@ -126,15 +132,23 @@ pub enum SweepError {
     /// and whole ([`crate::run::write`]); one written before could be cut off by a kill or a
     /// full disk.
     #[error(
-        "{}: not a whole run ({message}): cut off or damaged; remove it and the sweep writes the \
-         default run again (or use a new --out)",
-        path.display()
+        "{}: not a whole run ({message}): cut off or damaged; remove it and {} (or use a new \
+         --out)",
+        path.display(),
+        if *default_run {
+            "the sweep writes the default run again"
+        } else {
+            "the shard goes on without it (of a sharded sweep only shard 1 writes the default run)"
+        }
     )]
     UnreadableRun {
         /// The run file.
         path: PathBuf,
         /// What the JSON parser found.
         message: String,
+        /// Whether the sweep writes the default run into the folder ([`writes_default_run`]):
+        /// not in the folder of shard 2..N (one written by an earlier version has a run).
+        default_run: bool,
     },
     /// Another process (a sweep or `sweep merge`) holds the folder's [`SweepLock`].
     #[error(
@@ -153,6 +167,28 @@ pub enum SweepError {
     /// Merging found shards missing, repeated or from different sweeps.
     #[error("merge: {0}")]
     Merge(String),
+    /// [`merge_with_run`] found no default run to put beside the merged sweep: none in the
+    /// shard folders (of a sharded sweep only shard 1/N writes it) and none in `--out`.
+    #[error(
+        "merge: no default run (run.json) for the merged sweep's report: shard 1/{count} ({}) \
+         has none, nor has any other shard folder or {}; of a sharded sweep only shard 1 writes \
+         it, before its first run. Run shard 1 again (tiltscan-learn sweep {corpus} --out {} \
+         --shard 1/{count}, with the same --grid and --config: its runs are done, so it only \
+         writes the default run), then merge again",
+        first.display(),
+        out.display(),
+        first.display()
+    )]
+    NoDefaultRun {
+        /// Shard 1's folder.
+        first: PathBuf,
+        /// The number of shards.
+        count: usize,
+        /// The corpus, as the sweep recorded it.
+        corpus: String,
+        /// The merge's output folder.
+        out: PathBuf,
+    },
     /// The corpus has nothing to score against: no ground truth, or only background segments
     /// (the second field says which).
     #[error("{0}: a sweep scores every run against the truth, and there is nothing to score: {1}")]
@@ -539,6 +575,14 @@ impl Shard {
     }
 }
 
+/// Whether a sweep of `shard` writes the default run beside its results: a whole sweep
+/// (`None`) and shard 1/N do; shards 2..N do not, so that a sweep of N shards computes and
+/// stores it once, not N times ([`merge`] takes shard 1's). Shard 1 always has work: it takes
+/// the grid's first feature setting.
+pub fn writes_default_run(shard: Option<Shard>) -> bool {
+    shard.is_none_or(|s| s.index == 1)
+}
+
 /// What a sweep is: everything its rows depend on. Written to `sweep/sweep.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SweepSpec {
@@ -866,6 +910,7 @@ fn check_out_against(
     let unreadable = |message| SweepError::UnreadableRun {
         path: run_path.clone(),
         message,
+        default_run: writes_default_run(spec.shard),
     };
     let Some(run) = read_run_if_present(&run_path, unreadable)? else {
         return Ok(());
@@ -921,14 +966,26 @@ fn read_run_if_present(
 
 /// Checks, before [`merge`] writes the sweep `merged` into `out`, what [`check_out`] checks
 /// before a sweep: `out` holds no other sweep, and no run of other segments than the run the
-/// shards ran beside them (the first shard's `run.json`, which the merge copies; without one,
-/// as many segments as the sweep's).
-fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), SweepError> {
-    let run_path = first.join(RUN_FILE);
-    let theirs = read_run_if_present(&run_path, |message| SweepError::Io {
-        path: run_path.clone(),
-        message: format!("not a whole run: {message}"),
-    })?;
+/// shards ran beside them (the `run.json` of `source`, the shard folder whose run the merge
+/// copies; without one, as many segments as the sweep's).
+fn check_merge_out(
+    merged: &SweepSpec,
+    source: Option<&Path>,
+    out: &Path,
+) -> Result<(), SweepError> {
+    let theirs = match source {
+        Some(source) => {
+            let run_path = source.join(RUN_FILE);
+            read_run_if_present(&run_path, |message| SweepError::Io {
+                path: run_path.clone(),
+                message: format!(
+                    "not a whole run: {message}; remove it and run shard 1 of the sweep \
+                     again, which writes the default run (its runs are done)"
+                ),
+            })?
+        }
+        None => None,
+    };
     if let Some(run) = theirs {
         let segments: Vec<(String, usize, usize)> = run
             .segments
@@ -947,6 +1004,7 @@ fn check_merge_out(merged: &SweepSpec, first: &Path, out: &Path) -> Result<(), S
     let unreadable = |message| SweepError::UnreadableRun {
         path: out_run.clone(),
         message,
+        default_run: true,
     };
     match read_run_if_present(&out_run, unreadable)? {
         Some(run) if run.segments.len() != merged.segments => Err(other(format!(
@@ -1553,6 +1611,10 @@ pub struct Merged {
     /// with the same results but for the time taken), and how many of them each held: they
     /// were dropped, each run merged once.
     pub duplicates: Vec<(PathBuf, usize)>,
+    /// The shard folder whose run files (the default run, `run.json` and the rest) were copied
+    /// to `out`: the lowest shard that has a `run.json`, shard 1 in a sweep of this version.
+    /// `None` when no shard folder has one (`out`'s own run, if any, is left as it was).
+    pub run_from: Option<PathBuf>,
     _locks: (SweepLock, crate::run::RunLock),
 }
 
@@ -1560,8 +1622,12 @@ pub struct Merged {
 /// shards must be of one sweep, each shard exactly once and all of them there; rows are written
 /// in grid order, each run once. A shard's second row for a run is dropped when its results are
 /// the first's (counted in [`Merged::duplicates`]) and refused with its line when they differ.
-/// The first input's run files (`run.json` and the rest beside it) are copied to `out`, so
-/// `report out` shows the run with the whole sweep. `out`'s [`SweepLock`] and
+/// The default run's files (`run.json` and the rest beside it) are copied to `out` from the
+/// lowest shard whose folder has a `run.json` ([`Merged::run_from`]): shard 1's, the only one
+/// that writes it ([`writes_default_run`]), or, of shards written by a version that wrote it in
+/// every shard, still shard 1's. So `report out` shows the run with the whole sweep; without a
+/// run in any shard folder nothing is copied (see [`merge_with_run`], which refuses that unless
+/// `out` has one). `out`'s [`SweepLock`] and
 /// [`crate::run::RunLock`] are taken before writing and held by the [`Merged`] returned: a
 /// sweep or merge writing into `out` is [`SweepError::Busy`], a run writing into it
 /// [`crate::run::RunError::Busy`] (in [`SweepError::Run`]). `out` is checked as
@@ -1570,12 +1636,25 @@ pub struct Merged {
 /// other segments than the shards' ([`SweepError::OtherRun`]) is refused, and so is one of the
 /// shard folders itself ([`SweepError::Merge`]), whose results the merge would replace.
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
+    merge_inner(inputs, out, false)
+}
+
+/// [`merge`], for a merge whose report needs the default run (`tiltscan-learn sweep merge`):
+/// when no shard folder has a `run.json` and neither has `out`, the merge is refused before
+/// anything is written ([`SweepError::NoDefaultRun`], naming shard 1's folder and the command
+/// that writes its run).
+pub fn merge_with_run(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
+    merge_inner(inputs, out, true)
+}
+
+fn merge_inner(inputs: &[PathBuf], out: &Path, need_run: bool) -> Result<Merged, SweepError> {
     if inputs.is_empty() {
         return Err(SweepError::Merge("no shard folders given".into()));
     }
     check_out_is_no_input(inputs, out)?;
     let mut spec: Option<SweepSpec> = None;
-    let mut seen = BTreeSet::new();
+    // Each shard's folder, by its index.
+    let mut seen: BTreeMap<usize, &PathBuf> = BTreeMap::new();
     let mut rows = Vec::new();
     let mut duplicates = Vec::new();
     for input in inputs {
@@ -1606,7 +1685,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
                 )));
             }
         }
-        if !seen.insert(shard.index) {
+        if seen.insert(shard.index, input).is_some() {
             return Err(SweepError::Merge(format!(
                 "shard {shard} is given twice ({})",
                 input.display()
@@ -1647,7 +1726,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     // and `tiltscan-learn sweep` writes no folder for it.
     let sets = spec.grid.feature_sets().len();
     let missing: Vec<String> = (1..=count)
-        .filter(|i| !seen.contains(i))
+        .filter(|i| !seen.contains_key(i))
         .filter(|&index| (0..sets).any(|k| Shard { index, count }.takes(k)))
         .map(|i| format!("{i}/{count}"))
         .collect();
@@ -1662,9 +1741,31 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
         shard: None,
         ..spec
     };
+    // The default run: the lowest shard's that has one (shard 1's, the one that writes it).
+    let run_source = || -> Result<Option<&Path>, SweepError> {
+        for folder in seen.values() {
+            if is_file(&folder.join(RUN_FILE))? {
+                return Ok(Some(folder.as_path()));
+            }
+        }
+        Ok(None)
+    };
+    let check_run = |source: Option<&Path>| -> Result<(), SweepError> {
+        if need_run && source.is_none() && !is_file(&out.join(RUN_FILE))? {
+            return Err(SweepError::NoDefaultRun {
+                first: seen.get(&1).map_or_else(PathBuf::new, |f| f.to_path_buf()),
+                count,
+                corpus: merged.corpus.clone(),
+                out: out.to_path_buf(),
+            });
+        }
+        Ok(())
+    };
+    let source = run_source()?;
+    check_run(source)?;
     // `out` holds nothing of another sweep or run (the rule of `sweep`): checked before
     // anything is written, and again under the lock.
-    check_merge_out(&merged, &inputs[0], out)?;
+    check_merge_out(&merged, source, out)?;
 
     // Nothing is written before the shards are checked; then nothing while a sweep (or
     // another merge) writes into `out`.
@@ -1673,7 +1774,9 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     let run_lock = crate::run::RunLock::acquire(out)?;
     let lock = SweepLock::acquire(out)?;
     check_out_is_no_input(inputs, out)?;
-    check_merge_out(&merged, &inputs[0], out)?;
+    let source = run_source()?;
+    check_run(source)?;
+    check_merge_out(&merged, source, out)?;
     let dir = out.join(SWEEP_DIR);
     let text = serde_json::to_string_pretty(&merged).map_err(|e| SweepError::Io {
         path: dir.join(SPEC_FILE),
@@ -1691,14 +1794,26 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Merged, SweepError> {
     }
     let results = dir.join(RESULTS_FILE);
     write_atomically(&results, lines.as_bytes())?;
-    copy_run(&inputs[0], out)?;
+    if let Some(source) = source {
+        copy_run(source, out)?;
+    }
     Ok(Merged {
         results,
         rows: rows.len(),
         shards: seen.len(),
         duplicates,
+        run_from: source.map(Path::to_path_buf),
         _locks: (lock, run_lock),
     })
+}
+
+/// Whether `path` is a file; `false` when there is nothing there.
+fn is_file(path: &Path) -> Result<bool, SweepError> {
+    match std::fs::metadata(path) {
+        Ok(meta) => Ok(meta.is_file()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
+        Err(e) => Err(io_err(path)(e)),
+    }
 }
 
 /// The rows of the results file `path`, each run once, and how many rows were dropped as
@@ -2098,6 +2213,211 @@ mod tests {
         .unwrap();
         let merged = merge(std::slice::from_ref(&shard), &tmp.path().join("out")).unwrap();
         assert_eq!((merged.rows, merged.shards), (2, 1));
+    }
+
+    #[test]
+    fn only_a_whole_sweep_and_shard_1_write_the_default_run() {
+        assert!(writes_default_run(None));
+        assert!(writes_default_run(Some(Shard { index: 1, count: 1 })));
+        assert!(writes_default_run(Some(Shard {
+            index: 1,
+            count: 40
+        })));
+        for index in 2..=40 {
+            assert!(!writes_default_run(Some(Shard { index, count: 40 })));
+        }
+    }
+
+    /// A run of `corpus` with the three segments of [`test_spec`]'s corpus, as JSON.
+    fn tiny_run(corpus: &str) -> String {
+        let segments = (0..3)
+            .map(|index| crate::report::data::SegmentRow {
+                scene: "000000.scan".into(),
+                index,
+                points: 10,
+                truth: None,
+                lda: 0,
+                theta: vec![0.5, 0.5],
+                hclust: BTreeMap::new(),
+            })
+            .collect();
+        let run = RunData {
+            corpus: corpus.into(),
+            classes: 2,
+            settings: crate::report::data::RunSettings {
+                kind: 2,
+                support: 0.2,
+                raster: 3,
+                levels: 13,
+                alpha: 0.025,
+                beta: 0.05,
+                topics: 2,
+                iterations: 10,
+                seed: 1,
+                chains: 1,
+            },
+            segments,
+            similarity: vec![vec![1.0; 3]; 3],
+            class_similarity: None,
+            accuracy: None,
+            scenes: Vec::new(),
+            damaged_scenes: Vec::new(),
+        };
+        serde_json::to_string(&run).unwrap()
+    }
+
+    /// [`merge_grid`] with two feature settings (levels 5 and 9): one per shard of two.
+    fn two_set_grid() -> Grid {
+        Grid {
+            levels: vec![5, 9],
+            ..merge_grid()
+        }
+    }
+
+    /// The folders of shards 1/2 and 2/2 of a finished sweep of [`two_set_grid`], without a
+    /// run; and all its rows.
+    fn two_shards(dir: &Path) -> ([PathBuf; 2], Vec<SweepRow>) {
+        let mut all = Vec::new();
+        let folders = [1, 2].map(|index| {
+            let shard = Shard { index, count: 2 };
+            let folder = dir.join(format!("shard-{index}"));
+            let sweep_dir = folder.join(SWEEP_DIR);
+            std::fs::create_dir_all(&sweep_dir).unwrap();
+            let spec = test_spec(two_set_grid(), Some(shard));
+            std::fs::write(
+                sweep_dir.join(SPEC_FILE),
+                serde_json::to_string(&spec).unwrap(),
+            )
+            .unwrap();
+            let rows: Vec<SweepRow> = todo(&spec.grid, Some(shard), &HashSet::new())
+                .iter()
+                .flat_map(|(set, jobs)| jobs.iter().flat_map(|j| j.rows(set)))
+                .collect();
+            let text: String = rows.iter().map(|r| json(r) + "\n").collect();
+            std::fs::write(sweep_dir.join(RESULTS_FILE), text).unwrap();
+            all.extend(rows);
+            folder
+        });
+        sort_rows(&mut all);
+        (folders, all)
+    }
+
+    /// Shard 1 alone writes the default run: the merge copies it, in whatever order the shard
+    /// folders are given, and of shard folders that each have one (written by an earlier
+    /// version) it copies shard 1's.
+    #[test]
+    fn merge_copies_the_default_run_from_shard_1_in_any_order() {
+        let tmp = tempfile::tempdir().unwrap();
+        let ([one, two], all) = two_shards(tmp.path());
+        std::fs::create_dir_all(one.join("ply")).unwrap();
+        std::fs::write(one.join("ply").join("000000.ply"), "ply of shard 1").unwrap();
+        std::fs::write(one.join("model.tslda"), "model of shard 1").unwrap();
+        std::fs::write(one.join(RUN_FILE), tiny_run("one")).unwrap();
+        let out = tmp.path().join("out");
+        let m = merge_with_run(&[two.clone(), one.clone()], &out).unwrap();
+        assert_eq!(m.run_from.as_deref(), Some(one.as_path()));
+        let (rows, _) = read_results(&m.results).unwrap();
+        assert_eq!(rows, all);
+        drop(m);
+        let read = |p: PathBuf| std::fs::read_to_string(p).unwrap();
+        assert_eq!(read(out.join(RUN_FILE)), tiny_run("one"));
+        assert_eq!(read(out.join("model.tslda")), "model of shard 1");
+        assert_eq!(read(out.join("ply").join("000000.ply")), "ply of shard 1");
+
+        // Shards of an earlier version: a run in each; shard 1's is copied, given second.
+        std::fs::write(two.join(RUN_FILE), tiny_run("two")).unwrap();
+        std::fs::write(two.join("model.tslda"), "model of shard 2").unwrap();
+        let out = tmp.path().join("old");
+        let m = merge(&[two.clone(), one.clone()], &out).unwrap();
+        assert_eq!(m.run_from.as_deref(), Some(one.as_path()));
+        assert_eq!(read(out.join(RUN_FILE)), tiny_run("one"));
+        assert_eq!(read(out.join("model.tslda")), "model of shard 1");
+        drop(m);
+        // Without shard 1's, the next shard's that has one.
+        std::fs::remove_file(one.join(RUN_FILE)).unwrap();
+        let out = tmp.path().join("second");
+        let m = merge_with_run(&[one.clone(), two.clone()], &out).unwrap();
+        assert_eq!(m.run_from.as_deref(), Some(two.as_path()));
+        assert_eq!(read(out.join(RUN_FILE)), tiny_run("two"));
+    }
+
+    /// With no default run in any shard folder (shard 1's removed, or never written), the merge
+    /// for a report is refused before anything is written, naming shard 1's folder and the
+    /// command that writes its run; with a run in `--out` it keeps that one. [`merge`] alone
+    /// merges the rows without a run.
+    #[test]
+    fn a_merge_without_a_default_run_anywhere_is_refused_before_writing() {
+        let tmp = tempfile::tempdir().unwrap();
+        let ([one, two], all) = two_shards(tmp.path());
+        let out = tmp.path().join("out");
+        let e = merge_with_run(&[two.clone(), one.clone()], &out).unwrap_err();
+        assert!(
+            matches!(e, SweepError::NoDefaultRun { count: 2, .. }),
+            "{e}"
+        );
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "merge: no default run (run.json) for the merged sweep's report: shard 1/2 ({}) \
+                 has none, nor has any other shard folder or {}; of a sharded sweep only shard 1 \
+                 writes it, before its first run. Run shard 1 again (tiltscan-learn sweep c \
+                 --out {} --shard 1/2, with the same --grid and --config: its runs are done, so \
+                 it only writes the default run), then merge again",
+                one.display(),
+                out.display(),
+                one.display()
+            )
+        );
+        assert!(!out.exists(), "a refused merge wrote");
+
+        // A run in --out (of the sweep's three segments): kept.
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::write(out.join(RUN_FILE), tiny_run("mine")).unwrap();
+        let m = merge_with_run(&[one.clone(), two.clone()], &out).unwrap();
+        assert_eq!(m.run_from, None);
+        drop(m);
+        assert_eq!(
+            std::fs::read_to_string(out.join(RUN_FILE)).unwrap(),
+            tiny_run("mine")
+        );
+
+        let bare = tmp.path().join("bare");
+        let m = merge(&[one, two], &bare).unwrap();
+        assert_eq!((m.run_from.clone(), m.rows), (None, all.len()));
+        assert!(!bare.join(RUN_FILE).exists());
+    }
+
+    /// A `run.json` cut off by an earlier version, in the folder of shard 2..N, which writes no
+    /// default run: removing it lets the shard go on without one, and the message says so.
+    #[test]
+    fn a_cut_off_run_in_a_shard_folder_says_what_removing_it_does() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = tiny_run("c");
+        std::fs::write(tmp.path().join(RUN_FILE), &run[..run.len() / 2]).unwrap();
+        let message = |shard| {
+            let spec = test_spec(merge_grid(), shard);
+            let e = check_out_against(&spec, &[], "this corpus", tmp.path()).unwrap_err();
+            assert!(matches!(e, SweepError::UnreadableRun { .. }), "{e}");
+            e.to_string()
+        };
+        for shard in [None, Some(Shard { index: 1, count: 3 })] {
+            let e = message(shard);
+            assert!(
+                e.ends_with(
+                    "cut off or damaged; remove it and the sweep writes the default run again \
+                     (or use a new --out)"
+                ),
+                "{e}"
+            );
+        }
+        let e = message(Some(Shard { index: 2, count: 3 }));
+        assert!(
+            e.ends_with(
+                "cut off or damaged; remove it and the shard goes on without it (of a sharded \
+                 sweep only shard 1 writes the default run) (or use a new --out)"
+            ),
+            "{e}"
+        );
     }
 
     #[test]

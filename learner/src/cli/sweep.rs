@@ -71,6 +71,11 @@ pub struct Args {
 #[derive(clap::Subcommand, Debug)]
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
+    ///
+    /// The default run the report draws is copied from shard 1's folder, the one shard that
+    /// writes it (from the lowest shard that has one: shard folders of earlier versions each
+    /// have one). With none in any shard folder nor in --out, the merge is refused before
+    /// anything is written, naming shard 1's folder and the command that writes its run.
     Merge {
         /// The merged output folder. Refused while a sweep or another merge writes into it,
         /// and, before anything is written, when it holds another sweep or a run of other
@@ -99,7 +104,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .context("cannot start the worker threads")?;
     }
     if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
-        let merged = sweep::merge(shards, out)?;
+        let merged = sweep::merge_with_run(shards, out)?;
         let dropped: usize = merged.duplicates.iter().map(|(_, n)| n).sum();
         outln!(
             "merged {} {}: {} rows in {} ({dropped} identical duplicate {} dropped)",
@@ -120,6 +125,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 file.display(),
                 if *n == 1 { "second row" } else { "second rows" }
             );
+        }
+        match &merged.run_from {
+            Some(from) => outln!(
+                "default run: copied from {} into {}",
+                from.display(),
+                out.display()
+            ),
+            None => outln!(
+                "default run: no shard folder has one; kept {}",
+                out.join(sweep::RUN_FILE).display()
+            ),
         }
         let written = report::write(out, &out.join("report"))?;
         print_summary(&sweep::read_results(&merged.results)?.0)?;
