@@ -13,7 +13,9 @@ pub struct Args {
     /// sweep wrote one (a line of an unknown method, or a second line for one run, is refused
     /// with its line number; a last line cut off by a kill or a full disk is left out with a
     /// warning), with `sweep/sweep.json`, whose grid says how many runs the sweep has in all:
-    /// the report of an unfinished one says "N of M runs".
+    /// the report of an unfinished one says "N of M runs". Of a sharded sweep only shard 1/N's
+    /// folder has the run (the default run): the folder of another shard is refused, naming
+    /// where the run is (shard 1's folder, or the merged one).
     dir: PathBuf,
     /// Where to write the report [default: DIR/report]. Written again into the same folder,
     /// the report removes the figures and point clouds (NAME.svg, NAME.png, scene_NAME.ply)

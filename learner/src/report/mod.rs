@@ -49,6 +49,24 @@ pub enum ReportError {
         /// The cause.
         source: io::Error,
     },
+    /// The folder holds shard I/N (I > 1) of a sweep and no `run.json`: of a sharded sweep only
+    /// shard 1/N writes the default run the report draws
+    /// ([`crate::sweep::writes_default_run`]).
+    #[error(
+        "{}: no run.json: this folder holds shard {shard} of a sweep, and of a sharded sweep \
+         only shard 1/{} writes the default run whose figures the report draws; report shard \
+         1/{}'s folder, or the whole sweep once every shard is done (tiltscan-learn sweep merge \
+         --out DIR SHARD_DIRS..., which writes DIR/report)",
+        dir.display(),
+        shard.count,
+        shard.count
+    )]
+    ShardWithoutRun {
+        /// The folder.
+        dir: PathBuf,
+        /// Its shard.
+        shard: crate::sweep::Shard,
+    },
     /// `run.json` is not valid JSON of a [`RunData`].
     #[error("{path} is not a run: {source}")]
     RunJson {
@@ -147,12 +165,28 @@ pub struct SweepGrid {
 /// `dir/sweep/sweep.json`, when there is one, for the size of its grid), and checks that the
 /// run's parts agree (matrix size, distributions, point/topic lengths) and that every sweep row
 /// is a run of the grid.
+///
+/// A folder of shard 2..N of a sweep has no `run.json` (only shard 1 writes the default run):
+/// [`ReportError::ShardWithoutRun`] says so, and where the run is.
 pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
     let run_path = dir.join("run.json");
-    let text = std::fs::read_to_string(&run_path).map_err(|source| ReportError::Read {
-        path: run_path.clone(),
-        source,
-    })?;
+    let text = match std::fs::read_to_string(&run_path) {
+        Ok(text) => text,
+        Err(source) => {
+            if source.kind() == io::ErrorKind::NotFound
+                && let Some(shard) = shard_without_run(dir)
+            {
+                return Err(ReportError::ShardWithoutRun {
+                    dir: dir.to_path_buf(),
+                    shard,
+                });
+            }
+            return Err(ReportError::Read {
+                path: run_path,
+                source,
+            });
+        }
+    };
     let run: RunData = serde_json::from_str(&text).map_err(|source| ReportError::RunJson {
         path: run_path.clone(),
         source,
@@ -200,6 +234,19 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
         }),
         dropped_line,
     })
+}
+
+/// The shard `dir` holds when it is one of 2..N of a sweep (by its `sweep/sweep.json`), which
+/// writes no default run; `None` otherwise, or when that file is missing or unreadable (the
+/// report then says that `run.json` is missing).
+fn shard_without_run(dir: &Path) -> Option<crate::sweep::Shard> {
+    let spec_path = dir
+        .join(crate::sweep::SWEEP_DIR)
+        .join(crate::sweep::SPEC_FILE);
+    let text = std::fs::read_to_string(spec_path).ok()?;
+    let spec: crate::sweep::SweepSpec = serde_json::from_str(&text).ok()?;
+    spec.shard
+        .filter(|s| !crate::sweep::writes_default_run(Some(*s)))
 }
 
 /// The text of `path`; `None` when there is no such file.

@@ -809,6 +809,73 @@ fn a_sweep_stopped_mid_line_is_reported_without_that_line() {
     );
 }
 
+/// Of a sharded sweep only shard 1/N writes the default run: the report of another shard's
+/// folder (no run.json) says so and where the run is, through the library and the command,
+/// and writes nothing; a folder of shard 1 (or of no sweep) without run.json is named as
+/// missing its run.json.
+#[test]
+fn a_shard_folder_without_the_default_run_says_where_the_run_is() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rows = synthetic_sweep(4);
+    let dir = tmp.path().join("shard-2");
+    std::fs::create_dir_all(dir.join("sweep")).unwrap();
+    let sets = synthetic_spec(None).grid.feature_sets();
+    let shard = Shard { index: 2, count: 3 };
+    let text: String = rows
+        .iter()
+        .filter(|r| {
+            sets.iter()
+                .position(|s| {
+                    s.kind == r.kind
+                        && s.support == r.support
+                        && s.raster == r.raster
+                        && s.levels == r.levels
+                })
+                .is_some_and(|i| shard.takes(i))
+        })
+        .map(|r| serde_json::to_string(r).unwrap() + "\n")
+        .collect();
+    assert!(!text.is_empty());
+    std::fs::write(dir.join("sweep/results.jsonl"), text).unwrap();
+    write_spec(&dir, &synthetic_spec(Some(shard)));
+    let e = error_of(&dir);
+    assert!(
+        matches!(e, ReportError::ShardWithoutRun { shard: s, .. } if s == shard),
+        "{e:?}"
+    );
+    let message = format!(
+        "{}: no run.json: this folder holds shard 2/3 of a sweep, and of a sharded sweep only \
+         shard 1/3 writes the default run whose figures the report draws; report shard 1/3's \
+         folder, or the whole sweep once every shard is done (tiltscan-learn sweep merge --out \
+         DIR SHARD_DIRS..., which writes DIR/report)",
+        dir.display()
+    );
+    assert_eq!(e.to_string(), message);
+    let out = learn(&["report".as_ref(), dir.as_os_str()]);
+    assert!(!out.status.success());
+    assert_eq!(
+        String::from_utf8_lossy(&out.stderr).trim_end(),
+        format!("tiltscan-learn: {message}")
+    );
+    assert!(!dir.join("report").exists() && !dir.join("r").exists());
+
+    // Shard 1 writes the run: without it, its folder is missing its run.json.
+    write_spec(&dir, &synthetic_spec(Some(Shard { index: 1, count: 3 })));
+    let e = error_of(&dir);
+    assert!(matches!(e, ReportError::Read { .. }), "{e:?}");
+    assert!(e.to_string().contains("run.json"), "{e}");
+    // With the run (a folder of shard 2 written by an earlier version has one), the report is
+    // the shard's.
+    write_spec(&dir, &synthetic_spec(Some(shard)));
+    std::fs::write(
+        dir.join("run.json"),
+        serde_json::to_string(&synthetic_run(2, 3, true)).unwrap(),
+    )
+    .unwrap();
+    let inputs = report::load(&dir).unwrap();
+    assert_eq!(inputs.grid.and_then(|g| g.shard), Some(shard));
+}
+
 #[test]
 fn the_command_writes_the_report_and_names_what_is_wrong() {
     let tmp = tempfile::tempdir().unwrap();
