@@ -17,13 +17,17 @@
 # shard that takes no feature setting, with N above the grid's number of them, ends at once
 # without failing, and the merge does not need it). The
 # shards are deterministic (feature setting i goes to shard i mod N + 1). Every shard prepares
-# the corpus itself (a minute or less), computes only its own feature settings, and writes the
-# default run (the thesis's settings, about 100 MB for corpus two) beside its results; the merge
-# copies shard 1's. To use more or fewer nodes, change --array and N together; keep N the same
-# for every task of one sweep (a shard folder refuses a sweep with another shard). A task
-# requeued while its old run still writes the folder (on another node, sharing the file system)
-# is refused with that run's pid instead of appending beside it: run it again once the old one
-# has ended. This needs file locks (flock) on the shared file system.
+# the corpus itself (a minute or less) and computes only its own feature settings. Task 1 also
+# computes and writes the default run (the thesis's settings, about 100 MB for corpus two)
+# beside its results, once for the whole sweep, so it takes one run of the method longer than
+# the others; tasks 2..N write none, and the merge copies shard 1's (shard folders of an earlier
+# version, with a run in each, merge as before). With shard 1's run.json gone (removed), the
+# merge is refused before writing anything: run task 1 again (its runs are done, so it only
+# writes the run) and merge again. To use more or fewer nodes, change --array and N together;
+# keep N the same for every task of one sweep (a shard folder refuses a sweep with another
+# shard). A task requeued while its old run still writes the folder (on another node, sharing
+# the file system) is refused with that run's pid instead of appending beside it: run it again
+# once the old one has ended. This needs file locks (flock) on the shared file system.
 #
 #SBATCH --job-name=tiltscan-sweep
 #SBATCH --cpus-per-task=8

@@ -29,8 +29,9 @@ pub struct Args {
     /// sweep/sweep.json and run.json list them in damaged_scenes.
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
-    /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
-    /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
+    /// The output folder: the default run (run.json, model, ...; of a sharded sweep only shard
+    /// 1/N's folder gets it), sweep/results.jsonl, sweep/features/ and report/ (not of a
+    /// shard: see `sweep merge`). Running again on it resumes (a finished sweep: nothing to
     /// run, the report is drawn again; a results.jsonl row that is not a run of this grid is
     /// refused with its line before any run, and a last line cut off by a kill is dropped with
     /// a warning and done again; a default run cut short is written again); a folder holding
@@ -60,6 +61,8 @@ pub struct Args {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).
+    /// Shard 1/N also writes the default run (once for the whole sweep, before its share);
+    /// shards 2..N do not, and `sweep merge` copies shard 1's.
     #[arg(long)]
     pub shard: Option<Shard>,
     /// Worker threads (default: all cores).
@@ -247,14 +250,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // The rows there, before the default run is computed (the sweep checks them again).
     sweep::check_results(&spec, out)?;
 
-    // The default run beside the sweep, so the report has its figures.
-    if !out.join(sweep::RUN_FILE).is_file() {
-        let outcome = run::run_prepared(prepared.clone(), &config)?;
-        run::write(out, &outcome)?;
-        eprintln!(
-            "default run (thesis settings): written to {}",
-            out.display()
-        );
+    // The default run beside the sweep, so the report has its figures: once per sweep, by a
+    // whole sweep or by shard 1/N (the merge takes shard 1's), not by every shard. A folder of
+    // shard 2..N written by an earlier version keeps the run it has.
+    match args.shard {
+        Some(shard) if !sweep::writes_default_run(Some(shard)) => eprintln!(
+            "default run: left to shard 1/{} (sweep merge copies it from there)",
+            shard.count
+        ),
+        _ if !out.join(sweep::RUN_FILE).is_file() => {
+            let outcome = run::run_prepared(prepared.clone(), &config)?;
+            run::write(out, &outcome)?;
+            eprintln!(
+                "default run (thesis settings): written to {}",
+                out.display()
+            );
+        }
+        _ => {}
     }
 
     let sets = grid.feature_sets().len();

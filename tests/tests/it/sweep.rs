@@ -523,3 +523,157 @@ fn a_bad_row_is_refused_before_the_default_run_is_computed() {
         "{\"not\": \"a row\"}\n"
     );
 }
+
+/// The names in `dir` (files and folders), sorted; none when it is not there.
+fn names(dir: &Path) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut names: Vec<String> = entries
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    names
+}
+
+/// `tiltscan-learn sweep --shard I/N` writes the default run once per sweep: shard 1 writes it,
+/// shards 2..N leave no run.json, model or labelled PLY files (a report of their folder says
+/// where the run is), and `sweep merge` copies shard 1's, so the merged folder has the results
+/// and the run of the unsharded sweep. A merge with no run in any shard folder is refused
+/// before writing, naming the command that writes it; shard 1 run again writes it (its runs
+/// are done) and the merge goes through.
+#[test]
+fn only_shard_1_writes_the_default_run_and_the_merge_equals_the_unsharded_sweep() {
+    let _cores = crate::real_time_blocking();
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = captured_corpus(tmp.path());
+    let grid = tmp.path().join("grid.toml");
+    // Three feature settings: one per shard of three.
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5, 9, 13]\n\
+         alphas = [0.025]\nbetas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let config = tmp.path().join("fast.toml");
+    std::fs::write(
+        &config,
+        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
+    )
+    .unwrap();
+    let sweep = |out: &Path, shard: Option<&str>| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "sweep".as_ref(),
+            corpus.as_os_str(),
+            "--grid".as_ref(),
+            grid.as_os_str(),
+            "--config".as_ref(),
+            config.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        if let Some(shard) = shard {
+            args.push("--shard".as_ref());
+            args.push(shard.as_ref());
+        }
+        let o = crate::learn::learn(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stderr).unwrap()
+    };
+    let whole = tmp.path().join("whole");
+    sweep(&whole, None);
+    assert!(whole.join(sweep::RUN_FILE).is_file() && whole.join("ply").is_dir());
+
+    let shards: Vec<PathBuf> = (1..=3)
+        .map(|i| tmp.path().join(format!("shard-{i}")))
+        .collect();
+    for (i, dir) in shards.iter().enumerate() {
+        let said = sweep(dir, Some(&format!("{}/3", i + 1)));
+        assert_eq!(
+            said.contains("default run: left to shard 1/3"),
+            i > 0,
+            "shard {}: {said}",
+            i + 1
+        );
+    }
+    assert!(shards[0].join(sweep::RUN_FILE).is_file());
+    assert!(shards[0].join("model.tslda").is_file() && shards[0].join("ply").is_dir());
+    for dir in &shards[1..] {
+        // The sweep's folder and the run lock's (empty) file: no run, model or PLY files.
+        assert_eq!(names(dir), ["run.lock", "sweep"], "{}", dir.display());
+        // The report of the folder says where the run is.
+        let o = crate::learn::learn(&["report".as_ref(), dir.as_os_str()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{err}");
+        assert!(
+            err.contains("no run.json: this folder holds shard ")
+                && err.contains("only shard 1/3 writes the default run"),
+            "{err}"
+        );
+    }
+
+    let merged = tmp.path().join("merged");
+    let merge = || {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "sweep".as_ref(),
+            "merge".as_ref(),
+            "--out".as_ref(),
+            merged.as_os_str(),
+        ];
+        // The shards in another order than 1, 2, 3.
+        args.extend(shards.iter().rev().map(|d| d.as_os_str()));
+        crate::learn::learn(&args)
+    };
+
+    // Shard 1's run gone (removed to save space, say): the merge is refused, and writes
+    // nothing.
+    let run_json = shards[0].join(sweep::RUN_FILE);
+    let kept = std::fs::read(&run_json).unwrap();
+    std::fs::remove_file(&run_json).unwrap();
+    let o = merge();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains(&format!(
+            "merge: no default run (run.json) for the merged sweep's report: shard 1/3 ({}) has \
+             none",
+            shards[0].display()
+        )) && err.contains(&format!(
+            "--out {} --shard 1/3, with the same --grid and --config",
+            shards[0].display()
+        )),
+        "{err}"
+    );
+    assert!(!merged.exists(), "a refused merge wrote");
+    // Shard 1 run again: nothing left to run, and the default run written again, as before.
+    let said = sweep(&shards[0], Some("1/3"));
+    assert!(said.contains("0 runs added (1 were there)"), "{said}");
+    assert_eq!(std::fs::read(&run_json).unwrap(), kept);
+
+    let o = merge();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        out.contains(&format!(
+            "default run: copied from {} into {}",
+            shards[0].display(),
+            merged.display()
+        )),
+        "{out}"
+    );
+    assert_eq!(rows(&merged), rows(&whole));
+    for file in [
+        sweep::RUN_FILE,
+        "model.tslda",
+        "segments.csv",
+        "vocabulary.txt",
+    ] {
+        assert_eq!(
+            std::fs::read(merged.join(file)).unwrap(),
+            std::fs::read(whole.join(file)).unwrap(),
+            "{file}"
+        );
+    }
+    assert_eq!(names(&merged.join("ply")), names(&whole.join("ply")));
+    assert!(merged.join("report").join("report.html").is_file());
+}
