@@ -29,8 +29,9 @@ pub struct Args {
     /// sweep/sweep.json and run.json list them in damaged_scenes.
     #[arg(required = true)]
     pub corpus: Option<PathBuf>,
-    /// The output folder: the default run (run.json, model, ...), sweep/results.jsonl,
-    /// sweep/features/ and report/. Running again on it resumes (a finished sweep: nothing to
+    /// The output folder: the default run (run.json, model, ...; of a sharded sweep only shard
+    /// 1/N's folder gets it), sweep/results.jsonl, sweep/features/ and report/ (not of a
+    /// shard: see `sweep merge`). Running again on it resumes (a finished sweep: nothing to
     /// run, the report is drawn again; a results.jsonl row that is not a run of this grid is
     /// refused with its line before any run, and a last line cut off by a kill is dropped with
     /// a warning and done again; a default run cut short is written again); a folder holding
@@ -60,6 +61,8 @@ pub struct Args {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Run only this deterministic share of the grid, e.g. 3/8 (join with `sweep merge`).
+    /// Shard 1/N also writes the default run (once for the whole sweep, before its share);
+    /// shards 2..N do not, and `sweep merge` copies shard 1's.
     #[arg(long)]
     pub shard: Option<Shard>,
     /// Worker threads (default: all cores).
@@ -71,6 +74,11 @@ pub struct Args {
 #[derive(clap::Subcommand, Debug)]
 pub enum MergeCommand {
     /// Joins the output folders of the shards of one sweep into one folder, with its report.
+    ///
+    /// The default run the report draws is copied from shard 1's folder, the one shard that
+    /// writes it (from the lowest shard that has one: shard folders of earlier versions each
+    /// have one). With none in any shard folder nor in --out, the merge is refused before
+    /// anything is written, naming shard 1's folder and the command that writes its run.
     Merge {
         /// The merged output folder. Refused while a sweep or another merge writes into it,
         /// and, before anything is written, when it holds another sweep or a run of other
@@ -99,7 +107,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .context("cannot start the worker threads")?;
     }
     if let Some(MergeCommand::Merge { out, shards }) = &args.merge {
-        let merged = sweep::merge(shards, out)?;
+        let merged = sweep::merge_with_run(shards, out)?;
         let dropped: usize = merged.duplicates.iter().map(|(_, n)| n).sum();
         outln!(
             "merged {} {}: {} rows in {} ({dropped} identical duplicate {} dropped)",
@@ -120,6 +128,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 file.display(),
                 if *n == 1 { "second row" } else { "second rows" }
             );
+        }
+        match &merged.run_from {
+            Some(from) => outln!(
+                "default run: copied from {} into {}",
+                from.display(),
+                out.display()
+            ),
+            None => outln!(
+                "default run: no shard folder has one; kept {}",
+                out.join(sweep::RUN_FILE).display()
+            ),
         }
         let written = report::write(out, &out.join("report"))?;
         print_summary(&sweep::read_results(&merged.results)?.0)?;
@@ -231,14 +250,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // The rows there, before the default run is computed (the sweep checks them again).
     sweep::check_results(&spec, out)?;
 
-    // The default run beside the sweep, so the report has its figures.
-    if !out.join(sweep::RUN_FILE).is_file() {
-        let outcome = run::run_prepared(prepared.clone(), &config)?;
-        run::write(out, &outcome)?;
-        eprintln!(
-            "default run (thesis settings): written to {}",
-            out.display()
-        );
+    // The default run beside the sweep, so the report has its figures: once per sweep, by a
+    // whole sweep or by shard 1/N (the merge takes shard 1's), not by every shard. A folder of
+    // shard 2..N written by an earlier version keeps the run it has.
+    match args.shard {
+        Some(shard) if !sweep::writes_default_run(Some(shard)) => eprintln!(
+            "default run: left to shard 1/{} (sweep merge copies it from there)",
+            shard.count
+        ),
+        _ if !out.join(sweep::RUN_FILE).is_file() => {
+            let outcome = run::run_prepared(prepared.clone(), &config)?;
+            run::write(out, &outcome)?;
+            eprintln!(
+                "default run (thesis settings): written to {}",
+                out.display()
+            );
+        }
+        _ => {}
     }
 
     let sets = grid.feature_sets().len();
