@@ -827,10 +827,14 @@ pub async fn run_job<S: ScannerDevice, H: HingeDevice>(
         }
         {
             let mut s = lock(&worker.status);
-            if s.state != State::Failed {
+            let shutting_down = worker.shutting_down.load(Ordering::SeqCst);
+            // A job a shutdown cut short stays `stopping` until the service's last line: were it
+            // `idle` meanwhile, a client waiting for the job would take it for finished.
+            let cut_short = s.interrupted > 0 || s.completed < s.requested;
+            if s.state != State::Failed && !(shutting_down && cut_short) {
                 s.state = State::Idle;
             }
-            if fatal.is_some() || worker.shutting_down.load(Ordering::SeqCst) {
+            if fatal.is_some() || shutting_down {
                 break;
             }
             // A stop request ends the job, not the service: re-arm for the next one. Under the

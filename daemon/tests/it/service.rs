@@ -527,6 +527,43 @@ async fn a_stop_before_the_capture_begins_ends_that_capture_not_the_service() {
     }
 }
 
+/// A shutdown (SIGTERM) that cuts a job short leaves the status `stopping`, not `idle`: a
+/// `ctl capture --wait` polling between the job's end and the service's last line would
+/// otherwise take the stopped capture for a finished one and exit 0. A job that ended before
+/// the shutdown is `idle`.
+#[tokio::test(start_paused = true)]
+async fn a_job_cut_short_by_a_shutdown_is_never_reported_idle() {
+    let rig = rig(Faults::default());
+    // Shut down while a scene is being captured, or once the job is done.
+    for mid_scene in [true, false] {
+        let dir = tempfile::tempdir().unwrap();
+        let s = settings(Strategy::StepAndScan, -2.0, 2.0, 1.0);
+        let mut capturer = capturer(&rig, ScanField::variant(100, 100).unwrap(), s);
+        let corpus = corpus(&dir.path().join("corpus"), &capturer);
+        let (job, worker) = capture_job();
+        let worker = tokio::spawn(async move { run_job(worker, &mut capturer, &corpus).await });
+        job.capture(1).unwrap();
+        if mid_scene {
+            until(&job, |s| s.scans > 0).await;
+        } else {
+            until(&job, |s| s.state == State::Idle && s.completed == 1).await;
+        }
+        job.shutdown();
+        assert!(worker.await.unwrap().is_none());
+        let status = job.status();
+        let expected = if mid_scene {
+            (1, 1, State::Stopping)
+        } else {
+            (1, 0, State::Idle)
+        };
+        assert_eq!(
+            (status.completed, status.interrupted, status.state),
+            expected,
+            "{status:?}"
+        );
+    }
+}
+
 /// `tiltscand ctl` without a service: a missing socket and one left by a daemon that is gone
 /// each get a line saying what to check, and exit 1.
 #[test]
