@@ -2287,6 +2287,8 @@ mod tests {
                 iterations: 10,
                 seed: 1,
                 chains: 1,
+                burn_in: None,
+                max_document_frequency: None,
             },
             segments,
             similarity: vec![vec![1.0; 3]; 3],

@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
+use std::time::Duration;
 
 use tiltscan_daemon::store::{
     Corpus, CorpusLock, NEXT_SCENE_FILE, Recovered, StoreError, StoreOptions,
@@ -174,10 +175,24 @@ fn a_corpus_has_one_writer_until_it_and_its_open_scenes_are_gone() {
         fs::read_to_string(tmp.path().join("corpus.lock")).unwrap(),
         ""
     );
-    let lock = CorpusLock::acquire(tmp.path()).unwrap();
+    let lock = acquire_once_released(tmp.path());
     let second = Corpus::open_locked(lock, &info(), StoreOptions::default()).unwrap();
     assert_eq!(second.next_scene_number().unwrap(), 1);
     assert_eq!(second.recover().unwrap(), []);
+}
+
+/// The corpus lock just released by this process, taken again. A process another test thread
+/// forked while it was held shares the lock's open file until it execs (close-on-exec closes it
+/// only then), and with it the flock: for that moment it is still taken, so it is asked for
+/// again (ten seconds at most).
+fn acquire_once_released(root: &Path) -> CorpusLock {
+    for _ in 0..200 {
+        match CorpusLock::acquire(root) {
+            Err(StoreError::Locked { .. }) => std::thread::sleep(Duration::from_millis(50)),
+            taken => return taken.unwrap(),
+        }
+    }
+    CorpusLock::acquire(root).unwrap()
 }
 
 #[test]

@@ -194,7 +194,10 @@ fn a_second_run_into_a_folder_being_written_is_refused() {
 
     // Released: run and sweep get as far as the (missing) corpus, and the merge runs (a lock
     // file the shard's own run left does not stand in its way), releasing the lock at the end.
-    for o in [into.run(), into.sweep()] {
+    for o in [
+        crate::once_released("another run", || into.run()),
+        into.sweep(),
+    ] {
         let err = String::from_utf8(o.stderr).unwrap();
         assert!(
             !o.status.success() && !err.contains("another run") && err.contains("no-corpus"),
@@ -268,7 +271,7 @@ fn a_second_sweep_or_merge_into_a_folder_being_swept_is_refused() {
 
     // Released: the sweep gets as far as the (missing) corpus, and the merge runs, saying it
     // dropped the duplicate row.
-    let o = into.sweep();
+    let o = crate::once_released("another sweep", || into.sweep());
     let err = String::from_utf8(o.stderr).unwrap();
     assert!(
         !o.status.success() && !err.contains("another sweep"),

@@ -20,3 +20,18 @@ pub(crate) fn learn<S: AsRef<OsStr>>(args: &[S]) -> Output {
         .output()
         .unwrap()
 }
+
+/// Runs `command` until its stderr no longer says `busy` (ten seconds at most), for the first
+/// command after a test drops a lock it held. A process another test thread forked meanwhile
+/// shares the lock's open file until it execs (close-on-exec closes it only then), and the
+/// lock is an `flock` on that open file: for that moment the lock is still taken.
+pub(crate) fn once_released(busy: &str, command: impl Fn() -> Output) -> Output {
+    for _ in 0..200 {
+        let o = command();
+        if !String::from_utf8_lossy(&o.stderr).contains(busy) {
+            return o;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    command()
+}

@@ -125,7 +125,19 @@ fn two_shards_merged_equal_one_unsharded_sweep_and_a_cut_sweep_resumes() {
     );
     assert_eq!(std::fs::read_to_string(&results).unwrap(), cut);
     drop(held);
-    let again = run(&whole, None);
+    // A process another test thread forked while the lock was held shares its open file until
+    // it execs, and with it the flock: the first sweep after the release may find it taken for
+    // that moment, and is asked again (ten seconds at most).
+    let mut tries = 0;
+    let again = loop {
+        match sweep::sweep("corpus", &prepared, &base, &grid, None, &whole, &|_| {}) {
+            Err(e) if e.to_string().contains("another sweep") && tries < 200 => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            r => break r.unwrap(),
+        }
+    };
     assert_eq!(
         (again.resumed, again.added, again.features_computed),
         (12, 8, 0)
