@@ -115,6 +115,21 @@ pub enum SweepError {
         /// What differs.
         message: String,
     },
+    /// `run` into a folder holding a sweep of other segments (other background or
+    /// segmentation settings): written there, the run would stop the sweep from resuming and
+    /// mix into its report.
+    #[error(
+        "{}: this folder holds a sweep of other segments ({message}); a run written here would \
+         stop that sweep from resuming and mix into its report: use another --out, or the \
+         sweep's [background] and [segment] settings",
+        path.display()
+    )]
+    SweepOfOtherSegments {
+        /// The sweep's spec file.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
     /// The folder holds a run (`run.json`) of other segments: another corpus, or other
     /// background, segmentation or normal settings.
     #[error(
@@ -1057,9 +1072,10 @@ fn check_out_is_no_input(inputs: &[PathBuf], out: &Path) -> Result<(), SweepErro
     Ok(())
 }
 
-/// Checks that the output folder `out` holds no sweep of another corpus than `prepared`
-/// before `run` writes there (a sweep of the same corpus with other settings is fine: the
-/// report shows the run beside it).
+/// Checks that the output folder `out` holds no sweep of another corpus than `prepared`, nor
+/// one of other segments, before `run` writes there: a sweep checks the run beside it by its
+/// segments, so a run of others would stop it from resuming. (A sweep of the same segments
+/// with other feature or LDA settings is fine: the report shows the run beside it.)
 pub fn check_corpus(prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
     let spec_path = out.join(SWEEP_DIR).join(SPEC_FILE);
     let Some(theirs) = SweepSpec::read_if_present(&spec_path)? else {
@@ -1070,12 +1086,29 @@ pub fn check_corpus(prepared: &Prepared, out: &Path) -> Result<(), SweepError> {
         corpus_fingerprint: Some(prepared.fingerprint()),
         ..theirs.clone()
     };
-    match theirs.other_corpus(&ours) {
-        Some(message) => Err(SweepError::OtherSweep {
+    if let Some(message) = theirs.other_corpus(&ours) {
+        return Err(SweepError::OtherSweep {
             path: spec_path,
             message,
-        }),
-        None => Ok(()),
+        });
+    }
+    let other_segments = |message| SweepError::SweepOfOtherSegments {
+        path: spec_path.clone(),
+        message,
+    };
+    if theirs.segments != prepared.segments.len() {
+        return Err(other_segments(format!(
+            "it has {} segments, this run {}",
+            theirs.segments,
+            prepared.segments.len()
+        )));
+    }
+    let ours = truth_fingerprint(prepared);
+    match theirs.truth_fingerprint {
+        Some(t) if t != ours => Err(other_segments(format!(
+            "its segments and their classes are {t}, this run's {ours}"
+        ))),
+        _ => Ok(()),
     }
 }
 

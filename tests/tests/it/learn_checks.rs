@@ -270,6 +270,23 @@ fn learn_cli_sweep_refuses_a_folder_of_another_corpus() {
     let o = cli(&[&"run", &b, &"--classes", &"2", &"--out", &swept]);
     refused(&o, "sweep.json", "holds another sweep (of the corpus");
     assert_eq!(files(&swept), before, "the refused run wrote");
+    // `run` of the same corpus with other segments: written there, it would stop the sweep
+    // from resuming (a sweep checks the run beside it by its segments).
+    let fewer = file(dir.path(), "fewer.toml", "[segment]\nmin_points = 400\n");
+    let o = cli(&[
+        &"run",
+        &a,
+        &"--classes",
+        &"2",
+        &"--config",
+        &fewer,
+        &"--out",
+        &swept,
+    ]);
+    refused(&o, "sweep.json", "holds a sweep of other segments (it has");
+    assert_eq!(files(&swept), before, "the refused run wrote");
+    let o = sweep(&a, &swept);
+    assert!(o.status.success(), "{}", stderr(&o));
 
     // A folder with a `run` of corpus a, swept with corpus b.
     let ran = dir.path().join("ran");
