@@ -3,6 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use tiltscan_protocol::errln;
 
 /// One module per subcommand; this file only dispatches.
 mod cli {
@@ -87,7 +88,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!(
+            errln!(
                 "tiltscan-learn: {}",
                 tiltscan_protocol::error_line(err.as_ref())
             );

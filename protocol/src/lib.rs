@@ -14,5 +14,6 @@ pub mod powercube;
 pub mod scene;
 pub mod sick;
 pub mod slcan;
+pub mod stderr;
 pub mod stdout;
 pub mod truth;

@@ -9,7 +9,7 @@ use serde::Serialize;
 use tiltscan_learner::classify::Classifier;
 use tiltscan_learner::report::data::DamagedScene;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
-use tiltscan_protocol::{out, outln};
+use tiltscan_protocol::{errln, out, outln};
 
 /// Arguments of `classify`.
 #[derive(clap::Args, Debug)]
@@ -121,7 +121,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .apply(&file)
             .with_context(|| path.display().to_string())?;
         for warning in ignored_sections(path, &args.model, &file) {
-            eprintln!("warning: {warning}");
+            errln!("warning: {warning}");
         }
         let used = RunConfigFile {
             features: None,
@@ -136,7 +136,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .classify(&args.scans, &config.prepare, args.seed)
         .context("classify")?;
     for warning in classified.prepared.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     // Named by their paths: unseen scans may come from several folders.
     let damaged_scenes: Vec<DamagedScene> = classified
@@ -172,7 +172,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.out {
         let written =
             run::write_labelled_ply(dir, &classified.prepared, &classified.point_topics())?;
-        eprintln!(
+        errln!(
             "wrote {} labelled PLY {} to {}",
             written.len(),
             if written.len() == 1 { "file" } else { "files" },
@@ -183,7 +183,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             let name = path.file_name().map(|n| n.to_string_lossy());
             let stem = std::path::Path::new(&scene.name).with_extension("ply");
             if name.as_deref() != stem.to_str() {
-                eprintln!(
+                errln!(
                     "{}: written as {} (an earlier scan has its file name)",
                     scene.path.display(),
                     path.display()

@@ -13,6 +13,7 @@ use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
 use tiltscan_learner::spin::{SpinKind, SpinParams};
 
 use super::segment::{SegmentOptions, export, export_path, is_corpus};
+use tiltscan_protocol::errln;
 use tiltscan_protocol::stdout::emit;
 
 /// Arguments of `features`.
@@ -75,7 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let corpus = is_corpus(&args.path);
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.cloud_out) {

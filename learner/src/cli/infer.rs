@@ -9,7 +9,7 @@ use tiltscan_learner::evaluate::{Label, write_labels};
 use tiltscan_learner::lda::InferParams;
 use tiltscan_learner::ldac;
 use tiltscan_learner::model::{CorpusReference, ModelFile};
-use tiltscan_protocol::outln;
+use tiltscan_protocol::{errln, outln};
 
 /// Arguments of `infer`.
 #[derive(clap::Args, Debug)]
@@ -71,7 +71,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                     args.model.display()
                 )
             })?,
-        None => eprintln!(
+        None => errln!(
             "note: no vocabulary.txt beside {}: its word ids are taken to be the model's",
             args.input.display()
         ),

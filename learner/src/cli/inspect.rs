@@ -27,6 +27,7 @@ use anyhow::bail;
 use serde::Serialize;
 use tiltscan_learner::io::{self, scene};
 use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_protocol::errln;
 
 /// Arguments of `inspect`.
 #[derive(clap::Args, Debug)]
@@ -297,7 +298,7 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
         if path.join(SCENES_DIR).is_dir() {
             let found = scene::corpus_scenes(path)?;
             for warning in found.warnings() {
-                eprintln!("warning: {warning}");
+                errln!("warning: {warning}");
             }
             return inspect_found(path, Kind::Corpus, found);
         }
@@ -316,7 +317,7 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
         };
         found.pass_over_headerless(path)?;
         for warning in found.warnings() {
-            eprintln!("warning: {warning}");
+            errln!("warning: {warning}");
         }
         return inspect_found(path, Kind::SceneFolder, found);
     }

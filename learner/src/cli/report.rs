@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use tiltscan_learner::report;
-use tiltscan_protocol::outln;
+use tiltscan_protocol::{errln, outln};
 
 /// Arguments of `report`.
 #[derive(clap::Args, Debug)]
@@ -29,7 +29,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
     let written = report::write(&args.dir, &out)?;
     if let Some((results, line)) = &written.dropped_line {
-        eprintln!(
+        errln!(
             "warning: {}: line {line} is cut off (the sweep was stopped while writing it): left \
              out; starting the sweep again does its run again",
             results.display()

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 use tiltscan_learner::{method, report, sweep};
-use tiltscan_protocol::{out, outln};
+use tiltscan_protocol::{errln, out, outln};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
@@ -67,7 +67,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         .into_iter()
         .chain(method::topics_warning(&prepared, config.lda.topics))
     {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     // A sweep of another corpus in --out would mix into the report.
     sweep::check_corpus(&prepared, &args.out)?;

@@ -12,6 +12,7 @@ use tiltscan_learner::cloud::{self, Cloud};
 use tiltscan_learner::io::{self, pcd::PcdEncoding, ply::PlyEncoding};
 use tiltscan_learner::pipeline::{self, SceneParams, SceneSegments};
 use tiltscan_learner::segment::SegmentParams;
+use tiltscan_protocol::errln;
 
 /// Background and segmentation options, shared with `features`.
 #[derive(clap::Args, Debug, Clone)]
@@ -263,7 +264,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let corpus = is_corpus(&args.path);
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.out) {

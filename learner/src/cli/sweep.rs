@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_learner::method;
 use tiltscan_learner::report::{self, data::SweepRow};
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
-use tiltscan_protocol::outln;
+use tiltscan_protocol::{errln, outln};
 
 /// Gibbs chains per LDA run of a sweep without `[lda] chains` in its config.
 const SWEEP_CHAINS: usize = 1;
@@ -140,7 +140,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(shard) = args.shard {
         let sets = grid.feature_sets().len();
         if !(0..sets).any(|i| shard.takes(i)) {
-            eprintln!(
+            errln!(
                 "--shard {shard}: the grid has {sets} feature {}, so shard {} of {} has none: \
                  nothing to do (sweep merge does not need it; at most {sets} shards are useful)",
                 if sets == 1 { "setting" } else { "settings" },
@@ -178,7 +178,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let prepared = method::prepare(corpus, &prepare)
         .with_context(|| format!("prepare {}", corpus.display()))?;
     for warning in prepared.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let classes = match args.classes {
         Some(k) => k,
@@ -196,7 +196,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     };
     let config = configure(classes)?;
     config.validate()?;
-    eprintln!(
+    errln!(
         "prepared {} scenes into {} segments in {:.1} s; K = {classes}",
         prepared.scenes.len(),
         prepared.segments.len(),
@@ -204,7 +204,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     method::check_classes(&prepared, classes)?;
     if let Some(warning) = method::topics_warning(&prepared, config.lda.topics) {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
 
     // Before writing anything: the folder holds nothing of another corpus or sweep.
@@ -235,7 +235,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if !out.join(sweep::RUN_FILE).is_file() {
         let outcome = run::run_prepared(prepared.clone(), &config)?;
         run::write(out, &outcome)?;
-        eprintln!(
+        errln!(
             "default run (thesis settings): written to {}",
             out.display()
         );
@@ -245,7 +245,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let share = args
         .shard
         .map_or(sets, |s| (0..sets).filter(|&i| s.takes(i)).count());
-    eprintln!(
+    errln!(
         "grid: {sets} feature settings × {} runs ({} LDA); this {}: {share} feature settings",
         grid.runs_per_set(),
         grid.lda_runs(),
@@ -261,10 +261,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         &grid,
         args.shard,
         &|p| display.update(p),
-        &|warning| eprintln!("warning: {warning}"),
+        &|warning| errln!("warning: {warning}"),
     )?;
     display.finish();
-    eprintln!(
+    errln!(
         "{} runs added ({} were there), {} feature settings computed, in {:.1} s; results in {}",
         outcome.added,
         outcome.resumed,
@@ -314,7 +314,7 @@ impl ProgressDisplay {
             if let Some(bar) = &self.bar {
                 bar.finish_and_clear();
             }
-            eprintln!("{}", progress_line(p, 0.0));
+            errln!("{}", progress_line(p, 0.0));
             return;
         }
         if let Some(bar) = &self.bar {
@@ -329,7 +329,7 @@ impl ProgressDisplay {
         if p.done != p.todo && printed.elapsed() < Duration::from_secs(60) {
             return;
         }
-        eprintln!("{}", progress_line(p, start.elapsed().as_secs_f64()));
+        errln!("{}", progress_line(p, start.elapsed().as_secs_f64()));
         last.1 = Instant::now();
     }
 

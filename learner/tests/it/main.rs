@@ -19,3 +19,11 @@ pub(crate) fn learn<S: AsRef<OsStr>>(args: &[S]) -> Output {
         .output()
         .unwrap()
 }
+
+/// A stderr (or stdout) for a child whose reading end is closed before the child starts, as
+/// `2>&1 | head -2` leaves it once `head` has its lines: every write to it fails with EPIPE.
+pub(crate) fn closed_pipe() -> std::process::Stdio {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    writer.into()
+}

@@ -500,3 +500,52 @@ fn scene_files_without_a_header_are_passed_over_and_recorded_as_damaged() {
     assert!(stderr.contains("no scene to read"), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A closed stderr (`2>&1 | head -2` once head has its lines) is no reason to stop: `features`
+/// and `segment` with a warning to give (an empty `.partial` passed over) finish, exit 0 and
+/// write their outputs, instead of a panic at the warning (exit 101).
+#[test]
+fn a_closed_stderr_does_not_stop_a_command() {
+    let dir = write_corpus("closed-stderr");
+    std::fs::write(dir.join("scenes/000002.scan.partial"), b"").unwrap();
+    let (bags, clouds) = (dir.join("bags"), dir.join("clouds"));
+    let d = dir.to_str().unwrap();
+    let segment = ["--gap", "0.08", "--min-points", "40"];
+    let features = [
+        &[
+            "features",
+            d,
+            "--type",
+            "2",
+            "--support",
+            "0.15",
+            "--raster",
+            "3",
+            "--levels",
+            "5",
+            "--out",
+            bags.to_str().unwrap(),
+        ][..],
+        &segment[..],
+    ]
+    .concat();
+    let segment = [
+        &["segment", d, "--out", clouds.to_str().unwrap()][..],
+        &segment[..],
+    ]
+    .concat();
+    for args in [features, segment] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_tiltscan-learn"))
+            .args(&args)
+            .stderr(crate::closed_pipe())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0), "{args:?}");
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(stdout.contains("segments"), "{args:?}: {stdout}");
+    }
+    let documents = std::fs::read_to_string(bags.join("bags.ldac")).unwrap();
+    assert!(documents.lines().count() >= 4, "{documents}");
+    assert!(clouds.join("000000.ply").is_file() && clouds.join("000001.ply").is_file());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

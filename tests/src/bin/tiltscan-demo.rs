@@ -17,6 +17,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use tiltscan_learner::{report, run};
 use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_protocol::{errln, out, outln};
 use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
 
 /// Which of the thesis's corpora to capture.
@@ -154,7 +155,7 @@ fn capture(
         std::fs::remove_dir_all(corpus)
             .with_context(|| format!("cannot remove the old capture {}", corpus.display()))?;
     }
-    println!(
+    outln!(
         "capturing {} scenes from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
         worlds.len(),
         dir.display()
@@ -173,7 +174,7 @@ fn capture(
     let scenes = runtime.block_on(capture_worlds(worlds, corpus, &options, &mut |_, _| {}))?;
     let scans: u32 = scenes.iter().map(|s| s.report.scans).sum();
     let robot: f64 = scenes.iter().map(|s| s.report.duration.as_secs_f64()).sum();
-    println!(
+    outln!(
         "captured {} scenes, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
         scenes.len(),
         start.elapsed().as_secs_f64()
@@ -209,13 +210,13 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     if cli.recapture || !has_capture(&corpus) {
         capture(&cli, &corpus, &dir, &worlds, &key)?;
     } else if stamp.as_deref() != Some(key.as_str()) {
-        println!(
+        outln!(
             "the capture in {} is from another build, corpus, seed or world set: capturing again",
             corpus.display()
         );
         capture(&cli, &corpus, &dir, &worlds, &key)?;
     } else {
-        println!(
+        outln!(
             "using the capture in {} (--recapture to capture again)",
             corpus.display()
         );
@@ -230,18 +231,18 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     let _run_lock = run::RunLock::acquire(&out)?;
     run::write(&out, &outcome)?;
     let written = report::write(&out, &cli.out.join("report"))?;
-    println!(
+    outln!(
         "learned {} classes from {} segments in {:.1} s",
         cli.corpus.classes(),
         outcome.prepared.segments.len(),
         learn.elapsed().as_secs_f64()
     );
-    println!();
-    print!("{}", run::accuracy_table(&outcome));
-    println!();
-    println!("report:  {}", written.html.display());
-    println!("summary: {}", written.summary.display());
-    println!("total {:.1} s", start.elapsed().as_secs_f64());
+    outln!();
+    out!("{}", run::accuracy_table(&outcome));
+    outln!();
+    outln!("report:  {}", written.html.display());
+    outln!("summary: {}", written.summary.display());
+    outln!("total {:.1} s", start.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -249,7 +250,7 @@ fn main() -> ExitCode {
     match main_inner() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!(
+            errln!(
                 "tiltscan-demo: {}",
                 tiltscan_protocol::error_line(err.as_ref())
             );

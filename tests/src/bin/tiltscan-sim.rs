@@ -9,6 +9,7 @@ use std::sync::Arc;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use tiltscan_daemon::transport::InProcessBus;
+use tiltscan_protocol::errln;
 use tiltscan_protocol::powercube::ModuleId;
 use tiltscan_protocol::sick::BaudRate;
 use tiltscan_sim::fault::{Device, FaultSpec, Trigger};
@@ -85,7 +86,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!(
+            errln!(
                 "tiltscan-sim: {}",
                 tiltscan_protocol::error_line(e.as_ref())
             );

@@ -341,6 +341,49 @@ fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
     assert!(again.contains("0 runs added (2 were there)"), "{again}");
 }
 
+/// `tiltscan-learn sweep 2>&1 | head -2`: once `head` has its lines, stderr is a pipe with no
+/// reader. The sweep's later progress and summary lines to stderr are lost, but the sweep goes
+/// on to its end (exit 0, every row written), instead of a panic at the next progress line.
+#[test]
+fn a_sweep_whose_stderr_is_closed_runs_to_its_end() {
+    let _cores = crate::real_time_blocking();
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = captured_corpus(tmp.path());
+    let grid = tmp.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025, 0.2]\n\
+         betas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let config = tmp.path().join("fast.toml");
+    std::fs::write(
+        &config,
+        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = std::process::Command::new(crate::learn::learn_binary())
+        .arg("sweep")
+        .arg(&corpus)
+        .arg("--grid")
+        .arg(&grid)
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .stderr(writer)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("report: "), "{stdout}");
+    assert_eq!(rows(&out).len(), 2);
+    assert!(out.join("report/report.html").is_file());
+}
+
 /// The names of the files in `dir` that end in `.partial`.
 fn partials(dir: &Path) -> Vec<String> {
     std::fs::read_dir(dir)
