@@ -44,9 +44,15 @@ pub struct SegmentOptions {
     /// Keep only points at most this far from their sensor origin (metres).
     #[arg(long)]
     pub max_range: Option<f64>,
-    /// Keep only points in the box `xmin,ymin,zmin,xmax,ymax,zmax` (metres).
-    #[arg(long, value_delimiter = ',', num_args = 6)]
-    pub crop_box: Option<Vec<f64>>,
+    /// Keep only points in the box `xmin,ymin,zmin,xmax,ymax,zmax` (metres): six numbers
+    /// separated by commas, e.g. `--crop-box -1,-1,-2,1,1,-1` (or `--crop-box=-1,...`).
+    #[arg(
+        long,
+        value_name = "XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
+        value_parser = super::args::crop_box,
+        allow_hyphen_values = true
+    )]
+    pub crop_box: Option<super::args::CropBox>,
     /// RANSAC seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -57,14 +63,17 @@ impl SegmentOptions {
     pub fn scene_params(&self) -> anyhow::Result<SceneParams> {
         let mut crop = Crop::none();
         if self.min_range.is_some() || self.max_range.is_some() {
-            crop = crop.with_range(
-                self.min_range.unwrap_or(0.0),
-                self.max_range.unwrap_or(f64::MAX),
-            )?;
+            let min = self.min_range.unwrap_or(0.0);
+            crop = match self.max_range {
+                Some(max) => crop.with_range(min, max)?,
+                // No --max-range: the limit is not the user's to be shown.
+                None => crop.with_range(min, f64::MAX).map_err(|_| {
+                    anyhow::anyhow!("--min-range {min}: give a distance of 0 m or more")
+                })?,
+            };
         }
         if let Some(b) = &self.crop_box {
-            anyhow::ensure!(b.len() == 6, "--crop-box needs 6 numbers, got {}", b.len());
-            crop = crop.with_box([b[0], b[1], b[2]], [b[3], b[4], b[5]])?;
+            crop = crop.with_box(b.min, b.max).context("--crop-box")?;
         }
         Ok(SceneParams {
             crop,

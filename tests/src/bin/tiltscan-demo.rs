@@ -63,7 +63,12 @@ struct Cli {
     #[arg(long)]
     recapture: bool,
     /// Seeds the scanner noise and LDA.
-    #[arg(long, default_value_t = 1)]
+    #[arg(
+        long,
+        default_value_t = 1,
+        allow_negative_numbers = true,
+        value_parser = tiltscan_sim::whole_number::<u64>
+    )]
     seed: u64,
 }
 

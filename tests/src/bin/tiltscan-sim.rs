@@ -65,10 +65,15 @@ struct ServeArgs {
     world: PathBuf,
     /// The rate the scanner is at when the simulation starts: 9600 is a unit just powered up
     /// (it sends its power-on string); another rate is a unit an earlier session left there.
-    #[arg(long, default_value_t = 9600)]
+    #[arg(long, default_value_t = 9600, allow_negative_numbers = true)]
     lms_baud: u32,
     /// The hinge's CAN module id (1..=31).
-    #[arg(long, default_value_t = 11)]
+    #[arg(
+        long,
+        default_value_t = 11,
+        allow_negative_numbers = true,
+        value_parser = clap::value_parser!(u8).range(1..=31)
+    )]
     module_id: u8,
     /// A fault to inject; see below.
     #[arg(long = "fault", value_name = "SPEC")]
@@ -78,7 +83,11 @@ struct ServeArgs {
     #[arg(long, value_name = "DIR")]
     truth: Option<PathBuf>,
     /// Seeds the scene's variation and every random fault (default: the world file's seed).
-    #[arg(long)]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_parser = tiltscan_sim::whole_number::<u64>
+    )]
     seed: Option<u64>,
 }
 
