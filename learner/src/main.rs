@@ -216,6 +216,18 @@ mod tests {
                 "{argv:?}"
             );
         }
+        // --min-range alone: the missing --max-range is not shown as 1.8e308.
+        let cli = Cli::from_arg_matches(
+            &command()
+                .try_get_matches_from(["tiltscan-learn", "segment", "x.pcd", "--min-range", "-1"])
+                .unwrap(),
+        )
+        .unwrap();
+        let Command::Segment(args) = cli.command else {
+            panic!("segment")
+        };
+        let e = args.options.scene_params().unwrap_err().to_string();
+        assert_eq!(e, "--min-range -1: give a distance of 0 m or more");
         let e = command()
             .try_get_matches_from(["tiltscan-learn", "lda", "--input", "b", "--topics", "-1"])
             .unwrap_err()
