@@ -12,7 +12,7 @@ use tiltscan_learner::normals::NormalParams;
 use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
 use tiltscan_learner::spin::{SpinKind, SpinParams};
 
-use super::segment::{SegmentOptions, export, export_path, is_corpus};
+use super::segment::{SegmentOptions, check_export, export, export_path, is_corpus};
 use tiltscan_protocol::errln;
 use tiltscan_protocol::stdout::emit;
 
@@ -40,11 +40,12 @@ pub struct Args {
     /// Normal-estimation radius in metres.
     #[arg(long, default_value_t = tiltscan_learner::normals::DEFAULT_RADIUS)]
     pub normal_radius: f64,
-    /// Output directory for bags.ldac, vocabulary.txt, words.txt and segments.tsv.
+    /// Output directory for bags.ldac, vocabulary.txt, words.txt and segments.tsv (created if
+    /// missing). Checked, with --cloud-out, before any work: a file there is refused at once.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write the cloud with normals and segment ids (.ply or .pcd); for a corpus, a
-    /// directory that gets one PLY per scene.
+    /// Also write the cloud with normals and segment ids (.ply or .pcd, its folder created if
+    /// missing, e.g. inside --out); for a corpus, a directory that gets one PLY per scene.
     #[arg(long)]
     pub cloud_out: Option<PathBuf>,
     /// Print the summary as JSON.
@@ -74,6 +75,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         spin: SpinParams::new(kind, args.support, args.raster, args.levels)?,
     };
     let corpus = is_corpus(&args.path);
+    // Where the results go, before minutes of work: a file given as --out, or a --cloud-out
+    // that cannot be written, fails now.
+    tiltscan_learner::run::check_writable(&args.out).context("--out")?;
+    if let Some(cloud_out) = &args.cloud_out {
+        check_export("--cloud-out", cloud_out, corpus)?;
+    }
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
         errln!("warning: {warning}");

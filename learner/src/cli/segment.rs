@@ -11,6 +11,7 @@ use tiltscan_learner::background::{Crop, PlaneParams};
 use tiltscan_learner::cloud::{self, Cloud};
 use tiltscan_learner::io::{self, pcd::PcdEncoding, ply::PlyEncoding};
 use tiltscan_learner::pipeline::{self, SceneParams, SceneSegments};
+use tiltscan_learner::run;
 use tiltscan_learner::segment::SegmentParams;
 use tiltscan_protocol::errln;
 
@@ -96,8 +97,9 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
-    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary); for a
-    /// corpus, a directory that gets one PLY per scene.
+    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary; its folder
+    /// created if missing); for a corpus, a directory that gets one PLY per scene. Checked
+    /// before any work: another file name, or a file where the folder goes, is refused at once.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write ASCII instead of binary with --out.
@@ -225,8 +227,49 @@ pub fn is_corpus(path: &Path) -> bool {
     path.is_dir()
 }
 
-/// Writes `cloud` to `path` as PLY or PCD by extension.
+/// Checks, before any work, where `flag` (`--out`, `--cloud-out`) puts the labelled clouds:
+/// for a corpus a folder that can be written (or created), for one input a `.ply` or `.pcd`
+/// file name, not a folder, in a folder that can be written (or created). So a mistyped path
+/// fails at once, not after the computing; nothing is created here.
+pub fn check_export(flag: &str, path: &Path, corpus: bool) -> anyhow::Result<()> {
+    if corpus {
+        if path.is_file() {
+            anyhow::bail!(
+                "{flag} {}: is a file; for a corpus {flag} is the folder that gets one PLY per \
+                 scene",
+                path.display()
+            );
+        }
+        return run::check_writable(path).context(flag.to_owned());
+    }
+    if path.is_dir() {
+        anyhow::bail!(
+            "{flag} {}: is a folder; for one input give the file to write, ending in .ply or .pcd",
+            path.display()
+        );
+    }
+    if !matches!(
+        io::Format::from_path(path),
+        Some(io::Format::Ply | io::Format::Pcd)
+    ) {
+        anyhow::bail!(
+            "{flag} {}: give a file name ending in .ply or .pcd",
+            path.display()
+        );
+    }
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => {
+            run::check_writable(dir).with_context(|| format!("{flag} {}", path.display()))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Writes `cloud` to `path` as PLY or PCD by extension, creating the folder it goes in.
 pub fn export(path: &Path, cloud: &Cloud, ascii: bool) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     match io::Format::from_path(path) {
         Some(io::Format::Ply) => io::ply::write(
             path,
@@ -271,6 +314,9 @@ fn print_segment(out: &mut String, s: &SegmentReport) -> std::fmt::Result {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.options.scene_params()?;
     let corpus = is_corpus(&args.path);
+    if let Some(out) = &args.out {
+        check_export("--out", out, corpus)?;
+    }
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
         errln!("warning: {warning}");

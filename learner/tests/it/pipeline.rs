@@ -549,3 +549,84 @@ fn a_closed_stderr_does_not_stop_a_command() {
     assert!(clouds.join("000000.ply").is_file() && clouds.join("000001.ply").is_file());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `features` and `segment` check where their results go before any work, as `run` does: a
+/// `--cloud-out` inside the `--out` not there yet is written (its folder created), and a file
+/// given for an output folder, or an export name that is not .ply or .pcd, is refused at once,
+/// naming the flag, with nothing computed or exported.
+#[test]
+fn features_and_segment_check_their_outputs_before_any_work() {
+    use std::ffi::OsString;
+    let dir = write_corpus("outputs");
+    let scene = dir.join("scenes/000000.scan");
+    let afile = dir.join("afile.txt");
+    std::fs::write(&afile, "").unwrap();
+    let spin = "--type 2 --support 0.15 --raster 3 --levels 5";
+    // `words` split at spaces, then the paths.
+    let args = |words: &str, paths: &[&Path]| -> Vec<OsString> {
+        words
+            .split(' ')
+            .map(OsString::from)
+            .chain(paths.iter().map(|p| p.as_os_str().to_owned()))
+            .collect()
+    };
+    let learn = |args: Vec<OsString>| {
+        let o = crate::learn(&args);
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+
+    // --cloud-out inside an --out not there yet.
+    let feat = dir.join("feat");
+    let cloud = feat.join("cloud.ply");
+    let mut a = args("features", &[&scene]);
+    a.extend(args(&format!("{spin} --out"), &[&feat]));
+    a.extend(args("--cloud-out", &[&cloud]));
+    let (ok, err) = learn(a);
+    assert!(ok, "{err}");
+    assert!(cloud.is_file() && feat.join("bags.ldac").is_file());
+
+    // A file as --out: refused before the clouds are exported.
+    let clouds = dir.join("clouds");
+    let mut a = args("features", &[&dir]);
+    a.extend(args(&format!("{spin} --out"), &[&afile]));
+    a.extend(args("--cloud-out", &[&clouds]));
+    let (ok, err) = learn(a);
+    assert!(!ok);
+    assert!(
+        err.trim_end().ends_with(&format!(
+            "--out: {}: is a file, not a folder",
+            afile.display()
+        )),
+        "{err}"
+    );
+    assert!(!clouds.exists(), "nothing is computed");
+
+    // segment: a file for a corpus's folder, a name that is neither .ply nor .pcd.
+    let mut a = args("segment", &[&dir]);
+    a.extend(args("--out", &[&afile]));
+    let (ok, err) = learn(a);
+    assert!(!ok);
+    assert!(
+        err.contains(&format!(
+            "--out {}: is a file; for a corpus --out is the folder that gets one PLY per scene",
+            afile.display()
+        )),
+        "{err}"
+    );
+    let txt = dir.join("labelled.txt");
+    let mut a = args("segment", &[&scene]);
+    a.extend(args("--out", &[&txt]));
+    let (ok, err) = learn(a);
+    assert!(!ok);
+    assert!(
+        err.contains(&format!(
+            "--out {}: give a file name ending in .ply or .pcd",
+            txt.display()
+        )),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -53,7 +53,8 @@ struct Cli {
     /// The corpus to capture.
     #[arg(long, value_enum, default_value = "two")]
     corpus: Corpus,
-    /// The output folder: corpus/, run/ and report/.
+    /// The output folder: corpus/, run/ and report/ (checked before the capture: a file there
+    /// is refused at once).
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
     /// The world files [default: fixtures/worlds/corpus_one or corpus_two of this checkout].
@@ -198,6 +199,8 @@ fn has_capture(corpus: &Path) -> bool {
 fn main_inner() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     let start = Instant::now();
+    // A file given as --out, or a folder that cannot be written, fails now, said plainly.
+    run::check_writable(&cli.out).context("--out")?;
     // One demo at a time per --out: a second would remove the first's capture under it.
     let _lock = run::RunLock::acquire(&cli.out).map_err(|e| match e {
         run::RunError::Busy { dir, pid } => anyhow::anyhow!(

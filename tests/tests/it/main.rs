@@ -13,6 +13,7 @@ pub(crate) fn real_time_blocking() -> tokio::sync::MutexGuard<'static, ()> {
 
 mod corpora;
 mod daemon;
+mod demo;
 mod hinge;
 mod learn;
 mod learn_checks;
