@@ -48,7 +48,8 @@ pub struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Independent Gibbs chains; the one whose final state is most likely is kept.
+    /// Independent Gibbs chains; the one whose final state is most likely is kept. The
+    /// tokens/s printed counts the tokens sampled by every chain.
     #[arg(long, default_value_t = 1)]
     chains: usize,
     /// Vocabulary size W [default: the size of the vocabulary.txt beside the input, else the
@@ -86,9 +87,12 @@ struct Report<'a> {
     threads: usize,
     seed: u64,
     samples: usize,
+    /// Independent Gibbs chains trained (the most likely kept).
+    chains: usize,
     seconds: f64,
     /// Process CPU time (user + system) spent training, where /proc tells it.
     cpu_seconds: Option<f64>,
+    /// Tokens sampled per second over all chains: tokens × iterations × chains / seconds.
     tokens_per_second: f64,
     /// The fingerprint of the vocabulary beside the input, when there is one.
     vocabulary_fingerprint: Option<&'a str>,
@@ -186,9 +190,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         threads,
         seed: args.seed,
         samples: fit.samples(),
+        chains: params.chains,
         seconds,
         cpu_seconds: cpu,
-        tokens_per_second: fit.tokens() as f64 * params.iterations as f64 / seconds,
+        tokens_per_second: tokens_per_second(
+            fit.tokens(),
+            params.iterations,
+            params.chains,
+            seconds,
+        ),
         vocabulary_fingerprint: reference
             .as_ref()
             .and_then(|r| r.vocabulary.fingerprint.as_deref()),
@@ -210,8 +220,12 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             report.beta
         );
         outln!(
-            "{} sweeps in {:.2} s on {} threads ({} chunks): {:.2} M tokens/s",
+            "{} sweeps{} in {:.2} s on {} threads ({} chunks): {:.2} M tokens/s",
             report.iterations,
+            match report.chains {
+                1 => String::new(),
+                n => format!(" of {n} chains"),
+            },
             seconds,
             threads,
             report.chunks,
@@ -226,6 +240,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("doc_topic {}", topics.join(" "));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The sampling throughput: every chain sweeps every token `iterations` times.
+fn tokens_per_second(tokens: u64, iterations: usize, chains: usize, seconds: f64) -> f64 {
+    tokens as f64 * iterations as f64 * chains as f64 / seconds
 }
 
 /// The thread count asked for, or every core.

@@ -472,6 +472,28 @@ fn cli_lda_infer_score_and_hclust() {
     ]);
     let v1: serde_json::Value = serde_json::from_slice(&one.stdout).unwrap();
     assert_eq!(v1["doc_topic"], v["doc_topic"]);
+    // The throughput counts every chain's sampling: tokens × iterations × chains / seconds
+    // (it ignored the chains, and --chains 4 looked three times slower than one chain).
+    let chains = learn(&[
+        "lda",
+        "--input",
+        input,
+        "--topics",
+        "3",
+        "--iterations",
+        "60",
+        "--chains",
+        "3",
+        "--json",
+    ]);
+    let v3: serde_json::Value = serde_json::from_slice(&chains.stdout).unwrap();
+    assert_eq!(v3["chains"], 3);
+    let f = |k: &str| v3[k].as_f64().unwrap();
+    let expected = f("tokens") * 60.0 * 3.0 / f("seconds");
+    assert!(
+        (f("tokens_per_second") - expected).abs() <= 1e-9 * expected,
+        "{v3}"
+    );
     assert_eq!(
         v1["log_likelihood_per_token"],
         v["log_likelihood_per_token"]
