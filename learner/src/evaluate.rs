@@ -10,8 +10,14 @@
 //! # Label files
 //! Two forms, told apart by the first line:
 //! - one label per line: line k labels document k − 1 (0-based documents, like LDA-C lines);
-//! - CSV with the header `doc,label`, then rows `doc,label` with a 0-based document index, in
-//!   any order, each document 0..n exactly once.
+//! - CSV, whose first line (it has a comma) is a header naming the columns, e.g. `doc,label`,
+//!   then one row per document with a 0-based document index in the `doc` column, in any
+//!   order, each document 0..n exactly once. Column names are compared without case and
+//!   without the spaces around them (`doc, label`); the label is the `label` column, or for
+//!   true labels the `truth` column and for predicted ones `lda_topic`, so the `segments.csv`
+//!   that `run` writes (`doc,scene,segment,points,truth,purity,lda_topic`) is read as either
+//!   ([`TRUE_COLUMNS`], [`PREDICTED_COLUMNS`]). An empty cell is a document without a label:
+//!   in `run`'s `truth` column, a segment that is mostly background.
 //!
 //! A label is any non-empty text without commas; labels that parse as integers compare as
 //! numbers (so clusters `2` and `10` sort numerically), others as text.
@@ -77,6 +83,14 @@ pub enum LabelFileError {
         /// What is wrong.
         message: String,
     },
+    /// A document's label cell is empty where every document needs one.
+    #[error("{}: document {doc} has an empty label", path.display())]
+    Unlabelled {
+        /// The file.
+        path: PathBuf,
+        /// The document.
+        doc: usize,
+    },
     /// A document has no row in a `doc,label` file.
     #[error("{}: document {doc} has no label ({documents} rows must label documents 0..{documents})", path.display())]
     Missing {
@@ -89,13 +103,33 @@ pub enum LabelFileError {
     },
 }
 
-/// Reads a label file (see the module documentation).
+/// The columns a CSV file of true labels may hold them in, the first present taken.
+pub const TRUE_COLUMNS: &[&str] = &["label", "truth"];
+/// The columns a CSV file of predicted labels may hold them in, the first present taken.
+pub const PREDICTED_COLUMNS: &[&str] = &["label", "lda_topic"];
+
+/// Reads a label file (see the module documentation), every document labelled, a CSV file's
+/// labels in its `label` column.
 pub fn read_labels(path: &Path) -> Result<Vec<Label>, LabelFileError> {
-    let text = fs::read_to_string(path).map_err(|source| LabelFileError::Io {
+    let text = read_text(path)?;
+    parse_labels(&text, path)
+}
+
+/// Reads a label file whose CSV form holds the labels in the first of `columns` its header
+/// has ([`TRUE_COLUMNS`], [`PREDICTED_COLUMNS`]); `None` for a document whose cell is empty.
+pub fn read_label_column(
+    path: &Path,
+    columns: &[&str],
+) -> Result<Vec<Option<Label>>, LabelFileError> {
+    let text = read_text(path)?;
+    parse_label_column(&text, path, columns)
+}
+
+fn read_text(path: &Path) -> Result<String, LabelFileError> {
+    fs::read_to_string(path).map_err(|source| LabelFileError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    parse_labels(&text, path)
+    })
 }
 
 /// Writes labels one per line (the first form above).
@@ -111,45 +145,109 @@ pub fn write_labels(path: &Path, labels: &[Label]) -> Result<(), LabelFileError>
     })
 }
 
-/// Parses the text of a label file; `path` names it in errors.
+/// Parses the text of a label file; `path` names it in errors. Every document must have a
+/// label; a CSV file's are in its `label` column.
 pub fn parse_labels(text: &str, path: &Path) -> Result<Vec<Label>, LabelFileError> {
+    parse_label_column(text, path, &["label"])?
+        .into_iter()
+        .enumerate()
+        .map(|(doc, l)| {
+            l.ok_or_else(|| LabelFileError::Unlabelled {
+                path: path.to_path_buf(),
+                doc,
+            })
+        })
+        .collect()
+}
+
+/// Parses the text of a label file whose CSV form holds the labels in the first of `columns`
+/// its header has; `None` for a CSV row whose label cell is empty.
+pub fn parse_label_column(
+    text: &str,
+    path: &Path,
+    columns: &[&str],
+) -> Result<Vec<Option<Label>>, LabelFileError> {
     let bad = |line: usize, message: String| LabelFileError::Line {
         path: path.to_path_buf(),
         line,
         message,
     };
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim()));
-    let csv = text
-        .lines()
-        .next()
-        .is_some_and(|l| l.trim().eq_ignore_ascii_case("doc,label"));
+    let csv = text.lines().next().is_some_and(|l| l.contains(','));
     if !csv {
         return lines
             .map(|(n, l)| {
                 if l.is_empty() {
                     Err(bad(n, "blank line (every document needs a label)".into()))
                 } else if l.contains(',') {
-                    Err(bad(n, format!("{l:?}: a label has no comma (CSV files start with the header `doc,label`)")))
+                    Err(bad(
+                        n,
+                        format!(
+                            "{l:?} has a comma, but the first line has none, so this is a file \
+                             of one label per line, and labels have no comma (a CSV label file \
+                             starts with a header line naming its columns, such as `doc,label`)"
+                        ),
+                    ))
                 } else {
-                    Ok(Label::parse(l))
+                    Ok(Some(Label::parse(l)))
                 }
             })
             .collect();
     }
-    lines.next();
-    let mut rows: Vec<(usize, usize, Label)> = Vec::new();
-    for (n, l) in lines {
-        let Some((doc, label)) = l.split_once(',') else {
-            return Err(bad(n, format!("{l:?} is not `doc,label`")));
+    let Some((_, header)) = lines.next() else {
+        return Ok(Vec::new());
+    };
+    let names: Vec<String> = header
+        .split(',')
+        .map(|c| c.trim().to_ascii_lowercase())
+        .collect();
+    let find = |name: &str| names.iter().position(|c| c == name);
+    let (Some(doc_at), Some(label_at)) = (find("doc"), columns.iter().find_map(|c| find(c))) else {
+        let wanted = match columns {
+            [one] => format!("`{one}`"),
+            _ => format!(
+                "one of {}",
+                columns
+                    .iter()
+                    .map(|c| format!("`{c}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
         };
-        let (doc, label) = (doc.trim(), label.trim());
+        return Err(bad(
+            1,
+            format!(
+                "the header has the columns {}; a CSV label file needs `doc` (the 0-based \
+                 document) and {wanted} (the label)",
+                header
+                    .split(',')
+                    .map(|c| format!("`{}`", c.trim()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    };
+    let mut rows: Vec<(usize, usize, Option<Label>)> = Vec::new();
+    for (n, l) in lines {
+        if l.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = l.split(',').map(str::trim).collect();
+        if fields.len() != names.len() {
+            return Err(bad(
+                n,
+                format!(
+                    "{l:?} has {} fields, the header {} (labels have no comma)",
+                    fields.len(),
+                    names.len()
+                ),
+            ));
+        }
+        let (doc, label) = (fields[doc_at], fields[label_at]);
         let doc: usize = doc
             .parse()
             .map_err(|_| bad(n, format!("document {doc:?} is not a 0-based index")))?;
-        if label.is_empty() || label.contains(',') {
-            return Err(bad(n, format!("label {label:?} is empty or has a comma")));
-        }
-        rows.push((doc, n, Label::parse(label)));
+        rows.push((doc, n, (!label.is_empty()).then(|| Label::parse(label))));
     }
     rows.sort_by_key(|&(doc, n, _)| (doc, n));
     if let Some(w) = rows.windows(2).find(|w| w[0].0 == w[1].0) {
@@ -513,6 +611,52 @@ mod tests {
         assert!(err("doc,label\n1,a\n").contains("document 0 has no label"));
         assert!(err("doc,label\nx,a\n").starts_with("l.txt:2: document \"x\""));
         assert!(err("0,a\n").starts_with("l.txt:1:"));
+        assert_eq!(
+            err("doc,label\n0,\n"),
+            "l.txt: document 0 has an empty label"
+        );
+    }
+
+    /// `run`'s segments.csv is read by its columns' names (`truth` for the truth, `lda_topic`
+    /// for the prediction), with its empty truth cells as unlabelled documents; a header with
+    /// spaces is read; a header without the columns needed says which it has and which are
+    /// needed.
+    #[test]
+    fn csv_label_files_are_read_by_their_columns_names() {
+        let p = Path::new("segments.csv");
+        let run = "doc,scene,segment,points,truth,purity,lda_topic\n\
+                   1,000000.scan,1,200,,,0\n\
+                   0,000000.scan,0,300,box,0.990,1\n";
+        assert_eq!(
+            parse_label_column(run, p, TRUE_COLUMNS).unwrap(),
+            vec![Some(Label::Text("box".into())), None]
+        );
+        assert_eq!(
+            parse_label_column(run, p, PREDICTED_COLUMNS).unwrap(),
+            vec![Some(Label::Int(1)), Some(Label::Int(0))]
+        );
+        assert_eq!(
+            parse_labels("doc, label\n0, box\n1 , ball\n", p).unwrap(),
+            vec![Label::Text("box".into()), Label::Text("ball".into())]
+        );
+        let e = parse_label_column("doc,class\n0,box\n", p, TRUE_COLUMNS)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "segments.csv:1: the header has the columns `doc`, `class`; a CSV label file needs \
+             `doc` (the 0-based document) and one of `label`, `truth` (the label)"
+        );
+        let e = parse_labels(run, p).unwrap_err().to_string();
+        assert!(
+            e.ends_with("needs `doc` (the 0-based document) and `label` (the label)"),
+            "{e}"
+        );
+        let e = parse_labels("a\nb,c\n", p).unwrap_err().to_string();
+        assert!(
+            e.starts_with("segments.csv:2: \"b,c\" has a comma, but the first line"),
+            "{e}"
+        );
     }
 
     /// The best total by trying every injection of rows into columns.

@@ -736,3 +736,51 @@ fn labels_of_both_kinds_score_together() {
         100.0
     );
 }
+
+/// `score --truth RUN/segments.csv` takes the `truth` column by its name (it said the header
+/// "has no comma"), leaving out and counting the documents with an empty truth (segments
+/// mostly background), and `--pred` the same file's `lda_topic`; a header with spaces is read.
+#[test]
+fn score_reads_runs_segments_csv_by_its_columns() {
+    let dir = scratch("score-csv");
+    let segments = dir.join("segments.csv");
+    std::fs::write(
+        &segments,
+        "doc,scene,segment,points,truth,purity,lda_topic\n\
+         0,000000.scan,0,300,box,0.990,1\n\
+         1,000000.scan,1,200,,,0\n\
+         2,000001.scan,0,250,ball,1.000,0\n\
+         3,000001.scan,1,240,box,0.970,0\n",
+    )
+    .unwrap();
+    let pred = dir.join("pred.csv");
+    std::fs::write(&pred, "doc, label\n0, 7\n1, 7\n2, 8\n3, 7\n").unwrap();
+    let score = |pred: &Path| {
+        let out = learn(&[
+            "score",
+            "--pred",
+            pred.to_str().unwrap(),
+            "--truth",
+            segments.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let s = score(&pred);
+    assert_eq!(s["unlabelled"], 1, "{s}");
+    assert_eq!(s["total"], 3, "{s}");
+    assert_eq!(s["correct"], 3, "{s}");
+    // The run's own prediction: topic 1 is box, topic 0 ball and box.
+    let s = score(&segments);
+    assert_eq!(
+        (s["total"].clone(), s["correct"].clone()),
+        (3.into(), 2.into()),
+        "{s}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
