@@ -3,23 +3,27 @@
 //! The scans go through the same background removal, segmentation and normals as in training;
 //! their words are mapped to the training vocabulary (`vocabulary.txt` beside the model, whose
 //! fingerprint the model records: a different vocabulary is refused), words the training never
-//! saw are dropped and counted, and every segment is folded into the trained word-topic counts.
+//! saw are dropped and counted, the training's stop words (`stop_words.txt` beside the model,
+//! where `run` wrote one) dropped and counted apart, and every segment is folded into the
+//! trained word-topic counts.
 //! Each segment's class is its most probable topic; each point's label is its token's topic.
 //! When the training corpus had ground truth, `run` wrote `topic_classes.tsv` beside the model
 //! (each topic's class by the best one-to-one matching on the training segments); the topics
 //! are then named by it, and the accuracy on unseen scans uses that fixed naming, not a new
 //! matching chosen on the unseen scans themselves.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use crate::evaluate::{self, Score};
 use crate::lda::{InferParams, Inference};
 use crate::ldac::Document;
 use crate::method::{self, MethodError, PrepareParams, Prepared};
-use crate::model::{self, ModelFile, ModelFileError, VOCABULARY_FILE, VocabularyRef};
+use crate::model::{
+    self, ModelFile, ModelFileError, STOP_WORDS_FILE, VOCABULARY_FILE, VocabularyRef,
+};
 use crate::run::{RunError, TOPIC_CLASSES_FILE, feature_record, read_topic_classes};
-use crate::spin::SpinParams;
+use crate::spin::{SpinParams, Word};
 use crate::vocab::{VocabError, Vocabulary};
 
 /// Why classification could not run.
@@ -104,6 +108,9 @@ pub struct Classifier {
     pub spin: SpinParams,
     /// Each topic's class from the training truth (`topic_classes.tsv`), when there was one.
     pub topic_classes: BTreeMap<usize, String>,
+    /// The training's stop words (`stop_words.txt`), when the model's folder has them (a
+    /// model of an older `run`, or of `lda --out`, has none).
+    pub stop_words: Option<HashSet<Word>>,
 }
 
 impl Classifier {
@@ -128,12 +135,34 @@ impl Classifier {
         } else {
             BTreeMap::new()
         };
+        let stop_path = model.with_file_name(STOP_WORDS_FILE);
+        let stop_words = if stop_path.is_file() {
+            let (stop, stop_spin) = Vocabulary::read_file(&stop_path)?;
+            if stop_spin != spin {
+                return Err(ClassifyError::VocabularyMismatch {
+                    path: stop_path,
+                    message: format!(
+                        "its words' settings are not the vocabulary's ({})",
+                        vocab_path.display()
+                    ),
+                });
+            }
+            Some(
+                (0..stop.len())
+                    .filter_map(|id| u32::try_from(id).ok().and_then(|id| stop.word(id)))
+                    .map(Word::from)
+                    .collect(),
+            )
+        } else {
+            None
+        };
         Ok(Self {
             path: model.to_path_buf(),
             model: file,
             vocabulary,
             spin,
             topic_classes,
+            stop_words,
         })
     }
 
@@ -172,14 +201,18 @@ impl Classifier {
         check_distinct(files)?;
         let name = Path::new("unseen scans");
         let prepared = method::prepare_files(name, files, prepare)?;
-        let mut unknown_words = 0;
+        let (mut unknown_words, mut stop_words, mut tokens) = (0, 0, 0);
         let mut point_words = Vec::with_capacity(prepared.segments.len());
         let mut documents = Vec::with_capacity(prepared.segments.len());
         for words in method::segment_words(&prepared, &self.spin)? {
             let mut ids = Vec::new();
+            tokens += words.len();
             for (i, w) in words {
                 match self.vocabulary.get(&w) {
                     Some(id) => ids.push((i, id)),
+                    None if self.stop_words.as_ref().is_some_and(|s| s.contains(&w)) => {
+                        stop_words += 1;
+                    }
                     None => unknown_words += 1,
                 }
             }
@@ -217,13 +250,29 @@ impl Classifier {
             });
             (Some(score), accuracy)
         };
+        // Classes of the scans' truth that no topic stands for: their segments are wrong,
+        // whatever the model does.
+        let unknown_classes = if self.topic_classes.is_empty() {
+            Vec::new()
+        } else {
+            let known: HashSet<&str> = self.topic_classes.values().map(String::as_str).collect();
+            prepared
+                .classes()
+                .into_iter()
+                .filter(|c| !known.contains(c))
+                .map(str::to_owned)
+                .collect()
+        };
         Ok(Classified {
             prepared,
             documents,
             point_words,
             inference,
             classes,
+            tokens,
             unknown_words,
+            stop_words: self.stop_words.as_ref().map(|_| stop_words),
+            unknown_classes,
             score,
             accuracy,
         })
@@ -241,8 +290,17 @@ pub struct Classified {
     pub point_words: Vec<Vec<(usize, u32)>>,
     /// Fold-in results.
     pub inference: Inference,
-    /// Words not in the training vocabulary, dropped.
+    /// The scans' words (tokens): every point of a segment that has a spin image.
+    pub tokens: usize,
+    /// Words neither in the training vocabulary nor among its stop words, dropped.
     pub unknown_words: usize,
+    /// Words among the training's stop words, dropped as in training; `None` when the model
+    /// has no stop-word file, its stop words then counted in `unknown_words`.
+    pub stop_words: Option<usize>,
+    /// The classes of the scans' truth that the training truth named no topic after (sorted):
+    /// the model cannot give them, so their segments count as wrong in `accuracy`. Empty
+    /// without training truth.
+    pub unknown_classes: Vec<String>,
     /// Each segment's class: its topic's training class, or `topic N`.
     pub classes: Vec<String>,
     /// With truth: the score after the best matching of topics to classes on these scans.

@@ -723,6 +723,10 @@ pub struct Bags {
     pub documents: Vec<Document>,
     /// Per segment, `(index into the segment's members, word id)` of every point with a word.
     pub point_words: Vec<Vec<(usize, u32)>>,
+    /// The stop words dropped (found in more than `max_document_frequency` of the segments),
+    /// sorted; none without a threshold. `run` writes them beside the model, so that
+    /// `classify` tells them from words the training never saw.
+    pub stop_words: Vec<spin::Word>,
 }
 
 /// The words of every prepared segment for `spin` (segments in parallel).
@@ -738,9 +742,10 @@ pub fn bags(
     max_document_frequency: Option<f64>,
 ) -> Result<Bags, MethodError> {
     let mut words = segment_words(prepared, spin)?;
-    if let Some(f) = max_document_frequency {
-        drop_stop_words(&mut words, f);
-    }
+    let stop_words = match max_document_frequency {
+        Some(f) => drop_stop_words(&mut words, f),
+        None => Vec::new(),
+    };
     let corpus = vocab::build_corpus(spin.raster() * spin.raster(), &words)?;
     let mut point_words = vec![Vec::new(); prepared.segments.len()];
     for (segment, point, id) in corpus.point_words {
@@ -752,6 +757,7 @@ pub fn bags(
         vocabulary: corpus.vocabulary,
         documents: corpus.documents,
         point_words,
+        stop_words,
     })
 }
 
@@ -802,8 +808,8 @@ pub fn point_topics<'a>(
     topics
 }
 
-/// Drops the words found in more than the fraction `f` of the segments.
-fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) {
+/// Drops the words found in more than the fraction `f` of the segments; returns them, sorted.
+fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) -> Vec<spin::Word> {
     let mut segments_with: HashMap<&spin::Word, usize> = HashMap::new();
     for segment in words.iter() {
         let mut seen: Vec<&spin::Word> = segment.iter().map(|(_, w)| w).collect();
@@ -826,6 +832,9 @@ fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) {
             segment.retain(|(_, w)| !stop.contains(w));
         }
     }
+    let mut stop: Vec<spin::Word> = stop.into_iter().collect();
+    stop.sort_unstable();
+    stop
 }
 
 /// The three linkages of the baseline, by name.

@@ -54,6 +54,14 @@ impl std::fmt::Display for VocabularyRef {
 /// The name of the vocabulary file `features --out` writes beside `bags.ldac`.
 pub const VOCABULARY_FILE: &str = "vocabulary.txt";
 
+/// The name of the model file `run` writes.
+pub const MODEL_FILE: &str = "model.tslda";
+
+/// The stop words `run` dropped before building its vocabulary (`[features]
+/// max_document_frequency`), beside the model, in the vocabulary file's format: `classify`
+/// counts a scan's word among them apart from the words the training never saw.
+pub const STOP_WORDS_FILE: &str = "stop_words.txt";
+
 /// What a corpus's word ids mean: its vocabulary and the feature parameters that made it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CorpusReference {
@@ -183,6 +191,21 @@ pub enum ModelFileError {
         path: PathBuf,
         /// The underlying error.
         source: io::Error,
+    },
+    /// A folder was given for the model file.
+    #[error(
+        "{}: is a folder; give the model file{}",
+        path.display(),
+        match model {
+            Some(m) => format!(", {}", m.display()),
+            None => format!(" (`run` writes RUN/{MODEL_FILE})"),
+        }
+    )]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// The [`MODEL_FILE`] in it, when there is one.
+        model: Option<PathBuf>,
     },
     /// The file does not start with the model magic.
     #[error("{}: not a tiltscan LDA model file (no `TSLDAMDL` magic)", path.display())]
@@ -439,6 +462,13 @@ impl ModelFile {
 
     /// Reads a model file.
     pub fn load(path: &Path) -> Result<Self, ModelFileError> {
+        if path.is_dir() {
+            let model = path.join(MODEL_FILE);
+            return Err(ModelFileError::Folder {
+                path: path.to_path_buf(),
+                model: model.is_file().then_some(model),
+            });
+        }
         let bytes = fs::read(path).map_err(|source| ModelFileError::Io {
             path: path.to_path_buf(),
             source,
@@ -450,6 +480,31 @@ impl ModelFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A folder given for the model file says which file to give (it was the raw "Is a
+    /// directory (os error 21)").
+    #[test]
+    fn a_folder_for_the_model_names_the_model_file_in_it() {
+        let tmp = tempfile::tempdir().unwrap();
+        let e = ModelFile::load(tmp.path()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}: is a folder; give the model file (`run` writes RUN/model.tslda)",
+                tmp.path().display()
+            )
+        );
+        fs::write(tmp.path().join(MODEL_FILE), b"").unwrap();
+        let e = ModelFile::load(tmp.path()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}: is a folder; give the model file, {}",
+                tmp.path().display(),
+                tmp.path().join(MODEL_FILE).display()
+            )
+        );
+    }
 
     fn sample() -> ModelFile {
         let model =

@@ -915,6 +915,16 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         .write(&mut vocab_bytes, &outcome.config.spin)
         .map_err(|e| write_err(&vocab_path)(&e))?;
     put(&vocab_path, &vocab_bytes)?;
+    // The stop words, for classify (written also when there are none: an earlier run's must
+    // not stay beside this model).
+    let stop_path = out.join(model::STOP_WORDS_FILE);
+    let mut stop_bytes = Vec::new();
+    let spin = &outcome.config.spin;
+    crate::vocab::Vocabulary::from_words(spin.raster() * spin.raster(), &outcome.bags.stop_words)
+        .map_err(|e| write_err(&stop_path)(&e))?
+        .write(&mut stop_bytes, spin)
+        .map_err(|e| write_err(&stop_path)(&e))?;
+    put(&stop_path, &stop_bytes)?;
 
     let bags_path = out.join("bags.ldac");
     let mut bags_text = String::new();

@@ -72,6 +72,15 @@ impl Vocabulary {
         }
     }
 
+    /// A vocabulary of `words` (of `word_len` symbols each), with ids in their order.
+    pub fn from_words(word_len: usize, words: &[Word]) -> Result<Self, VocabError> {
+        let mut vocabulary = Self::new(word_len);
+        for w in words {
+            vocabulary.intern(w)?;
+        }
+        Ok(vocabulary)
+    }
+
     /// The number of distinct words.
     pub fn len(&self) -> usize {
         self.words.len()

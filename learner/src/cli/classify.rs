@@ -14,7 +14,8 @@ use tiltscan_protocol::{errln, out, outln};
 /// Arguments of `classify`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The model `run` wrote (RUN/model.tslda, with vocabulary.txt beside it).
+    /// The model file `run` wrote (RUN/model.tslda, with vocabulary.txt, stop_words.txt and
+    /// topic_classes.tsv beside it), not its folder.
     #[arg(long)]
     pub model: PathBuf,
     /// Scene files (.scan) to classify; a scene's truth is read from ../truth/ when present. A
@@ -57,7 +58,16 @@ struct SegmentLine {
 #[derive(Serialize)]
 struct Output {
     segments: Vec<SegmentLine>,
+    /// The scans' words, one per segment point with a spin image.
+    tokens: usize,
+    /// Words neither in the training vocabulary nor among its stop words, dropped.
     unknown_words: usize,
+    /// Words among the training's stop words, dropped as in training (`null`: the model has no
+    /// stop_words.txt, and they are counted in `unknown_words`).
+    stop_words: Option<usize>,
+    /// Classes of the scans' truth that the model's training truth has not (none of its topics
+    /// is named after them): their segments count as wrong in `accuracy`.
+    unknown_classes: Vec<String>,
     /// With the training's topic classes: fraction of scored segments classified correctly.
     accuracy: Option<f64>,
     /// Fraction correct after the best matching of topics to classes on these scans.
@@ -191,8 +201,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    if !classified.unknown_classes.is_empty() {
+        errln!(
+            "warning: {}",
+            unknown_classes_warning(&classifier, &classified.unknown_classes)
+        );
+    }
     let output = Output {
+        tokens: classified.tokens,
         unknown_words: classified.unknown_words,
+        stop_words: classified.stop_words,
+        unknown_classes: classified.unknown_classes.clone(),
         accuracy: classified.accuracy,
         matched_accuracy: classified.score.as_ref().map(|s| s.percent_correct / 100.0),
         scored: classified.prepared.scored().len(),
@@ -203,30 +222,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string_pretty(&output)?);
         return Ok(ExitCode::SUCCESS);
     }
-    let mut text = String::new();
-    writeln!(
-        text,
-        "{:<40} {:>7} {:>7} {:>6}  {:<14} truth",
-        "scene", "segment", "points", "topic", "class"
-    )?;
-    for s in &output.segments {
-        writeln!(
-            text,
-            "{:<40} {:>7} {:>7} {:>6}  {:<14} {}",
-            s.scene,
-            s.segment,
-            s.points,
-            s.topic,
-            s.class,
-            s.truth.as_deref().unwrap_or("-")
-        )?;
-    }
-    writeln!(
-        text,
-        "{} segments; {} words not in the training vocabulary were dropped",
-        output.segments.len(),
-        output.unknown_words
-    )?;
+    let mut text = table(&output.segments);
+    writeln!(text, "{}", words_line(&output))?;
     match output.damaged_scenes.len() {
         0 => {}
         1 => writeln!(
@@ -259,9 +256,154 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The table of segments, each column as wide as its widest cell (a long scan path, a long
+/// class name), so that the columns line up whatever the paths.
+fn table(segments: &[SegmentLine]) -> String {
+    let width = |head: &str, cell: &dyn Fn(&SegmentLine) -> usize| {
+        segments.iter().map(cell).max().unwrap_or(0).max(head.len())
+    };
+    let scene = width("scene", &|s| s.scene.chars().count());
+    let class = width("class", &|s| s.class.chars().count());
+    let mut text = String::new();
+    let _ = writeln!(
+        text,
+        "{:<scene$} {:>7} {:>7} {:>6}  {:<class$}  truth",
+        "scene", "segment", "points", "topic", "class"
+    );
+    for s in segments {
+        let _ = writeln!(
+            text,
+            "{:<scene$} {:>7} {:>7} {:>6}  {:<class$}  {}",
+            s.scene,
+            s.segment,
+            s.points,
+            s.topic,
+            s.class,
+            s.truth.as_deref().unwrap_or("-")
+        );
+    }
+    text
+}
+
+/// `N segments; of their W words, U (u %) not in the training vocabulary and S (s %) stop
+/// words were dropped`.
+fn words_line(output: &Output) -> String {
+    let share = |n: usize| {
+        if output.tokens == 0 {
+            0.0
+        } else {
+            100.0 * n as f64 / output.tokens as f64
+        }
+    };
+    let segments = match output.segments.len() {
+        1 => "1 segment".to_owned(),
+        n => format!("{n} segments"),
+    };
+    let unknown = output.unknown_words;
+    match output.stop_words {
+        Some(stop) => format!(
+            "{segments}; of their {} words, {unknown} ({:.1} %) not in the training vocabulary \
+             and {stop} ({:.1} %) of the training's stop words were dropped",
+            output.tokens,
+            share(unknown),
+            share(stop)
+        ),
+        None => format!(
+            "{segments}; of their {} words, {unknown} ({:.1} %) not in the training vocabulary \
+             were dropped (stop words among them: the model has no stop_words.txt beside it)",
+            output.tokens,
+            share(unknown)
+        ),
+    }
+}
+
+/// The warning for scans whose truth has classes no topic of the model is named after.
+fn unknown_classes_warning(classifier: &Classifier, unknown: &[String]) -> String {
+    let mut known: Vec<&str> = classifier
+        .topic_classes
+        .values()
+        .map(String::as_str)
+        .collect();
+    known.sort_unstable();
+    known.dedup();
+    format!(
+        "the scans' truth has {} {} that the model's training truth has not: {} (its topics \
+         stand for {}: {}); their segments cannot be classified right and count as wrong in \
+         the accuracy",
+        unknown.len(),
+        if unknown.len() == 1 {
+            "class"
+        } else {
+            "classes"
+        },
+        unknown.join(", "),
+        known.join(", "),
+        classifier
+            .path
+            .with_file_name(run::TOPIC_CLASSES_FILE)
+            .display()
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn line(scene: &str, class: &str) -> SegmentLine {
+        SegmentLine {
+            scene: scene.into(),
+            segment: 0,
+            points: 1234,
+            topic: 1,
+            class: class.into(),
+            theta: Vec::new(),
+            truth: Some("box".into()),
+        }
+    }
+
+    /// Every row's columns start where the header's do, with a scan path longer than 40
+    /// characters (the fixed width the table had) and a long class name.
+    #[test]
+    fn the_table_lines_up_with_long_paths_and_classes() {
+        let long = "/data/rooms/the-second-floor/2026-05-04/scenes/000001.scan";
+        let text = table(&[
+            line(long, "box"),
+            line("a/000002.scan", "swivel_chair_large"),
+        ]);
+        let lines: Vec<&str> = text.lines().collect();
+        let at = |l: &str, what: &str| l.find(what).unwrap() + what.len();
+        let segment_end = at(lines[0], "segment");
+        let truth_start = lines[0].find("truth").unwrap();
+        for l in &lines[1..] {
+            assert_eq!(at(l, "      0"), segment_end, "{text}");
+            assert_eq!(l.rfind("box").unwrap(), truth_start, "{text}");
+        }
+    }
+
+    #[test]
+    fn the_words_line_gives_shares_of_the_tokens() {
+        let mut output = Output {
+            segments: vec![line("a", "box")],
+            tokens: 2000,
+            unknown_words: 50,
+            stop_words: Some(500),
+            unknown_classes: Vec::new(),
+            accuracy: None,
+            matched_accuracy: None,
+            scored: 0,
+            damaged_scenes: Vec::new(),
+        };
+        assert_eq!(
+            words_line(&output),
+            "1 segment; of their 2000 words, 50 (2.5 %) not in the training vocabulary and 500 \
+             (25.0 %) of the training's stop words were dropped"
+        );
+        output.stop_words = None;
+        assert!(
+            words_line(&output)
+                .ends_with("(stop words among them: the model has no stop_words.txt beside it)")
+        );
+    }
 
     #[test]
     fn a_configs_features_and_lda_sections_are_named_as_ignored() {

@@ -776,6 +776,96 @@ fn learn_cli_run_classify_and_report() {
     assert!(report_dir.join("report.html").is_file());
 }
 
+/// `classify` tells the training's stop words (`stop_words.txt`, which `run` now writes) from
+/// words the training never saw: a training scan, classified with its own model, has no
+/// unknown word (all its dropped words were counted as unknown before). Scans of classes the
+/// model's training truth lacks (corpus two's human, chair and swivel chair against a model
+/// of boxes and balloons) are warned about by name, and the words dropped are given as a
+/// share of the tokens. A folder given for the model says which file to give.
+#[test]
+fn learn_classify_counts_stop_words_apart_and_names_classes_the_model_lacks() {
+    let _cores = crate::real_time_blocking();
+    let t = trained();
+    let dir = t.dir.path().join("stop-words");
+    // Stop words at a low threshold, so that there are many.
+    let mut config = RunConfig::thesis(2).unwrap();
+    config.max_document_frequency = Some(0.3);
+    config.lda.iterations = 100;
+    config.lda.burn_in = 60;
+    config.lda.chains = 1;
+    let outcome = run::run(&t.train, &config).unwrap();
+    assert!(!outcome.bags.stop_words.is_empty());
+    run::write(&dir, &outcome).unwrap();
+    let model = dir.join("model.tslda");
+    let classifier = Classifier::load(&model).unwrap();
+    assert_eq!(
+        classifier.stop_words.as_ref().map(|s| s.len()),
+        Some(outcome.bags.stop_words.len())
+    );
+    // The first training scene: the same RANSAC stream (scene 0), so the same words.
+    let first = scene_io::corpus_scene_files(&t.train).unwrap()[0].clone();
+    let c = classifier.classify(&[first], &config.prepare, 1).unwrap();
+    let kept: usize = c.documents.iter().map(|d| d.tokens() as usize).sum();
+    assert_eq!(c.unknown_words, 0);
+    assert!(c.stop_words.is_some_and(|s| s > 0), "{:?}", c.stop_words);
+    assert_eq!(c.tokens, kept + c.stop_words.unwrap());
+    assert!(c.unknown_classes.is_empty());
+
+    // Corpus two's scene 2: a human, a chair and a swivel chair.
+    let two = t.dir.path().join("corpus-two-scene-2");
+    let world = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/worlds/corpus_two/scene02.toml");
+    capture_seed_7(&[world], &two);
+    let scans = scene_io::corpus_scene_files(&two).unwrap();
+    let mut args: Vec<&std::ffi::OsStr> =
+        vec!["classify".as_ref(), "--model".as_ref(), model.as_os_str()];
+    args.extend(scans.iter().map(|p| p.as_os_str()));
+    let o = learn(&args);
+    assert!(o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains(
+            "warning: the scans' truth has 3 classes that the model's training truth has not: \
+             chair, human, swivel_chair (its topics stand for balloon, box: "
+        ),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains(" %) not in the training vocabulary and ")
+            && stdout.contains(" %) of the training's stop words were dropped"),
+        "{stdout}"
+    );
+    args.push("--json".as_ref());
+    let o = learn(&args);
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        json["unknown_classes"],
+        serde_json::json!(["chair", "human", "swivel_chair"])
+    );
+    let n = |k: &str| json[k].as_u64().unwrap();
+    assert!(
+        n("tokens") >= n("unknown_words") + n("stop_words"),
+        "{json}"
+    );
+
+    // A folder for the model: which file to give.
+    let o = learn(&[
+        "classify".as_ref(),
+        "--model".as_ref(),
+        dir.as_os_str(),
+        scans[0].as_os_str(),
+    ]);
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim_end(),
+        format!(
+            "tiltscan-learn: {}: is a folder; give the model file, {}",
+            dir.display(),
+            model.display()
+        )
+    );
+}
+
 /// Corpus two (39 scenes, 82 objects) segments into exactly its objects: one segment each,
 /// none of the room, each at least 80 % one object's points (the thesis's "39 scenes segmented into
 /// 82 documents", §5.1.2).
