@@ -4,7 +4,9 @@
 //!    capture engine and crash-safe store, talking to the simulated LMS291 (at 500000 Bd after
 //!    baud detection) and PowerCube (over an in-process CAN bus), in virtual time — a 12 s
 //!    sweep costs only the CPU time of simulating it. The simulator writes the truth.
-//! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings.
+//! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings, for as
+//!    many classes as the captured truth has (2 for corpus one, 5 for corpus two, those of the
+//!    objects of `--worlds`).
 //! 3. Prints the accuracy of LDA and of each linkage, and writes `demo-out/` with the corpus,
 //!    the run (`run/`: model, vocabulary, bags, labelled PLY) and the report
 //!    (`report/report.html` + `report/summary.json`).
@@ -15,7 +17,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use tiltscan_learner::{report, run};
+use tiltscan_learner::{method, report, run};
 use tiltscan_protocol::corpus::SCENES_DIR;
 use tiltscan_protocol::{errln, out, outln};
 use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
@@ -36,13 +38,6 @@ impl Corpus {
             Corpus::Two => "corpus_two",
         }
     }
-
-    fn classes(self) -> usize {
-        match self {
-            Corpus::One => 2,
-            Corpus::Two => 5,
-        }
-    }
 }
 
 /// Captures a simulated corpus with the daemon's code, learns its object classes without
@@ -50,14 +45,17 @@ impl Corpus {
 #[derive(Parser, Debug)]
 #[command(name = "tiltscan-demo", version)]
 struct Cli {
-    /// The corpus to capture.
-    #[arg(long, value_enum, default_value = "two")]
+    /// The corpus to capture (not with --worlds).
+    #[arg(long, value_enum, default_value = "two", conflicts_with = "worlds")]
     corpus: Corpus,
     /// The output folder: corpus/, run/ and report/ (checked before the capture: a file there
     /// is refused at once).
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
-    /// The world files [default: fixtures/worlds/corpus_one or corpus_two of this checkout].
+    /// A folder of world files (*.toml) to capture instead of one of the thesis's corpora (so
+    /// not with --corpus): the classes learned are those of their objects, as many as the
+    /// truth the simulator writes has [default: fixtures/worlds/corpus_one or corpus_two of
+    /// this checkout].
     #[arg(long)]
     worlds: Option<PathBuf>,
     /// Capture again even if OUT/corpus already holds a capture.
@@ -171,9 +169,13 @@ fn capture(
         .start_paused(true)
         .build()
         .context("cannot start the simulation runtime")?;
+    let description = match &cli.worlds {
+        Some(worlds) => format!("the world files of {} in simulation", worlds.display()),
+        None => format!("the thesis's {} in simulation", cli.corpus.folder()),
+    };
     let options = SimCaptureOptions {
         seed: cli.seed,
-        description: format!("the thesis's {} in simulation", cli.corpus.folder()),
+        description,
         ..SimCaptureOptions::default()
     };
     let start = Instant::now();
@@ -230,18 +232,28 @@ fn main_inner() -> anyhow::Result<ExitCode> {
         );
     }
 
-    let mut config = run::RunConfig::thesis(cli.corpus.classes())?;
-    config.seed = cli.seed;
     let learn = Instant::now();
-    let outcome = run::run(&corpus, &config)?;
+    // As many classes as the captured truth has: the corpus's, or those of --worlds' objects.
+    let prepared = method::prepare(&corpus, &run::RunConfig::thesis(1)?.prepare)?;
+    let classes = prepared.classes().len();
+    if classes == 0 {
+        bail!(
+            "{}: {}, so there is nothing to learn",
+            dir.display(),
+            prepared.unscored_reason()
+        );
+    }
+    let mut config = run::RunConfig::thesis(classes)?;
+    config.seed = cli.seed;
+    config.validate()?;
+    let outcome = run::run_prepared(prepared, &config)?;
     let out = cli.out.join("run");
     // The run's own folder, as `tiltscan-learn run` locks it: not while one writes there.
     let _run_lock = run::RunLock::acquire(&out)?;
     run::write(&out, &outcome)?;
     let written = report::write(&out, &cli.out.join("report"))?;
     outln!(
-        "learned {} classes from {} segments in {:.1} s",
-        cli.corpus.classes(),
+        "learned {classes} classes from {} segments in {:.1} s",
         outcome.prepared.segments.len(),
         learn.elapsed().as_secs_f64()
     );
