@@ -101,6 +101,12 @@ pub enum MethodError {
         /// The segments of the corpus.
         segments: usize,
     },
+    /// Fewer than two classes: every segment would get the one class, with nothing learned.
+    #[error(
+        "--classes {0}: give at least 2 (with one class every segment gets it, and there is \
+         nothing to tell apart)"
+    )]
+    TooFewClasses(usize),
     /// Spin images failed.
     #[error("spin images: {0}")]
     Spin(#[from] SpinError),
@@ -689,12 +695,21 @@ pub fn prepare_files(
     })
 }
 
-/// Checks that `classes` (K: LDA topics by default, and the baseline's clusters) is at most the
-/// number of segments, before any training.
+/// Checks that `classes` (K: LDA topics by default, and the baseline's clusters) is at least 2
+/// ([`check_class_count`]) and at most the number of segments, before any training.
 pub fn check_classes(prepared: &Prepared, classes: usize) -> Result<(), MethodError> {
+    check_class_count(classes)?;
     let segments = prepared.segments.len();
     if classes > segments {
         return Err(MethodError::TooManyClasses { classes, segments });
+    }
+    Ok(())
+}
+
+/// Refuses fewer than two classes ([`MethodError::TooFewClasses`]), before the corpus is read.
+pub fn check_class_count(classes: usize) -> Result<(), MethodError> {
+    if classes < 2 {
+        return Err(MethodError::TooFewClasses(classes));
     }
     Ok(())
 }

@@ -1,6 +1,6 @@
-//! What every subcommand's flags share: negative numbers reach the flag's own check (`--alpha
-//! -1` is refused by the range of `--alpha`, not as an unknown argument `-1`), counts and seeds
-//! say so when given a negative number, and `--crop-box`'s six comma-separated numbers.
+//! What the subcommands share: negative numbers reach each flag's own check (`--alpha -1` is
+//! refused by the range of `--alpha`, not as an unknown argument `-1`), counts and seeds say so
+//! when given a negative number, `--crop-box`'s six comma-separated numbers, and [`plural`].
 
 use std::any::TypeId;
 use std::str::FromStr;
@@ -31,6 +31,11 @@ pub fn negative_numbers_reach_their_flag(cmd: Command) -> Command {
         }
     })
     .mut_subcommands(negative_numbers_reach_their_flag)
+}
+
+/// `n` and the noun for it: `1 chunk`, `2 chunks`.
+pub fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
 }
 
 /// A count or a seed: a whole number, 0 or more (the flag's own check may then ask for more).

@@ -11,6 +11,8 @@ use tiltscan_learner::report::data::DamagedScene;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 use tiltscan_protocol::{errln, out, outln};
 
+use super::args::plural;
+
 /// Arguments of `classify`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -240,9 +242,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(a) = output.accuracy {
         writeln!(
             text,
-            "accuracy {:.1}% over {} segments with an object class (topics named by the training truth)",
+            "accuracy {:.1}% over {} with an object class (topics named by the training truth)",
             100.0 * a,
-            output.scored
+            plural(output.scored, "segment", "segments")
         )?;
     }
     if let Some(a) = output.matched_accuracy {
@@ -295,10 +297,7 @@ fn words_line(output: &Output) -> String {
             100.0 * n as f64 / output.tokens as f64
         }
     };
-    let segments = match output.segments.len() {
-        1 => "1 segment".to_owned(),
-        n => format!("{n} segments"),
-    };
+    let segments = plural(output.segments.len(), "segment", "segments");
     let unknown = output.unknown_words;
     match output.stop_words {
         Some(stop) => format!(

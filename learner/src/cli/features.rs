@@ -12,6 +12,7 @@ use tiltscan_learner::normals::NormalParams;
 use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
 use tiltscan_learner::spin::{SpinKind, SpinParams};
 
+use super::args::plural;
 use super::segment::{SegmentOptions, check_export, export, export_path, is_corpus};
 use tiltscan_protocol::errln;
 use tiltscan_protocol::stdout::emit;
@@ -121,11 +122,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         writeln!(
             out,
-            "{} scenes, {} segments, {} points, {} words ({} distinct) written to {}",
-            summary.scenes,
-            summary.segments,
-            summary.segment_points,
-            summary.words,
+            "{}, {}, {}, {} ({} distinct) written to {}",
+            plural(summary.scenes, "scene", "scenes"),
+            plural(summary.segments, "segment", "segments"),
+            plural(summary.segment_points, "point", "points"),
+            plural(summary.words, "word", "words"),
             summary.vocabulary,
             summary.out.display()
         )?;

@@ -10,6 +10,8 @@ use tiltscan_learner::hclust::{self, Linkage};
 use tiltscan_learner::ldac;
 use tiltscan_protocol::outln;
 
+use super::args::plural;
+
 /// The linkage names on the command line.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 pub enum LinkageArg {
@@ -73,9 +75,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string(&report)?);
     } else {
         outln!(
-            "{} documents in {} clusters ({name} linkage)",
-            docs.len(),
-            args.clusters
+            "{} in {} ({name} linkage)",
+            plural(docs.len(), "document", "documents"),
+            plural(args.clusters, "cluster", "clusters")
         );
         let l: Vec<String> = labels.iter().map(usize::to_string).collect();
         outln!("labels {}", l.join(" "));

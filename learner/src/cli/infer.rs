@@ -11,6 +11,8 @@ use tiltscan_learner::ldac;
 use tiltscan_learner::model::{CorpusReference, ModelFile};
 use tiltscan_protocol::{errln, outln};
 
+use super::args::plural;
+
 /// Arguments of `infer`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -39,8 +41,8 @@ pub struct Args {
     /// Write each document's most probable topic here, one per line.
     #[arg(long)]
     labels: Option<PathBuf>,
-    /// Include every token's (word, topic) in the JSON output.
-    #[arg(long)]
+    /// Include every token's (word, topic) in the JSON output (so only with --json).
+    #[arg(long, requires = "json")]
     tokens: bool,
     /// Print JSON instead of text.
     #[arg(long)]
@@ -109,7 +111,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         };
         outln!("{}", serde_json::to_string(&report)?);
     } else {
-        outln!("{n} documents folded into {} topics", file.model.topics());
+        outln!(
+            "{} folded into {}",
+            plural(n, "document", "documents"),
+            plural(file.model.topics(), "topic", "topics")
+        );
         let topics: Vec<String> = doc_topic.iter().map(usize::to_string).collect();
         outln!("doc_topic {}", topics.join(" "));
     }

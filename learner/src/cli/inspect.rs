@@ -29,6 +29,8 @@ use tiltscan_learner::io::{self, scene};
 use tiltscan_protocol::corpus::SCENES_DIR;
 use tiltscan_protocol::errln;
 
+use super::args::plural;
+
 /// Arguments of `inspect`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -330,10 +332,6 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
     } else {
         inspect_cloud(path)
     }
-}
-
-fn plural(n: usize, one: &str, many: &str) -> String {
-    format!("{n} {}", if n == 1 { one } else { many })
 }
 
 /// The text `inspect` prints.

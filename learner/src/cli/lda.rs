@@ -13,6 +13,8 @@ use tiltscan_learner::ldac;
 use tiltscan_learner::model::{CorpusReference, ModelFile, TrainingRecord, VocabularyRef};
 use tiltscan_protocol::outln;
 
+use super::args::plural;
+
 /// Arguments of `lda`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -211,30 +213,34 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("{}", serde_json::to_string(&report)?);
     } else {
         outln!(
-            "{} documents, {} tokens, {} words, {} topics (alpha {}, beta {})",
-            report.documents,
-            report.tokens,
-            report.vocabulary,
-            report.topics,
+            "{}, {}, {}, {} (alpha {}, beta {})",
+            plural(report.documents, "document", "documents"),
+            plural(
+                usize::try_from(report.tokens).unwrap_or(usize::MAX),
+                "token",
+                "tokens"
+            ),
+            plural(report.vocabulary, "word", "words"),
+            plural(report.topics, "topic", "topics"),
             report.alpha,
             report.beta
         );
         outln!(
-            "{} sweeps{} in {:.2} s on {} threads ({} chunks): {:.2} M tokens/s",
-            report.iterations,
+            "{}{} in {:.2} s on {} ({}): {:.2} M tokens/s",
+            plural(report.iterations, "sweep", "sweeps"),
             match report.chains {
                 1 => String::new(),
                 n => format!(" of {n} chains"),
             },
             seconds,
-            threads,
-            report.chunks,
+            plural(threads, "thread", "threads"),
+            plural(report.chunks, "chunk", "chunks"),
             report.tokens_per_second / 1e6
         );
         outln!(
-            "log-likelihood per token {:.6} (collapsed log p(w, z)); {} states averaged",
+            "log-likelihood per token {:.6} (collapsed log p(w, z)); {} averaged",
             report.log_likelihood_per_token,
-            report.samples
+            plural(report.samples, "state", "states")
         );
         let topics: Vec<String> = doc_topic.iter().map(usize::to_string).collect();
         outln!("doc_topic {}", topics.join(" "));

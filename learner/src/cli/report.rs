@@ -3,8 +3,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use tiltscan_learner::report;
 use tiltscan_protocol::{errln, outln};
+
+use super::args::plural;
 
 /// Arguments of `report`.
 #[derive(clap::Args, Debug)]
@@ -26,7 +29,16 @@ pub struct Args {
 
 /// Runs `report`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    if args.dir.is_file() {
+        anyhow::bail!(
+            "{}: is a file; give the run folder (run.json, as `run` writes it, and \
+             sweep/results.jsonl after a sweep)",
+            args.dir.display()
+        );
+    }
     let out = args.out.clone().unwrap_or_else(|| args.dir.join("report"));
+    // A file given as --out, or a folder that cannot be written, said before the drawing.
+    tiltscan_learner::run::check_writable(&out).context("--out")?;
     let written = report::write(&args.dir, &out)?;
     if let Some((results, line)) = &written.dropped_line {
         errln!(
@@ -43,19 +55,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         ),
         None => ("of".to_owned(), "the whole grid".to_owned()),
     };
+    let runs = |m: usize| if m == 1 { "sweep run" } else { "sweep runs" };
     match (written.sweep_rows, written.sweep_grid_runs) {
         (Some(n), Some(m)) if n < m => outln!(
-            "read {} and {n} {of} {m} sweep runs: the sweep is unfinished, so its figures and \
+            "read {} and {n} {of} {m} {}: the sweep is unfinished, so its figures and \
              statistics cover only the runs done (run the sweep again to resume it)",
-            run_json.display()
+            run_json.display(),
+            runs(m)
         ),
         (Some(n), Some(m)) => outln!(
-            "read {} and {n} {of} {m} sweep runs ({all})",
-            run_json.display()
+            "read {} and {n} {of} {m} {} ({all})",
+            run_json.display(),
+            runs(m)
         ),
         (Some(n), None) => outln!(
-            "read {} and {n} sweep runs (no sweep/sweep.json: the size of the grid is unknown)",
-            run_json.display()
+            "read {} and {} (no sweep/sweep.json: the size of the grid is unknown)",
+            run_json.display(),
+            plural(n, "sweep run", "sweep runs")
         ),
         (None, _) => outln!(
             "read {} (no sweep/results.jsonl: no sweep figures)",
@@ -65,8 +81,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     outln!("wrote {}", written.html.display());
     outln!("wrote {}", written.summary.display());
     outln!(
-        "wrote {} figures as SVG and PNG in {}",
-        written.figures.len(),
+        "wrote {} as SVG and PNG in {}",
+        plural(written.figures.len(), "figure", "figures"),
         written.dir.display()
     );
     if !written.removed.is_empty() {
@@ -77,17 +93,21 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             .map(|n| n.to_string_lossy().into_owned())
             .collect();
         outln!(
-            "removed {} files of the earlier report in {} that this one does not draw (scenes \
-             no longer in the run, or a sweep no longer there): {}",
-            names.len(),
+            "removed {} of the earlier report in {} that this one does not draw (scenes no \
+             longer in the run, or a sweep no longer there): {}",
+            plural(names.len(), "file", "files"),
             written.dir.display(),
             names.join(", ")
         );
     }
     if !written.clouds.is_empty() {
         outln!(
-            "wrote {} labelled point clouds (scene_*.ply, label = topic) in {}",
-            written.clouds.len(),
+            "wrote {} (scene_*.ply, label = topic) in {}",
+            plural(
+                written.clouds.len(),
+                "labelled point cloud",
+                "labelled point clouds"
+            ),
             written.dir.display()
         );
     }

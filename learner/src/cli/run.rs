@@ -1,6 +1,6 @@
 //! `tiltscan-learn run`: the whole method on a corpus in one command.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -8,6 +8,8 @@ use anyhow::Context;
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 use tiltscan_learner::{method, report, sweep};
 use tiltscan_protocol::{errln, out, outln};
+
+use super::args::plural;
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
@@ -17,8 +19,8 @@ pub struct Args {
     /// without an intact header (an empty .partial a crash left as its scene started) has no
     /// scans to use: it is passed over, with a warning, and listed there with 0 scans.
     pub corpus: PathBuf,
-    /// The number of object classes K (LDA topics and baseline clusters), at most the number
-    /// of segments.
+    /// The number of object classes K (LDA topics and baseline clusters): at least 2 and at
+    /// most the number of segments, else refused before any training.
     #[arg(long)]
     pub classes: usize,
     /// A TOML file changing the defaults ([background], [segment], [normals], [features],
@@ -41,8 +43,21 @@ pub struct Args {
     pub json: bool,
 }
 
+/// `error` of the run on `corpus`, said so unless its message begins with the corpus's path
+/// already (`run on C: C: not a corpus folder` said it twice).
+fn on_corpus(corpus: &Path, error: impl Into<anyhow::Error>) -> anyhow::Error {
+    let error = error.into();
+    let name = corpus.display().to_string();
+    if error.to_string().starts_with(&name) {
+        error
+    } else {
+        error.context(format!("run on {name}"))
+    }
+}
+
 /// Runs `run`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    method::check_class_count(args.classes)?;
     let mut config = RunConfig::thesis(args.classes)?;
     if let Some(path) = &args.config {
         config
@@ -60,8 +75,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // once, before the corpus is read; held to the end, so none starts meanwhile.
     let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;
     let start = Instant::now();
-    let context = || format!("run on {}", args.corpus.display());
-    let prepared = method::prepare(&args.corpus, &config.prepare).with_context(context)?;
+    let prepared =
+        method::prepare(&args.corpus, &config.prepare).map_err(|e| on_corpus(&args.corpus, e))?;
+    // Too many classes is refused before the warning about too many topics, which it implies.
+    method::check_classes(&prepared, config.classes).map_err(|e| on_corpus(&args.corpus, e))?;
     for warning in prepared
         .warnings()
         .into_iter()
@@ -71,7 +88,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     // A sweep of another corpus in --out would mix into the report.
     sweep::check_corpus(&prepared, &args.out)?;
-    let outcome = run::run_prepared(prepared, &config).with_context(context)?;
+    let outcome = run::run_prepared(prepared, &config).map_err(|e| on_corpus(&args.corpus, e))?;
     // Held to the end: the run files and the report are this process's alone.
     let _run_lock = match early_run_lock {
         Some(lock) => lock,
@@ -91,13 +108,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         out!("{}", run::accuracy_table(&outcome));
         outln!(
-            "{} scenes, {} segments in {:.1} s; wrote {}, {}, {} PLY files and {}",
-            outcome.prepared.scenes.len(),
-            outcome.prepared.segments.len(),
+            "{}, {} in {:.1} s; wrote {}, {}, {} and {}",
+            plural(outcome.prepared.scenes.len(), "scene", "scenes"),
+            plural(outcome.prepared.segments.len(), "segment", "segments"),
             start.elapsed().as_secs_f64(),
             files.run_json.display(),
             files.model.display(),
-            files.ply.len(),
+            plural(files.ply.len(), "PLY file", "PLY files"),
             written.html.display()
         );
     }

@@ -15,6 +15,8 @@ use tiltscan_learner::run;
 use tiltscan_learner::segment::SegmentParams;
 use tiltscan_protocol::errln;
 
+use super::args::plural;
+
 /// Background and segmentation options, shared with `features`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SegmentOptions {
@@ -354,9 +356,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for (k, s) in report.scenes.iter().enumerate() {
         writeln!(
             out,
-            "{}: {} points, {} after crop",
+            "{}: {}, {} after crop",
             s.file.display(),
-            s.input_points,
+            plural(s.input_points, "point", "points"),
             s.cropped_points
         )?;
         for (i, p) in report.planes.iter().filter(|p| p.scene == k).enumerate() {
@@ -369,23 +371,28 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         writeln!(
             out,
-            "{} segments (id, points, centroid, bounding box):",
-            s.segments
+            "{} (id, points, centroid, bounding box):",
+            plural(s.segments, "segment", "segments")
         )?;
         for seg in report.segments.iter().filter(|g| g.scene == k) {
             print_segment(&mut out, seg)?;
         }
         let over: Vec<_> = report.oversized.iter().filter(|g| g.scene == k).collect();
         if !over.is_empty() {
-            writeln!(out, "{} components above --max-points:", over.len())?;
+            writeln!(
+                out,
+                "{} above --max-points:",
+                plural(over.len(), "component", "components")
+            )?;
             for seg in over {
                 print_segment(&mut out, seg)?;
             }
         }
         writeln!(
             out,
-            "{} components below --min-points ({} points) dropped",
-            s.undersized_components, s.undersized_points
+            "{} below --min-points ({}) dropped",
+            plural(s.undersized_components, "component", "components"),
+            plural(s.undersized_points, "point", "points")
         )?;
     }
     tiltscan_protocol::stdout::emit(&out)?;

@@ -607,3 +607,109 @@ fn a_shard_with_no_feature_setting_ends_at_once_and_writes_nothing() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("no-corpus"), "{err}");
 }
+
+/// Messages said once and plainly: `report` of a file, or into a file, names which and what it
+/// wants (it was `cannot read afile/summary.json: Not a directory`); a file that is not a scene
+/// file says "byte 0" once (it said "byte 0: ... at offset 0"); `run` on a folder that is not
+/// a corpus names it once (`run on X: X: ...`); `infer --tokens` without `--json` is refused
+/// (it was ignored).
+#[test]
+fn messages_say_what_is_wrong_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let afile = tmp.path().join("afile.txt");
+    std::fs::write(&afile, "").unwrap();
+    let err = |o: std::process::Output| {
+        assert!(!o.status.success());
+        String::from_utf8(o.stderr).unwrap().trim_end().to_owned()
+    };
+    let run_dir = tmp.path().join("run");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    assert_eq!(
+        err(learn(&[
+            "report".as_ref(),
+            run_dir.as_os_str(),
+            "--out".as_ref(),
+            afile.as_os_str()
+        ])),
+        format!(
+            "tiltscan-learn: --out: {}: is a file, not a folder",
+            afile.display()
+        )
+    );
+    assert!(
+        err(learn(&["report".as_ref(), afile.as_os_str()])).ends_with(&format!(
+            "{}: is a file; give the run folder (run.json, as `run` writes it, and \
+             sweep/results.jsonl after a sweep)",
+            afile.display()
+        ))
+    );
+
+    let bad = tmp.path().join("bad.scan");
+    std::fs::write(&bad, "garbage, not a scene\n").unwrap();
+    let e = err(learn(&["segment".as_ref(), bad.as_os_str()]));
+    assert_eq!(
+        e,
+        format!(
+            "tiltscan-learn: {}: byte 0: not a tiltscan scene file (it does not start with \
+             the scene file's magic bytes)",
+            bad.display()
+        )
+    );
+
+    let not_corpus = tmp.path().join("not-a-corpus");
+    std::fs::create_dir_all(&not_corpus).unwrap();
+    let out = tmp.path().join("out");
+    assert_eq!(
+        err(learn(&[
+            "run".as_ref(),
+            not_corpus.as_os_str(),
+            "--classes".as_ref(),
+            "2".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])),
+        format!(
+            "tiltscan-learn: {}: not a corpus folder (no scenes/ folder in it)",
+            not_corpus.display()
+        )
+    );
+
+    let e = err(learn(&[
+        "infer", "--model", "m", "--input", "b.ldac", "--tokens",
+    ]));
+    assert!(
+        e.contains("the following required arguments were not provided:") && e.contains("--json"),
+        "{e}"
+    );
+}
+
+/// One of anything is singular: `1 thread (1 chunk)`, `1 state`, `1 document`.
+#[test]
+fn counts_of_one_are_singular() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bags = tmp.path().join("bags.ldac");
+    std::fs::write(&bags, "2 0:3 1:1\n").unwrap();
+    let o = learn(&[
+        "lda".as_ref(),
+        "--input".as_ref(),
+        bags.as_os_str(),
+        "--topics".as_ref(),
+        "2".as_ref(),
+        "--iterations".as_ref(),
+        "10".as_ref(),
+        "--burn-in".as_ref(),
+        "9".as_ref(),
+        "--threads".as_ref(),
+        "1".as_ref(),
+        "--chunks".as_ref(),
+        "1".as_ref(),
+    ]);
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.starts_with("1 document, 4 tokens, 2 words, 2 topics"),
+        "{text}"
+    );
+    assert!(text.contains(" on 1 thread (1 chunk): "), "{text}");
+    assert!(text.contains("; 1 state averaged"), "{text}");
+}

@@ -230,7 +230,7 @@ pub enum SceneError {
         source: io::Error,
     },
     /// The file does not start with the scene magic.
-    #[error("not a tiltscan scene file (bad magic bytes at offset 0)")]
+    #[error("not a tiltscan scene file (it does not start with the scene file's magic bytes)")]
     BadMagic,
     /// The file is of a newer major version than this reader knows.
     #[error(

@@ -71,6 +71,11 @@ struct Cli {
     seed: u64,
 }
 
+/// `n` and the noun for it: `1 scene`, `2 scenes`.
+fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}
+
 fn world_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for entry in
@@ -160,8 +165,8 @@ fn capture(
             .with_context(|| format!("cannot remove the old capture {}", corpus.display()))?;
     }
     outln!(
-        "capturing {} scenes from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
-        worlds.len(),
+        "capturing {} from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
+        plural(worlds.len(), "scene", "scenes"),
         dir.display()
     );
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -183,8 +188,8 @@ fn capture(
     let scans: u32 = scenes.iter().map(|s| s.report.scans).sum();
     let robot: f64 = scenes.iter().map(|s| s.report.duration.as_secs_f64()).sum();
     outln!(
-        "captured {} scenes, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
-        scenes.len(),
+        "captured {}, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
+        plural(scenes.len(), "scene", "scenes"),
         start.elapsed().as_secs_f64()
     );
     // Written last, so an interrupted capture is never taken for a complete one.
@@ -243,6 +248,14 @@ fn main_inner() -> anyhow::Result<ExitCode> {
             prepared.unscored_reason()
         );
     }
+    if classes == 1 {
+        bail!(
+            "{}: the objects captured are all of one class ({}): there is nothing to tell \
+             apart; give worlds of two classes or more",
+            dir.display(),
+            prepared.classes().join(", ")
+        );
+    }
     let mut config = run::RunConfig::thesis(classes)?;
     config.seed = cli.seed;
     config.validate()?;
@@ -253,8 +266,8 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     run::write(&out, &outcome)?;
     let written = report::write(&out, &cli.out.join("report"))?;
     outln!(
-        "learned {classes} classes from {} segments in {:.1} s",
-        outcome.prepared.segments.len(),
+        "learned {classes} classes from {} in {:.1} s",
+        plural(outcome.prepared.segments.len(), "segment", "segments"),
         learn.elapsed().as_secs_f64()
     );
     outln!();

@@ -438,7 +438,8 @@ fn learn_cli_config_values_out_of_range_are_refused_by_every_command() {
 }
 
 /// `--classes K` above the number of segments is refused by `run` and `sweep` before any
-/// training, naming K and the segment count, and nothing is written.
+/// training, naming K and the segment count (without a warning about the topics first), and
+/// nothing is written; `--classes 1` is refused before the corpus is read.
 #[test]
 fn learn_cli_more_classes_than_segments_are_refused() {
     let _cores = crate::real_time_blocking();
@@ -467,7 +468,20 @@ fn learn_cli_more_classes_than_segments_are_refused() {
     let o = cli(&[&"run", &corpus, &"--classes", &"40", &"--out", &out]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains(&message), "{}", stderr(&o));
+    // Only the refusal: not first a warning about 40 topics for fewer segments.
+    assert!(!stderr(&o).contains("warning:"), "{}", stderr(&o));
     assert!(!out.exists(), "the refused run wrote into {out:?}");
+    // One class is refused too, before the corpus is read.
+    for (k, corpus) in [("1", &corpus), ("1", &dir.path().join("no-corpus"))] {
+        let o = cli(&[&"run", corpus, &"--classes", &k, &"--out", &out]);
+        assert_eq!(o.status.code(), Some(1));
+        assert_eq!(
+            stderr(&o).trim_end(),
+            "tiltscan-learn: --classes 1: give at least 2 (with one class every segment gets \
+             it, and there is nothing to tell apart)"
+        );
+        assert!(!out.exists(), "the refused run wrote into {out:?}");
+    }
     // As many classes as segments is fine.
     let k = segments.to_string();
     let o = cli(&[&"run", &corpus, &"--classes", &k, &"--out", &out]);
