@@ -101,6 +101,12 @@ pub enum MethodError {
         /// The segments of the corpus.
         segments: usize,
     },
+    /// Fewer than two classes: every segment would get the one class, with nothing learned.
+    #[error(
+        "--classes {0}: give at least 2 (with one class every segment gets it, and there is \
+         nothing to tell apart)"
+    )]
+    TooFewClasses(usize),
     /// Spin images failed.
     #[error("spin images: {0}")]
     Spin(#[from] SpinError),
@@ -689,12 +695,21 @@ pub fn prepare_files(
     })
 }
 
-/// Checks that `classes` (K: LDA topics by default, and the baseline's clusters) is at most the
-/// number of segments, before any training.
+/// Checks that `classes` (K: LDA topics by default, and the baseline's clusters) is at least 2
+/// ([`check_class_count`]) and at most the number of segments, before any training.
 pub fn check_classes(prepared: &Prepared, classes: usize) -> Result<(), MethodError> {
+    check_class_count(classes)?;
     let segments = prepared.segments.len();
     if classes > segments {
         return Err(MethodError::TooManyClasses { classes, segments });
+    }
+    Ok(())
+}
+
+/// Refuses fewer than two classes ([`MethodError::TooFewClasses`]), before the corpus is read.
+pub fn check_class_count(classes: usize) -> Result<(), MethodError> {
+    if classes < 2 {
+        return Err(MethodError::TooFewClasses(classes));
     }
     Ok(())
 }
@@ -723,6 +738,10 @@ pub struct Bags {
     pub documents: Vec<Document>,
     /// Per segment, `(index into the segment's members, word id)` of every point with a word.
     pub point_words: Vec<Vec<(usize, u32)>>,
+    /// The stop words dropped (found in more than `max_document_frequency` of the segments),
+    /// sorted; none without a threshold. `run` writes them beside the model, so that
+    /// `classify` tells them from words the training never saw.
+    pub stop_words: Vec<spin::Word>,
 }
 
 /// The words of every prepared segment for `spin` (segments in parallel).
@@ -738,9 +757,10 @@ pub fn bags(
     max_document_frequency: Option<f64>,
 ) -> Result<Bags, MethodError> {
     let mut words = segment_words(prepared, spin)?;
-    if let Some(f) = max_document_frequency {
-        drop_stop_words(&mut words, f);
-    }
+    let stop_words = match max_document_frequency {
+        Some(f) => drop_stop_words(&mut words, f),
+        None => Vec::new(),
+    };
     let corpus = vocab::build_corpus(spin.raster() * spin.raster(), &words)?;
     let mut point_words = vec![Vec::new(); prepared.segments.len()];
     for (segment, point, id) in corpus.point_words {
@@ -752,6 +772,7 @@ pub fn bags(
         vocabulary: corpus.vocabulary,
         documents: corpus.documents,
         point_words,
+        stop_words,
     })
 }
 
@@ -802,8 +823,8 @@ pub fn point_topics<'a>(
     topics
 }
 
-/// Drops the words found in more than the fraction `f` of the segments.
-fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) {
+/// Drops the words found in more than the fraction `f` of the segments; returns them, sorted.
+fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) -> Vec<spin::Word> {
     let mut segments_with: HashMap<&spin::Word, usize> = HashMap::new();
     for segment in words.iter() {
         let mut seen: Vec<&spin::Word> = segment.iter().map(|(_, w)| w).collect();
@@ -826,6 +847,9 @@ fn drop_stop_words(words: &mut [Vec<(usize, spin::Word)>], f: f64) {
             segment.retain(|(_, w)| !stop.contains(w));
         }
     }
+    let mut stop: Vec<spin::Word> = stop.into_iter().collect();
+    stop.sort_unstable();
+    stop
 }
 
 /// The three linkages of the baseline, by name.

@@ -12,7 +12,9 @@ use tiltscan_learner::normals::NormalParams;
 use tiltscan_learner::pipeline::{self, CorpusBuilder, FeatureParams};
 use tiltscan_learner::spin::{SpinKind, SpinParams};
 
-use super::segment::{SegmentOptions, export, export_path, is_corpus};
+use super::args::plural;
+use super::segment::{SegmentOptions, check_export, export, export_path, is_corpus};
+use tiltscan_protocol::errln;
 use tiltscan_protocol::stdout::emit;
 
 /// Arguments of `features`.
@@ -39,11 +41,12 @@ pub struct Args {
     /// Normal-estimation radius in metres.
     #[arg(long, default_value_t = tiltscan_learner::normals::DEFAULT_RADIUS)]
     pub normal_radius: f64,
-    /// Output directory for bags.ldac, vocabulary.txt, words.txt and segments.tsv.
+    /// Output directory for bags.ldac, vocabulary.txt, words.txt and segments.tsv (created if
+    /// missing). Checked, with --cloud-out, before any work: a file there is refused at once.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write the cloud with normals and segment ids (.ply or .pcd); for a corpus, a
-    /// directory that gets one PLY per scene.
+    /// Also write the cloud with normals and segment ids (.ply or .pcd, its folder created if
+    /// missing, e.g. inside --out); for a corpus, a directory that gets one PLY per scene.
     #[arg(long)]
     pub cloud_out: Option<PathBuf>,
     /// Print the summary as JSON.
@@ -73,9 +76,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         spin: SpinParams::new(kind, args.support, args.raster, args.levels)?,
     };
     let corpus = is_corpus(&args.path);
+    // Where the results go, before minutes of work: a file given as --out, or a --cloud-out
+    // that cannot be written, fails now.
+    tiltscan_learner::run::check_writable(&args.out).context("--out")?;
+    if let Some(cloud_out) = &args.cloud_out {
+        check_export("--cloud-out", cloud_out, corpus)?;
+    }
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.cloud_out) {
@@ -113,11 +122,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     } else {
         writeln!(
             out,
-            "{} scenes, {} segments, {} points, {} words ({} distinct) written to {}",
-            summary.scenes,
-            summary.segments,
-            summary.segment_points,
-            summary.words,
+            "{}, {}, {}, {} ({} distinct) written to {}",
+            plural(summary.scenes, "scene", "scenes"),
+            plural(summary.segments, "segment", "segments"),
+            plural(summary.segment_points, "point", "points"),
+            plural(summary.words, "word", "words"),
             summary.vocabulary,
             summary.out.display()
         )?;

@@ -27,6 +27,9 @@ use anyhow::bail;
 use serde::Serialize;
 use tiltscan_learner::io::{self, scene};
 use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_protocol::errln;
+
+use super::args::plural;
 
 /// Arguments of `inspect`.
 #[derive(clap::Args, Debug)]
@@ -297,7 +300,7 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
         if path.join(SCENES_DIR).is_dir() {
             let found = scene::corpus_scenes(path)?;
             for warning in found.warnings() {
-                eprintln!("warning: {warning}");
+                errln!("warning: {warning}");
             }
             return inspect_found(path, Kind::Corpus, found);
         }
@@ -316,7 +319,7 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
         };
         found.pass_over_headerless(path)?;
         for warning in found.warnings() {
-            eprintln!("warning: {warning}");
+            errln!("warning: {warning}");
         }
         return inspect_found(path, Kind::SceneFolder, found);
     }
@@ -329,10 +332,6 @@ fn inspect(path: &Path) -> anyhow::Result<Inspection> {
     } else {
         inspect_cloud(path)
     }
-}
-
-fn plural(n: usize, one: &str, many: &str) -> String {
-    format!("{n} {}", if n == 1 { one } else { many })
 }
 
 /// The text `inspect` prints.

@@ -11,7 +11,11 @@ use tiltscan_learner::background::{Crop, PlaneParams};
 use tiltscan_learner::cloud::{self, Cloud};
 use tiltscan_learner::io::{self, pcd::PcdEncoding, ply::PlyEncoding};
 use tiltscan_learner::pipeline::{self, SceneParams, SceneSegments};
+use tiltscan_learner::run;
 use tiltscan_learner::segment::SegmentParams;
+use tiltscan_protocol::errln;
+
+use super::args::plural;
 
 /// Background and segmentation options, shared with `features`.
 #[derive(clap::Args, Debug, Clone)]
@@ -43,9 +47,15 @@ pub struct SegmentOptions {
     /// Keep only points at most this far from their sensor origin (metres).
     #[arg(long)]
     pub max_range: Option<f64>,
-    /// Keep only points in the box `xmin,ymin,zmin,xmax,ymax,zmax` (metres).
-    #[arg(long, value_delimiter = ',', num_args = 6)]
-    pub crop_box: Option<Vec<f64>>,
+    /// Keep only points in the box `xmin,ymin,zmin,xmax,ymax,zmax` (metres): six numbers
+    /// separated by commas, e.g. `--crop-box -1,-1,-2,1,1,-1` (or `--crop-box=-1,...`).
+    #[arg(
+        long,
+        value_name = "XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
+        value_parser = super::args::crop_box,
+        allow_hyphen_values = true
+    )]
+    pub crop_box: Option<super::args::CropBox>,
     /// RANSAC seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -56,14 +66,17 @@ impl SegmentOptions {
     pub fn scene_params(&self) -> anyhow::Result<SceneParams> {
         let mut crop = Crop::none();
         if self.min_range.is_some() || self.max_range.is_some() {
-            crop = crop.with_range(
-                self.min_range.unwrap_or(0.0),
-                self.max_range.unwrap_or(f64::MAX),
-            )?;
+            let min = self.min_range.unwrap_or(0.0);
+            crop = match self.max_range {
+                Some(max) => crop.with_range(min, max)?,
+                // No --max-range: the limit is not the user's to be shown.
+                None => crop.with_range(min, f64::MAX).map_err(|_| {
+                    anyhow::anyhow!("--min-range {min}: give a distance of 0 m or more")
+                })?,
+            };
         }
         if let Some(b) = &self.crop_box {
-            anyhow::ensure!(b.len() == 6, "--crop-box needs 6 numbers, got {}", b.len());
-            crop = crop.with_box([b[0], b[1], b[2]], [b[3], b[4], b[5]])?;
+            crop = crop.with_box(b.min, b.max).context("--crop-box")?;
         }
         Ok(SceneParams {
             crop,
@@ -86,8 +99,9 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
-    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary); for a
-    /// corpus, a directory that gets one PLY per scene.
+    /// Write the cloud with segment ids and colours (.ply binary, or .pcd binary; its folder
+    /// created if missing); for a corpus, a directory that gets one PLY per scene. Checked
+    /// before any work: another file name, or a file where the folder goes, is refused at once.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Write ASCII instead of binary with --out.
@@ -215,8 +229,49 @@ pub fn is_corpus(path: &Path) -> bool {
     path.is_dir()
 }
 
-/// Writes `cloud` to `path` as PLY or PCD by extension.
+/// Checks, before any work, where `flag` (`--out`, `--cloud-out`) puts the labelled clouds:
+/// for a corpus a folder that can be written (or created), for one input a `.ply` or `.pcd`
+/// file name, not a folder, in a folder that can be written (or created). So a mistyped path
+/// fails at once, not after the computing; nothing is created here.
+pub fn check_export(flag: &str, path: &Path, corpus: bool) -> anyhow::Result<()> {
+    if corpus {
+        if path.is_file() {
+            anyhow::bail!(
+                "{flag} {}: is a file; for a corpus {flag} is the folder that gets one PLY per \
+                 scene",
+                path.display()
+            );
+        }
+        return run::check_writable(path).context(flag.to_owned());
+    }
+    if path.is_dir() {
+        anyhow::bail!(
+            "{flag} {}: is a folder; for one input give the file to write, ending in .ply or .pcd",
+            path.display()
+        );
+    }
+    if !matches!(
+        io::Format::from_path(path),
+        Some(io::Format::Ply | io::Format::Pcd)
+    ) {
+        anyhow::bail!(
+            "{flag} {}: give a file name ending in .ply or .pcd",
+            path.display()
+        );
+    }
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => {
+            run::check_writable(dir).with_context(|| format!("{flag} {}", path.display()))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Writes `cloud` to `path` as PLY or PCD by extension, creating the folder it goes in.
 pub fn export(path: &Path, cloud: &Cloud, ascii: bool) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     match io::Format::from_path(path) {
         Some(io::Format::Ply) => io::ply::write(
             path,
@@ -261,9 +316,12 @@ fn print_segment(out: &mut String, s: &SegmentReport) -> std::fmt::Result {
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let params = args.options.scene_params()?;
     let corpus = is_corpus(&args.path);
+    if let Some(out) = &args.out {
+        check_export("--out", out, corpus)?;
+    }
     let found = pipeline::input_scenes(&args.path)?;
     for warning in found.warnings() {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let files = found.files;
     if let (true, Some(dir)) = (corpus, &args.out) {
@@ -298,9 +356,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     for (k, s) in report.scenes.iter().enumerate() {
         writeln!(
             out,
-            "{}: {} points, {} after crop",
+            "{}: {}, {} after crop",
             s.file.display(),
-            s.input_points,
+            plural(s.input_points, "point", "points"),
             s.cropped_points
         )?;
         for (i, p) in report.planes.iter().filter(|p| p.scene == k).enumerate() {
@@ -313,23 +371,28 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         writeln!(
             out,
-            "{} segments (id, points, centroid, bounding box):",
-            s.segments
+            "{} (id, points, centroid, bounding box):",
+            plural(s.segments, "segment", "segments")
         )?;
         for seg in report.segments.iter().filter(|g| g.scene == k) {
             print_segment(&mut out, seg)?;
         }
         let over: Vec<_> = report.oversized.iter().filter(|g| g.scene == k).collect();
         if !over.is_empty() {
-            writeln!(out, "{} components above --max-points:", over.len())?;
+            writeln!(
+                out,
+                "{} above --max-points:",
+                plural(over.len(), "component", "components")
+            )?;
             for seg in over {
                 print_segment(&mut out, seg)?;
             }
         }
         writeln!(
             out,
-            "{} components below --min-points ({} points) dropped",
-            s.undersized_components, s.undersized_points
+            "{} below --min-points ({}) dropped",
+            plural(s.undersized_components, "component", "components"),
+            plural(s.undersized_points, "point", "points")
         )?;
     }
     tiltscan_protocol::stdout::emit(&out)?;

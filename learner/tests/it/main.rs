@@ -35,3 +35,11 @@ pub(crate) fn once_released(busy: &str, command: impl Fn() -> Output) -> Output 
     }
     command()
 }
+
+/// A stderr (or stdout) for a child whose reading end is closed before the child starts, as
+/// `2>&1 | head -2` leaves it once `head` has its lines: every write to it fails with EPIPE.
+pub(crate) fn closed_pipe() -> std::process::Stdio {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    writer.into()
+}

@@ -472,6 +472,28 @@ fn cli_lda_infer_score_and_hclust() {
     ]);
     let v1: serde_json::Value = serde_json::from_slice(&one.stdout).unwrap();
     assert_eq!(v1["doc_topic"], v["doc_topic"]);
+    // The throughput counts every chain's sampling: tokens × iterations × chains / seconds
+    // (it ignored the chains, and --chains 4 looked three times slower than one chain).
+    let chains = learn(&[
+        "lda",
+        "--input",
+        input,
+        "--topics",
+        "3",
+        "--iterations",
+        "60",
+        "--chains",
+        "3",
+        "--json",
+    ]);
+    let v3: serde_json::Value = serde_json::from_slice(&chains.stdout).unwrap();
+    assert_eq!(v3["chains"], 3);
+    let f = |k: &str| v3[k].as_f64().unwrap();
+    let expected = f("tokens") * 60.0 * 3.0 / f("seconds");
+    assert!(
+        (f("tokens_per_second") - expected).abs() <= 1e-9 * expected,
+        "{v3}"
+    );
     assert_eq!(
         v1["log_likelihood_per_token"],
         v["log_likelihood_per_token"]
@@ -713,4 +735,52 @@ fn labels_of_both_kinds_score_together() {
         evaluate::score(&pred, &truth).unwrap().percent_correct,
         100.0
     );
+}
+
+/// `score --truth RUN/segments.csv` takes the `truth` column by its name (it said the header
+/// "has no comma"), leaving out and counting the documents with an empty truth (segments
+/// mostly background), and `--pred` the same file's `lda_topic`; a header with spaces is read.
+#[test]
+fn score_reads_runs_segments_csv_by_its_columns() {
+    let dir = scratch("score-csv");
+    let segments = dir.join("segments.csv");
+    std::fs::write(
+        &segments,
+        "doc,scene,segment,points,truth,purity,lda_topic\n\
+         0,000000.scan,0,300,box,0.990,1\n\
+         1,000000.scan,1,200,,,0\n\
+         2,000001.scan,0,250,ball,1.000,0\n\
+         3,000001.scan,1,240,box,0.970,0\n",
+    )
+    .unwrap();
+    let pred = dir.join("pred.csv");
+    std::fs::write(&pred, "doc, label\n0, 7\n1, 7\n2, 8\n3, 7\n").unwrap();
+    let score = |pred: &Path| {
+        let out = learn(&[
+            "score",
+            "--pred",
+            pred.to_str().unwrap(),
+            "--truth",
+            segments.to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let s = score(&pred);
+    assert_eq!(s["unlabelled"], 1, "{s}");
+    assert_eq!(s["total"], 3, "{s}");
+    assert_eq!(s["correct"], 3, "{s}");
+    // The run's own prediction: topic 1 is box, topic 0 ball and box.
+    let s = score(&segments);
+    assert_eq!(
+        (s["total"].clone(), s["correct"].clone()),
+        (3.into(), 2.into()),
+        "{s}"
+    );
+    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -4,7 +4,9 @@
 //!    capture engine and crash-safe store, talking to the simulated LMS291 (at 500000 Bd after
 //!    baud detection) and PowerCube (over an in-process CAN bus), in virtual time — a 12 s
 //!    sweep costs only the CPU time of simulating it. The simulator writes the truth.
-//! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings.
+//! 2. Runs the learner's whole method (`tiltscan-learn run`) with the thesis's settings, for as
+//!    many classes as the captured truth has (2 for corpus one, 5 for corpus two, those of the
+//!    objects of `--worlds`).
 //! 3. Prints the accuracy of LDA and of each linkage, and writes `demo-out/` with the corpus,
 //!    the run (`run/`: model, vocabulary, bags, labelled PLY) and the report
 //!    (`report/report.html` + `report/summary.json`).
@@ -15,8 +17,9 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use tiltscan_learner::{report, run};
+use tiltscan_learner::{method, report, run};
 use tiltscan_protocol::corpus::SCENES_DIR;
+use tiltscan_protocol::{errln, out, outln};
 use tiltscan_sim::capture::{SimCaptureOptions, capture_worlds};
 
 /// Which of the thesis's corpora to capture.
@@ -35,13 +38,6 @@ impl Corpus {
             Corpus::Two => "corpus_two",
         }
     }
-
-    fn classes(self) -> usize {
-        match self {
-            Corpus::One => 2,
-            Corpus::Two => 5,
-        }
-    }
 }
 
 /// Captures a simulated corpus with the daemon's code, learns its object classes without
@@ -49,21 +45,35 @@ impl Corpus {
 #[derive(Parser, Debug)]
 #[command(name = "tiltscan-demo", version)]
 struct Cli {
-    /// The corpus to capture.
-    #[arg(long, value_enum, default_value = "two")]
+    /// The corpus to capture (not with --worlds).
+    #[arg(long, value_enum, default_value = "two", conflicts_with = "worlds")]
     corpus: Corpus,
-    /// The output folder: corpus/, run/ and report/.
+    /// The output folder: corpus/, run/ and report/ (checked before the capture: a file there
+    /// is refused at once).
     #[arg(long, default_value = "demo-out")]
     out: PathBuf,
-    /// The world files [default: fixtures/worlds/corpus_one or corpus_two of this checkout].
+    /// A folder of world files (*.toml) to capture instead of one of the thesis's corpora (so
+    /// not with --corpus): the classes learned are those of their objects, as many as the
+    /// truth the simulator writes has [default: fixtures/worlds/corpus_one or corpus_two of
+    /// this checkout].
     #[arg(long)]
     worlds: Option<PathBuf>,
     /// Capture again even if OUT/corpus already holds a capture.
     #[arg(long)]
     recapture: bool,
     /// Seeds the scanner noise and LDA.
-    #[arg(long, default_value_t = 1)]
+    #[arg(
+        long,
+        default_value_t = 1,
+        allow_negative_numbers = true,
+        value_parser = tiltscan_sim::whole_number::<u64>
+    )]
     seed: u64,
+}
+
+/// `n` and the noun for it: `1 scene`, `2 scenes`.
+fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
 }
 
 fn world_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -154,9 +164,9 @@ fn capture(
         std::fs::remove_dir_all(corpus)
             .with_context(|| format!("cannot remove the old capture {}", corpus.display()))?;
     }
-    println!(
-        "capturing {} scenes from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
-        worlds.len(),
+    outln!(
+        "capturing {} from {} (LMS291 at 500000 Bd, PowerCube over CAN, virtual time)",
+        plural(worlds.len(), "scene", "scenes"),
         dir.display()
     );
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -164,18 +174,22 @@ fn capture(
         .start_paused(true)
         .build()
         .context("cannot start the simulation runtime")?;
+    let description = match &cli.worlds {
+        Some(worlds) => format!("the world files of {} in simulation", worlds.display()),
+        None => format!("the thesis's {} in simulation", cli.corpus.folder()),
+    };
     let options = SimCaptureOptions {
         seed: cli.seed,
-        description: format!("the thesis's {} in simulation", cli.corpus.folder()),
+        description,
         ..SimCaptureOptions::default()
     };
     let start = Instant::now();
     let scenes = runtime.block_on(capture_worlds(worlds, corpus, &options, &mut |_, _| {}))?;
     let scans: u32 = scenes.iter().map(|s| s.report.scans).sum();
     let robot: f64 = scenes.iter().map(|s| s.report.duration.as_secs_f64()).sum();
-    println!(
-        "captured {} scenes, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
-        scenes.len(),
+    outln!(
+        "captured {}, {scans} scans in {:.1} s ({robot:.0} s on the robot)",
+        plural(scenes.len(), "scene", "scenes"),
         start.elapsed().as_secs_f64()
     );
     // Written last, so an interrupted capture is never taken for a complete one.
@@ -192,6 +206,8 @@ fn has_capture(corpus: &Path) -> bool {
 fn main_inner() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     let start = Instant::now();
+    // A file given as --out, or a folder that cannot be written, fails now, said plainly.
+    run::check_writable(&cli.out).context("--out")?;
     // One demo at a time per --out: a second would remove the first's capture under it.
     let _lock = run::RunLock::acquire(&cli.out).map_err(|e| match e {
         run::RunError::Busy { dir, pid } => anyhow::anyhow!(
@@ -209,39 +225,57 @@ fn main_inner() -> anyhow::Result<ExitCode> {
     if cli.recapture || !has_capture(&corpus) {
         capture(&cli, &corpus, &dir, &worlds, &key)?;
     } else if stamp.as_deref() != Some(key.as_str()) {
-        println!(
+        outln!(
             "the capture in {} is from another build, corpus, seed or world set: capturing again",
             corpus.display()
         );
         capture(&cli, &corpus, &dir, &worlds, &key)?;
     } else {
-        println!(
+        outln!(
             "using the capture in {} (--recapture to capture again)",
             corpus.display()
         );
     }
 
-    let mut config = run::RunConfig::thesis(cli.corpus.classes())?;
-    config.seed = cli.seed;
     let learn = Instant::now();
-    let outcome = run::run(&corpus, &config)?;
+    // As many classes as the captured truth has: the corpus's, or those of --worlds' objects.
+    let prepared = method::prepare(&corpus, &run::RunConfig::thesis(1)?.prepare)?;
+    let classes = prepared.classes().len();
+    if classes == 0 {
+        bail!(
+            "{}: {}, so there is nothing to learn",
+            dir.display(),
+            prepared.unscored_reason()
+        );
+    }
+    if classes == 1 {
+        bail!(
+            "{}: the objects captured are all of one class ({}): there is nothing to tell \
+             apart; give worlds of two classes or more",
+            dir.display(),
+            prepared.classes().join(", ")
+        );
+    }
+    let mut config = run::RunConfig::thesis(classes)?;
+    config.seed = cli.seed;
+    config.validate()?;
+    let outcome = run::run_prepared(prepared, &config)?;
     let out = cli.out.join("run");
     // The run's own folder, as `tiltscan-learn run` locks it: not while one writes there.
     let _run_lock = run::RunLock::acquire(&out)?;
     run::write(&out, &outcome)?;
     let written = report::write(&out, &cli.out.join("report"))?;
-    println!(
-        "learned {} classes from {} segments in {:.1} s",
-        cli.corpus.classes(),
-        outcome.prepared.segments.len(),
+    outln!(
+        "learned {classes} classes from {} in {:.1} s",
+        plural(outcome.prepared.segments.len(), "segment", "segments"),
         learn.elapsed().as_secs_f64()
     );
-    println!();
-    print!("{}", run::accuracy_table(&outcome));
-    println!();
-    println!("report:  {}", written.html.display());
-    println!("summary: {}", written.summary.display());
-    println!("total {:.1} s", start.elapsed().as_secs_f64());
+    outln!();
+    out!("{}", run::accuracy_table(&outcome));
+    outln!();
+    outln!("report:  {}", written.html.display());
+    outln!("summary: {}", written.summary.display());
+    outln!("total {:.1} s", start.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -249,7 +283,7 @@ fn main() -> ExitCode {
     match main_inner() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!(
+            errln!(
                 "tiltscan-demo: {}",
                 tiltscan_protocol::error_line(err.as_ref())
             );
