@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use tiltscan_daemon::decode::{self, DecodeError, DecodeOptions, Format};
+use tiltscan_protocol::errln;
 
 mod cli;
 
@@ -91,7 +92,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Run(args) => match cli::run::run(&args.config) {
             // Said once, with a status the unit does not restart on: see EXIT_CONFIG.
             Err(e) if cli::run::is_configuration_error(&e) => {
-                eprintln!("tiltscand: {}", tiltscan_protocol::error_line(e.as_ref()));
+                errln!("tiltscand: {}", tiltscan_protocol::error_line(e.as_ref()));
                 Ok(ExitCode::from(cli::run::EXIT_CONFIG))
             }
             other => other,
@@ -134,7 +135,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("tiltscand: {}", tiltscan_protocol::error_line(err.as_ref()));
+            errln!("tiltscand: {}", tiltscan_protocol::error_line(err.as_ref()));
             ExitCode::FAILURE
         }
     }

@@ -15,8 +15,8 @@ use tiltscan_daemon::config::{
 };
 use tiltscan_daemon::hinge::{DEFAULT_TOLERANCE_DEG, check_tolerance_deg};
 use tiltscan_daemon::store::{Corpus, CorpusLock, Recovered, StoreOptions};
-use tiltscan_protocol::outln;
 use tiltscan_protocol::scene::SceneOutcome;
+use tiltscan_protocol::{errln, outln};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -194,24 +194,24 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
                 // Refused once the hinge is homed (a step too fast for it, a corpus the
                 // settings do not fit): parked before saying so.
                 if let Err(park) = capturer.park().await {
-                    eprintln!("tiltscand: warning: parking the hinge: {park}");
+                    errln!("tiltscand: warning: parking the hinge: {park}");
                 }
                 return Err(e);
             }
         };
         for r in corpus.recover()? {
             match r {
-                Recovered::Closed { path, scans } => eprintln!(
+                Recovered::Closed { path, scans } => errln!(
                     "tiltscand: recovered {} ({scans} scans) left by an earlier crash, marked interrupted",
                     path.display()
                 ),
                 Recovered::Removed { path } => {
-                    eprintln!(
+                    errln!(
                         "tiltscand: removed {} (its header torn by a crash)",
                         path.display()
                     );
                 }
-                Recovered::SetAside { path, to, reason } => eprintln!(
+                Recovered::SetAside { path, to, reason } => errln!(
                     "tiltscand: warning: cannot read {}: {reason}; kept as {}, its scene number is not reused",
                     path.display(),
                     to.display()
@@ -221,7 +221,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         let (stop_tx, mut stop) = watch::channel(false);
         let signals = tokio::spawn(async move {
             let name = signals.recv().await;
-            eprintln!("tiltscand: {name}: finishing the scan in flight");
+            errln!("tiltscand: {name}: finishing the scan in flight");
             stop_tx.send_replace(true);
         });
         let result = capture_all(&mut capturer, &corpus, &mut stop, args.scenes).await;
@@ -230,7 +230,7 @@ pub fn run(args: &CaptureArgs) -> anyhow::Result<ExitCode> {
         // The scenes are closed by now; a scanner that does not confirm the end of its stream
         // is worth a warning, not a failed capture.
         if let Err(e) = capturer.stop_streaming().await {
-            eprintln!("tiltscand: warning: {e}");
+            errln!("tiltscand: warning: {e}");
         }
         let done = result?;
         parked?;
@@ -305,20 +305,20 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
             SceneOutcome::Interrupted { reason } => eprintln_interrupted(&report, reason),
         }
         if report.missing_scans > 0 {
-            eprintln!(
+            errln!(
                 "tiltscand: {} missing from {} (not delivered by the scanner)",
                 scans(report.missing_scans),
                 report.path.display()
             );
         }
         for warning in report.scanner_warnings() {
-            eprintln!(
+            errln!(
                 "tiltscand: the scanner reported {warning} of {}",
                 report.path.display()
             );
         }
         if report.wide_brackets > 0 {
-            eprintln!("tiltscand: {}", wide_brackets_line(&report));
+            errln!("tiltscand: {}", wide_brackets_line(&report));
         }
     }
     Ok(complete)
@@ -326,7 +326,7 @@ async fn capture_all<S: ScannerDevice, H: HingeDevice>(
 
 /// The stderr line for a scene closed as interrupted.
 fn eprintln_interrupted(report: &SceneReport, reason: &str) {
-    eprintln!(
+    errln!(
         "tiltscand: {} interrupted after {}: {reason}",
         report.path.display(),
         scans(report.scans)

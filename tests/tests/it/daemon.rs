@@ -1075,6 +1075,49 @@ fn a_stop_while_the_recovery_waits_for_the_disk_parks_and_exits_0() {
     );
 }
 
+/// `tiltscand capture` with a stderr nobody reads any more (`2>&1 | head`, a terminal gone
+/// away) goes on capturing: what it has to say there (here, that it removed a scene a crash
+/// left without a header) is dropped, not a panic that leaves the hinge where it is.
+#[test]
+fn a_capture_whose_stderr_is_closed_still_captures() {
+    let _real_time = crate::real_time_blocking();
+    let sim = Sim::start(18, &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let corpus = dir.path().join("corpus");
+    std::fs::create_dir_all(corpus.join("scenes")).unwrap();
+    std::fs::write(corpus.join("scenes/000000.scan.partial"), b"").unwrap();
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(tiltscand())
+        .args(["capture", "--lms", &sim.lms, "--can", &sim.can])
+        .args([
+            "--module-id",
+            MODULE,
+            "--pitch-from",
+            "-2",
+            "--pitch-to",
+            "2",
+            "--out",
+        ])
+        .arg(&corpus)
+        .stderr(writer)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let all = scenes(&corpus);
+    assert_eq!(all.len(), 1);
+    assert!(all[0].1.is_complete());
+    assert!(
+        !corpus.join("scenes/000000.scan.partial").exists(),
+        "the torn scene removed"
+    );
+}
+
 /// `tiltscand capture` stopped while it waits for the scanner to boot parks the hinge and
 /// says so, instead of dying on the signal where homing left the hinge.
 #[test]
