@@ -34,7 +34,7 @@ pub struct Args {
     /// replaces the earlier run: the files it wrote for scenes this run does not have
     /// (ply/NAME.ply, report/scene_NAME.*, named by the old run.json) and topic_classes.tsv
     /// are removed first; files a run does not write are left alone. A folder holding a sweep
-    /// of another corpus, or of other segments (other [background] or [segment] settings: the
+    /// of another corpus, or of other segments (other background or segment settings: the
     /// sweep could not resume beside this run), is refused, and so is one another run or a
     /// sweep is writing into (DIR/run.lock, DIR/sweep/lock), naming its pid.
     #[arg(long)]
