@@ -303,6 +303,25 @@ fn a_grid_with_stop_word_thresholds_takes_each_as_a_sweep_with_that_config_would
     }
 }
 
+/// A grid of two short LDA runs (one feature setting, two alphas, no linkages) and a config
+/// of short chains, written into `dir`: `(grid, config)`.
+fn two_run_grid(dir: &Path) -> (PathBuf, PathBuf) {
+    let grid = dir.join("grid.toml");
+    std::fs::write(
+        &grid,
+        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025, 0.2]\n\
+         betas = [0.05]\nlinkages = false\n",
+    )
+    .unwrap();
+    let config = dir.join("fast.toml");
+    std::fs::write(
+        &config,
+        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
+    )
+    .unwrap();
+    (grid, config)
+}
+
 /// `tiltscan-learn sweep` started again on a finished sweep (in a batch log, not a terminal)
 /// says that every run is already done, instead of a progress line of "0/0 runs" with an ETA
 /// of NaN seconds.
@@ -311,19 +330,7 @@ fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
     let _cores = crate::real_time_blocking();
     let tmp = tempfile::tempdir().unwrap();
     let corpus = captured_corpus(tmp.path());
-    let grid = tmp.path().join("grid.toml");
-    std::fs::write(
-        &grid,
-        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025, 0.2]\n\
-         betas = [0.05]\nlinkages = false\n",
-    )
-    .unwrap();
-    let config = tmp.path().join("fast.toml");
-    std::fs::write(
-        &config,
-        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
-    )
-    .unwrap();
+    let (grid, config) = two_run_grid(tmp.path());
     let out = tmp.path().join("out");
     let sweep = || {
         let o = crate::learn::learn(&[
@@ -361,19 +368,7 @@ fn a_sweep_whose_stderr_is_closed_runs_to_its_end() {
     let _cores = crate::real_time_blocking();
     let tmp = tempfile::tempdir().unwrap();
     let corpus = captured_corpus(tmp.path());
-    let grid = tmp.path().join("grid.toml");
-    std::fs::write(
-        &grid,
-        "types = [2]\nsupports = [0.2]\nrasters = [3]\nlevels = [5]\nalphas = [0.025, 0.2]\n\
-         betas = [0.05]\nlinkages = false\n",
-    )
-    .unwrap();
-    let config = tmp.path().join("fast.toml");
-    std::fs::write(
-        &config,
-        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
-    )
-    .unwrap();
+    let (grid, config) = two_run_grid(tmp.path());
     let out = tmp.path().join("out");
     let (reader, writer) = std::io::pipe().unwrap();
     drop(reader);
