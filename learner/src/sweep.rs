@@ -320,6 +320,45 @@ impl Grid {
         if let Some((name, _)) = lists.iter().find(|(_, n)| *n == 0) {
             return Err(format!("{name}: empty; give at least one value"));
         }
+        // Each list's values on their own first, named by the list (`types: 3 is not ...`),
+        // then the settings they make together.
+        if let Some(t) = self
+            .types
+            .iter()
+            .find(|t| SpinKind::from_number(**t).is_none())
+        {
+            return Err(format!("types: {t} is not a spin-image type (1 or 2)"));
+        }
+        for (name, bad) in [
+            (
+                "supports",
+                self.supports.iter().find_map(|&s| {
+                    SpinParams::new(SpinKind::Angles, s, 3, 13)
+                        .err()
+                        .map(|e| (s.to_string(), e))
+                }),
+            ),
+            (
+                "rasters",
+                self.rasters.iter().find_map(|&r| {
+                    SpinParams::new(SpinKind::Angles, 0.2, r, 13)
+                        .err()
+                        .map(|e| (r.to_string(), e))
+                }),
+            ),
+            (
+                "levels",
+                self.levels.iter().find_map(|&v| {
+                    SpinParams::new(SpinKind::Angles, 0.2, 3, v)
+                        .err()
+                        .map(|e| (v.to_string(), e))
+                }),
+            ),
+        ] {
+            if let Some((value, e)) = bad {
+                return Err(format!("{name}: {value}: {e}"));
+            }
+        }
         for set in self.feature_sets() {
             set.spin().map_err(|e| format!("{set}: {e}"))?;
         }
@@ -1888,7 +1927,10 @@ mod tests {
         );
         std::fs::write(&path, "types = [3]\n").unwrap();
         let e = Grid::read(&path).unwrap_err().to_string();
-        assert!(e.contains("type 3"), "{e}");
+        assert!(
+            e.contains("types: 3 is not a spin-image type (1 or 2)"),
+            "{e}"
+        );
         std::fs::write(&path, "alphas = []\n").unwrap();
         assert!(
             Grid::read(&path)

@@ -245,12 +245,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let share = args
         .shard
         .map_or(sets, |s| (0..sets).filter(|&i| s.takes(i)).count());
+    let settings = |n| super::args::plural(n, "feature setting", "feature settings");
     errln!(
-        "grid: {sets} feature settings × {} runs ({} LDA); this {}: {share} feature settings",
-        grid.runs_per_set(),
+        "grid: {} × {} ({} LDA); this {}: {}",
+        settings(sets),
+        super::args::plural(grid.runs_per_set(), "run", "runs"),
         grid.lda_runs(),
         args.shard
-            .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}"))
+            .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}")),
+        settings(share)
     );
     let display = ProgressDisplay::new();
     let outcome = sweep::sweep_locked(
@@ -265,10 +268,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     )?;
     display.finish();
     errln!(
-        "{} runs added ({} were there), {} feature settings computed, in {:.1} s; results in {}",
-        outcome.added,
+        "{} added ({} were there), {} computed, in {:.1} s; results in {}",
+        super::args::plural(outcome.added, "run", "runs"),
         outcome.resumed,
-        outcome.features_computed,
+        settings(outcome.features_computed),
         outcome.seconds,
         outcome.results.display()
     );

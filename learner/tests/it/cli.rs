@@ -713,3 +713,45 @@ fn counts_of_one_are_singular() {
     assert!(text.contains(" on 1 thread (1 chunk): "), "{text}");
     assert!(text.contains("; 1 state averaged"), "{text}");
 }
+
+/// A grid value that is not a setting is named by its list (`types: 3 ...`), not as a feature
+/// setting the user never wrote (`type 3 support 0.1 raster 3 levels 2: type 3: ...`), before
+/// the corpus (here missing) is read.
+#[test]
+fn a_bad_grid_value_is_named_by_its_list() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = tmp.path().join("grid.toml");
+    let out = tmp.path().join("out");
+    for (text, message) in [
+        ("types = [3]", "types: 3 is not a spin-image type (1 or 2)"),
+        (
+            "supports = [0.2, -0.1]",
+            "supports: -0.1: spin-image support must be positive and finite, got -0.1",
+        ),
+        (
+            "rasters = [0]",
+            "rasters: 0: spin-image raster must be 1..=255, got 0",
+        ),
+        (
+            "levels = [1]",
+            "levels: 1: spin-image levels must be 2..=65534, got 1",
+        ),
+    ] {
+        std::fs::write(&grid, text).unwrap();
+        let o = learn(&[
+            "sweep".as_ref(),
+            tmp.path().join("no-corpus").as_os_str(),
+            "--grid".as_ref(),
+            grid.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(!o.status.success());
+        let err = String::from_utf8(o.stderr).unwrap();
+        assert_eq!(
+            err.trim_end(),
+            format!("tiltscan-learn: {}: {message}", grid.display()),
+            "{text}"
+        );
+    }
+}

@@ -329,6 +329,15 @@ fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
     };
     let first = sweep();
     assert!(first.contains("2/2 runs, "), "{first}");
+    // One of a count is singular ("1 feature settings" before).
+    assert!(
+        first.contains("grid: 1 feature setting × 2 runs (2 LDA); this sweep: 1 feature setting\n"),
+        "{first}"
+    );
+    assert!(
+        first.contains("2 runs added (0 were there), 1 feature setting computed"),
+        "{first}"
+    );
     let again = sweep();
     assert!(
         again.contains("nothing to run: every run of this sweep (2) is already done"),
