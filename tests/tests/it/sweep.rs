@@ -313,13 +313,37 @@ fn two_run_grid(dir: &Path) -> (PathBuf, PathBuf) {
          betas = [0.05]\nlinkages = false\n",
     )
     .unwrap();
+    (grid, fast_config(dir))
+}
+
+/// A config of short single chains, written into `dir` as `fast.toml`.
+fn fast_config(dir: &Path) -> PathBuf {
     let config = dir.join("fast.toml");
     std::fs::write(
         &config,
         "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
     )
     .unwrap();
-    (grid, config)
+    config
+}
+
+/// `sweep CORPUS --grid GRID --config CONFIG --out OUT`, as arguments for `learn`.
+fn sweep_args<'a>(
+    corpus: &'a Path,
+    grid: &'a Path,
+    config: &'a Path,
+    out: &'a Path,
+) -> Vec<&'a std::ffi::OsStr> {
+    vec![
+        "sweep".as_ref(),
+        corpus.as_os_str(),
+        "--grid".as_ref(),
+        grid.as_os_str(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]
 }
 
 /// `tiltscan-learn sweep` started again on a finished sweep (in a batch log, not a terminal)
@@ -333,16 +357,7 @@ fn a_finished_sweep_started_again_says_nothing_is_left_to_run() {
     let (grid, config) = two_run_grid(tmp.path());
     let out = tmp.path().join("out");
     let sweep = || {
-        let o = crate::learn::learn(&[
-            "sweep".as_ref(),
-            corpus.as_os_str(),
-            "--grid".as_ref(),
-            grid.as_os_str(),
-            "--config".as_ref(),
-            config.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ]);
+        let o = crate::learn::learn(&sweep_args(&corpus, &grid, &config, &out));
         assert!(o.status.success());
         String::from_utf8(o.stderr).unwrap()
     };
@@ -382,14 +397,7 @@ fn a_sweep_whose_stderr_is_closed_runs_to_its_end() {
     let (reader, writer) = std::io::pipe().unwrap();
     drop(reader);
     let o = std::process::Command::new(crate::learn::learn_binary())
-        .arg("sweep")
-        .arg(&corpus)
-        .arg("--grid")
-        .arg(&grid)
-        .arg("--config")
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
+        .args(sweep_args(&corpus, &grid, &config, &out))
         .stderr(writer)
         .output()
         .unwrap();
@@ -614,23 +622,9 @@ fn only_shard_1_writes_the_default_run_and_the_merge_equals_the_unsharded_sweep(
          alphas = [0.025]\nbetas = [0.05]\nlinkages = false\n",
     )
     .unwrap();
-    let config = tmp.path().join("fast.toml");
-    std::fs::write(
-        &config,
-        "[lda]\niterations = 30\nburn_in = 10\nchains = 1\n",
-    )
-    .unwrap();
+    let config = fast_config(tmp.path());
     let sweep = |out: &Path, shard: Option<&str>| {
-        let mut args: Vec<&std::ffi::OsStr> = vec![
-            "sweep".as_ref(),
-            corpus.as_os_str(),
-            "--grid".as_ref(),
-            grid.as_os_str(),
-            "--config".as_ref(),
-            config.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ];
+        let mut args = sweep_args(&corpus, &grid, &config, out);
         if let Some(shard) = shard {
             args.push("--shard".as_ref());
             args.push(shard.as_ref());
