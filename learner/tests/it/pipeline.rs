@@ -332,6 +332,29 @@ fn features_and_segment_commands_read_a_corpus_directory() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `segment CORPUS` and `features CORPUS --out OUT` with the small settings these tests use:
+/// `(segment's flags, features' whole argument list)`.
+fn segment_and_features<'a>(corpus: &'a str, out: &'a str) -> ([&'a str; 5], Vec<&'a str>) {
+    let segment = ["--gap", "0.08", "--min-points", "40", "--json"];
+    let spin = [
+        "--type",
+        "2",
+        "--support",
+        "0.15",
+        "--raster",
+        "3",
+        "--levels",
+        "5",
+    ];
+    let features = [
+        &["features", corpus, "--out", out][..],
+        &spin[..],
+        &segment[..],
+    ]
+    .concat();
+    (segment, features)
+}
+
 /// A partial file beside the closed file of its scene (a crash after the rename was written but
 /// before the partial's removal reached the disk) is passed over by every command that reads a
 /// corpus, and each says so, as `run` does.
@@ -348,18 +371,7 @@ fn inspect_segment_and_features_say_which_partial_file_they_pass_over() {
     );
     let out = dir.join("bags");
     let (d, o) = (dir.to_str().unwrap(), out.to_str().unwrap());
-    let segment = ["--gap", "0.08", "--min-points", "40", "--json"];
-    let spin = [
-        "--type",
-        "2",
-        "--support",
-        "0.15",
-        "--raster",
-        "3",
-        "--levels",
-        "5",
-    ];
-    let features = [&["features", d, "--out", o][..], &spin[..], &segment[..]].concat();
+    let (segment, features) = segment_and_features(d, o);
     for args in [
         vec!["inspect", d, "--json"],
         [&["segment", d][..], &segment[..]].concat(),
@@ -432,18 +444,7 @@ fn scene_files_without_a_header_are_passed_over_and_recorded_as_damaged() {
     ];
     let out = dir.join("bags");
     let (d, o) = (dir.to_str().unwrap(), out.to_str().unwrap());
-    let segment = ["--gap", "0.08", "--min-points", "40", "--json"];
-    let spin = [
-        "--type",
-        "2",
-        "--support",
-        "0.15",
-        "--raster",
-        "3",
-        "--levels",
-        "5",
-    ];
-    let features = [&["features", d, "--out", o][..], &spin[..], &segment[..]].concat();
+    let (segment, features) = segment_and_features(d, o);
     for args in [[&["segment", d][..], &segment[..]].concat(), features] {
         let o = crate::learn(&args);
         let stderr = String::from_utf8_lossy(&o.stderr);
