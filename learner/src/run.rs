@@ -1133,15 +1133,36 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
     }
     let _ = writeln!(
         out,
-        "scored {scored} segments with an object class ({} more were mostly background)",
-        outcome.prepared.background_segments
+        "{}",
+        scored_line(scored, outcome.prepared.background_segments)
     );
     out
+}
+
+/// The accuracy table's last line: how many segments were scored, and how many were not.
+fn scored_line(scored: usize, background: usize) -> String {
+    let noun = if scored == 1 { "segment" } else { "segments" };
+    let were = if background == 1 { "was" } else { "were" };
+    format!(
+        "scored {scored} {noun} with an object class ({background} more {were} mostly background)"
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_scored_line_counts_in_the_singular_too() {
+        assert_eq!(
+            scored_line(82, 0),
+            "scored 82 segments with an object class (0 more were mostly background)"
+        );
+        assert_eq!(
+            scored_line(1, 1),
+            "scored 1 segment with an object class (1 more was mostly background)"
+        );
+    }
 
     fn applied(text: &str) -> Result<RunConfig, RunError> {
         let mut config = RunConfig::thesis(5)?;

@@ -1,8 +1,9 @@
 //! What the subcommands share: negative numbers reach each flag's own check (`--alpha -1` is
 //! refused by the range of `--alpha`, not as an unknown argument `-1`), counts and seeds say so
-//! when given a negative number, `--crop-box`'s six comma-separated numbers, and [`plural`].
+//! when given a negative number, `--crop-box`'s six comma-separated numbers, [`plural`], and [`on_corpus`].
 
 use std::any::TypeId;
+use std::path::Path;
 use std::str::FromStr;
 
 use clap::Command;
@@ -31,6 +32,18 @@ pub fn negative_numbers_reach_their_flag(cmd: Command) -> Command {
         }
     })
     .mut_subcommands(negative_numbers_reach_their_flag)
+}
+
+/// `error` of `what` (`run on`, `prepare`) the corpus `corpus`, said so unless its message
+/// begins with the corpus's path already (`run on C: C: not a corpus folder` said it twice).
+pub fn on_corpus(what: &str, corpus: &Path, error: impl Into<anyhow::Error>) -> anyhow::Error {
+    let error = error.into();
+    let name = corpus.display().to_string();
+    if error.to_string().starts_with(&name) {
+        error
+    } else {
+        error.context(format!("{what} {name}"))
+    }
 }
 
 /// `n` and the noun for it: `1 chunk`, `2 chunks`.

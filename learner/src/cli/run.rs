@@ -1,6 +1,6 @@
 //! `tiltscan-learn run`: the whole method on a corpus in one command.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -9,7 +9,7 @@ use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
 use tiltscan_learner::{method, report, sweep};
 use tiltscan_protocol::{errln, out, outln};
 
-use super::args::plural;
+use super::args::{self, plural};
 
 /// Arguments of `run`.
 #[derive(clap::Args, Debug)]
@@ -44,18 +44,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// `error` of the run on `corpus`, said so unless its message begins with the corpus's path
-/// already (`run on C: C: not a corpus folder` said it twice).
-fn on_corpus(corpus: &Path, error: impl Into<anyhow::Error>) -> anyhow::Error {
-    let error = error.into();
-    let name = corpus.display().to_string();
-    if error.to_string().starts_with(&name) {
-        error
-    } else {
-        error.context(format!("run on {name}"))
-    }
-}
-
 /// Runs `run`.
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     method::check_class_count(args.classes)?;
@@ -76,10 +64,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     // once, before the corpus is read; held to the end, so none starts meanwhile.
     let _sweep_lock = sweep::SweepLock::acquire_if_present(&args.out)?;
     let start = Instant::now();
-    let prepared =
-        method::prepare(&args.corpus, &config.prepare).map_err(|e| on_corpus(&args.corpus, e))?;
+    let prepared = method::prepare(&args.corpus, &config.prepare)
+        .map_err(|e| args::on_corpus("run on", &args.corpus, e))?;
     // Too many classes is refused before the warning about too many topics, which it implies.
-    method::check_classes(&prepared, config.classes).map_err(|e| on_corpus(&args.corpus, e))?;
+    method::check_classes(&prepared, config.classes)
+        .map_err(|e| args::on_corpus("run on", &args.corpus, e))?;
     for warning in prepared
         .warnings()
         .into_iter()
@@ -89,7 +78,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     // A sweep of another corpus in --out would mix into the report.
     sweep::check_corpus(&prepared, &args.out)?;
-    let outcome = run::run_prepared(prepared, &config).map_err(|e| on_corpus(&args.corpus, e))?;
+    let outcome = run::run_prepared(prepared, &config)
+        .map_err(|e| args::on_corpus("run on", &args.corpus, e))?;
     // Held to the end: the run files and the report are this process's alone.
     let _run_lock = match early_run_lock {
         Some(lock) => lock,

@@ -11,11 +11,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use tiltscan_learner::method;
 use tiltscan_learner::report::{self, data::SweepRow};
 use tiltscan_learner::run::{self, RunConfig, RunConfigFile};
+use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
 use tiltscan_protocol::{errln, outln};
+
+use super::args;
 
 /// Gibbs chains per LDA run of a sweep without `[lda] chains` in its config.
 const SWEEP_CHAINS: usize = 1;
-use tiltscan_learner::sweep::{self, Grid, Progress, Shard};
 
 /// Arguments of `sweep`.
 #[derive(clap::Args, Debug)]
@@ -194,8 +196,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let early = sweep::SweepLock::acquire_if_present(out)?;
     let start = Instant::now();
     let prepare = configure(1)?.prepare;
-    let prepared = method::prepare(corpus, &prepare)
-        .with_context(|| format!("prepare {}", corpus.display()))?;
+    let prepared =
+        method::prepare(corpus, &prepare).map_err(|e| args::on_corpus("prepare", corpus, e))?;
     for warning in prepared.warnings() {
         errln!("warning: {warning}");
     }
@@ -273,11 +275,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let share = args
         .shard
         .map_or(sets, |s| (0..sets).filter(|&i| s.takes(i)).count());
-    let settings = |n| super::args::plural(n, "feature setting", "feature settings");
+    let settings = |n| args::plural(n, "feature setting", "feature settings");
     errln!(
         "grid: {} × {} ({} LDA); this {}: {}",
         settings(sets),
-        super::args::plural(grid.runs_per_set(), "run", "runs"),
+        args::plural(grid.runs_per_set(), "run", "runs"),
         grid.lda_runs(),
         args.shard
             .map_or_else(|| "sweep".to_owned(), |s| format!("shard {s}")),
@@ -297,7 +299,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     display.finish();
     errln!(
         "{} added ({} were there), {} computed, in {:.1} s; results in {}",
-        super::args::plural(outcome.added, "run", "runs"),
+        args::plural(outcome.added, "run", "runs"),
         outcome.resumed,
         settings(outcome.features_computed),
         outcome.seconds,
@@ -487,30 +489,30 @@ fn settings_lines(rows: &[SweepRow]) -> Vec<String> {
         .map_or_else(String::new, |m| format!(" max df {m}"));
     let mut lines = vec![format!(
         "LDA's best feature setting: type {} support {} raster {} levels {}{threshold}, \
-         {:.1}% mean over its {} runs (of {} settings)",
+         {:.1}% mean over its {} (of {})",
         best.kind,
         best.support,
         best.raster,
         best.levels,
         100.0 * best.mean,
-        best.runs,
-        by.len()
+        args::plural(best.runs, "run", "runs"),
+        args::plural(by.len(), "setting", "settings")
     )];
     let cut = 100.0 * sel.cut;
     lines.push(match (sel.mean, sel.best) {
         (Some(mean), Some(top)) => format!(
             "the thesis's cut (settings whose LDA mean is {cut:.0}% or more) keeps {} of {}; \
-             their {} runs: {:.1}% mean, {:.1}% best",
+             their {}: {:.1}% mean, {:.1}% best",
             sel.settings,
             sel.of,
-            sel.runs,
+            args::plural(sel.runs, "run", "runs"),
             100.0 * mean,
             100.0 * top
         ),
         _ => format!(
             "the thesis's cut (settings whose LDA mean is {cut:.0}% or more) keeps none of the \
-             {} settings",
-            sel.of
+             {}",
+            args::plural(sel.of, "setting", "settings")
         ),
     });
     lines
@@ -595,9 +597,19 @@ mod tests {
         );
         let low = [row(0.1, "lda", 0.5)];
         assert_eq!(
-            settings_lines(&low)[1],
-            "the thesis's cut (settings whose LDA mean is 70% or more) keeps none of the 1 \
-             settings"
+            settings_lines(&low),
+            [
+                "LDA's best feature setting: type 2 support 0.1 raster 3 levels 13, 50.0% mean \
+                 over its 1 run (of 1 setting)",
+                "the thesis's cut (settings whose LDA mean is 70% or more) keeps none of the 1 \
+                 setting"
+            ]
+        );
+        let one = [row(0.1, "lda", 0.9)];
+        assert_eq!(
+            settings_lines(&one)[1],
+            "the thesis's cut (settings whose LDA mean is 70% or more) keeps 1 of 1; their 1 run: \
+             90.0% mean, 90.0% best"
         );
         assert!(settings_lines(&rows[4..]).is_empty());
     }

@@ -85,6 +85,19 @@ pub enum ReadError {
         /// Each file passed over, where and why (`FILE: damaged at byte N: REASON`).
         passed_over: Vec<String>,
     },
+    /// The path is a folder where a file was expected (a `classify` of `scenes/` rather
+    /// than of `scenes/*.scan`).
+    #[error("{}: a folder, not a file: give the files in it (e.g. {}/*.scan)", path.display(), path.display())]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+    },
+    /// The folder read as a corpus has no `scenes/` folder in it.
+    #[error("{}: not a corpus folder (no scenes/ folder in it){}", path.display(), scene::corpus_hint(path))]
+    NotCorpus {
+        /// The folder.
+        path: PathBuf,
+    },
     /// The extension names no format this crate reads.
     #[error("{}: unknown point-cloud format (expected .pcd, .ply, .xyz, .txt, .pts, .3d or .scan)", path.display())]
     UnknownFormat {
@@ -204,9 +217,17 @@ pub fn read(path: &Path) -> Result<Import, ReadError> {
 }
 
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>, ReadError> {
-    std::fs::read(path).map_err(|source| ReadError::Io {
-        path: path.to_path_buf(),
-        source,
+    std::fs::read(path).map_err(|source| {
+        if source.kind() == std::io::ErrorKind::IsADirectory {
+            ReadError::Folder {
+                path: path.to_path_buf(),
+            }
+        } else {
+            ReadError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
+        }
     })
 }
 

@@ -390,6 +390,11 @@ pub fn passed_over_warning(partial: &Path, closed: &Path) -> String {
 /// naming them ([`ReadError::NoSceneLeft`]), as there is nothing to read.
 pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
     let scenes = dir.join(SCENES_DIR);
+    if dir.is_dir() && !scenes.exists() {
+        return Err(ReadError::NotCorpus {
+            path: dir.to_path_buf(),
+        });
+    }
     let io_err = |source| ReadError::Io {
         path: scenes.clone(),
         source,
@@ -421,6 +426,36 @@ pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
     }
     found.pass_over_headerless(&scenes)?;
     Ok(found)
+}
+
+/// What to add to "`dir`: not a corpus folder" when `dir` holds scene files itself (it is a
+/// corpus's `scenes/` folder, or a folder of scans): its corpus folder, or how to give its
+/// files. Empty otherwise.
+pub fn corpus_hint(dir: &Path) -> String {
+    let holds_scenes = std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries.flatten().any(|e| {
+            e.file_name()
+                .to_str()
+                .is_some_and(|n| parse_scene_file_name(n).is_some())
+        })
+    });
+    if !holds_scenes {
+        return String::new();
+    }
+    match dir.parent() {
+        Some(parent) if dir.file_name().is_some_and(|n| n == SCENES_DIR) => {
+            let parent = if parent.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                parent
+            };
+            format!(
+                "; it is a corpus's scenes/ folder: give the corpus folder, {}",
+                parent.display()
+            )
+        }
+        _ => "; it holds scene files, which a corpus folder holds in its scenes/ folder".to_owned(),
+    }
 }
 
 impl CorpusScenes {

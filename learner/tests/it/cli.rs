@@ -614,7 +614,7 @@ fn a_shard_with_no_feature_setting_ends_at_once_and_writes_nothing() {
 /// Messages said once and plainly: `report` of a file, or into a file, names which and what it
 /// wants (it was `cannot read afile/summary.json: Not a directory`); a file that is not a scene
 /// file says "byte 0" once (it said "byte 0: ... at offset 0"); `run` on a folder that is not
-/// a corpus names it once (`run on X: X: ...`); `infer --tokens` without `--json` is refused
+/// a corpus names it once (`run on X: X: ...`), and so does `sweep` (`prepare X: X: ...`); `infer --tokens` without `--json` is refused
 /// (it was ignored).
 #[test]
 fn messages_say_what_is_wrong_once() {
@@ -668,6 +668,19 @@ fn messages_say_what_is_wrong_once() {
             not_corpus.as_os_str(),
             "--classes".as_ref(),
             "2".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])),
+        format!(
+            "tiltscan-learn: {}: not a corpus folder (no scenes/ folder in it)",
+            not_corpus.display()
+        )
+    );
+    // `sweep` too (it said `prepare X: X: not a corpus folder`).
+    assert_eq!(
+        err(learn(&[
+            "sweep".as_ref(),
+            not_corpus.as_os_str(),
             "--out".as_ref(),
             out.as_os_str(),
         ])),

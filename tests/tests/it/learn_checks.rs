@@ -525,3 +525,68 @@ fn learn_cli_iterations_alone_take_a_burn_in_that_fits() {
         (&100.into(), &60.into())
     );
 }
+
+/// A folder where a scene file is wanted, or a corpus's `scenes/` folder where the corpus is,
+/// is named once with what to give instead: `classify DIR` said only "Is a directory", `run`
+/// and `sweep` of `scenes/` named `scenes/scenes`, and `sweep` of a folder that is not a corpus
+/// said its name twice (`prepare X: X: not a corpus folder`).
+#[test]
+fn learn_cli_a_folder_for_a_file_or_a_scenes_folder_for_a_corpus_says_what_to_give() {
+    let _cores = crate::real_time_blocking();
+    let trained = trained();
+    let model = trained.run.join("model.tslda");
+    let scenes = trained.train.join("scenes");
+    let out = trained.dir.path().join("not-written");
+    let o = cli(&[&"classify", &"--model", &model, &scenes]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        stderr(&o).trim_end(),
+        format!(
+            "tiltscan-learn: classify: {}: a folder, not a file: give the files in it (e.g. \
+             {}/*.scan)",
+            scenes.display(),
+            scenes.display()
+        )
+    );
+    let wanted = format!(
+        "tiltscan-learn: {}: not a corpus folder (no scenes/ folder in it); it is a corpus's \
+         scenes/ folder: give the corpus folder, {}",
+        scenes.display(),
+        trained.train.display()
+    );
+    let run = cli(&[&"run", &scenes, &"--classes", &"2", &"--out", &out]);
+    let sweep = cli(&[&"sweep", &scenes, &"--out", &out]);
+    let features = cli(&[
+        &"features",
+        &scenes,
+        &"--type",
+        &"2",
+        &"--support",
+        &"0.2",
+        &"--raster",
+        &"3",
+        &"--levels",
+        &"13",
+        &"--out",
+        &out,
+    ]);
+    for o in [run, sweep, features] {
+        assert_eq!(o.status.code(), Some(1));
+        assert_eq!(stderr(&o).trim_end(), wanted);
+    }
+    // A folder of scans that is not a corpus's scenes/ folder is told where a corpus keeps them.
+    let loose = trained.dir.path().join("loose");
+    std::fs::create_dir_all(&loose).unwrap();
+    std::fs::copy(&trained.unseen[0], loose.join("000000.scan")).unwrap();
+    let o = cli(&[&"sweep", &loose, &"--out", &out]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(
+        stderr(&o).trim_end(),
+        format!(
+            "tiltscan-learn: {}: not a corpus folder (no scenes/ folder in it); it holds scene \
+             files, which a corpus folder holds in its scenes/ folder",
+            loose.display()
+        )
+    );
+    assert!(!out.exists());
+}
