@@ -42,6 +42,7 @@ use std::fs::OpenOptions;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -1280,6 +1281,29 @@ pub struct Progress {
     pub resumed: usize,
 }
 
+/// What the caller of [`sweep_locked`] is told, and asked, while the sweep runs.
+#[derive(Clone, Copy)]
+pub struct Hooks<'a> {
+    /// Called once before the first run and after every run.
+    pub progress: &'a (dyn Fn(Progress) + Sync),
+    /// Called, before any run, with what the caller should be told: a cut-off last line of
+    /// the results file that is dropped (also in [`SweepOutcome::dropped_line`]).
+    pub warn: &'a dyn Fn(&str),
+    /// Asked before each feature setting and each run; `true` stops the sweep there: runs in
+    /// progress finish and are written, no other starts, and the sweep returns with
+    /// [`SweepOutcome::stopped`] (a SIGINT, in `tiltscan-learn sweep`).
+    pub stop: &'a (dyn Fn() -> bool + Sync),
+}
+
+impl Hooks<'_> {
+    /// No progress, no warnings, never stopped.
+    pub const NONE: Hooks<'static> = Hooks {
+        progress: &|_| {},
+        warn: &|_| {},
+        stop: &|| false,
+    };
+}
+
 /// What a sweep did.
 #[derive(Debug, Clone)]
 pub struct SweepOutcome {
@@ -1292,6 +1316,9 @@ pub struct SweepOutcome {
     pub dropped_line: Option<usize>,
     /// Runs this invocation added.
     pub added: usize,
+    /// Whether the sweep stopped before its last run because [`Hooks::stop`] said so: the runs
+    /// done are in the results file, and the same sweep started again does the rest.
+    pub stopped: bool,
     /// Feature settings whose words were computed (not read from the cache).
     pub features_computed: usize,
     /// Seconds.
@@ -1412,16 +1439,11 @@ pub fn sweep(
 ) -> Result<SweepOutcome, SweepError> {
     checked_spec(corpus, prepared, base, grid, shard, out)?;
     let lock = SweepLock::acquire(out)?;
-    sweep_locked(
-        &lock,
-        corpus,
-        prepared,
-        base,
-        grid,
-        shard,
+    let hooks = Hooks {
         progress,
-        &|_| {},
-    )
+        ..Hooks::NONE
+    };
+    sweep_locked(&lock, corpus, prepared, base, grid, shard, hooks)
 }
 
 /// Checks the rows already in `out`'s results file, as [`sweep_locked`] checks them before
@@ -1457,9 +1479,7 @@ fn check_rows(
 
 /// [`sweep`] into the folder of `lock` (`lock.out()`), for a caller that took the lock
 /// earlier to hold it over more than the sweep (`tiltscan-learn sweep` writes the default run
-/// under it). `warn` is called, before any run, with what the caller should be told: a cut-off
-/// last line of the results file that is dropped (also in [`SweepOutcome::dropped_line`]).
-#[allow(clippy::too_many_arguments)]
+/// under it), with its [`Hooks`]: progress, warnings, and when to stop.
 pub fn sweep_locked(
     lock: &SweepLock,
     corpus: &str,
@@ -1467,9 +1487,13 @@ pub fn sweep_locked(
     base: &RunConfig,
     grid: &Grid,
     shard: Option<Shard>,
-    progress: &(dyn Fn(Progress) + Sync),
-    warn: &dyn Fn(&str),
+    hooks: Hooks<'_>,
 ) -> Result<SweepOutcome, SweepError> {
+    let Hooks {
+        progress,
+        warn,
+        stop,
+    } = hooks;
     let start = Instant::now();
     let out = lock.out();
     // Again under the lock: the folder may have changed since a check before it.
@@ -1521,8 +1545,8 @@ pub fn sweep_locked(
     // two there) writes only its missing rows.
     let total = missing_rows(&work, &done);
     let resumed = done.len();
-    let finished = std::sync::atomic::AtomicUsize::new(0);
-    let computed = std::sync::atomic::AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let computed = AtomicUsize::new(0);
     progress(Progress {
         done: 0,
         todo: total,
@@ -1551,16 +1575,30 @@ pub fn sweep_locked(
         Ok(count)
     };
 
+    // Once asked to stop, no feature setting or run starts.
+    let stopped = AtomicBool::new(false);
+    let stopping = || {
+        if !stopped.load(Ordering::SeqCst) && stop() {
+            stopped.store(true, Ordering::SeqCst);
+        }
+        stopped.load(Ordering::SeqCst)
+    };
     work.par_iter().try_for_each(|(set, jobs)| {
+        if stopping() {
+            return Ok(());
+        }
         let (docs, fresh) = feature_documents(prepared, base, set, &features_dir)?;
         if fresh {
-            computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            computed.fetch_add(1, Ordering::Relaxed);
         }
         let similarity = method::class_similarity(prepared, &docs)?;
         let (intra, inter, ratio) = similarity
             .as_ref()
             .map_or((None, None, None), |s| (s.intra, Some(s.inter.2), s.ratio));
         jobs.par_iter().try_for_each(|job| {
+            if stopping() {
+                return Ok(());
+            }
             let mut rows = run_job(prepared, base, &docs, set, *job)?;
             for r in &mut rows {
                 r.intra = intra;
@@ -1568,7 +1606,7 @@ pub fn sweep_locked(
                 r.ratio = ratio;
             }
             let added = append(&rows)?;
-            let done = finished.fetch_add(added, std::sync::atomic::Ordering::Relaxed) + added;
+            let done = finished.fetch_add(added, Ordering::Relaxed) + added;
             progress(Progress {
                 done,
                 todo: total,
@@ -1587,6 +1625,7 @@ pub fn sweep_locked(
         resumed,
         dropped_line: torn,
         added: finished.into_inner(),
+        stopped: stopped.into_inner(),
         features_computed: computed.into_inner(),
         seconds: start.elapsed().as_secs_f64(),
     })
@@ -2638,7 +2677,7 @@ mod tests {
         let mut text: String = rows.iter().map(|r| json(r) + "\n").collect();
         text.push_str(&(json(&foreign) + "\n"));
         std::fs::write(&results, &text).unwrap();
-        let called = std::sync::atomic::AtomicBool::new(false);
+        let called = AtomicBool::new(false);
         let e = sweep(
             "toy",
             &prepared,
@@ -2646,7 +2685,7 @@ mod tests {
             &toy_grid(),
             None,
             &out,
-            &|_| called.store(true, std::sync::atomic::Ordering::Relaxed),
+            &|_| called.store(true, Ordering::Relaxed),
         )
         .unwrap_err()
         .to_string();
@@ -2661,6 +2700,69 @@ mod tests {
         );
         assert!(!called.into_inner(), "the refused sweep started");
         assert_eq!(std::fs::read_to_string(&results).unwrap(), text);
+    }
+
+    /// [`Hooks::stop`] (a SIGINT in the CLI) stops the sweep between runs: the runs done are
+    /// written, [`SweepOutcome::stopped`] says so, and the same sweep started again does the
+    /// rest, to the rows of a sweep never stopped.
+    #[test]
+    fn a_sweep_asked_to_stop_ends_after_the_run_in_progress_and_resumes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let mut whole = toy_sweep(&prepared, &tmp.path().join("whole"));
+        let out = tmp.path().join("out");
+        let finished = AtomicUsize::new(0);
+        // One thread: the run in progress when the stop is asked is the only one.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let lock = SweepLock::acquire(&out).unwrap();
+        let outcome = pool
+            .install(|| {
+                sweep_locked(
+                    &lock,
+                    "toy",
+                    &prepared,
+                    &toy_config(),
+                    &toy_grid(),
+                    None,
+                    Hooks {
+                        progress: &|p| finished.store(p.done, Ordering::SeqCst),
+                        stop: &|| finished.load(Ordering::SeqCst) > 0,
+                        ..Hooks::NONE
+                    },
+                )
+            })
+            .unwrap();
+        drop(lock);
+        assert!(outcome.stopped);
+        // One job's rows: an LDA run's one, or the linkage job's three.
+        assert!(matches!(outcome.added, 1 | 3), "{}", outcome.added);
+        let (written, _) = read_results(&outcome.results).unwrap();
+        assert_eq!(written.len(), outcome.added);
+
+        let again = sweep(
+            "toy",
+            &prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            &out,
+            &|_| {},
+        )
+        .unwrap();
+        assert!(!again.stopped);
+        assert_eq!(
+            (again.resumed, again.added),
+            (outcome.added, 5 - outcome.added)
+        );
+        let (mut rows, _) = read_results(&again.results).unwrap();
+        sort_rows(&mut rows);
+        for r in rows.iter_mut().chain(whole.iter_mut()) {
+            r.seconds = 0.0;
+        }
+        assert_eq!(rows, whole);
     }
 
     #[test]
@@ -2686,10 +2788,13 @@ mod tests {
             &toy_config(),
             &toy_grid(),
             None,
-            &|p| {
-                seen.lock().unwrap().push((p.done, p.todo, p.resumed));
+            Hooks {
+                progress: &|p| {
+                    seen.lock().unwrap().push((p.done, p.todo, p.resumed));
+                },
+                warn: &|w| warnings.lock().unwrap().push(w.to_owned()),
+                ..Hooks::NONE
             },
-            &|w| warnings.lock().unwrap().push(w.to_owned()),
         )
         .unwrap();
         assert_eq!(seen.into_inner().unwrap(), [(0, 1, 4), (1, 1, 4)]);

@@ -8,7 +8,8 @@
 #   # the merge and report, once every task has ended well:
 #   sbatch --dependency=afterok:$jobid --wrap \
 #       'tiltscan-learn sweep merge --out /scratch/sweep/merged /scratch/sweep/shard-*'
-#   # task 7 failed or was pre-empted: run it again alone; it resumes from its results.jsonl
+#   # task 7 failed, was pre-empted or reached its time limit (the SIGTERM lets its runs in
+#   # progress finish and be written): run it again alone; it resumes from its results.jsonl
 #   sbatch --array=7 learner/examples/slurm/sweep.sbatch /data/corpus_two /scratch/sweep 20
 #   # (a failed task leaves the afterok merge pending for good: scancel it and submit the
 #   # merge again once the task has ended well)

@@ -3,7 +3,8 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -42,7 +43,9 @@ pub struct Args {
     /// settings) is refused. One sweep at a time: a second sweep
     /// (or `sweep merge`) into a folder a sweep is writing into is refused, naming the folder
     /// and the running one's pid (a lock on sweep/lock, released when that process ends, even
-    /// by a kill: a leftover lock file blocks nothing).
+    /// by a kill: a leftover lock file blocks nothing). Ctrl-C (SIGINT) or SIGTERM while the
+    /// grid runs lets the runs in progress finish and be written, then ends with how to
+    /// resume (exit 130 or 143); a second signal ends the sweep at once.
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
     /// A TOML grid (types, supports, rasters, levels, alphas, betas, linkages,
@@ -286,16 +289,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         settings(share)
     );
     let display = ProgressDisplay::new();
-    let outcome = sweep::sweep_locked(
-        &lock,
-        &corpus.display().to_string(),
-        &prepared,
-        &config,
-        &grid,
-        args.shard,
-        &|p| display.update(p),
-        &|warning| errln!("warning: {warning}"),
-    )?;
+    let signals = StopSignals::catch()?;
+    let outcome = signals.announced(&|line| display.say(line), || {
+        sweep::sweep_locked(
+            &lock,
+            &corpus.display().to_string(),
+            &prepared,
+            &config,
+            &grid,
+            args.shard,
+            sweep::Hooks {
+                progress: &|p| display.update(p),
+                warn: &|warning| errln!("warning: {warning}"),
+                stop: &|| signals.caught().is_some(),
+            },
+        )
+    })?;
+    signals.release();
     display.finish();
     errln!(
         "{} added ({} were there), {} computed, in {:.1} s; results in {}",
@@ -305,6 +315,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outcome.seconds,
         outcome.results.display()
     );
+    // Also when the last runs were already in progress: the user asked it to stop.
+    if let Some(signal) = signals.caught() {
+        errln!(
+            "stopped by {}: the runs done are saved; run the same command again to resume",
+            signal_name(signal)
+        );
+        // The shell's code for a process a signal ended (130 for SIGINT).
+        return Ok(ExitCode::from(128 + signal as u8));
+    }
     let rows = sweep::read_results(&outcome.results)?.0;
     print_summary(&rows)?;
     if args.shard.is_none() {
@@ -314,6 +333,77 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         outln!("when every shard is done: tiltscan-learn sweep merge --out DIR SHARD_DIRS...");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// SIGINT and SIGTERM (Ctrl-C, `kill`, Slurm's end of a job) while the sweep runs: the first
+/// lets the runs in progress finish and be written and starts no other, so that the sweep
+/// ends saying how to resume; a second ends the process at once, as the signal would (the
+/// results file stays usable: a cut-off last line is dropped on resume).
+struct StopSignals {
+    /// The signal caught (0 for none).
+    caught: Arc<AtomicUsize>,
+    /// Set by the first signal: a second one then ends the process.
+    armed: Arc<AtomicBool>,
+}
+
+impl StopSignals {
+    fn catch() -> anyhow::Result<Self> {
+        use signal_hook::consts::{SIGINT, SIGTERM};
+        use signal_hook::flag;
+        let caught = Arc::new(AtomicUsize::new(0));
+        let armed = Arc::new(AtomicBool::new(false));
+        for signal in [SIGINT, SIGTERM] {
+            let name = signal_name(signal);
+            // The default action first, so that the signal that arms it does not run it.
+            flag::register_conditional_default(signal, Arc::clone(&armed))
+                .and_then(|_| flag::register(signal, Arc::clone(&armed)))
+                .and_then(|_| flag::register_usize(signal, Arc::clone(&caught), signal as usize))
+                .with_context(|| format!("cannot catch {name}"))?;
+        }
+        Ok(Self { caught, armed })
+    }
+
+    /// The signal caught, if any.
+    fn caught(&self) -> Option<i32> {
+        match self.caught.load(Ordering::SeqCst) {
+            0 => None,
+            n => i32::try_from(n).ok(),
+        }
+    }
+
+    /// `work`, saying on stderr as soon as a signal is caught that the runs in progress are
+    /// being finished (they may take a while) and that a second signal ends the process.
+    fn announced<T>(&self, say: &(dyn Fn(&str) + Sync), work: impl FnOnce() -> T) -> T {
+        let done = AtomicBool::new(false);
+        std::thread::scope(|scope| {
+            scope.spawn(|| {
+                while !done.load(Ordering::SeqCst) {
+                    if let Some(signal) = self.caught() {
+                        say(&format!(
+                            "{}: stopping once the runs in progress are written (again to end at \
+                             once)",
+                            signal_name(signal)
+                        ));
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+            });
+            let result = work();
+            done.store(true, Ordering::SeqCst);
+            result
+        })
+    }
+
+    /// After the sweep: a signal from now on ends the process, as without [`StopSignals`]
+    /// (signal-hook cannot give the default action back, so it emulates it).
+    fn release(&self) {
+        self.armed.store(true, Ordering::SeqCst);
+    }
+}
+
+fn signal_name(signal: i32) -> &'static str {
+    signal_hook::low_level::signal_name(signal).unwrap_or("a signal")
 }
 
 /// A progress bar with an ETA on a terminal; a line a minute (and at the end) otherwise, for
@@ -364,6 +454,14 @@ impl ProgressDisplay {
         }
         errln!("{}", progress_line(p, start.elapsed().as_secs_f64()));
         last.1 = Instant::now();
+    }
+
+    /// A line on stderr, above the bar on a terminal.
+    fn say(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.suspend(|| errln!("{line}")),
+            None => errln!("{line}"),
+        }
     }
 
     fn finish(&self) {

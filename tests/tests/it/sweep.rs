@@ -408,6 +408,113 @@ fn a_sweep_whose_stderr_is_closed_runs_to_its_end() {
     assert!(out.join("report/report.html").is_file());
 }
 
+/// Ctrl-C in a sweep (SIGINT): the runs in progress end and are written, no other starts, and
+/// the sweep says so and how to resume, exiting 130 as the shell would for the signal; it
+/// ended silently before. Started again, it does the rest, to the rows of a sweep never
+/// stopped. The feature cache of the one feature setting is a FIFO, so that the signal comes
+/// while the sweep waits to read it: before the setting's runs, whatever the machine's speed.
+#[test]
+fn a_sweep_stopped_by_sigint_says_so_and_resumes() {
+    let _cores = crate::real_time_blocking();
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = captured_corpus(tmp.path());
+    let (grid, config) = two_run_grid(tmp.path());
+    let whole = tmp.path().join("whole");
+    assert!(
+        crate::learn::learn(&sweep_args(&corpus, &grid, &config, &whole))
+            .status
+            .success()
+    );
+    let features = whole.join(sweep::SWEEP_DIR).join(sweep::FEATURES_DIR);
+    let entries: Vec<PathBuf> = std::fs::read_dir(&features)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    let [cache] = entries.as_slice() else {
+        panic!("one feature setting, one cache file: {entries:?}")
+    };
+    let words = std::fs::read(cache).unwrap();
+
+    // A sweep started and stopped before any run: its sweep.json, no results.
+    let out = tmp.path().join("out");
+    let cache_dir = out.join(sweep::SWEEP_DIR).join(sweep::FEATURES_DIR);
+    std::fs::create_dir_all(&cache_dir).unwrap();
+    std::fs::copy(
+        whole.join(sweep::SWEEP_DIR).join(sweep::SPEC_FILE),
+        out.join(sweep::SWEEP_DIR).join(sweep::SPEC_FILE),
+    )
+    .unwrap();
+    let fifo = cache_dir.join(cache.file_name().unwrap());
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let mut child = std::process::Command::new(crate::learn::learn_binary())
+        .args(sweep_args(&corpus, &grid, &config, &out))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Opening the FIFO to write waits for its reader: the sweep, about to run the setting.
+    let (opened_tx, opened) = std::sync::mpsc::channel();
+    let path = fifo.clone();
+    std::thread::spawn(move || {
+        let _ = opened_tx.send(std::fs::OpenOptions::new().write(true).open(&path));
+    });
+    let mut writer = opened
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("the sweep did not open its feature cache")
+        .unwrap();
+    // stderr line by line, as it comes.
+    let (line_tx, lines) = std::sync::mpsc::channel();
+    let err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let reader = std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(err).map_while(Result::ok) {
+            let _ = line_tx.send(line);
+        }
+    });
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    // Said at once, while the setting's words are still being read (the FIFO still open).
+    let announced = "SIGINT: stopping once the runs in progress are written (again to end at once)";
+    let mut seen = Vec::new();
+    while seen.last().is_none_or(|l: &String| l != announced) {
+        match lines.recv_timeout(std::time::Duration::from_secs(60)) {
+            Ok(line) => seen.push(line),
+            Err(e) => panic!("{e}: no announcement of the stop: {seen:?}"),
+        }
+    }
+    std::io::Write::write_all(&mut writer, &words).unwrap();
+    drop(writer);
+    let status = child.wait().unwrap();
+    reader.join().unwrap();
+    seen.extend(lines.try_iter());
+    assert_eq!(status.code(), Some(130), "{seen:?}");
+    assert_eq!(
+        seen.last().map(String::as_str),
+        Some("stopped by SIGINT: the runs done are saved; run the same command again to resume"),
+        "{seen:?}"
+    );
+    assert!(
+        seen.iter()
+            .any(|l| l.starts_with("0 runs added (0 were there)")),
+        "{seen:?}"
+    );
+    // No summary, no report: the user asked it to stop.
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+    assert!(stdout.is_empty(), "{stdout}");
+
+    std::fs::remove_file(&fifo).unwrap();
+    let again = crate::learn::learn(&sweep_args(&corpus, &grid, &config, &out));
+    assert!(again.status.success());
+    assert_eq!(rows(&out), rows(&whole));
+}
+
 /// The names of the files in `dir` that end in `.partial`.
 fn partials(dir: &Path) -> Vec<String> {
     std::fs::read_dir(dir)
