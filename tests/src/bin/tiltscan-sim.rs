@@ -58,6 +58,19 @@ Fault specs (--fault, repeatable): DEVICE:KIND[=VALUE][@TRIGGER][,KEY=VALUE]...
 Examples: hinge:estop@t=2.5s  hinge:lost=0.05  hinge:late=30ms@req=20,for=5
           lms:power-cycle@scan=40  lms:crc=0.01  lms:status=90@scan=100";
 
+/// `--lms-baud`: one of the rates the LMS2xx runs at.
+fn lms_baud(text: &str) -> Result<BaudRate, String> {
+    let rates = "the LMS291 runs at 9600, 19200, 38400 or 500000 baud";
+    let bps: u32 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("not a baud rate: {rates}"))?;
+    BaudRate::ALL
+        .into_iter()
+        .find(|r| r.bits_per_second() == bps)
+        .ok_or_else(|| rates.to_owned())
+}
+
 #[derive(clap::Args, Debug)]
 struct ServeArgs {
     /// The world file (TOML) to scan.
@@ -65,8 +78,13 @@ struct ServeArgs {
     world: PathBuf,
     /// The rate the scanner is at when the simulation starts: 9600 is a unit just powered up
     /// (it sends its power-on string); another rate is a unit an earlier session left there.
-    #[arg(long, default_value_t = 9600, allow_negative_numbers = true)]
-    lms_baud: u32,
+    #[arg(
+        long,
+        default_value = "9600",
+        allow_negative_numbers = true,
+        value_parser = lms_baud
+    )]
+    lms_baud: BaudRate,
     /// The hinge's CAN module id (1..=31).
     #[arg(
         long,
@@ -120,17 +138,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let seed = args.seed.unwrap_or(world.spec().seed);
     let scene = Arc::new(world.instantiate(seed));
     let id = ModuleId::new(args.module_id).context("--module-id")?;
-    let left_at_baud = match args.lms_baud {
-        9600 => None,
-        b => Some(
-            BaudRate::ALL
-                .into_iter()
-                .find(|r| r.bits_per_second() == b)
-                .with_context(|| {
-                    format!("--lms-baud {b}: the LMS291 runs at 9600, 19200, 38400 or 500000 baud")
-                })?,
-        ),
-    };
+    let left_at_baud = (args.lms_baud != BaudRate::B9600).then_some(args.lms_baud);
     let hinge_faults = HingeFaults::from_specs(&args.faults)?;
     let lms_faults = args
         .faults
@@ -310,5 +318,23 @@ impl Truth {
         }
         out.flush()
             .with_context(|| format!("cannot write {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `--lms-baud` takes the LMS's four rates and names them for anything else (it said
+    /// `1200 is not in 0..=4294967295` before the run began, or named them only later).
+    #[test]
+    fn lms_baud_takes_the_four_rates_and_names_them_otherwise() {
+        for rate in BaudRate::ALL {
+            assert_eq!(lms_baud(&rate.bits_per_second().to_string()), Ok(rate));
+        }
+        let rates = "the LMS291 runs at 9600, 19200, 38400 or 500000 baud";
+        assert_eq!(lms_baud("1200"), Err(rates.to_owned()));
+        assert_eq!(lms_baud("-5"), Err(format!("not a baud rate: {rates}")));
+        assert_eq!(lms_baud("fast"), Err(format!("not a baud rate: {rates}")));
     }
 }
