@@ -5,10 +5,10 @@
 //! blue` (uchar), `segment` and `label` (any integer type; negative means none). Other elements
 //! (faces) are read past and ignored. PLY has no sensor origin; the cloud's origin is (0, 0, 0).
 //!
-//! Written vertex properties: `float x y z`, `float nx ny nz`, `uchar red green blue`, `int
-//! segment`, `int label` — what MeshLab, CloudCompare (scalar fields `segment`, `label`) and
-//! Open3D read. A point without a normal gets `0 0 0` (MeshLab and CloudCompare mishandle NaN
-//! normals); ids are `-1` for none.
+//! Written vertex properties: `float x y z`, `float nx ny nz` (only for a cloud with normals),
+//! `uchar red green blue`, `int segment`, `int label` — what MeshLab, CloudCompare (scalar
+//! fields `segment`, `label`) and Open3D read. In a cloud with normals, a point without one
+//! gets `0 0 0` (MeshLab and CloudCompare mishandle NaN normals); ids are `-1` for none.
 
 use std::io::{BufReader, Cursor, Write};
 use std::path::Path;
@@ -341,14 +341,21 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<Import, ReadError> {
     })
 }
 
-fn vertex_element(count: usize) -> ElementDef {
+/// The vertex element written: `nx ny nz` only `with_normals` (a cloud without any would
+/// otherwise get zero vectors a viewer takes for normals).
+fn vertex_element(count: usize, with_normals: bool) -> ElementDef {
     let mut def = ElementDef::new("vertex".to_string());
     let mut add = |name: &str, t: ScalarType| {
         def.properties
             .add(PropertyDef::new(name.to_string(), PropertyType::Scalar(t)));
     };
-    for n in ["x", "y", "z", "nx", "ny", "nz"] {
+    for n in ["x", "y", "z"] {
         add(n, ScalarType::Float);
+    }
+    if with_normals {
+        for n in ["nx", "ny", "nz"] {
+            add(n, ScalarType::Float);
+        }
     }
     for n in ["red", "green", "blue"] {
         add(n, ScalarType::UChar);
@@ -359,7 +366,8 @@ fn vertex_element(count: usize) -> ElementDef {
     def
 }
 
-/// Writes a cloud as PLY with positions, normals, colour, segment and label per vertex.
+/// Writes a cloud as PLY with positions, normals (when the cloud has them; `0 0 0` for a point
+/// without one), colour, segment and label per vertex.
 pub fn write(path: &Path, cloud: &Cloud, encoding: PlyEncoding) -> Result<(), WriteError> {
     let io_err = |source: std::io::Error| WriteError::Io {
         path: path.to_path_buf(),
@@ -382,7 +390,7 @@ pub fn write_to<W: Write>(
     header
         .comments
         .push("tiltscan-learn: segment and label are -1 for none".to_string());
-    let def = vertex_element(cloud.len());
+    let def = vertex_element(cloud.len(), cloud.normals().is_some());
     header.elements.add(def.clone());
     let writer = Writer::<Vertex>::new();
     writer.write_header(out, &header)?;

@@ -367,6 +367,38 @@ mod readers {
         c.positions().iter().map(|p| p.map(|v| v as f32)).collect()
     }
 
+    /// A cloud without normals (run's and classify's labelled scenes) is written to PLY without
+    /// `nx ny nz`: they were all zero, which viewers take for normals.
+    #[test]
+    fn a_ply_of_a_cloud_without_normals_has_no_normal_properties() {
+        let with = decorated(50);
+        let mut without = Cloud::new(with.positions().to_vec(), [0.0; 3]).unwrap();
+        without
+            .set_segments(with.segments().unwrap().to_vec())
+            .unwrap();
+        for (cloud, has) in [(&with, true), (&without, false)] {
+            for enc in [PlyEncoding::Ascii, PlyEncoding::BinaryLittleEndian] {
+                let mut bytes = Vec::new();
+                ply::write_to(&mut bytes, cloud, enc).unwrap();
+                let end = bytes.windows(10).position(|w| w == b"end_header").unwrap();
+                let header = String::from_utf8_lossy(&bytes[..end]);
+                for n in ["nx", "ny", "nz"] {
+                    assert_eq!(
+                        header.contains(&format!("property float {n}\n")),
+                        has,
+                        "{header}"
+                    );
+                }
+                let path = temp(&format!("normals-{has}-{enc:?}.ply"));
+                std::fs::write(&path, &bytes).unwrap();
+                let back = io::read(&path).unwrap().cloud;
+                assert_eq!(back.normals().is_some(), has);
+                assert_eq!(f32s(&back), f32s(cloud));
+                assert_eq!(back.segments(), cloud.segments());
+            }
+        }
+    }
+
     #[test]
     fn exports_read_back_with_every_field() {
         let c = decorated(3000);
