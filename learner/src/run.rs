@@ -132,13 +132,15 @@ impl RunLock {
 
 /// Gibbs chains a run trains, keeping the one of highest log-likelihood.
 pub const DEFAULT_CHAINS: usize = 4;
-/// Gibbs sweeps per chain (the thesis's).
+/// Gibbs sweeps per chain. The thesis gives no number of sweeps or burn-in (only that states
+/// far enough apart are averaged, §3.3): this is the project's choice, kept for its time
+/// (learner/RESULTS.md: four chains of 2,000 sweeps gave 87.8 % on corpus two against 86.1 %
+/// at these, seeds 1–5).
 pub const DEFAULT_ITERATIONS: usize = 500;
-/// Burn-in sweeps of [`DEFAULT_ITERATIONS`] (the thesis's).
+/// Burn-in sweeps of [`DEFAULT_ITERATIONS`] (this project's choice, as the sweeps are).
 pub const DEFAULT_BURN_IN: usize = 300;
 
-/// The burn-in when `[lda] iterations` is set and `burn_in` is not: the thesis's
-/// [`DEFAULT_BURN_IN`], or the same share of the iterations (3/5) when they are fewer than
+/// The burn-in when `[lda] iterations` is set and `burn_in` is not: [`DEFAULT_BURN_IN`], or the same share of the iterations (3/5) when they are fewer than
 /// [`DEFAULT_ITERATIONS`], so that a shorter chain alone is valid (100 iterations: 60 burn-in).
 pub fn default_burn_in(iterations: usize) -> usize {
     DEFAULT_BURN_IN.min(iterations * DEFAULT_BURN_IN / DEFAULT_ITERATIONS)
