@@ -117,12 +117,34 @@ pub struct ClassSimilarity {
     pub classes: Vec<u32>,
     /// Per class (same order), the mean intersection over its pairs of distinct documents.
     pub intra_per_class: Vec<Option<f64>>,
+    /// Per pair of classes (same order, symmetric), the mean intersection over the pairs of a
+    /// document of one and a document of the other: the thesis's class × class figures
+    /// (5.9–5.13). The diagonal is [`ClassSimilarity::intra_per_class`].
+    pub pairs: Vec<Vec<Option<f64>>>,
     /// The mean of the defined per-class intra values (`None` if no class has two documents).
     pub intra: Option<f64>,
     /// The most similar pair of classes and their mean cross intersection.
     pub inter: (u32, u32, f64),
     /// `inter / intra`.
     pub ratio: Option<f64>,
+}
+
+impl ClassSimilarity {
+    /// The ratio of class `a` (an index into [`ClassSimilarity::classes`]), as the thesis reads
+    /// its figures: the mean intersection of its documents with those of the most similar other
+    /// class over that of its documents with each other. Above 1, its documents are more like
+    /// another class's than like each other. `None` for a class of one document (no intra
+    /// value) or whose documents share no word.
+    pub fn class_ratio(&self, a: usize) -> Option<(u32, f64)> {
+        let intra = self.pairs.get(a)?.get(a).copied().flatten()?;
+        let (b, inter) = self.pairs[a]
+            .iter()
+            .enumerate()
+            .filter(|&(b, _)| b != a)
+            .filter_map(|(b, v)| v.map(|v| (b, v)))
+            .max_by(|x, y| x.1.total_cmp(&y.1))?;
+        (intra > 0.0).then(|| (self.classes[b], inter / intra))
+    }
 }
 
 /// Summarises `matrix` given the class of every document.
@@ -163,6 +185,15 @@ pub fn class_similarity(
     let defined: Vec<f64> = intra_per_class.iter().flatten().copied().collect();
     let intra = (!defined.is_empty()).then(|| defined.iter().sum::<f64>() / defined.len() as f64);
     let mut inter = (distinct[0], distinct[1], f64::NEG_INFINITY);
+    let mut pairs: Vec<Vec<Option<f64>>> = intra_per_class
+        .iter()
+        .enumerate()
+        .map(|(a, &intra)| {
+            let mut row = vec![None; distinct.len()];
+            row[a] = intra;
+            row
+        })
+        .collect();
     for a in 0..distinct.len() {
         for b in a + 1..distinct.len() {
             let mut sum = 0.0;
@@ -172,6 +203,8 @@ pub fn class_similarity(
                 }
             }
             let mean = sum / (members[a].len() * members[b].len()) as f64;
+            pairs[a][b] = Some(mean);
+            pairs[b][a] = Some(mean);
             if mean > inter.2 {
                 inter = (distinct[a], distinct[b], mean);
             }
@@ -181,6 +214,7 @@ pub fn class_similarity(
     Ok(ClassSimilarity {
         classes: distinct,
         intra_per_class,
+        pairs,
         intra,
         inter,
         ratio,
@@ -213,6 +247,20 @@ mod tests {
         // cross pairs: (0,2)=0, (0,3)=.5, (1,2)=0, (1,3)=.5 → 0.25.
         assert_eq!(s.inter, (7, 9, 0.25));
         assert_eq!(s.ratio, Some(0.4));
+        assert_eq!(
+            s.pairs,
+            vec![vec![Some(0.75), Some(0.25)], vec![Some(0.25), Some(0.5)]]
+        );
+        // Per class: 0.25 / 0.75 and 0.25 / 0.5, each against the other class.
+        assert_eq!(s.class_ratio(0), Some((9, 0.25 / 0.75)));
+        assert_eq!(s.class_ratio(1), Some((7, 0.5)));
+        // A class of one document has no intra value, so no ratio; its pairs are there.
+        let three =
+            intersection_matrix(&[docs[0].clone(), docs[1].clone(), docs[2].clone()]).unwrap();
+        let s = class_similarity(&three, &[7, 7, 9]).unwrap();
+        assert_eq!(s.pairs[1], vec![Some(0.0), None]);
+        assert_eq!(s.class_ratio(1), None);
+        assert_eq!(s.class_ratio(0), Some((9, 0.0)));
         assert_eq!(
             intersection_matrix(&[Document::default()]),
             Err(SimilarityError::EmptyDocument(0))
