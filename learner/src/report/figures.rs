@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use super::data::{RunData, ScenePoints, SettingAccuracy, SweepRow};
 use super::stats::{self, Group};
 use super::svg::{
-    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, rect_path,
-    tick_label, ticks, viridis, viridis_dark,
+    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_above, nice_top,
+    rect_path, tick_label, ticks, viridis, viridis_dark,
 };
 
 /// One figure: its file name (without extension), caption and drawing.
@@ -797,9 +797,10 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
                 .map(|r| r.accuracy)
                 .collect();
             let bins = stats::histogram(mine.iter().copied());
-            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers.
+            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers, and
+            // a round tick above the tallest bar, so that it does not run into the frame.
             let most = bins.iter().copied().max().unwrap_or(0).max(5) as f64;
-            let y_top = nice_top(most);
+            let y_top = nice_above(most);
             let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
             let axes = Axes {
                 x,
@@ -1608,6 +1609,46 @@ mod tests {
         assert!(svg.contains("type 2 · 49 runs") && !svg.contains("type 1"));
         assert!(alpha_beta_selected(&rows, 0.4).is_none(), "all kept");
         assert!(alpha_beta_selected(&rows, 0.95).is_none(), "none kept");
+    }
+
+    /// The value of attribute `name` of an SVG element's line (`<rect x="1" .../>`).
+    fn attr(line: &str, name: &str) -> Option<f64> {
+        let start = line.find(&format!(" {name}=\""))? + name.len() + 3;
+        let end = start + line[start..].find('"')?;
+        line[start..end].parse().ok()
+    }
+
+    /// The tallest bar of a histogram stays inside its panel's frame, with a round tick of
+    /// room above it: a bin of 6 runs (or 10, 20) reached the axis's top value, and the bar
+    /// touched the frame.
+    #[test]
+    fn the_tallest_histogram_bar_stays_below_the_frame() {
+        for n in [1, 5, 6, 7, 10, 20, 24] {
+            let alphas: Vec<f64> = (0..n).map(|i| 0.01 * (i + 1) as f64).collect();
+            let mut rows = lda_rows(&[2], &alphas, &[0.05]);
+            for r in &mut rows {
+                r.accuracy = 0.8;
+            }
+            let svg = accuracy_histograms(&rows, None).unwrap().svg.finish();
+            let frame_top = svg
+                .lines()
+                .filter(|l| l.starts_with("<rect") && l.contains(r#"fill="none""#))
+                .filter_map(|l| attr(l, "y"))
+                .fold(f64::INFINITY, f64::min);
+            let bars: Vec<f64> = svg
+                .lines()
+                .filter(|l| {
+                    l.starts_with("<rect") && l.contains(&format!("fill=\"{}\"", category(0)))
+                })
+                .filter_map(|l| attr(l, "y"))
+                .collect();
+            assert_eq!(bars.len(), 1, "{n} runs in one bin: {svg}");
+            assert!(
+                bars[0] > frame_top + 10.0,
+                "{n} runs: the bar's top {} against the frame's {frame_top}",
+                bars[0]
+            );
+        }
     }
 
     #[test]

@@ -326,6 +326,22 @@ pub fn nice_top(max: f64) -> f64 {
     (max / step - 1e-9).ceil() * step
 }
 
+/// The smallest round tick value (as [`ticks`] picks them) above `max` (> 0): [`nice_top`],
+/// or the tick after it when that is `max` itself, so that a bar as tall as the axis's top
+/// value stays inside the frame with room above it.
+pub fn nice_above(max: f64) -> f64 {
+    let top = nice_top(max);
+    if top > max * (1.0 + 1e-9) {
+        return top;
+    }
+    let ts = ticks(0.0, max, 4);
+    let step = if ts.len() > 1 { ts[1] - ts[0] } else { max };
+    if step <= 0.0 || !step.is_finite() {
+        return top;
+    }
+    top + step
+}
+
 /// A tick label: as few decimals as the step needs.
 pub fn tick_label(v: f64, step: f64) -> String {
     let decimals = if step >= 1.0 {
@@ -532,6 +548,10 @@ mod tests {
         assert_eq!(nice_top(763.0), 800.0);
         assert_eq!(nice_top(14.0), 15.0);
         assert_eq!(nice_top(1.0), 1.0);
+        assert_eq!(nice_above(6.0), 8.0);
+        assert_eq!(nice_above(5.0), 6.0);
+        assert_eq!(nice_above(10.0), 15.0);
+        assert_eq!(nice_above(14.0), 15.0);
     }
 
     #[test]
@@ -590,6 +610,9 @@ mod props {
             let top = nice_top(max);
             prop_assert!(top >= max * (1.0 - 1e-12));
             prop_assert!(top <= max * 2.5 + 1e-9);
+            let above = nice_above(max);
+            prop_assert!(above > max);
+            prop_assert!(above <= max * 3.0 + 1e-9);
         }
 
         #[test]
