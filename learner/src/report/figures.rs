@@ -556,7 +556,8 @@ fn setting_labels(sets: &[stats::FeatureSet], slot: f64) -> Vec<Option<String>> 
 }
 
 /// Figure 2 (thesis 5.9–5.13): intra-class and inter-class similarity and their ratio for each
-/// feature setting of the sweep, one line per feature type; under each panel every setting's
+/// feature setting of the sweep, one line per feature type and support distance (a line does
+/// not run from one support's settings into the next's); under each panel every setting's
 /// tick is labelled with its levels v (where there is room), and the raster k and support s
 /// groups are named. `None` without such values.
 pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
@@ -680,9 +681,15 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         }
         for (kind, values) in &per_kind {
             let colour = category(usize::from(kind.saturating_sub(1)));
-            // Lines break where a type has no value for a setting.
+            // Lines break where a type has no value for a setting, and between support
+            // groups: the last setting of one support and the first of the next are not
+            // neighbours on any parameter, and a line between them would say they were.
             let mut run: Vec<(f64, f64)> = Vec::new();
             for (i, v) in values.iter().enumerate() {
+                if i > 0 && sets[i].support.total_cmp(&sets[i - 1].support).is_ne() {
+                    svg.polyline(&run, colour, 1.5);
+                    run.clear();
+                }
                 match v {
                     Some(c) => run.push((xs.at(i as f64), ys.at(pick(c).clamp(range.0, range.1)))),
                     None => {
@@ -734,7 +741,8 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
     Some(Figure {
         name: "class_similarity".into(),
         caption: "Intra-class and inter-class histogram intersection and their ratio for every \
-                  feature setting of the sweep, per spin-image type (thesis figures 5.9–5.13)."
+                  feature setting of the sweep, per spin-image type (thesis figures 5.9–5.13); \
+                  each line joins the settings of one support distance."
             .into(),
         svg,
     })
@@ -1503,6 +1511,33 @@ mod tests {
                 "{label}"
             );
         }
+    }
+
+    /// The lines of the class-similarity figure break between support groups: two supports of
+    /// three settings each give, per panel and type, two lines of three points, not one of six.
+    #[test]
+    fn class_similarity_lines_break_between_supports() {
+        let rows = separation_rows(&[0.2, 0.3], &[3], &[5, 13, 27], &[None]);
+        let svg = class_similarity(&rows).unwrap().svg.finish();
+        let lines: Vec<usize> = svg
+            .lines()
+            .filter(|l| l.starts_with("<polyline"))
+            .map(|l| {
+                let start = l.find("points=\"").unwrap() + 8;
+                let end = start + l[start..].find('"').unwrap();
+                l[start..end].split(' ').count()
+            })
+            .collect();
+        // Three panels × two types × two supports.
+        assert_eq!(lines, vec![3; 12], "{svg}");
+        // A type without a value for a setting still breaks there too.
+        let mut gap = rows.clone();
+        gap.retain(|r| !(r.kind == 1 && r.support == 0.2 && r.levels == 13));
+        let svg = class_similarity(&gap).unwrap().svg.finish();
+        assert_eq!(
+            svg.lines().filter(|l| l.starts_with("<polyline")).count(),
+            9
+        );
     }
 
     /// On the thesis's 220 settings per type there is no room for every label: the first of
