@@ -989,7 +989,10 @@ pub fn accuracy_by_setting(rows: &[SweepRow]) -> Option<Figure> {
                 })
                 .collect();
             Some(Panel {
-                title: format!("LDA · type {kind} · {} settings", mine.len()),
+                title: format!(
+                    "LDA · type {kind} · {}",
+                    count(mine.len(), "setting", "settings")
+                ),
                 means,
             })
         })
@@ -1035,7 +1038,8 @@ struct Panel {
 }
 
 /// Heatmaps side by side on one colour scale (percent, from the lowest to the highest mean of
-/// all panels), each cell labelled with its value, empty cells grey. They share their axes:
+/// all panels, with its colour bar; no bar when every cell holds the same value), each cell
+/// labelled with its value, empty cells grey. They share their axes:
 /// `x` (column labels and the axis name) under each panel, `y` (row labels from the bottom up,
 /// and the name) left of the first.
 fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg {
@@ -1060,16 +1064,39 @@ fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg
     let cw = (52.0f64).max((widest_title + 8.0) / xs.len() as f64);
     let ch = 30.0;
     let widest_y = ys.iter().map(|b| text_width(b, 11.0)).fold(0.0, f64::max);
-    // A long axis name is turned to run up the axis; one letter stays upright.
-    let upright = y_name.chars().count() <= 2;
-    let (left, top, gx) = ((widest_y + 36.0).max(70.0), 44.0, 60.0);
-    let pw = cw * xs.len() as f64;
     let ph = ch * ys.len() as f64;
+    // One letter stays upright beside the row labels; a longer axis name is turned to run up
+    // the map where the map is as tall as the name, and otherwise (a row or two) written
+    // above the row labels, as their heading: turned, it would reach far above and below them.
+    let name_w = text_width(y_name, 12.0);
+    let y_name_at = if y_name.chars().count() <= 2 {
+        YName::Beside
+    } else if name_w <= ph {
+        YName::Along
+    } else {
+        YName::Above
+    };
+    let left = match y_name_at {
+        YName::Above => (widest_y + 36.0).max(name_w + 14.0),
+        YName::Beside | YName::Along => widest_y + 36.0,
+    }
+    .max(70.0);
+    let (top, gx) = (44.0, 60.0);
+    let pw = cw * xs.len() as f64;
+    // A colour bar only where the cells differ: of one value (a 1 × 1 map, or every cell
+    // alike) a bar would span a made-up interval around it and say nothing the cell's own
+    // label does not.
+    let one_value = all.iter().all(|v| v.total_cmp(&all[0]).is_eq());
     // The colour bar is at least 120 px tall (its label is about that long): with one row it
     // reaches below the map, and the canvas must too.
     let bar_h = ph.max(120.0);
-    let width = (left + panels.len() as f64 * (pw + gx) + 90.0) as u32;
-    let height = (top + (ph + 60.0).max(bar_h + 16.0)) as u32;
+    let maps_right = left + panels.len() as f64 * (pw + gx) - gx;
+    let (width, height) = if one_value {
+        (maps_right + 20.0, top + ph + 60.0)
+    } else {
+        (maps_right + gx + 90.0, top + (ph + 60.0).max(bar_h + 16.0))
+    };
+    let (width, height) = (width as u32, height as u32);
     let mut svg = Svg::new(width, height);
     for (gi, panel) in panels.iter().enumerate() {
         let x0 = left + gi as f64 * (pw + gx);
@@ -1133,29 +1160,49 @@ fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg
                     b,
                 );
             }
-            svg.text_styled(
-                x0 - widest_y - 18.0,
-                top + ph / 2.0 + 4.0,
-                12.0,
-                Anchor::Middle,
-                y_name,
-                "#000000",
-                false,
-                if upright { 0.0 } else { -90.0 },
-            );
+            let (x, y, anchor, rotate) = match y_name_at {
+                YName::Beside => (
+                    x0 - widest_y - 18.0,
+                    top + ph / 2.0 + 4.0,
+                    Anchor::Middle,
+                    0.0,
+                ),
+                YName::Along => (
+                    x0 - widest_y - 18.0,
+                    top + ph / 2.0 + 4.0,
+                    Anchor::Middle,
+                    -90.0,
+                ),
+                YName::Above => (x0 - 6.0, top - 10.0, Anchor::End, 0.0),
+            };
+            svg.text_styled(x, y, 12.0, anchor, y_name, "#000000", false, rotate);
         }
     }
-    colour_bar(
-        &mut svg,
-        left + panels.len() as f64 * (pw + gx) - gx + 20.0,
-        top,
-        14.0,
-        bar_h,
-        lo,
-        hi,
-        "mean accuracy (%)",
-    );
+    if !one_value {
+        colour_bar(
+            &mut svg,
+            maps_right + 20.0,
+            top,
+            14.0,
+            bar_h,
+            lo,
+            hi,
+            "mean accuracy (%)",
+        );
+    }
     svg
+}
+
+/// Where [`heatmaps`] writes the name of its y axis.
+#[derive(Clone, Copy)]
+enum YName {
+    /// Upright, left of the row labels, at the map's middle (a letter).
+    Beside,
+    /// Turned to run up the map, left of the row labels.
+    Along,
+    /// Upright above the row labels, ending where they end (a name longer than the map is
+    /// tall).
+    Above,
 }
 
 #[cfg(test)]
@@ -1575,6 +1622,86 @@ mod tests {
             let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
             assert_laid_out(&figure, what);
         }
+    }
+
+    /// The box of the one text `label` of a figure, as laid out.
+    fn text_box(f: &Figure, label: &str) -> resvg::usvg::Rect {
+        let mut boxes = Vec::new();
+        texts(laid_out(f).root(), &mut boxes);
+        let at: Vec<resvg::usvg::Rect> = boxes
+            .iter()
+            .filter(|(t, _)| t == label)
+            .map(|(_, r)| *r)
+            .collect();
+        assert_eq!(at.len(), 1, "{label}: {boxes:?}");
+        at[0]
+    }
+
+    /// With one row (one support and raster) the y axis's name of the figure of LDA per
+    /// feature setting is a heading above the row labels, not a turned label reaching far
+    /// above and below the one row (which floated, cut by the canvas's top edge); with many
+    /// rows it still runs up the map.
+    #[test]
+    fn accuracy_by_setting_of_one_row_names_its_axis_above_the_row_labels() {
+        for levels in [&[13][..], &[9, 13, 19]] {
+            let rows = separation_rows(&[0.2], &[3], levels, &[None]);
+            let figure = accuracy_by_setting(&rows).unwrap();
+            assert_laid_out(&figure, "one row");
+            let name = text_box(&figure, "support · raster");
+            let row = text_box(&figure, "s 0.2 m · 3×3");
+            assert!(name.width() > name.height(), "{levels:?}: turned: {name:?}");
+            assert!(
+                name.bottom() <= row.top() && name.top() >= 20.0,
+                "{levels:?}: the name {name:?} is not just above the row label {row:?}"
+            );
+            assert!(
+                name.right() <= row.right() + 1.0,
+                "{levels:?}: {name:?} past the row labels' {row:?}"
+            );
+            assert!(figure.svg.finish().contains(&format!(
+                "type 2 · {}<",
+                count(levels.len(), "setting", "settings")
+            )));
+        }
+        let rows = separation_rows(&[0.1, 0.2, 0.3, 0.4, 0.5], &[3, 4], &[13], &[None]);
+        let name = text_box(&accuracy_by_setting(&rows).unwrap(), "support · raster");
+        assert!(name.height() > name.width(), "ten rows: {name:?}");
+    }
+
+    /// A heat map whose cells all hold one value (a 1 × 1 α–β map, one feature setting) has
+    /// no colour bar, which would span an interval made up around that value; cells of
+    /// different values keep theirs.
+    #[test]
+    fn heatmaps_of_one_value_have_no_colour_bar() {
+        let bar = |f: &Figure| f.svg.finish().contains("mean accuracy (%)");
+        let one = lda_rows(&[2], &[0.025], &[0.05]);
+        for figure in [
+            alpha_beta(&one).unwrap(),
+            accuracy_by_setting(&one).unwrap(),
+        ] {
+            assert_laid_out(&figure, "1 × 1");
+            assert!(!bar(&figure), "{}: a colour bar of one value", figure.name);
+            assert!(
+                figure
+                    .svg
+                    .finish()
+                    .contains(&format!(">{:.1}<", one[0].accuracy * 100.0))
+            );
+        }
+        let seven = [0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        let mut alike = lda_rows(&[1, 2], &seven, &seven);
+        for r in &mut alike {
+            r.accuracy = 0.9;
+        }
+        let figure = alpha_beta(&alike).unwrap();
+        assert_laid_out(&figure, "every cell 90 %");
+        assert!(!bar(&figure), "a colour bar of one value");
+        // Two types of one cell each, of different values: a scale from one to the other.
+        let two = lda_rows(&[1, 2], &[0.025], &[0.05]);
+        assert_ne!(two[0].accuracy, two[1].accuracy);
+        let figure = alpha_beta(&two).unwrap();
+        assert_laid_out(&figure, "two types, 1 × 1 each");
+        assert!(bar(&figure));
     }
 
     /// The figure of LDA per feature setting on the thesis's grid: 20 rows (support × raster)
