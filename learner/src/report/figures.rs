@@ -196,9 +196,15 @@ pub fn topics(run: &RunData) -> Figure {
     let gap = bar.max(6.0);
     let plot_w = bar * order.len() as f64 + gap * groups.len().saturating_sub(1) as f64;
     let (left, top, plot_h): (f64, f64, f64) = (60.0, 50.0, 240.0);
+    let classes = stats::topic_classes(run);
     let legend_rows = topics.min(30);
     let entries: Vec<(String, String)> = (0..legend_rows)
-        .map(|t| (category(t).to_string(), topic_label(run, t)))
+        .map(|t| {
+            (
+                topic_colour(&classes, t).to_string(),
+                topic_label(&classes, t),
+            )
+        })
         .collect();
     let legend_w = entries
         .iter()
@@ -240,7 +246,13 @@ pub fn topics(run: &RunData) -> Figure {
         for (t, &share) in run.segments[i].theta.iter().enumerate() {
             let share = share.max(0.0);
             let (y0, y1) = (ys.at(acc), ys.at((acc + share).min(1.0)));
-            svg.rect(x, y1, (bar - 0.5).max(1.0), y0 - y1, category(t));
+            svg.rect(
+                x,
+                y1,
+                (bar - 0.5).max(1.0),
+                y0 - y1,
+                topic_colour(&classes, t),
+            );
             acc = (acc + share).min(1.0);
         }
     }
@@ -261,8 +273,9 @@ pub fn topics(run: &RunData) -> Figure {
         caption: match grouping {
             stats::Grouping::ByClass => format!(
                 "The topic distribution θ of every segment, one stacked bar each, grouped by \
-                 true class; one colour per topic (thesis figure A.1). A class learned well is \
-                 one colour across its group. {}.",
+                 true class; each topic in the colour of the class it is matched to, as for \
+                 the accuracy, so a class has the same colour in every run and figure (thesis \
+                 figure A.1). A class learned well is one colour across its group. {}.",
                 settings_line(run)
             ),
             stats::Grouping::ByTopic => format!(
@@ -318,9 +331,11 @@ fn scene_view(
 
 /// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
 /// right, z up), framed on its segments (down to the floor, spare rows above), each point
-/// coloured by its topic (named by the class most of the topic's segments have, with truth),
+/// coloured by its topic (named and coloured by the class it is matched to, with truth:
+/// [`stats::TopicClasses`]),
 /// background grey; the nearest point (smallest x) wins each cell.
 pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
+    let classes = stats::topic_classes(run);
     let (left, top) = (10.0, 34.0);
     let (plot_w, plot_h) = (
         SCENE_COLS as f64 * SCENE_CELL,
@@ -413,7 +428,7 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
             }
         }
         for (t, d) in &paths {
-            let fill = t.map_or(BACKGROUND, |t| category(usize::from(t)));
+            let fill = t.map_or(BACKGROUND, |t| topic_colour(&classes, usize::from(t)));
             svg.path(d, fill);
         }
         used = paths.keys().copied().collect();
@@ -438,8 +453,8 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         .iter()
         .map(|t| match t {
             Some(t) => (
-                category(usize::from(*t)).to_string(),
-                topic_label(run, usize::from(*t)),
+                topic_colour(&classes, usize::from(*t)).to_string(),
+                topic_label(&classes, usize::from(*t)),
             ),
             None => (BACKGROUND.to_string(), "background".to_string()),
         })
@@ -462,27 +477,22 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     }
 }
 
-/// The true class most of the segments of `topic` have, when the run has truth.
-/// A topic's name in a legend: `topic 3: chair`, named by [`topic_class`], or `topic 3` without
-/// truth.
-fn topic_label(run: &RunData, topic: usize) -> String {
-    match topic_class(run, topic) {
-        Some(class) => format!("topic {topic}: {class}"),
-        None => format!("topic {topic}"),
+/// A topic's name in a legend: `topic 3: chair` for the class it is matched to
+/// ([`stats::TopicClasses`]), `topic 5 (unmatched: mostly chair)` for a topic left over when
+/// there are more topics than classes, `topic 3` without truth.
+fn topic_label(classes: &stats::TopicClasses, topic: usize) -> String {
+    let at = |v: &[Option<String>]| v.get(topic).cloned().flatten();
+    match (at(&classes.matched), at(&classes.majority)) {
+        (Some(class), _) => format!("topic {topic}: {class}"),
+        (None, Some(class)) => format!("topic {topic} (unmatched: mostly {class})"),
+        (None, None) => format!("topic {topic}"),
     }
 }
 
-fn topic_class(run: &RunData, topic: usize) -> Option<&str> {
-    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
-    for s in run.segments.iter().filter(|s| s.lda == topic) {
-        if let Some(t) = s.truth.as_deref() {
-            *counts.entry(t).or_default() += 1;
-        }
-    }
-    counts
-        .into_iter()
-        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(a.0)))
-        .map(|(class, _)| class)
+/// A topic's colour: that of its class where the run has truth, so that a class keeps its
+/// colour from run to run ([`stats::TopicClasses::palette`]).
+pub fn topic_colour(classes: &stats::TopicClasses, topic: usize) -> &'static str {
+    category(classes.palette.get(topic).copied().unwrap_or(topic))
 }
 
 /// The file stem of a scene's figure: `scene_` and the scene's name up to its extension, with
@@ -1824,6 +1834,126 @@ mod tests {
             for fraction in [">0.5<", ">0.2<", ">0.4<", ">1.5<"] {
                 assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
             }
+        }
+    }
+
+    /// The colour of the legend entry `label` of a drawing: its square just before it.
+    fn legend_colour(svg: &str, label: &str) -> String {
+        let lines: Vec<&str> = svg.lines().collect();
+        let at: Vec<usize> = (1..lines.len())
+            .filter(|&i| {
+                lines[i].starts_with("<text") && lines[i].ends_with(&format!(">{label}</text>"))
+            })
+            .collect();
+        assert_eq!(at.len(), 1, "{label}: {svg}");
+        let square = lines[at[0] - 1];
+        let start = square.find("fill=\"").unwrap() + 6;
+        square[start..start + 7].to_string()
+    }
+
+    /// A run of three classes whose segments LDA gave the topics `topic_of` (ball, box, cup),
+    /// `extra` more ball segments in topic `extra_topic`, and one scene of a point per topic.
+    fn permuted_run(topic_of: [usize; 3], extra: (usize, usize), topics: usize) -> RunData {
+        let mut segments = Vec::new();
+        for (class, &topic) in ["ball", "box", "cup"].iter().zip(&topic_of) {
+            for _ in 0..4 {
+                segments.push(SegmentRow {
+                    scene: "a.scan".into(),
+                    index: segments.len(),
+                    points: 1,
+                    truth: Some((*class).into()),
+                    lda: topic,
+                    theta: (0..topics)
+                        .map(|t| f64::from(u8::from(t == topic)))
+                        .collect(),
+                    hclust: BTreeMap::new(),
+                });
+            }
+        }
+        for _ in 0..extra.0 {
+            segments.push(SegmentRow {
+                lda: extra.1,
+                theta: (0..topics)
+                    .map(|t| f64::from(u8::from(t == extra.1)))
+                    .collect(),
+                index: segments.len(),
+                ..segments[0].clone()
+            });
+        }
+        let n = segments.len();
+        RunData {
+            scenes: vec![ScenePoints {
+                scene: "a.scan".into(),
+                // The floor below them: points at the lowest height fall off the image.
+                points: (0..topics)
+                    .map(|t| [1.0, t as f32, 0.5])
+                    .chain([[1.0, 0.0, 0.0]])
+                    .collect(),
+                topic: (0..topics).map(|t| Some(t as u16)).chain([None]).collect(),
+            }],
+            ..run_data(topics, segments, vec![vec![0.5; n]; n])
+        }
+    }
+
+    /// A topic has the colour of the class it is matched to, in the topic figure and the scene
+    /// figures alike, so that a class keeps its colour when another run gives it another topic
+    /// (they followed the topic's index, and changed from run to run).
+    #[test]
+    fn a_topic_has_its_class_colour_whichever_topic_it_is() {
+        let first = permuted_run([0, 1, 2], (0, 0), 3);
+        let second = permuted_run([2, 0, 1], (0, 0), 3);
+        let colours = |run: &RunData| {
+            let topics = topics_figure(run).svg.finish();
+            let scene = scene(run, &run.scenes[0], "scene_a".into()).svg.finish();
+            let mut by_class = BTreeMap::new();
+            for t in 0..3 {
+                let class = run
+                    .segments
+                    .iter()
+                    .find(|s| s.lda == t)
+                    .unwrap()
+                    .truth
+                    .clone()
+                    .unwrap();
+                let label = format!("topic {t}: {class}");
+                let colour = legend_colour(&topics, &label);
+                assert_eq!(colour, legend_colour(&scene, &label), "{label}");
+                // The scene's point of topic t is drawn in it.
+                assert!(
+                    scene.contains(&format!(r#"fill="{colour}" shape-rendering"#)),
+                    "{label}"
+                );
+                by_class.insert(class, colour);
+            }
+            by_class
+        };
+        let (a, b) = (colours(&first), colours(&second));
+        assert_eq!(a, b);
+        assert_eq!(a["ball"], category(0));
+        assert_eq!(a["cup"], category(2));
+    }
+
+    /// With more topics than classes the one left over (here topic 0, which holds a few balls
+    /// but whose colour by index would be the first class's) has a colour no class has, and is
+    /// named as left over; without truth the topics keep their index colours.
+    #[test]
+    fn a_topic_matched_to_no_class_has_a_colour_of_its_own() {
+        let run = permuted_run([1, 2, 3], (2, 0), 4);
+        let svg = topics_figure(&run).svg.finish();
+        let spare = legend_colour(&svg, "topic 0 (unmatched: mostly ball)");
+        let classes: Vec<String> = ["topic 1: ball", "topic 2: box", "topic 3: cup"]
+            .iter()
+            .map(|l| legend_colour(&svg, l))
+            .collect();
+        assert_eq!(classes, [category(0), category(1), category(2)]);
+        assert!(!classes.contains(&spare), "{spare} is a class's colour");
+        let mut blind = run.clone();
+        for s in &mut blind.segments {
+            s.truth = None;
+        }
+        let svg = topics_figure(&blind).svg.finish();
+        for t in 0..4 {
+            assert_eq!(legend_colour(&svg, &format!("topic {t}")), category(t));
         }
     }
 

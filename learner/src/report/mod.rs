@@ -561,8 +561,9 @@ pub struct Rendered {
     pub sweep_shard: Option<crate::sweep::Shard>,
 }
 
-/// A scene's points as a labelled, coloured binary PLY.
-fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
+/// A scene's points as a labelled, coloured binary PLY, each topic in its colour in the
+/// figures ([`figures::topic_colour`]: `palette` is [`stats::TopicClasses::palette`]).
+fn scene_ply(scene: &data::ScenePoints, palette: &[usize]) -> Result<Vec<u8>, ReportError> {
     let fail = |problem: String| ReportError::Cloud {
         scene: scene.scene.clone(),
         problem,
@@ -578,7 +579,12 @@ fn scene_ply(scene: &data::ScenePoints) -> Result<Vec<u8>, ReportError> {
             scene
                 .topic
                 .iter()
-                .map(|t| t.map_or(svg::BACKGROUND_RGB, |t| svg::category_rgb(usize::from(t))))
+                .map(|t| {
+                    t.map_or(svg::BACKGROUND_RGB, |t| {
+                        let t = usize::from(t);
+                        svg::category_rgb(palette.get(t).copied().unwrap_or(t))
+                    })
+                })
                 .collect(),
         )
         .map_err(|e| fail(e.to_string()))?;
@@ -655,11 +661,12 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .par_iter()
         .map(|f| rasterise(f, &options))
         .collect::<Result<_, _>>()?;
+    let palette = stats::topic_classes(run).palette;
     let clouds = run
         .scenes
         .par_iter()
         .zip(scenes.par_iter())
-        .map(|(sc, fig)| Ok((fig.name.clone(), scene_ply(sc)?)))
+        .map(|(sc, fig)| Ok((fig.name.clone(), scene_ply(sc, &palette)?)))
         .collect::<Result<_, ReportError>>()?;
     let html = html::page(inputs, &summary, &main, sweep.as_deref(), &scenes);
     Ok(Rendered {

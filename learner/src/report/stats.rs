@@ -124,6 +124,94 @@ pub fn confusion(run: &RunData) -> (Vec<String>, Vec<Vec<usize>>) {
     (labels, table.into_values().collect())
 }
 
+/// What the figures call and colour each topic: its class by the best one-to-one matching of
+/// topics to true classes, and its place in the palette.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicClasses {
+    /// Per topic (of [`topic_count`]), the class it is matched to: the one-to-one matching of
+    /// the topics to the true classes with the most segments right (the Hungarian method, as
+    /// the run's accuracy and `topic_classes.tsv` match them), over the segments that have a
+    /// class. `None` without truth, and for the topics left over when there are more topics
+    /// than classes (or that no segment has).
+    pub matched: Vec<Option<String>>,
+    /// Per topic, the class most of its segments have (`None` without truth or segments).
+    pub majority: Vec<Option<String>>,
+    /// Per topic, its colour's index in the palette: with truth, that of its class among the
+    /// true classes in alphabetical order, so that a class has one colour in every run of a
+    /// corpus whichever topic LDA gave it, and for a topic matched to no class the next
+    /// indices after every class's, in topic order, so that it has a colour no class has;
+    /// without truth, the topic's own index.
+    pub palette: Vec<usize>,
+}
+
+/// The classes and palette of the topics of `run` ([`TopicClasses`]).
+pub fn topic_classes(run: &RunData) -> TopicClasses {
+    let topics = topic_count(run);
+    let with_truth: Vec<(usize, &str)> = run
+        .segments
+        .iter()
+        .filter_map(|s| Some((s.lda, s.truth.as_deref()?)))
+        .collect();
+    let mut majority: Vec<BTreeMap<&str, usize>> = vec![BTreeMap::new(); topics];
+    for &(t, class) in &with_truth {
+        *majority[t].entry(class).or_default() += 1;
+    }
+    let majority: Vec<Option<String>> = majority
+        .into_iter()
+        .map(|counts| {
+            counts
+                .into_iter()
+                .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(a.0)))
+                .map(|(class, _)| class.to_string())
+        })
+        .collect();
+    // Labelled as the run labels them, so that ties fall as they fell there.
+    let predicted: Vec<String> = with_truth
+        .iter()
+        .map(|(t, _)| format!("topic {t}"))
+        .collect();
+    let truth: Vec<String> = with_truth.iter().map(|(_, c)| (*c).to_string()).collect();
+    let Ok(score) = crate::evaluate::score(&predicted, &truth) else {
+        return TopicClasses {
+            matched: vec![None; topics],
+            majority,
+            palette: (0..topics).collect(),
+        };
+    };
+    let mut matched: Vec<Option<String>> = vec![None; topics];
+    for (topic, class) in &score.matching {
+        let t = topic
+            .strip_prefix("topic ")
+            .and_then(|t| t.parse::<usize>().ok());
+        if let (Some(t), Some(class)) = (t, class)
+            && let Some(slot) = matched.get_mut(t)
+        {
+            *slot = Some(class.clone());
+        }
+    }
+    let mut spare = score.classes.len();
+    let palette = matched
+        .iter()
+        .map(|class| {
+            match class
+                .as_deref()
+                .and_then(|c| score.classes.iter().position(|k| *k == c))
+            {
+                Some(k) => k,
+                None => {
+                    spare += 1;
+                    spare - 1
+                }
+            }
+        })
+        .collect();
+    TopicClasses {
+        matched,
+        majority,
+        palette,
+    }
+}
+
 /// The methods of a sweep in display order: "lda", the three linkages, then any other name.
 pub fn methods(rows: &[SweepRow]) -> Vec<String> {
     const KNOWN: [&str; 4] = ["lda", "single", "average", "complete"];

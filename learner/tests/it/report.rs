@@ -364,6 +364,53 @@ fn each_scene_is_a_labelled_point_cloud() {
     }
 }
 
+/// A class has one colour in the point clouds (and the figures, which share it) whichever
+/// topic LDA gave it: the same run with its topics renumbered colours every point as before
+/// (the colours followed the topic's number, and changed from run to run).
+#[test]
+fn a_class_keeps_its_point_cloud_colour_when_its_topic_changes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(3, 21, true);
+    let topics = run.settings.topics;
+    let turn = |t: usize| (t + 1) % topics;
+    let mut turned = run.clone();
+    for s in &mut turned.segments {
+        s.lda = turn(s.lda);
+        s.theta.rotate_right(1);
+    }
+    for sc in &mut turned.scenes {
+        for t in sc.topic.iter_mut().flatten() {
+            *t = turn(usize::from(*t)) as u16;
+        }
+    }
+    let colours = |run: &RunData, name: &str| -> Vec<Vec<[u8; 3]>> {
+        let dir = tmp.path().join(name);
+        write_inputs(&dir, run, None);
+        let written = report::write(&dir, &dir.join("r")).unwrap();
+        written
+            .clouds
+            .iter()
+            .map(|path| {
+                let cloud = tiltscan_learner::io::read(path).unwrap().cloud;
+                cloud.colours().unwrap().to_vec()
+            })
+            .collect()
+    };
+    let (a, b) = (colours(&run, "a"), colours(&turned, "b"));
+    assert_eq!(a.len(), 3);
+    assert!(a == b, "the colours changed with the topics' numbers");
+    // And they are the figures' colours of each point's topic.
+    let classes = report::stats::topic_classes(&run);
+    for (scene, cloud) in run.scenes.iter().zip(&a) {
+        for (t, rgb) in scene.topic.iter().zip(cloud) {
+            if let Some(t) = t {
+                let hex = report::figures::topic_colour(&classes, usize::from(*t));
+                assert_eq!(format!("#{:02x}{:02x}{:02x}", rgb[0], rgb[1], rgb[2]), hex);
+            }
+        }
+    }
+}
+
 #[test]
 fn summary_has_the_contract_fields() {
     let tmp = tempfile::tempdir().unwrap();
