@@ -623,6 +623,29 @@ pub fn prepare(corpus: &Path, params: &PrepareParams) -> Result<Prepared, Method
     Ok(prepared)
 }
 
+/// The name of the corpus in `dir`, for the titles of its reports: the `name` its
+/// `corpus.toml` records (`tiltscan-demo` records what it captured, as its folder is always
+/// `corpus`), else the folder's own name. A `corpus.toml` that cannot be read or has no name
+/// gives the folder's name: a corpus is learned from without that file, and the name is only
+/// a title.
+pub fn corpus_name(dir: &Path) -> String {
+    #[derive(serde::Deserialize)]
+    struct Named {
+        #[serde(default)]
+        name: String,
+    }
+    let recorded = std::fs::read_to_string(dir.join(tiltscan_protocol::corpus::CORPUS_FILE))
+        .ok()
+        .and_then(|text| toml::from_str::<Named>(&text).ok())
+        .map(|n| n.name.trim().to_owned())
+        .filter(|n| !n.is_empty());
+    recorded.unwrap_or_else(|| {
+        dir.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| dir.display().to_string())
+    })
+}
+
 /// [`prepare`] for a list of scene files (each file's truth is looked up beside it, in
 /// `../truth/`); `corpus` only names the set.
 pub fn prepare_files(
@@ -1039,6 +1062,29 @@ pub(crate) fn toy_prepared() -> Prepared {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A corpus is named by the `name` of its `corpus.toml` (the demo's folder is always
+    /// `corpus`, and every report of it was titled so), else by its folder: without the file,
+    /// with a description of no name (written before it was recorded), with a blank one, and
+    /// with one that does not parse.
+    #[test]
+    fn a_corpus_is_named_by_its_description_else_by_its_folder() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("corpus");
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(corpus_name(&dir), "corpus");
+        let file = dir.join(tiltscan_protocol::corpus::CORPUS_FILE);
+        let old = "format = \"tiltscan-corpus\"\nversion = 1\ncreated_by = \"x\"\n";
+        for (text, want) in [
+            (old.to_owned(), "corpus"),
+            (format!("{old}name = \"  \"\n"), "corpus"),
+            (format!("{old}name = \"corpus_two\"\n"), "corpus_two"),
+            ("name = [".to_owned(), "corpus"),
+        ] {
+            std::fs::write(&file, &text).unwrap();
+            assert_eq!(corpus_name(&dir), want, "{text}");
+        }
+    }
 
     /// A `.partial` the listing found and the daemon has since closed is read as its `.scan`;
     /// a file gone without a closed one is an error naming the file listed.

@@ -702,11 +702,7 @@ fn run_data(
             }
         })
         .collect();
-    let corpus = prepared
-        .corpus
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| prepared.corpus.display().to_string());
+    let corpus = method::corpus_name(&prepared.corpus);
     Ok(RunData {
         corpus,
         classes: config.classes,

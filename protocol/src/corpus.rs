@@ -97,6 +97,11 @@ pub struct CorpusInfo {
     /// Free text, e.g. where and what was captured.
     #[serde(default)]
     pub description: String,
+    /// A short name for the corpus, for the titles of reports (`corpus_two`); empty, or absent
+    /// in descriptions written before it was recorded, for none: readers then name the corpus
+    /// by its folder.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub name: String,
     /// The scanner, as configured.
     pub scanner: ScannerInfo,
     /// The hinge.
@@ -136,6 +141,7 @@ impl CorpusInfo {
             version: CORPUS_VERSION,
             created_by: created_by.into(),
             description: String::new(),
+            name: String::new(),
             scanner,
             hinge,
             capture,
@@ -224,6 +230,14 @@ mod tests {
             CorpusInfo::from_toml(&other),
             Err(CorpusInfoError::Format(_))
         ));
+        // No name: none written, and a description without one (as before it was recorded)
+        // reads with an empty name. A name round-trips.
+        assert!(!text.contains("name ="), "{text}");
+        let mut named = info.clone();
+        named.name = "corpus_two".into();
+        let named_text = named.to_toml().expect("serialises");
+        assert!(named_text.contains("name = \"corpus_two\""), "{named_text}");
+        assert_eq!(CorpusInfo::from_toml(&named_text).expect("parses"), named);
         let newer = text.replace("version = 1", "version = 9");
         assert!(matches!(
             CorpusInfo::from_toml(&newer),

@@ -52,6 +52,8 @@ pub struct SimCaptureOptions {
     pub seed: u64,
     /// The corpus's description in `corpus.toml`.
     pub description: String,
+    /// The corpus's name in `corpus.toml` (the title of its reports); empty for none.
+    pub name: String,
 }
 
 impl Default for SimCaptureOptions {
@@ -64,6 +66,7 @@ impl Default for SimCaptureOptions {
             pitch_step_deg: 0.33,
             seed: 1,
             description: "simulated capture".to_owned(),
+            name: String::new(),
         }
     }
 }
@@ -242,6 +245,7 @@ async fn capture_world(
         capturer.options().calibration,
     );
     info.description.clone_from(&options.description);
+    info.name.clone_from(&options.name);
     let corpus = Corpus::open_or_create(corpus_dir, &info, StoreOptions::default())?;
     let (_stop_tx, mut stop) = watch::channel(false);
     let report = capturer

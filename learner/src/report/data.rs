@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 /// One run of the whole method on one corpus with one parameter set (`DIR/run.json`).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct RunData {
-    /// The corpus's name (its folder name, or what `corpus.toml` calls it).
+    /// The corpus's name: what its `corpus.toml` calls it (`name`), or its folder's name
+    /// ([`crate::method::corpus_name`]).
     pub corpus: String,
     /// The number of classes asked for (`--classes K`).
     pub classes: usize,

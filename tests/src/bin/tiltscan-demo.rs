@@ -181,6 +181,7 @@ fn capture(
     let options = SimCaptureOptions {
         seed: cli.seed,
         description,
+        name: corpus_name(cli, dir),
         ..SimCaptureOptions::default()
     };
     let start = Instant::now();
@@ -195,6 +196,19 @@ fn capture(
     // Written last, so an interrupted capture is never taken for a complete one.
     std::fs::write(&stamp, key).with_context(|| format!("cannot write {}", stamp.display()))?;
     Ok(())
+}
+
+/// The name the capture records in `corpus.toml`, which titles its reports (the folder is
+/// `OUT/corpus` whatever was captured): the thesis's corpus (`corpus_two`), or the name of the
+/// folder of `--worlds`.
+fn corpus_name(cli: &Cli, worlds: &Path) -> String {
+    match &cli.worlds {
+        Some(_) => worlds.file_name().map_or_else(
+            || worlds.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
+        None => cli.corpus.folder().to_owned(),
+    }
 }
 
 fn has_capture(corpus: &Path) -> bool {

@@ -38,7 +38,8 @@ fn demo_refuses_a_file_as_out_and_a_negative_seed_by_name() {
 /// and `--worlds` alone learns as many classes as its objects have: three scenes of corpus one
 /// (boxes and balloons) give K = 2, where the default corpus two made it 5. With stdout and
 /// stderr both closed (`| head` done reading) the demo still runs to its end, exit 0, and
-/// writes its report (a closed stdout was a panic, exit 101, at the first line).
+/// writes its report (a closed stdout was a panic, exit 101, at the first line), titled by the
+/// worlds' folder.
 #[test]
 fn demo_takes_its_classes_from_the_worlds_and_refuses_them_with_a_corpus() {
     let _cores = crate::real_time_blocking();
@@ -85,4 +86,10 @@ fn demo_takes_its_classes_from_the_worlds_and_refuses_them_with_a_corpus() {
     let run: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("run/run.json")).unwrap()).unwrap();
     assert_eq!(run["classes"], 2);
+    // Named by what it captured, not by its folder, `corpus` in every demo.
+    assert_eq!(run["corpus"], "worlds");
+    let info = std::fs::read_to_string(out.join("corpus/corpus.toml")).unwrap();
+    assert!(info.contains("name = \"worlds\""), "{info}");
+    let page = std::fs::read_to_string(out.join("report/report.html")).unwrap();
+    assert!(page.contains("tiltscan report — worlds"));
 }
