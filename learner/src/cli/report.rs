@@ -17,8 +17,9 @@ pub struct Args {
     /// with its line number; a last line cut off by a kill or a full disk is left out with a
     /// warning), with `sweep/sweep.json`, whose grid says how many runs the sweep has in all:
     /// the report of an unfinished one says "N of M runs". Of a sharded sweep only shard 1/N's
-    /// folder has the run (the default run): the folder of another shard is refused, naming
-    /// where the run is (shard 1's folder, or the merged one).
+    /// folder has the run (the default run): the report of another shard's folder is of its
+    /// sweep results alone (the sweep's figures and tables, no run's figures); one without
+    /// results yet is refused, naming where the run is (shard 1's folder, or the merged one).
     dir: PathBuf,
     /// Where to write the report [default: DIR/report]. Written again into the same folder,
     /// the report removes the figures and point clouds (NAME.svg, NAME.png, scene_NAME.ply)
@@ -49,7 +50,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             results.display()
         );
     }
-    let run_json = args.dir.join("run.json");
+    // What was read before the sweep's runs: the run, or of shard 2..N nothing (no run).
+    let run_and = if written.has_run {
+        format!("{} and ", args.dir.join("run.json").display())
+    } else {
+        outln!(
+            "{}: no run.json: of a sharded sweep only shard 1/N writes the default run, so this \
+             is a report of the shard's sweep results alone",
+            args.dir.display()
+        );
+        String::new()
+    };
     let (of, all) = match written.sweep_shard {
         Some(shard) => (
             format!("of shard {shard}'s"),
@@ -60,19 +71,13 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let runs = |m: usize| if m == 1 { "sweep run" } else { "sweep runs" };
     match (written.sweep_rows, written.sweep_grid_runs) {
         (Some(n), Some(m)) if n < m => outln!(
-            "read {} and {n} {of} {m} {}: the sweep is unfinished, so its figures and \
+            "read {run_and}{n} {of} {m} {}: the sweep is unfinished, so its figures and \
              statistics cover only the runs done (run the sweep again to resume it)",
-            run_json.display(),
             runs(m)
         ),
-        (Some(n), Some(m)) => outln!(
-            "read {} and {n} {of} {m} {} ({all})",
-            run_json.display(),
-            runs(m)
-        ),
+        (Some(n), Some(m)) => outln!("read {run_and}{n} {of} {m} {} ({all})", runs(m)),
         (Some(n), None) => outln!(
-            "read {} and {} (no sweep/sweep.json: the size of the grid is unknown)",
-            run_json.display(),
+            "read {run_and}{} (no sweep/sweep.json: the size of the grid is unknown)",
             plural(n, "sweep run", "sweep runs")
         ),
         (None, _) => outln!(

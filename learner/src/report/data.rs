@@ -211,7 +211,10 @@ pub struct SweepRow {
     pub seconds: f64,
 }
 
-/// The headline numbers, written as `summary.json` beside `report.html`.
+/// The headline numbers, written as `summary.json` beside `report.html`. Of the folder of
+/// shard 2..N of a sweep, which has no run, the run's numbers are `null` (`lda_accuracy`,
+/// `intra`, `inter`, `ratio`, `settings`) and `hclust_accuracy` is empty, and `corpus`,
+/// `segments` and `classes` are the sweep's (`sweep/sweep.json`).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
 pub struct Summary {
     /// The corpus's name.
@@ -220,9 +223,12 @@ pub struct Summary {
     pub segments: usize,
     /// The number of classes asked for.
     pub classes: usize,
-    /// LDA's accuracy (0..1); `None` without ground truth.
+    /// LDA's accuracy (0..1); `None` without ground truth or without a run.
+    #[serde(default)]
     pub lda_accuracy: Option<f64>,
-    /// The baseline's accuracy per linkage (0..1); each `None` without ground truth.
+    /// The baseline's accuracy per linkage (0..1); each `None` without ground truth; empty
+    /// without a run.
+    #[serde(default)]
     pub hclust_accuracy: BTreeMap<String, Option<f64>>,
     /// Every score of each method (`lda` and the linkage names: accuracy, purity, ARI, NMI);
     /// empty without ground truth, and for runs written before they were recorded.
@@ -234,8 +240,9 @@ pub struct Summary {
     pub inter: Option<f64>,
     /// `inter / intra`; `None` without ground truth.
     pub ratio: Option<f64>,
-    /// The run's parameters.
-    pub settings: RunSettings,
+    /// The run's parameters; `None` without a run.
+    #[serde(default)]
+    pub settings: Option<RunSettings>,
     /// The sweep's runs read (rows of `sweep/results.jsonl`); `None` when there is no sweep.
     #[serde(default)]
     pub sweep_runs: Option<usize>,

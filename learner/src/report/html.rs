@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use super::Inputs;
-use super::data::{DamagedScene, Summary, SweepRow, SweepStats};
+use super::data::{DamagedScene, RunData, Summary, SweepRow, SweepStats};
 use super::figures::Figure;
 use super::stats;
 use super::svg::escape;
@@ -41,13 +41,13 @@ fn figure(out: &mut String, f: &Figure, cloud: bool) {
     );
 }
 
-fn headline(out: &mut String, s: &Summary) {
-    let st = &s.settings;
+fn headline(out: &mut String, s: &Summary, run: &RunData) {
+    let st = &run.settings;
     out.push_str("<h2>Headline numbers</h2>\n<table>\n");
     let rows: Vec<(String, String)> = vec![
         ("corpus".into(), escape(&s.corpus)),
-        ("segments".into(), s.segments.to_string()),
-        ("classes asked for".into(), s.classes.to_string()),
+        ("segments".into(), run.segments.len().to_string()),
+        ("classes asked for".into(), run.classes.to_string()),
         ("spin-image type".into(), st.kind.to_string()),
         ("support distance".into(), format!("{} m", st.support)),
         ("raster".into(), format!("{0}×{0}", st.raster)),
@@ -119,8 +119,8 @@ fn damaged(out: &mut String, scenes: &[DamagedScene]) {
     out.push_str("</ul>\n");
 }
 
-fn confusion(out: &mut String, inputs: &Inputs) {
-    let (labels, table) = stats::confusion(&inputs.run);
+fn confusion(out: &mut String, run: &RunData) {
+    let (labels, table) = stats::confusion(run);
     out.push_str("<h2>LDA topics against true classes</h2>\n");
     if labels.is_empty() {
         out.push_str("<p class=\"note\">No segment has a true class.</p>\n");
@@ -324,18 +324,35 @@ pub fn page(
     scenes: &[Figure],
 ) -> String {
     let mut out = String::new();
-    let title = format!("tiltscan report — {}", escape(&inputs.run.corpus));
+    let title = format!("tiltscan report — {}", escape(&inputs.corpus));
     let _ = write!(
         out,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
          <title>{title}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>{title}</h1>\n"
     );
-    headline(&mut out, summary);
-    damaged(&mut out, &inputs.run.damaged_scenes);
-    confusion(&mut out, inputs);
-    out.push_str("<h2>Similarity and topics</h2>\n");
-    for f in main {
-        figure(&mut out, f, false);
+    match &inputs.run {
+        Some(run) => {
+            headline(&mut out, summary, run);
+            damaged(&mut out, &run.damaged_scenes);
+            confusion(&mut out, run);
+            out.push_str("<h2>Similarity and topics</h2>\n");
+            for f in main {
+                figure(&mut out, f, false);
+            }
+        }
+        None => {
+            let shard = inputs.grid.and_then(|g| g.shard);
+            let _ = writeln!(
+                out,
+                "<p class=\"note\">This folder holds {} of a sweep and no run.json: of a \
+                 sharded sweep only shard 1/N writes the default run. So this report is of \
+                 the sweep's results alone, without the headline numbers, the confusion of \
+                 topics and classes, and the similarity, topic and scene figures of a run; \
+                 shard 1's folder has them, and so has the whole sweep once every shard is \
+                 done (<code>tiltscan-learn sweep merge --out DIR SHARD_DIRS...</code>).</p>",
+                shard.map_or_else(|| "a shard".to_string(), |s| format!("shard {s}"))
+            );
+        }
     }
     out.push_str("<h2>Parameter sweep</h2>\n");
     match (sweep, inputs.sweep.as_deref()) {
@@ -373,31 +390,34 @@ pub fn page(
             );
         }
     }
-    out.push_str("<h2>Scenes by topic</h2>\n");
-    if scenes.is_empty() {
-        out.push_str("<p class=\"note\">The run has no scene points.</p>\n");
-    } else {
-        out.push_str(
-            "<p>Each scene is also a labelled point cloud, scene_NAME.ply (binary PLY with \
-             <code>label</code> = topic, -1 for background, and these colours), which \
-             CloudCompare, MeshLab and Open3D open.</p>\n",
-        );
-        out.push_str("<div class=\"scenes\">\n");
-        for f in scenes {
-            figure(&mut out, f, true);
+    // Without a run there are no scenes, as said above.
+    if inputs.run.is_some() {
+        out.push_str("<h2>Scenes by topic</h2>\n");
+        if scenes.is_empty() {
+            out.push_str("<p class=\"note\">The run has no scene points.</p>\n");
+        } else {
+            out.push_str(
+                "<p>Each scene is also a labelled point cloud, scene_NAME.ply (binary PLY with \
+                 <code>label</code> = topic, -1 for background, and these colours), which \
+                 CloudCompare, MeshLab and Open3D open.</p>\n",
+            );
+            out.push_str("<div class=\"scenes\">\n");
+            for f in scenes {
+                figure(&mut out, f, true);
+            }
+            out.push_str("</div>\n");
         }
-        out.push_str("</div>\n");
     }
+    let read = match (inputs.run.is_some(), inputs.sweep.is_some()) {
+        (true, true) => "the run folder's run.json and sweep/results.jsonl",
+        (true, false) => "the run folder's run.json",
+        (false, _) => "the shard folder's sweep/results.jsonl",
+    };
     let _ = write!(
         out,
-        "<p class=\"note\">Read from the run folder's run.json{}. Every figure is also a \
-         file of its own beside this page: NAME.svg and NAME.png; the numbers are in \
-         summary.json.</p>\n</body>\n</html>\n",
-        if inputs.sweep.is_some() {
-            " and sweep/results.jsonl"
-        } else {
-            ""
-        }
+        "<p class=\"note\">Read from {read}. Every figure is also a file of its own beside \
+         this page: NAME.svg and NAME.png; the numbers are in summary.json.</p>\n</body>\n\
+         </html>\n"
     );
     out
 }

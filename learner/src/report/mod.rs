@@ -2,7 +2,8 @@
 //! self-contained `report.html` with SVG figures, PNG copies and a `summary.json`.
 //!
 //! Three steps, each usable alone: [`load`] reads and checks
-//! `DIR/run.json` and, when present, `DIR/sweep/results.jsonl`;
+//! `DIR/run.json` and, when present, `DIR/sweep/results.jsonl` (of the folder of shard 2..N of
+//! a sweep, which has no `run.json`, the sweep alone);
 //! [`render`] draws everything in memory;
 //! [`Rendered::save`] writes it.
 //! [`write()`] does all three. The same input gives the same bytes: maps
@@ -49,14 +50,15 @@ pub enum ReportError {
         /// The cause.
         source: io::Error,
     },
-    /// The folder holds shard I/N (I > 1) of a sweep and no `run.json`: of a sharded sweep only
-    /// shard 1/N writes the default run the report draws
-    /// ([`crate::sweep::writes_default_run`]).
+    /// The folder holds shard I/N (I > 1) of a sweep, no `run.json` (of a sharded sweep only
+    /// shard 1/N writes the default run, [`crate::sweep::writes_default_run`]) and no results
+    /// yet: nothing to report. (With results, the report is of the sweep alone.)
     #[error(
-        "{}: no run.json: this folder holds shard {shard} of a sweep, and of a sharded sweep \
-         only shard 1/{} writes the default run whose figures the report draws; report shard \
-         1/{}'s folder, or the whole sweep once every shard is done (tiltscan-learn sweep merge \
-         --out DIR SHARD_DIRS..., which writes DIR/report)",
+        "{}: no run.json and no sweep/results.jsonl: this folder holds shard {shard} of a \
+         sweep that has no results yet, and of a sharded sweep only shard 1/{} writes the \
+         default run; report it once the shard has results, shard 1/{}'s folder, or the whole \
+         sweep once every shard is done (tiltscan-learn sweep merge --out DIR SHARD_DIRS..., \
+         which writes DIR/report)",
         dir.display(),
         shard.count,
         shard.count
@@ -132,13 +134,22 @@ pub enum ReportError {
     },
 }
 
-/// A run and, when there is one, its sweep, read from a run folder.
+/// A run and, when there is one, its sweep, read from a run folder; or of the folder of shard
+/// 2..N of a sweep, which has no run, the sweep alone.
 #[derive(Debug, Clone)]
 pub struct Inputs {
-    /// The run.
-    pub run: RunData,
-    /// Where the run came from.
+    /// The run; `None` in the folder of shard 2..N of a sweep (only shard 1/N writes the
+    /// default run), whose report is of the sweep alone.
+    pub run: Option<RunData>,
+    /// Where the run came from (or would have).
     pub run_path: PathBuf,
+    /// The corpus's name: the run's ([`RunData::corpus`]), or without a run that of the corpus
+    /// `sweep/sweep.json` names ([`crate::method::corpus_name`] of its path).
+    pub corpus: String,
+    /// The segments (documents): the run's, or without a run the sweep's (`sweep/sweep.json`).
+    pub segments: usize,
+    /// The classes asked for: the run's, or without a run the sweep's.
+    pub classes: usize,
     /// The sweep's rows, in grid order ([`crate::sweep::sort_rows`]); `None` when the file is
     /// absent.
     pub sweep: Option<Vec<SweepRow>>,
@@ -167,42 +178,57 @@ pub struct SweepGrid {
 /// is a run of the grid.
 ///
 /// A folder of shard 2..N of a sweep has no `run.json` (only shard 1 writes the default run):
+/// its inputs are the sweep alone (`run` is `None`), and without results either
 /// [`ReportError::ShardWithoutRun`] says so, and where the run is.
 pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
     let run_path = dir.join("run.json");
-    let text = match std::fs::read_to_string(&run_path) {
-        Ok(text) => text,
-        Err(source) => {
-            if source.kind() == io::ErrorKind::NotFound
-                && let Some(shard) = shard_without_run(dir)
-            {
-                return Err(ReportError::ShardWithoutRun {
-                    dir: dir.to_path_buf(),
-                    shard,
+    // The run, or of the folder of shard 2..N (no run.json) the shard and its sweep.json.
+    enum Source {
+        Run(Box<RunData>),
+        Shard(crate::sweep::Shard, Box<crate::sweep::SweepSpec>),
+    }
+    let source = match std::fs::read_to_string(&run_path) {
+        Ok(text) => {
+            let run: RunData =
+                serde_json::from_str(&text).map_err(|source| ReportError::RunJson {
+                    path: run_path.clone(),
+                    source,
+                })?;
+            check_run(&run, &run_path)?;
+            Source::Run(Box::new(run))
+        }
+        Err(source) => match shard_without_run(dir) {
+            Some((shard, spec)) if source.kind() == io::ErrorKind::NotFound => {
+                Source::Shard(shard, Box::new(spec))
+            }
+            _ => {
+                return Err(ReportError::Read {
+                    path: run_path,
+                    source,
                 });
             }
-            return Err(ReportError::Read {
-                path: run_path,
-                source,
-            });
-        }
+        },
     };
-    let run: RunData = serde_json::from_str(&text).map_err(|source| ReportError::RunJson {
-        path: run_path.clone(),
-        source,
-    })?;
-    check_run(&run, &run_path)?;
     let sweep_dir = dir.join(crate::sweep::SWEEP_DIR);
     let sweep_path = sweep_dir.join(crate::sweep::RESULTS_FILE);
     let Some(text) = read_if_there(&sweep_path)? else {
-        return Ok(Inputs {
-            run,
-            run_path,
-            sweep: None,
-            sweep_path,
-            grid: None,
-            dropped_line: None,
-        });
+        return match source {
+            Source::Shard(shard, _) => Err(ReportError::ShardWithoutRun {
+                dir: dir.to_path_buf(),
+                shard,
+            }),
+            Source::Run(run) => Ok(Inputs {
+                corpus: run.corpus.clone(),
+                segments: run.segments.len(),
+                classes: run.classes,
+                run: Some(*run),
+                run_path,
+                sweep: None,
+                sweep_path,
+                grid: None,
+                dropped_line: None,
+            }),
+        };
     };
     let spec_path = sweep_dir.join(crate::sweep::SPEC_FILE);
     let spec = match read_if_there(&spec_path)? {
@@ -223,9 +249,24 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
     // otherwise depend on that order, and a merged sweep's report differ from the unsharded
     // one's.
     crate::sweep::sort_rows(&mut sweep);
+    let (run, corpus, segments, classes) = match source {
+        Source::Run(run) => {
+            let (corpus, segments, classes) = (run.corpus.clone(), run.segments.len(), run.classes);
+            (Some(*run), corpus, segments, classes)
+        }
+        Source::Shard(_, spec) => (
+            None,
+            crate::method::corpus_name(Path::new(&spec.corpus)),
+            spec.segments,
+            spec.classes,
+        ),
+    };
     Ok(Inputs {
         run,
         run_path,
+        corpus,
+        segments,
+        classes,
         sweep: Some(sweep),
         sweep_path,
         grid: spec.map(|s| SweepGrid {
@@ -237,9 +278,9 @@ pub fn load(dir: &Path) -> Result<Inputs, ReportError> {
 }
 
 /// The shard `dir` holds when it is one of 2..N of a sweep (by its `sweep/sweep.json`), which
-/// writes no default run; `None` otherwise, or when that file is missing or unreadable (the
-/// report then says that `run.json` is missing).
-fn shard_without_run(dir: &Path) -> Option<crate::sweep::Shard> {
+/// writes no default run, and its `sweep.json`; `None` otherwise, or
+/// when that file is missing or unreadable (the report then says that `run.json` is missing).
+fn shard_without_run(dir: &Path) -> Option<(crate::sweep::Shard, crate::sweep::SweepSpec)> {
     let spec_path = dir
         .join(crate::sweep::SWEEP_DIR)
         .join(crate::sweep::SPEC_FILE);
@@ -247,6 +288,7 @@ fn shard_without_run(dir: &Path) -> Option<crate::sweep::Shard> {
     let spec: crate::sweep::SweepSpec = serde_json::from_str(&text).ok()?;
     spec.shard
         .filter(|s| !crate::sweep::writes_default_run(Some(*s)))
+        .map(|s| (s, spec))
 }
 
 /// The text of `path`; `None` when there is no such file.
@@ -476,39 +518,40 @@ impl<'a> RowCheck<'a> {
     }
 }
 
-/// The headline numbers of a run (and its sweep).
+/// The headline numbers of a run (and its sweep); of a sweep alone (no run), the run's are
+/// `None` (and `hclust_accuracy` empty).
 pub fn summary(inputs: &Inputs) -> Summary {
-    let run = &inputs.run;
+    let run = inputs.run.as_ref();
     let by_setting = inputs.sweep.as_deref().map(stats::lda_by_setting);
-    let mut hclust: BTreeMap<String, Option<f64>> = ["single", "average", "complete"]
-        .iter()
-        .map(|l| ((*l).to_string(), None))
-        .collect();
-    for s in &run.segments {
-        for l in s.hclust.keys() {
-            hclust.entry(l.clone()).or_insert(None);
+    let mut hclust: BTreeMap<String, Option<f64>> = BTreeMap::new();
+    if let Some(run) = run {
+        for l in ["single", "average", "complete"] {
+            hclust.insert(l.to_string(), None);
+        }
+        for s in &run.segments {
+            for l in s.hclust.keys() {
+                hclust.entry(l.clone()).or_insert(None);
+            }
+        }
+        if let Some(acc) = &run.accuracy {
+            for (l, a) in &acc.hclust {
+                hclust.insert(l.clone(), Some(*a));
+            }
         }
     }
-    if let Some(acc) = &run.accuracy {
-        for (l, a) in &acc.hclust {
-            hclust.insert(l.clone(), Some(*a));
-        }
-    }
+    let accuracy = run.and_then(|r| r.accuracy.as_ref());
+    let class_similarity = run.and_then(|r| r.class_similarity);
     Summary {
-        corpus: run.corpus.clone(),
-        segments: run.segments.len(),
-        classes: run.classes,
-        lda_accuracy: run.accuracy.as_ref().map(|a| a.lda),
+        corpus: inputs.corpus.clone(),
+        segments: inputs.segments,
+        classes: inputs.classes,
+        lda_accuracy: accuracy.map(|a| a.lda),
         hclust_accuracy: hclust,
-        scores: run
-            .accuracy
-            .as_ref()
-            .map(|a| a.scores.clone())
-            .unwrap_or_default(),
-        intra: run.class_similarity.map(|c| c.intra),
-        inter: run.class_similarity.map(|c| c.inter),
-        ratio: run.class_similarity.map(|c| c.ratio),
-        settings: run.settings.clone(),
+        scores: accuracy.map(|a| a.scores.clone()).unwrap_or_default(),
+        intra: class_similarity.map(|c| c.intra),
+        inter: class_similarity.map(|c| c.inter),
+        ratio: class_similarity.map(|c| c.ratio),
+        settings: run.map(|r| r.settings.clone()),
         sweep_runs: inputs.sweep.as_ref().map(Vec::len),
         sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),
         sweep: inputs.sweep.as_deref().map(stats::sweep_stats),
@@ -541,6 +584,8 @@ pub struct RenderedFigure {
 /// A whole report in memory.
 #[derive(Debug, Clone)]
 pub struct Rendered {
+    /// Whether it is of a run (and its sweep); `false` for the sweep alone of a shard 2..N.
+    pub has_run: bool,
     /// `report.html`.
     pub html: String,
     /// `summary.json`.
@@ -625,19 +670,26 @@ fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
 
 /// Draws every figure, rasterises it and builds the HTML page and the summary.
 pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
-    let run = &inputs.run;
-    let main = vec![figures::similarity(run), figures::topics(run)];
+    let run = inputs.run.as_ref();
+    let main: Vec<Figure> = run
+        .map(|run| vec![figures::similarity(run), figures::topics(run)])
+        .unwrap_or_default();
     let mut summary = summary(inputs);
     let sweep = inputs
         .sweep
         .as_deref()
         .map(|rows| sweep_figures(rows, summary.sweep_grid_runs));
     let mut taken = Vec::new();
+    let no_scenes: &[data::ScenePoints] = &[];
+    let run_scenes = run.map_or(no_scenes, |r| r.scenes.as_slice());
     let scenes: Vec<Figure> = run
-        .scenes
-        .iter()
-        .map(|sc| figures::scene(run, sc, figures::scene_name(&sc.scene, &mut taken)))
-        .collect();
+        .map(|run| {
+            run.scenes
+                .iter()
+                .map(|sc| figures::scene(run, sc, figures::scene_name(&sc.scene, &mut taken)))
+                .collect()
+        })
+        .unwrap_or_default();
     let mut fontdb = usvg::fontdb::Database::new();
     fontdb.load_font_data(FONT.to_vec());
     let options = usvg::Options {
@@ -661,15 +713,17 @@ pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
         .par_iter()
         .map(|f| rasterise(f, &options))
         .collect::<Result<_, _>>()?;
-    let palette = stats::topic_classes(run).palette;
-    let clouds = run
-        .scenes
+    let palette = run
+        .map(|r| stats::topic_classes(r).palette)
+        .unwrap_or_default();
+    let clouds = run_scenes
         .par_iter()
         .zip(scenes.par_iter())
         .map(|(sc, fig)| Ok((fig.name.clone(), scene_ply(sc, &palette)?)))
         .collect::<Result<_, ReportError>>()?;
     let html = html::page(inputs, &summary, &main, sweep.as_deref(), &scenes);
     Ok(Rendered {
+        has_run: run.is_some(),
         html,
         summary_json,
         figures: rendered,
@@ -713,6 +767,9 @@ fn rasterise(figure: &Figure, options: &usvg::Options<'_>) -> Result<RenderedFig
 /// What a report wrote, and where.
 #[derive(Debug, Clone)]
 pub struct Written {
+    /// Whether it is of a run (and its sweep); `false` for the sweep alone of a shard 2..N,
+    /// which has no `run.json`.
+    pub has_run: bool,
     /// The report folder.
     pub dir: PathBuf,
     /// `report.html`.
@@ -826,6 +883,7 @@ impl Rendered {
         let summary = write(out.join("summary.json"), self.summary_json.as_bytes())?;
         let html = write(out.join("report.html"), self.html.as_bytes())?;
         Ok(Written {
+            has_run: self.has_run,
             dir: out.to_path_buf(),
             html,
             summary,

@@ -860,18 +860,20 @@ fn a_sweep_stopped_mid_line_is_reported_without_that_line() {
 }
 
 /// Of a sharded sweep only shard 1/N writes the default run: the report of another shard's
-/// folder (no run.json) says so and where the run is, through the library and the command,
-/// and writes nothing; a folder of shard 1 (or of no sweep) without run.json is named as
+/// folder (no run.json) is of its sweep results alone, through the library and the command:
+/// the sweep's figures and tables, none of a run, and a summary.json with the sweep's corpus,
+/// segments and classes and no run's numbers. Without results yet it says so and where the run
+/// is, and writes nothing; a folder of shard 1 (or of no sweep) without run.json is named as
 /// missing its run.json.
 #[test]
-fn a_shard_folder_without_the_default_run_says_where_the_run_is() {
+fn a_shard_folder_without_the_default_run_reports_its_sweep_alone() {
     let tmp = tempfile::tempdir().unwrap();
     let rows = synthetic_sweep(4);
     let dir = tmp.path().join("shard-2");
     std::fs::create_dir_all(dir.join("sweep")).unwrap();
     let sets = synthetic_spec(None).grid.feature_sets();
     let shard = Shard { index: 2, count: 3 };
-    let text: String = rows
+    let mine: Vec<&SweepRow> = rows
         .iter()
         .filter(|r| {
             sets.iter()
@@ -883,21 +885,22 @@ fn a_shard_folder_without_the_default_run_says_where_the_run_is() {
                 })
                 .is_some_and(|i| shard.takes(i))
         })
-        .map(|r| serde_json::to_string(r).unwrap() + "\n")
         .collect();
-    assert!(!text.is_empty());
-    std::fs::write(dir.join("sweep/results.jsonl"), text).unwrap();
+    assert!(!mine.is_empty());
     write_spec(&dir, &synthetic_spec(Some(shard)));
+
+    // No results yet: nothing to report.
     let e = error_of(&dir);
     assert!(
         matches!(e, ReportError::ShardWithoutRun { shard: s, .. } if s == shard),
         "{e:?}"
     );
     let message = format!(
-        "{}: no run.json: this folder holds shard 2/3 of a sweep, and of a sharded sweep only \
-         shard 1/3 writes the default run whose figures the report draws; report shard 1/3's \
-         folder, or the whole sweep once every shard is done (tiltscan-learn sweep merge --out \
-         DIR SHARD_DIRS..., which writes DIR/report)",
+        "{}: no run.json and no sweep/results.jsonl: this folder holds shard 2/3 of a sweep \
+         that has no results yet, and of a sharded sweep only shard 1/3 writes the default run; \
+         report it once the shard has results, shard 1/3's folder, or the whole sweep once \
+         every shard is done (tiltscan-learn sweep merge --out DIR SHARD_DIRS..., which writes \
+         DIR/report)",
         dir.display()
     );
     assert_eq!(e.to_string(), message);
@@ -907,7 +910,75 @@ fn a_shard_folder_without_the_default_run_says_where_the_run_is() {
         String::from_utf8_lossy(&out.stderr).trim_end(),
         format!("tiltscan-learn: {message}")
     );
-    assert!(!dir.join("report").exists() && !dir.join("r").exists());
+    assert!(!dir.join("report").exists());
+
+    // With results: a report of the sweep alone.
+    let text: String = mine
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap() + "\n")
+        .collect();
+    std::fs::write(dir.join("sweep/results.jsonl"), text).unwrap();
+    let inputs = report::load(&dir).unwrap();
+    assert!(inputs.run.is_none());
+    assert_eq!(
+        (inputs.corpus.as_str(), inputs.segments, inputs.classes),
+        ("synthetic", 20, 3)
+    );
+    let written = report::write(&dir, &dir.join("r")).unwrap();
+    assert!(!written.has_run);
+    assert!(written.clouds.is_empty());
+    let names: Vec<String> = written
+        .figures
+        .iter()
+        .map(|(svg, _)| svg.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.contains(&"accuracy_histograms.svg".to_string()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"class_similarity.svg".to_string()),
+        "{names:?}"
+    );
+    for run_figure in ["similarity.svg", "topics.svg"] {
+        assert!(!names.contains(&run_figure.to_string()), "{names:?}");
+    }
+    assert!(names.iter().all(|n| !n.starts_with("scene_")), "{names:?}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("r/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["corpus"], "synthetic");
+    assert_eq!(summary["segments"], 20);
+    assert_eq!(summary["classes"], 3);
+    assert_eq!(summary["lda_accuracy"], serde_json::Value::Null);
+    assert_eq!(summary["settings"], serde_json::Value::Null);
+    assert_eq!(summary["hclust_accuracy"], serde_json::json!({}));
+    assert_eq!(summary["sweep_runs"], mine.len());
+    // It reads back as a summary.
+    let _: report::data::Summary = serde_json::from_value(summary.clone()).expect("a summary");
+    let page = std::fs::read_to_string(dir.join("r/report.html")).unwrap();
+    assert!(page.contains("This folder holds shard 2/3 of a sweep and no run.json"));
+    assert!(!page.contains("Headline numbers") && !page.contains("Scenes by topic"));
+    assert!(page.contains("Parameter sweep"));
+    let out = learn(&["report".as_ref(), dir.as_os_str()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains(&format!(
+            "{}: no run.json: of a sharded sweep only shard 1/N writes the default run, so \
+             this is a report of the shard's sweep results alone",
+            dir.display()
+        )),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("read {} of shard 2/3's ", mine.len())),
+        "{stdout}"
+    );
+    assert!(dir.join("report/report.html").is_file());
 
     // Shard 1 writes the run: without it, its folder is missing its run.json.
     write_spec(&dir, &synthetic_spec(Some(Shard { index: 1, count: 3 })));
@@ -924,6 +995,29 @@ fn a_shard_folder_without_the_default_run_says_where_the_run_is() {
     .unwrap();
     let inputs = report::load(&dir).unwrap();
     assert_eq!(inputs.grid.and_then(|g| g.shard), Some(shard));
+    assert!(inputs.run.is_some());
+}
+
+/// A summary.json written before the run's fields could be absent reads (every field was
+/// there, `settings` an object), and one of a sweep alone, with `settings` null, too.
+#[test]
+fn summaries_with_and_without_a_run_read_back() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_inputs(tmp.path(), &synthetic_run(2, 5, true), None);
+    report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    let text = std::fs::read_to_string(tmp.path().join("r/summary.json")).unwrap();
+    let summary: report::data::Summary = serde_json::from_str(&text).unwrap();
+    assert_eq!(summary.settings.as_ref().map(|s| s.kind), Some(2));
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for field in [
+        "corpus",
+        "segments",
+        "lda_accuracy",
+        "hclust_accuracy",
+        "settings",
+    ] {
+        assert!(!json[field].is_null(), "{field}: {text}");
+    }
 }
 
 #[test]

@@ -604,8 +604,8 @@ fn names(dir: &Path) -> Vec<String> {
 }
 
 /// `tiltscan-learn sweep --shard I/N` writes the default run once per sweep: shard 1 writes it,
-/// shards 2..N leave no run.json, model or labelled PLY files (a report of their folder says
-/// where the run is), and `sweep merge` copies shard 1's, so the merged folder has the results
+/// shards 2..N leave no run.json, model or labelled PLY files (a report of their folder is of
+/// their sweep results alone, and says so), and `sweep merge` copies shard 1's, so the merged folder has the results
 /// and the run of the unsharded sweep. A merge with no run in any shard folder is refused
 /// before writing, naming the command that writes it; shard 1 run again writes it (its runs
 /// are done) and the merge goes through.
@@ -654,15 +654,23 @@ fn only_shard_1_writes_the_default_run_and_the_merge_equals_the_unsharded_sweep(
     for dir in &shards[1..] {
         // The sweep's folder and the run lock's (empty) file: no run, model or PLY files.
         assert_eq!(names(dir), ["run.lock", "sweep"], "{}", dir.display());
-        // The report of the folder says where the run is.
-        let o = crate::learn::learn(&["report".as_ref(), dir.as_os_str()]);
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{err}");
+        // The report of the folder is of its sweep alone, and says so.
+        let out = dir.with_extension("report");
+        let o = crate::learn::learn(&[
+            "report".as_ref(),
+            dir.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        let said = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert!(
-            err.contains("no run.json: this folder holds shard ")
-                && err.contains("only shard 1/3 writes the default run"),
-            "{err}"
+            said.contains("no run.json: of a sharded sweep only shard 1/N writes the default run")
+                && said.contains("report of the shard's sweep results alone"),
+            "{said}"
         );
+        assert!(out.join("accuracy_histograms.png").is_file());
+        assert!(!out.join("similarity.png").exists());
     }
 
     let merged = tmp.path().join("merged");
