@@ -998,10 +998,11 @@ fn a_shard_folder_without_the_default_run_reports_its_sweep_alone() {
     assert!(inputs.run.is_some());
 }
 
-/// A summary.json written before the run's fields could be absent reads (every field was
-/// there, `settings` an object), and one of a sweep alone, with `settings` null, too.
+/// With a run every field of summary.json is there, `settings` an object, as before they
+/// could be absent, and it reads back (one of a sweep alone reads back too: see
+/// `a_shard_folder_without_the_default_run_reports_its_sweep_alone`).
 #[test]
-fn summaries_with_and_without_a_run_read_back() {
+fn a_summary_with_a_run_has_every_field_and_reads_back() {
     let tmp = tempfile::tempdir().unwrap();
     write_inputs(tmp.path(), &synthetic_run(2, 5, true), None);
     report::write(tmp.path(), &tmp.path().join("r")).unwrap();
