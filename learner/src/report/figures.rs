@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use super::data::{RunData, ScenePoints, SettingAccuracy, SweepRow};
 use super::stats::{self, Group};
 use super::svg::{
-    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_top, rect_path,
-    tick_label, ticks, viridis, viridis_dark,
+    Anchor, Axes, BACKGROUND, Scale, Svg, category, colour_bar, legend, nice_above, nice_top,
+    rect_path, tick_label, ticks, viridis, viridis_dark,
 };
 
 /// One figure: its file name (without extension), caption and drawing.
@@ -196,9 +196,15 @@ pub fn topics(run: &RunData) -> Figure {
     let gap = bar.max(6.0);
     let plot_w = bar * order.len() as f64 + gap * groups.len().saturating_sub(1) as f64;
     let (left, top, plot_h): (f64, f64, f64) = (60.0, 50.0, 240.0);
+    let classes = stats::topic_classes(run);
     let legend_rows = topics.min(30);
     let entries: Vec<(String, String)> = (0..legend_rows)
-        .map(|t| (category(t).to_string(), topic_label(run, t)))
+        .map(|t| {
+            (
+                topic_colour(&classes, t).to_string(),
+                topic_label(&classes, t),
+            )
+        })
         .collect();
     let legend_w = entries
         .iter()
@@ -240,7 +246,13 @@ pub fn topics(run: &RunData) -> Figure {
         for (t, &share) in run.segments[i].theta.iter().enumerate() {
             let share = share.max(0.0);
             let (y0, y1) = (ys.at(acc), ys.at((acc + share).min(1.0)));
-            svg.rect(x, y1, (bar - 0.5).max(1.0), y0 - y1, category(t));
+            svg.rect(
+                x,
+                y1,
+                (bar - 0.5).max(1.0),
+                y0 - y1,
+                topic_colour(&classes, t),
+            );
             acc = (acc + share).min(1.0);
         }
     }
@@ -261,8 +273,9 @@ pub fn topics(run: &RunData) -> Figure {
         caption: match grouping {
             stats::Grouping::ByClass => format!(
                 "The topic distribution θ of every segment, one stacked bar each, grouped by \
-                 true class; one colour per topic (thesis figure A.1). A class learned well is \
-                 one colour across its group. {}.",
+                 true class; each topic in the colour of the class it is matched to, as for \
+                 the accuracy, so a class has the same colour in every run and figure (thesis \
+                 figure A.1). A class learned well is one colour across its group. {}.",
                 settings_line(run)
             ),
             stats::Grouping::ByTopic => format!(
@@ -318,9 +331,11 @@ fn scene_view(
 
 /// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
 /// right, z up), framed on its segments (down to the floor, spare rows above), each point
-/// coloured by its topic (named by the class most of the topic's segments have, with truth),
+/// coloured by its topic (named and coloured by the class it is matched to, with truth:
+/// [`stats::TopicClasses`]),
 /// background grey; the nearest point (smallest x) wins each cell.
 pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
+    let classes = stats::topic_classes(run);
     let (left, top) = (10.0, 34.0);
     let (plot_w, plot_h) = (
         SCENE_COLS as f64 * SCENE_CELL,
@@ -413,7 +428,7 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
             }
         }
         for (t, d) in &paths {
-            let fill = t.map_or(BACKGROUND, |t| category(usize::from(t)));
+            let fill = t.map_or(BACKGROUND, |t| topic_colour(&classes, usize::from(t)));
             svg.path(d, fill);
         }
         used = paths.keys().copied().collect();
@@ -438,8 +453,8 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         .iter()
         .map(|t| match t {
             Some(t) => (
-                category(usize::from(*t)).to_string(),
-                topic_label(run, usize::from(*t)),
+                topic_colour(&classes, usize::from(*t)).to_string(),
+                topic_label(&classes, usize::from(*t)),
             ),
             None => (BACKGROUND.to_string(), "background".to_string()),
         })
@@ -462,27 +477,22 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
     }
 }
 
-/// The true class most of the segments of `topic` have, when the run has truth.
-/// A topic's name in a legend: `topic 3: chair`, named by [`topic_class`], or `topic 3` without
-/// truth.
-fn topic_label(run: &RunData, topic: usize) -> String {
-    match topic_class(run, topic) {
-        Some(class) => format!("topic {topic}: {class}"),
-        None => format!("topic {topic}"),
+/// A topic's name in a legend: `topic 3: chair` for the class it is matched to
+/// ([`stats::TopicClasses`]), `topic 5 (unmatched: mostly chair)` for a topic left over when
+/// there are more topics than classes, `topic 3` without truth.
+fn topic_label(classes: &stats::TopicClasses, topic: usize) -> String {
+    let at = |v: &[Option<String>]| v.get(topic).cloned().flatten();
+    match (at(&classes.matched), at(&classes.majority)) {
+        (Some(class), _) => format!("topic {topic}: {class}"),
+        (None, Some(class)) => format!("topic {topic} (unmatched: mostly {class})"),
+        (None, None) => format!("topic {topic}"),
     }
 }
 
-fn topic_class(run: &RunData, topic: usize) -> Option<&str> {
-    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
-    for s in run.segments.iter().filter(|s| s.lda == topic) {
-        if let Some(t) = s.truth.as_deref() {
-            *counts.entry(t).or_default() += 1;
-        }
-    }
-    counts
-        .into_iter()
-        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(a.0)))
-        .map(|(class, _)| class)
+/// A topic's colour: that of its class where the run has truth, so that a class keeps its
+/// colour from run to run ([`stats::TopicClasses::palette`]).
+pub fn topic_colour(classes: &stats::TopicClasses, topic: usize) -> &'static str {
+    category(classes.palette.get(topic).copied().unwrap_or(topic))
 }
 
 /// The file stem of a scene's figure: `scene_` and the scene's name up to its extension, with
@@ -556,7 +566,8 @@ fn setting_labels(sets: &[stats::FeatureSet], slot: f64) -> Vec<Option<String>> 
 }
 
 /// Figure 2 (thesis 5.9–5.13): intra-class and inter-class similarity and their ratio for each
-/// feature setting of the sweep, one line per feature type; under each panel every setting's
+/// feature setting of the sweep, one line per feature type and support distance (a line does
+/// not run from one support's settings into the next's); under each panel every setting's
 /// tick is labelled with its levels v (where there is room), and the raster k and support s
 /// groups are named. `None` without such values.
 pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
@@ -680,9 +691,15 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
         }
         for (kind, values) in &per_kind {
             let colour = category(usize::from(kind.saturating_sub(1)));
-            // Lines break where a type has no value for a setting.
+            // Lines break where a type has no value for a setting, and between support
+            // groups: the last setting of one support and the first of the next are not
+            // neighbours on any parameter, and a line between them would say they were.
             let mut run: Vec<(f64, f64)> = Vec::new();
             for (i, v) in values.iter().enumerate() {
+                if i > 0 && sets[i].support.total_cmp(&sets[i - 1].support).is_ne() {
+                    svg.polyline(&run, colour, 1.5);
+                    run.clear();
+                }
                 match v {
                     Some(c) => run.push((xs.at(i as f64), ys.at(pick(c).clamp(range.0, range.1)))),
                     None => {
@@ -734,7 +751,8 @@ pub fn class_similarity(rows: &[SweepRow]) -> Option<Figure> {
     Some(Figure {
         name: "class_similarity".into(),
         caption: "Intra-class and inter-class histogram intersection and their ratio for every \
-                  feature setting of the sweep, per spin-image type (thesis figures 5.9–5.13)."
+                  feature setting of the sweep, per spin-image type (thesis figures 5.9–5.13); \
+                  each line joins the settings of one support distance."
             .into(),
         svg,
     })
@@ -797,9 +815,10 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
                 .map(|r| r.accuracy)
                 .collect();
             let bins = stats::histogram(mine.iter().copied());
-            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers.
+            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers, and
+            // a round tick above the tallest bar, so that it does not run into the frame.
             let most = bins.iter().copied().max().unwrap_or(0).max(5) as f64;
-            let y_top = nice_top(most);
+            let y_top = nice_above(most);
             let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
             let axes = Axes {
                 x,
@@ -980,7 +999,10 @@ pub fn accuracy_by_setting(rows: &[SweepRow]) -> Option<Figure> {
                 })
                 .collect();
             Some(Panel {
-                title: format!("LDA · type {kind} · {} settings", mine.len()),
+                title: format!(
+                    "LDA · type {kind} · {}",
+                    count(mine.len(), "setting", "settings")
+                ),
                 means,
             })
         })
@@ -1026,7 +1048,8 @@ struct Panel {
 }
 
 /// Heatmaps side by side on one colour scale (percent, from the lowest to the highest mean of
-/// all panels), each cell labelled with its value, empty cells grey. They share their axes:
+/// all panels, with its colour bar; no bar when every cell holds the same value), each cell
+/// labelled with its value, empty cells grey. They share their axes:
 /// `x` (column labels and the axis name) under each panel, `y` (row labels from the bottom up,
 /// and the name) left of the first.
 fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg {
@@ -1051,16 +1074,39 @@ fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg
     let cw = (52.0f64).max((widest_title + 8.0) / xs.len() as f64);
     let ch = 30.0;
     let widest_y = ys.iter().map(|b| text_width(b, 11.0)).fold(0.0, f64::max);
-    // A long axis name is turned to run up the axis; one letter stays upright.
-    let upright = y_name.chars().count() <= 2;
-    let (left, top, gx) = ((widest_y + 36.0).max(70.0), 44.0, 60.0);
-    let pw = cw * xs.len() as f64;
     let ph = ch * ys.len() as f64;
+    // One letter stays upright beside the row labels; a longer axis name is turned to run up
+    // the map where the map is as tall as the name, and otherwise (a row or two) written
+    // above the row labels, as their heading: turned, it would reach far above and below them.
+    let name_w = text_width(y_name, 12.0);
+    let y_name_at = if y_name.chars().count() <= 2 {
+        YName::Beside
+    } else if name_w <= ph {
+        YName::Along
+    } else {
+        YName::Above
+    };
+    let left = match y_name_at {
+        YName::Above => (widest_y + 36.0).max(name_w + 14.0),
+        YName::Beside | YName::Along => widest_y + 36.0,
+    }
+    .max(70.0);
+    let (top, gx) = (44.0, 60.0);
+    let pw = cw * xs.len() as f64;
+    // A colour bar only where the cells differ: of one value (a 1 × 1 map, or every cell
+    // alike) a bar would span a made-up interval around it and say nothing the cell's own
+    // label does not.
+    let one_value = all.iter().all(|v| v.total_cmp(&all[0]).is_eq());
     // The colour bar is at least 120 px tall (its label is about that long): with one row it
     // reaches below the map, and the canvas must too.
     let bar_h = ph.max(120.0);
-    let width = (left + panels.len() as f64 * (pw + gx) + 90.0) as u32;
-    let height = (top + (ph + 60.0).max(bar_h + 16.0)) as u32;
+    let maps_right = left + panels.len() as f64 * (pw + gx) - gx;
+    let (width, height) = if one_value {
+        (maps_right + 20.0, top + ph + 60.0)
+    } else {
+        (maps_right + gx + 90.0, top + (ph + 60.0).max(bar_h + 16.0))
+    };
+    let (width, height) = (width as u32, height as u32);
     let mut svg = Svg::new(width, height);
     for (gi, panel) in panels.iter().enumerate() {
         let x0 = left + gi as f64 * (pw + gx);
@@ -1124,29 +1170,49 @@ fn heatmaps(panels: &[Panel], x: (&[String], &str), y: (&[String], &str)) -> Svg
                     b,
                 );
             }
-            svg.text_styled(
-                x0 - widest_y - 18.0,
-                top + ph / 2.0 + 4.0,
-                12.0,
-                Anchor::Middle,
-                y_name,
-                "#000000",
-                false,
-                if upright { 0.0 } else { -90.0 },
-            );
+            let (x, y, anchor, rotate) = match y_name_at {
+                YName::Beside => (
+                    x0 - widest_y - 18.0,
+                    top + ph / 2.0 + 4.0,
+                    Anchor::Middle,
+                    0.0,
+                ),
+                YName::Along => (
+                    x0 - widest_y - 18.0,
+                    top + ph / 2.0 + 4.0,
+                    Anchor::Middle,
+                    -90.0,
+                ),
+                YName::Above => (x0 - 6.0, top - 10.0, Anchor::End, 0.0),
+            };
+            svg.text_styled(x, y, 12.0, anchor, y_name, "#000000", false, rotate);
         }
     }
-    colour_bar(
-        &mut svg,
-        left + panels.len() as f64 * (pw + gx) - gx + 20.0,
-        top,
-        14.0,
-        bar_h,
-        lo,
-        hi,
-        "mean accuracy (%)",
-    );
+    if !one_value {
+        colour_bar(
+            &mut svg,
+            maps_right + 20.0,
+            top,
+            14.0,
+            bar_h,
+            lo,
+            hi,
+            "mean accuracy (%)",
+        );
+    }
     svg
+}
+
+/// Where [`heatmaps`] writes the name of its y axis.
+#[derive(Clone, Copy)]
+enum YName {
+    /// Upright, left of the row labels, at the map's middle (a letter).
+    Beside,
+    /// Turned to run up the map, left of the row labels.
+    Along,
+    /// Upright above the row labels, ending where they end (a name longer than the map is
+    /// tall).
+    Above,
 }
 
 #[cfg(test)]
@@ -1504,6 +1570,33 @@ mod tests {
         }
     }
 
+    /// The lines of the class-similarity figure break between support groups: two supports of
+    /// three settings each give, per panel and type, two lines of three points, not one of six.
+    #[test]
+    fn class_similarity_lines_break_between_supports() {
+        let rows = separation_rows(&[0.2, 0.3], &[3], &[5, 13, 27], &[None]);
+        let svg = class_similarity(&rows).unwrap().svg.finish();
+        let lines: Vec<usize> = svg
+            .lines()
+            .filter(|l| l.starts_with("<polyline"))
+            .map(|l| {
+                let start = l.find("points=\"").unwrap() + 8;
+                let end = start + l[start..].find('"').unwrap();
+                l[start..end].split(' ').count()
+            })
+            .collect();
+        // Three panels × two types × two supports.
+        assert_eq!(lines, vec![3; 12], "{svg}");
+        // A type without a value for a setting still breaks there too.
+        let mut gap = rows.clone();
+        gap.retain(|r| !(r.kind == 1 && r.support == 0.2 && r.levels == 13));
+        let svg = class_similarity(&gap).unwrap().svg.finish();
+        assert_eq!(
+            svg.lines().filter(|l| l.starts_with("<polyline")).count(),
+            9
+        );
+    }
+
     /// On the thesis's 220 settings per type there is no room for every label: the first of
     /// each raster group is labelled, some within it, and none overlap or leave the canvas.
     #[test]
@@ -1539,6 +1632,86 @@ mod tests {
             let figure = alpha_beta(&lda_rows(kinds, alphas, betas)).unwrap();
             assert_laid_out(&figure, what);
         }
+    }
+
+    /// The box of the one text `label` of a figure, as laid out.
+    fn text_box(f: &Figure, label: &str) -> resvg::usvg::Rect {
+        let mut boxes = Vec::new();
+        texts(laid_out(f).root(), &mut boxes);
+        let at: Vec<resvg::usvg::Rect> = boxes
+            .iter()
+            .filter(|(t, _)| t == label)
+            .map(|(_, r)| *r)
+            .collect();
+        assert_eq!(at.len(), 1, "{label}: {boxes:?}");
+        at[0]
+    }
+
+    /// With one row (one support and raster) the y axis's name of the figure of LDA per
+    /// feature setting is a heading above the row labels, not a turned label reaching far
+    /// above and below the one row (which floated, cut by the canvas's top edge); with many
+    /// rows it still runs up the map.
+    #[test]
+    fn accuracy_by_setting_of_one_row_names_its_axis_above_the_row_labels() {
+        for levels in [&[13][..], &[9, 13, 19]] {
+            let rows = separation_rows(&[0.2], &[3], levels, &[None]);
+            let figure = accuracy_by_setting(&rows).unwrap();
+            assert_laid_out(&figure, "one row");
+            let name = text_box(&figure, "support · raster");
+            let row = text_box(&figure, "s 0.2 m · 3×3");
+            assert!(name.width() > name.height(), "{levels:?}: turned: {name:?}");
+            assert!(
+                name.bottom() <= row.top() && name.top() >= 20.0,
+                "{levels:?}: the name {name:?} is not just above the row label {row:?}"
+            );
+            assert!(
+                name.right() <= row.right() + 1.0,
+                "{levels:?}: {name:?} past the row labels' {row:?}"
+            );
+            assert!(figure.svg.finish().contains(&format!(
+                "type 2 · {}<",
+                count(levels.len(), "setting", "settings")
+            )));
+        }
+        let rows = separation_rows(&[0.1, 0.2, 0.3, 0.4, 0.5], &[3, 4], &[13], &[None]);
+        let name = text_box(&accuracy_by_setting(&rows).unwrap(), "support · raster");
+        assert!(name.height() > name.width(), "ten rows: {name:?}");
+    }
+
+    /// A heat map whose cells all hold one value (a 1 × 1 α–β map, one feature setting) has
+    /// no colour bar, which would span an interval made up around that value; cells of
+    /// different values keep theirs.
+    #[test]
+    fn heatmaps_of_one_value_have_no_colour_bar() {
+        let bar = |f: &Figure| f.svg.finish().contains("mean accuracy (%)");
+        let one = lda_rows(&[2], &[0.025], &[0.05]);
+        for figure in [
+            alpha_beta(&one).unwrap(),
+            accuracy_by_setting(&one).unwrap(),
+        ] {
+            assert_laid_out(&figure, "1 × 1");
+            assert!(!bar(&figure), "{}: a colour bar of one value", figure.name);
+            assert!(
+                figure
+                    .svg
+                    .finish()
+                    .contains(&format!(">{:.1}<", one[0].accuracy * 100.0))
+            );
+        }
+        let seven = [0.0125, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8];
+        let mut alike = lda_rows(&[1, 2], &seven, &seven);
+        for r in &mut alike {
+            r.accuracy = 0.9;
+        }
+        let figure = alpha_beta(&alike).unwrap();
+        assert_laid_out(&figure, "every cell 90 %");
+        assert!(!bar(&figure), "a colour bar of one value");
+        // Two types of one cell each, of different values: a scale from one to the other.
+        let two = lda_rows(&[1, 2], &[0.025], &[0.05]);
+        assert_ne!(two[0].accuracy, two[1].accuracy);
+        let figure = alpha_beta(&two).unwrap();
+        assert_laid_out(&figure, "two types, 1 × 1 each");
+        assert!(bar(&figure));
     }
 
     /// The figure of LDA per feature setting on the thesis's grid: 20 rows (support × raster)
@@ -1610,6 +1783,46 @@ mod tests {
         assert!(alpha_beta_selected(&rows, 0.95).is_none(), "none kept");
     }
 
+    /// The value of attribute `name` of an SVG element's line (`<rect x="1" .../>`).
+    fn attr(line: &str, name: &str) -> Option<f64> {
+        let start = line.find(&format!(" {name}=\""))? + name.len() + 3;
+        let end = start + line[start..].find('"')?;
+        line[start..end].parse().ok()
+    }
+
+    /// The tallest bar of a histogram stays inside its panel's frame, with a round tick of
+    /// room above it: a bin of 6 runs (or 10, 20) reached the axis's top value, and the bar
+    /// touched the frame.
+    #[test]
+    fn the_tallest_histogram_bar_stays_below_the_frame() {
+        for n in [1, 5, 6, 7, 10, 20, 24] {
+            let alphas: Vec<f64> = (0..n).map(|i| 0.01 * (i + 1) as f64).collect();
+            let mut rows = lda_rows(&[2], &alphas, &[0.05]);
+            for r in &mut rows {
+                r.accuracy = 0.8;
+            }
+            let svg = accuracy_histograms(&rows, None).unwrap().svg.finish();
+            let frame_top = svg
+                .lines()
+                .filter(|l| l.starts_with("<rect") && l.contains(r#"fill="none""#))
+                .filter_map(|l| attr(l, "y"))
+                .fold(f64::INFINITY, f64::min);
+            let bars: Vec<f64> = svg
+                .lines()
+                .filter(|l| {
+                    l.starts_with("<rect") && l.contains(&format!("fill=\"{}\"", category(0)))
+                })
+                .filter_map(|l| attr(l, "y"))
+                .collect();
+            assert_eq!(bars.len(), 1, "{n} runs in one bin: {svg}");
+            assert!(
+                bars[0] > frame_top + 10.0,
+                "{n} runs: the bar's top {} against the frame's {frame_top}",
+                bars[0]
+            );
+        }
+    }
+
     #[test]
     fn histograms_of_a_few_runs_count_in_whole_runs() {
         for n in [1, 2, 3] {
@@ -1621,6 +1834,126 @@ mod tests {
             for fraction in [">0.5<", ">0.2<", ">0.4<", ">1.5<"] {
                 assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
             }
+        }
+    }
+
+    /// The colour of the legend entry `label` of a drawing: its square just before it.
+    fn legend_colour(svg: &str, label: &str) -> String {
+        let lines: Vec<&str> = svg.lines().collect();
+        let at: Vec<usize> = (1..lines.len())
+            .filter(|&i| {
+                lines[i].starts_with("<text") && lines[i].ends_with(&format!(">{label}</text>"))
+            })
+            .collect();
+        assert_eq!(at.len(), 1, "{label}: {svg}");
+        let square = lines[at[0] - 1];
+        let start = square.find("fill=\"").unwrap() + 6;
+        square[start..start + 7].to_string()
+    }
+
+    /// A run of three classes whose segments LDA gave the topics `topic_of` (ball, box, cup),
+    /// `extra` more ball segments in topic `extra_topic`, and one scene of a point per topic.
+    fn permuted_run(topic_of: [usize; 3], extra: (usize, usize), topics: usize) -> RunData {
+        let mut segments = Vec::new();
+        for (class, &topic) in ["ball", "box", "cup"].iter().zip(&topic_of) {
+            for _ in 0..4 {
+                segments.push(SegmentRow {
+                    scene: "a.scan".into(),
+                    index: segments.len(),
+                    points: 1,
+                    truth: Some((*class).into()),
+                    lda: topic,
+                    theta: (0..topics)
+                        .map(|t| f64::from(u8::from(t == topic)))
+                        .collect(),
+                    hclust: BTreeMap::new(),
+                });
+            }
+        }
+        for _ in 0..extra.0 {
+            segments.push(SegmentRow {
+                lda: extra.1,
+                theta: (0..topics)
+                    .map(|t| f64::from(u8::from(t == extra.1)))
+                    .collect(),
+                index: segments.len(),
+                ..segments[0].clone()
+            });
+        }
+        let n = segments.len();
+        RunData {
+            scenes: vec![ScenePoints {
+                scene: "a.scan".into(),
+                // The floor below them: points at the lowest height fall off the image.
+                points: (0..topics)
+                    .map(|t| [1.0, t as f32, 0.5])
+                    .chain([[1.0, 0.0, 0.0]])
+                    .collect(),
+                topic: (0..topics).map(|t| Some(t as u16)).chain([None]).collect(),
+            }],
+            ..run_data(topics, segments, vec![vec![0.5; n]; n])
+        }
+    }
+
+    /// A topic has the colour of the class it is matched to, in the topic figure and the scene
+    /// figures alike, so that a class keeps its colour when another run gives it another topic
+    /// (they followed the topic's index, and changed from run to run).
+    #[test]
+    fn a_topic_has_its_class_colour_whichever_topic_it_is() {
+        let first = permuted_run([0, 1, 2], (0, 0), 3);
+        let second = permuted_run([2, 0, 1], (0, 0), 3);
+        let colours = |run: &RunData| {
+            let topics = topics_figure(run).svg.finish();
+            let scene = scene(run, &run.scenes[0], "scene_a".into()).svg.finish();
+            let mut by_class = BTreeMap::new();
+            for t in 0..3 {
+                let class = run
+                    .segments
+                    .iter()
+                    .find(|s| s.lda == t)
+                    .unwrap()
+                    .truth
+                    .clone()
+                    .unwrap();
+                let label = format!("topic {t}: {class}");
+                let colour = legend_colour(&topics, &label);
+                assert_eq!(colour, legend_colour(&scene, &label), "{label}");
+                // The scene's point of topic t is drawn in it.
+                assert!(
+                    scene.contains(&format!(r#"fill="{colour}" shape-rendering"#)),
+                    "{label}"
+                );
+                by_class.insert(class, colour);
+            }
+            by_class
+        };
+        let (a, b) = (colours(&first), colours(&second));
+        assert_eq!(a, b);
+        assert_eq!(a["ball"], category(0));
+        assert_eq!(a["cup"], category(2));
+    }
+
+    /// With more topics than classes the one left over (here topic 0, which holds a few balls
+    /// but whose colour by index would be the first class's) has a colour no class has, and is
+    /// named as left over; without truth the topics keep their index colours.
+    #[test]
+    fn a_topic_matched_to_no_class_has_a_colour_of_its_own() {
+        let run = permuted_run([1, 2, 3], (2, 0), 4);
+        let svg = topics_figure(&run).svg.finish();
+        let spare = legend_colour(&svg, "topic 0 (unmatched: mostly ball)");
+        let classes: Vec<String> = ["topic 1: ball", "topic 2: box", "topic 3: cup"]
+            .iter()
+            .map(|l| legend_colour(&svg, l))
+            .collect();
+        assert_eq!(classes, [category(0), category(1), category(2)]);
+        assert!(!classes.contains(&spare), "{spare} is a class's colour");
+        let mut blind = run.clone();
+        for s in &mut blind.segments {
+            s.truth = None;
+        }
+        let svg = topics_figure(&blind).svg.finish();
+        for t in 0..4 {
+            assert_eq!(legend_colour(&svg, &format!("topic {t}")), category(t));
         }
     }
 
