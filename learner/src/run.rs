@@ -731,9 +731,37 @@ fn run_data(
     })
 }
 
-/// The colour of topic `t` in the labelled PLY files (the report's palette).
-pub fn topic_colour(t: u16) -> [u8; 3] {
-    io::segment_colour(u32::from(t))
+/// The colour of topic `t` in the labelled PLY files: the report's colour for it, where
+/// `palette` gives each topic's place in the report's palette
+/// ([`crate::report::stats::TopicClasses::palette`]; a topic past its end, its own index).
+pub fn topic_colour(palette: &[usize], t: u16) -> [u8; 3] {
+    let t = usize::from(t);
+    crate::report::svg::category_rgb(palette.get(t).copied().unwrap_or(t))
+}
+
+/// The palette of `topics` topics named by `classes` (topic → class, as `topic_classes.tsv`
+/// holds them), as the report colours a run's topics: a named topic takes its class's place
+/// among the classes in alphabetical order, and every other topic the next places, in topic
+/// order, so that it has a colour no class has. Without names, each topic its own index.
+pub fn class_palette(topics: usize, classes: &BTreeMap<usize, String>) -> Vec<usize> {
+    let mut names: Vec<&str> = classes.values().map(String::as_str).collect();
+    names.sort_unstable();
+    names.dedup();
+    let mut spare = names.len();
+    (0..topics)
+        .map(|t| {
+            match classes
+                .get(&t)
+                .and_then(|c| names.iter().position(|n| n == c))
+            {
+                Some(k) => k,
+                None => {
+                    spare += 1;
+                    spare - 1
+                }
+            }
+        })
+        .collect()
 }
 
 /// What [`write()`] wrote.
@@ -992,7 +1020,9 @@ pub fn write(out: &Path, outcome: &RunOutcome) -> Result<RunFiles, RunError> {
         .map_err(|e| write_err(&model_path)(&e))?;
 
     let topics = point_topics(&outcome.prepared, &outcome.bags, &outcome.evaluation);
-    let ply = write_labelled_ply(&out.join("ply"), &outcome.prepared, &topics)?;
+    // Each topic in its colour in the report (its class's, with truth).
+    let palette = crate::report::stats::topic_classes(&outcome.data).palette;
+    let ply = write_labelled_ply(&out.join("ply"), &outcome.prepared, &topics, &palette)?;
     // The files above are on disk (each was synced, and their names now are) before run.json
     // says the run is whole.
     crate::atomic::sync_dir(out).map_err(|e| write_err(out)(&e))?;
@@ -1049,13 +1079,14 @@ pub fn read_topic_classes(path: &Path) -> Result<BTreeMap<usize, String>, RunErr
 }
 
 /// Writes `DIR/NNNNNN.ply` for every scene: its points with segment ids, topic labels and
-/// topic colours (background grey). `topics` is per scene, per point. Each scene gets a file of
-/// its own ([`ply_names`]): scans of one file name from several folders are not written over
-/// each other. Returns the files in scene order.
+/// topic colours ([`topic_colour`] by `palette`, the report's; background grey). `topics` is per
+/// scene, per point. Each scene gets a file of its own ([`ply_names`]): scans of one file name
+/// from several folders are not written over each other. Returns the files in scene order.
 pub fn write_labelled_ply(
     dir: &Path,
     prepared: &Prepared,
     topics: &[Vec<Option<u16>>],
+    palette: &[usize],
 ) -> Result<Vec<PathBuf>, RunError> {
     std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(&e))?;
     let mut written = Vec::new();
@@ -1070,8 +1101,8 @@ pub fn write_labelled_ply(
                 segment[i] = u32::try_from(s.index).ok();
             }
         }
-        let cloud =
-            labelled_cloud(&scene.cloud, segment, topic).map_err(|e| write_err(&path)(&e))?;
+        let cloud = labelled_cloud(&scene.cloud, segment, topic, palette)
+            .map_err(|e| write_err(&path)(&e))?;
         // The error names the file itself: once, not again in front of it.
         io::ply::write(&path, &cloud, PlyEncoding::BinaryLittleEndian).map_err(|e| match e {
             io::WriteError::Io { path, source } => write_err(&path)(&source),
@@ -1087,6 +1118,7 @@ fn labelled_cloud(
     cloud: &Cloud,
     segment: Vec<Option<u32>>,
     topic: &[Option<u16>],
+    palette: &[usize],
 ) -> Result<Cloud, crate::cloud::CloudError> {
     let mut out = cloud.clone();
     out.set_segments(segment)?;
@@ -1094,7 +1126,11 @@ fn labelled_cloud(
     out.set_colours(
         topic
             .iter()
-            .map(|t| t.map_or([150, 150, 150], topic_colour))
+            .map(|t| {
+                t.map_or(crate::report::svg::BACKGROUND_RGB, |t| {
+                    topic_colour(palette, t)
+                })
+            })
             .collect(),
     )?;
     Ok(out)
@@ -1193,7 +1229,7 @@ mod tests {
             .iter()
             .map(|s| vec![Some(1); s.cloud.len()])
             .collect();
-        let written = write_labelled_ply(tmp.path(), &prepared, &topics).unwrap();
+        let written = write_labelled_ply(tmp.path(), &prepared, &topics, &[]).unwrap();
         let names: Vec<String> = written
             .iter()
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
@@ -1202,6 +1238,58 @@ mod tests {
         assert_eq!(names, ["000000.ply", "000000-2.ply", "000000-2-2.ply"]);
         let on_disk = std::fs::read_dir(tmp.path()).unwrap().count();
         assert_eq!(on_disk, 3);
+    }
+
+    /// The labelled PLYs colour a topic as the report does: by its class's place among the
+    /// classes in alphabetical order, whichever topic LDA gave the class, and a topic without a
+    /// class after every class (they followed the topic number).
+    #[test]
+    fn labelled_ply_colours_follow_the_class_a_topic_is_named_by() {
+        let named = |pairs: &[(usize, &str)]| -> BTreeMap<usize, String> {
+            pairs.iter().map(|&(t, c)| (t, c.to_owned())).collect()
+        };
+        let a = class_palette(3, &named(&[(0, "human"), (1, "box"), (2, "chair")]));
+        let b = class_palette(3, &named(&[(0, "chair"), (1, "human"), (2, "box")]));
+        assert_eq!(a, [2, 0, 1]);
+        assert_eq!(b, [1, 2, 0]);
+        for class in ["box", "chair", "human"] {
+            let ta = [(0, "human"), (1, "box"), (2, "chair")]
+                .iter()
+                .find(|p| p.1 == class)
+                .unwrap()
+                .0;
+            let tb = [(0, "chair"), (1, "human"), (2, "box")]
+                .iter()
+                .find(|p| p.1 == class)
+                .unwrap()
+                .0;
+            assert_eq!(
+                topic_colour(&a, ta as u16),
+                topic_colour(&b, tb as u16),
+                "{class}"
+            );
+        }
+        // Topics 1 and 3 have no class: the places after the two classes, in topic order.
+        assert_eq!(
+            class_palette(4, &named(&[(0, "box"), (2, "ball")])),
+            [1, 2, 0, 3]
+        );
+        assert_eq!(class_palette(2, &BTreeMap::new()), [0, 1]);
+
+        // The run's own palette is the report's, and the files carry it.
+        let tmp = tempfile::tempdir().unwrap();
+        let prepared = method::toy_prepared();
+        let topics: Vec<Vec<Option<u16>>> = prepared
+            .scenes
+            .iter()
+            .map(|s| vec![Some(1); s.cloud.len()])
+            .collect();
+        let written = write_labelled_ply(tmp.path(), &prepared, &topics, &[5, 3]).unwrap();
+        let cloud = crate::io::read(&written[0]).unwrap().cloud;
+        assert_eq!(
+            cloud.colours().unwrap()[0],
+            crate::report::svg::category_rgb(3)
+        );
     }
 
     #[test]

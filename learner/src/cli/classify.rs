@@ -182,8 +182,15 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         })
         .collect();
     if let Some(dir) = &args.out {
-        let written =
-            run::write_labelled_ply(dir, &classified.prepared, &classified.point_topics())?;
+        // The training report's colours: each topic its class's.
+        let palette =
+            run::class_palette(classifier.model.model.topics(), &classifier.topic_classes);
+        let written = run::write_labelled_ply(
+            dir,
+            &classified.prepared,
+            &classified.point_topics(),
+            &palette,
+        )?;
         errln!(
             "wrote {} labelled PLY {} to {}",
             written.len(),
