@@ -329,6 +329,52 @@ fn scene_view(
     )
 }
 
+/// Where a scene's points fall in its image of [`SCENE_ROWS`] × [`SCENE_COLS`] cells.
+struct SceneCells {
+    /// The view ([`scene_view`]): `u` is −y, `v` is z.
+    view: (f64, f64, f64, f64),
+    /// Metres per cell.
+    m: f64,
+    /// Spare cells left of the view and above it.
+    pad_u: f64,
+    pad_v: f64,
+}
+
+impl SceneCells {
+    fn new(view: (f64, f64, f64, f64)) -> Self {
+        let (u0, u1, v0, v1) = view;
+        // Metres per cell: the same on both axes, so shapes keep their proportions.
+        let m = ((u1 - u0) / SCENE_COLS as f64)
+            .max((v1 - v0) / SCENE_ROWS as f64)
+            .max(1e-6);
+        // Centred across; spare rows go above, where the walls are: below the segments' lowest
+        // point (and the margin) is the floor, which background removal took, and nothing else.
+        Self {
+            view,
+            m,
+            pad_u: (SCENE_COLS as f64 - (u1 - u0) / m) / 2.0,
+            pad_v: SCENE_ROWS as f64 - (v1 - v0) / m,
+        }
+    }
+
+    /// The (row, column) of point `p`, `None` outside the image (the view and the spare cells
+    /// around it). A point on the image's lower or right edge is in its last row or column:
+    /// the view's lowest points (the floor's lowest row, or a segment's lowest point) fell one
+    /// past the image, as did its rightmost when the view fills the width.
+    fn of(&self, p: &[f32; 3]) -> Option<(usize, usize)> {
+        let (u0, _, _, v1) = self.view;
+        let (u, v) = (-f64::from(p[1]), f64::from(p[2]));
+        let c = (u - u0) / self.m + self.pad_u;
+        let r = (v1 - v) / self.m + self.pad_v;
+        // The edges within rounding: `x` for the lowest point is `ROWS` give or take an ulp.
+        let cell = |x: f64, n: usize| {
+            let n = n as f64;
+            (x > -1e-9 && x < n + 1e-9).then(|| x.floor().clamp(0.0, n - 1.0) as usize)
+        };
+        Some((cell(r, SCENE_ROWS)?, cell(c, SCENE_COLS)?))
+    }
+}
+
 /// Figure 6 (thesis 5.25/5.30): one scene seen from behind the robot (front view: −y to the
 /// right, z up), framed on its segments (down to the floor, spare rows above), each point
 /// coloured by its topic (named and coloured by the class it is matched to, with truth:
@@ -384,24 +430,14 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
             "no points",
         );
     } else {
-        let (u0, u1, v0, v1) = bounds;
-        // Metres per cell: the same on both axes, so shapes keep their proportions.
-        let m = ((u1 - u0) / SCENE_COLS as f64)
-            .max((v1 - v0) / SCENE_ROWS as f64)
-            .max(1e-6);
-        // Centred across; spare rows go above, where the walls are: below the segments' lowest
-        // point (and the margin) is the floor, which background removal took, and nothing else.
-        let pad_u = (SCENE_COLS as f64 - (u1 - u0) / m) / 2.0;
-        let pad_v = SCENE_ROWS as f64 - (v1 - v0) / m;
         let mut depth = vec![f32::INFINITY; SCENE_COLS * SCENE_ROWS];
         let mut colour: Vec<Option<Option<u16>>> = vec![None; SCENE_COLS * SCENE_ROWS];
+        let cell = SceneCells::new(bounds);
         for (i, p) in &finite {
-            let c = ((-f64::from(p[1]) - u0) / m + pad_u).floor();
-            let r = ((v1 - f64::from(p[2])) / m + pad_v).floor();
-            if !(0.0..SCENE_COLS as f64).contains(&c) || !(0.0..SCENE_ROWS as f64).contains(&r) {
+            let Some((r, c)) = cell.of(p) else {
                 continue;
-            }
-            let k = r as usize * SCENE_COLS + c as usize;
+            };
+            let k = r * SCENE_COLS + c;
             if p[0] < depth[k] {
                 depth[k] = p[0];
                 colour[k] = Some(scene.topic.get(*i).copied().flatten());
@@ -433,7 +469,7 @@ pub fn scene(run: &RunData, scene: &ScenePoints, name: String) -> Figure {
         }
         used = paths.keys().copied().collect();
         // A one-metre scale bar, when a metre fits in the image.
-        let metre = SCENE_CELL / m;
+        let metre = SCENE_CELL / cell.m;
         if metre <= plot_w * 0.9 {
             let y = top + plot_h + 14.0;
             svg.line(left, y, left + metre, y, "#333333", 2.0);
@@ -2008,6 +2044,48 @@ mod tests {
         // With a segment the lowest point, the view starts at it: nothing would be drawn below.
         let (_, _, v0, _) = scene_view(&object, &object, 0.6);
         assert!((v0 - 0.1).abs() < 1e-6, "{v0}");
+    }
+
+    /// Points on the view's lowest or rightmost edge are drawn in its last row or column: they
+    /// fell one past the image and were dropped (the floor's lowest row, a segment's lowest
+    /// point when it is the scene's).
+    #[test]
+    fn points_on_the_edges_of_a_scene_view_are_in_its_image() {
+        let object = vec![
+            (0, [2.0, 0.0, 0.1]),
+            (1, [2.0, -0.5, 1.0]),
+            (2, [2.0, 0.5, 0.4]),
+        ];
+        for margin in [0.0, 0.6] {
+            let view = scene_view(&object, &object, margin);
+            let cells = SceneCells::new(view);
+            let lowest = cells.of(&object[0].1).unwrap();
+            assert_eq!(lowest.0, SCENE_ROWS - 1, "the lowest point in the last row");
+            let right = cells.of(&object[1].1).unwrap();
+            let left = cells.of(&object[2].1).unwrap();
+            assert!(right.1 > left.1 && right.1 < SCENE_COLS);
+            if margin == 0.0 {
+                assert_eq!(
+                    cells.of(&object[1].1).unwrap().0,
+                    0,
+                    "the highest in the first row"
+                );
+            }
+        }
+        // A view twice as wide as tall: the width fills the image, edge to edge.
+        let wide = vec![
+            (0, [2.0, 1.0, 0.0]),
+            (1, [2.0, -1.0, 0.0]),
+            (2, [2.0, 0.0, 0.5]),
+        ];
+        let cells = SceneCells::new(scene_view(&wide, &wide, 0.0));
+        assert_eq!(cells.of(&wide[0].1).unwrap().1, 0);
+        assert_eq!(cells.of(&wide[1].1).unwrap().1, SCENE_COLS - 1);
+        assert_eq!(cells.of(&wide[0].1).unwrap().0, SCENE_ROWS - 1);
+        assert_eq!(cells.of(&[2.0, 5.0, 0.0]), None, "outside the image");
+        // Spare rows above the view show what is there (the walls).
+        let above = cells.of(&[2.0, 0.0, 0.9]).unwrap();
+        assert!(above.0 < cells.of(&wide[2].1).unwrap().0);
     }
 
     #[test]
