@@ -2644,6 +2644,20 @@ mod tests {
         base
     }
 
+    /// [`sweep_locked`] of [`toy_grid`] over `prepared` into the folder of `lock`.
+    fn toy_sweep_locked(lock: &SweepLock, prepared: &Prepared, hooks: Hooks<'_>) -> SweepOutcome {
+        sweep_locked(
+            lock,
+            "toy",
+            prepared,
+            &toy_config(),
+            &toy_grid(),
+            None,
+            hooks,
+        )
+        .unwrap()
+    }
+
     /// A finished sweep of [`toy_grid`] in `out`; its results file's rows in grid order.
     fn toy_sweep(prepared: &Prepared, out: &Path) -> Vec<SweepRow> {
         let outcome = sweep(
@@ -2718,23 +2732,17 @@ mod tests {
             .build()
             .unwrap();
         let lock = SweepLock::acquire(&out).unwrap();
-        let outcome = pool
-            .install(|| {
-                sweep_locked(
-                    &lock,
-                    "toy",
-                    &prepared,
-                    &toy_config(),
-                    &toy_grid(),
-                    None,
-                    Hooks {
-                        progress: &|p| finished.store(p.done, Ordering::SeqCst),
-                        stop: &|| finished.load(Ordering::SeqCst) > 0,
-                        ..Hooks::NONE
-                    },
-                )
-            })
-            .unwrap();
+        let outcome = pool.install(|| {
+            toy_sweep_locked(
+                &lock,
+                &prepared,
+                Hooks {
+                    progress: &|p| finished.store(p.done, Ordering::SeqCst),
+                    stop: &|| finished.load(Ordering::SeqCst) > 0,
+                    ..Hooks::NONE
+                },
+            )
+        });
         drop(lock);
         assert!(outcome.stopped);
         // One job's rows: an LDA run's one, or the linkage job's three.
@@ -2742,16 +2750,7 @@ mod tests {
         let (written, _) = read_results(&outcome.results).unwrap();
         assert_eq!(written.len(), outcome.added);
 
-        let again = sweep(
-            "toy",
-            &prepared,
-            &toy_config(),
-            &toy_grid(),
-            None,
-            &out,
-            &|_| {},
-        )
-        .unwrap();
+        let again = toy_sweep_locked(&SweepLock::acquire(&out).unwrap(), &prepared, Hooks::NONE);
         assert!(!again.stopped);
         assert_eq!(
             (again.resumed, again.added),
@@ -2781,13 +2780,9 @@ mod tests {
         let seen = Mutex::new(Vec::new());
         let warnings = Mutex::new(Vec::new());
         let lock = SweepLock::acquire(&out).unwrap();
-        let outcome = sweep_locked(
+        let outcome = toy_sweep_locked(
             &lock,
-            "toy",
             &prepared,
-            &toy_config(),
-            &toy_grid(),
-            None,
             Hooks {
                 progress: &|p| {
                     seen.lock().unwrap().push((p.done, p.todo, p.resumed));
@@ -2795,8 +2790,7 @@ mod tests {
                 warn: &|w| warnings.lock().unwrap().push(w.to_owned()),
                 ..Hooks::NONE
             },
-        )
-        .unwrap();
+        );
         assert_eq!(seen.into_inner().unwrap(), [(0, 1, 4), (1, 1, 4)]);
         assert_eq!((outcome.added, outcome.resumed), (1, 4));
         // The dropped line is said, once, with the file and the line.
