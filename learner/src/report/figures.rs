@@ -851,10 +851,11 @@ pub fn accuracy_histograms(rows: &[SweepRow], grid_runs: Option<usize>) -> Optio
                 .map(|r| r.accuracy)
                 .collect();
             let bins = stats::histogram(mine.iter().copied());
-            // Counts of runs: at least 5 on the axis, so that its ticks are whole numbers, and
-            // a round tick above the tallest bar, so that it does not run into the frame.
-            let most = bins.iter().copied().max().unwrap_or(0).max(5) as f64;
-            let y_top = nice_above(most);
+            // Counts of runs: a round tick above the tallest bar, so that it does not run into
+            // the frame, and at least 5 on the axis, so that its ticks are whole numbers (a bar
+            // of 1 run got an axis to 6 when the headroom was taken above the 5).
+            let most = bins.iter().copied().max().unwrap_or(0) as f64;
+            let y_top = nice_above(most.max(1.0)).max(5.0);
             let (x, y) = (left + ki as f64 * (pw + gx), top + mi as f64 * (ph + gy));
             let axes = Axes {
                 x,
@@ -1870,6 +1871,8 @@ mod tests {
             for fraction in [">0.5<", ">0.2<", ">0.4<", ">1.5<"] {
                 assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
             }
+            // The axis ends at 5: bars of 1 run have room enough (it went to 6).
+            assert!(svg.contains(">5<") && !svg.contains(">6<"), "{n} runs: {svg}");
         }
     }
 
