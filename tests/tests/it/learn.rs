@@ -496,7 +496,9 @@ fn learn_run_then_classify_unseen_scans() {
     // Labelled PLY: every point of every scan, with the segment and topic it was given.
     let ply_dir = t.dir.path().join("classified");
     let topics = classified.point_topics();
-    let written = run::write_labelled_ply(&ply_dir, &classified.prepared, &topics).unwrap();
+    let palette = run::class_palette(classifier.model.model.topics(), &classifier.topic_classes);
+    let written =
+        run::write_labelled_ply(&ply_dir, &classified.prepared, &topics, &palette).unwrap();
     assert_eq!(written.len(), t.unseen.len());
     for ((path, scene), topic) in written.iter().zip(&classified.prepared.scenes).zip(&topics) {
         let back = ply::read(path).unwrap();
