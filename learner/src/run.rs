@@ -30,7 +30,8 @@ use crate::method::{self, Bags, Evaluation, MethodError, PrepareParams, Prepared
 use crate::model::{self, ModelFile, TrainingRecord, VocabularyRef};
 use crate::normals::NormalParams;
 use crate::report::data::{
-    Accuracy, ClassSimilarityRow, MethodScores, RunData, RunSettings, ScenePoints, SegmentRow,
+    Accuracy, ClassPairs, ClassSimilarityRow, MethodScores, RunData, RunSettings, ScenePoints,
+    SegmentRow,
 };
 use crate::segment::SegmentParams;
 use crate::similarity;
@@ -651,13 +652,15 @@ fn run_data(
         .collect();
     let matrix = similarity::intersection_matrix(&bags.documents).map_err(MethodError::from)?;
     let similarity = (0..matrix.len()).map(|i| matrix.row(i).to_vec()).collect();
-    let class_similarity = method::class_similarity(prepared, &bags.documents)?.and_then(|c| {
+    let classes = method::class_similarity(prepared, &bags.documents)?;
+    let class_similarity = classes.as_ref().and_then(|c| {
         Some(ClassSimilarityRow {
             intra: c.intra?,
             inter: c.inter.2,
             ratio: c.ratio?,
         })
     });
+    let class_pairs = classes.as_ref().map(|c| class_pairs(prepared, c));
     let accuracy = evaluation.lda_score.as_ref().map(|s| Accuracy {
         lda: s.percent_correct / 100.0,
         hclust: evaluation
@@ -725,10 +728,29 @@ fn run_data(
         segments,
         similarity,
         class_similarity,
+        class_pairs,
         accuracy,
         scenes,
         damaged_scenes: prepared.damaged_scenes(),
     })
+}
+
+/// The class × class means of `classes` ([`method::class_similarity`] of `prepared`) with
+/// their classes' names: its class ids are places in [`Prepared::classes`].
+fn class_pairs(prepared: &Prepared, classes: &similarity::ClassSimilarity) -> ClassPairs {
+    let names = prepared.classes();
+    ClassPairs {
+        classes: classes
+            .classes
+            .iter()
+            .map(|&c| {
+                names
+                    .get(c as usize)
+                    .map_or_else(|| format!("class {c}"), |n| (*n).to_owned())
+            })
+            .collect(),
+        pairs: classes.pairs.clone(),
+    }
 }
 
 /// The colour of topic `t` in the labelled PLY files: the report's colour for it, where
@@ -1220,6 +1242,53 @@ mod tests {
         p
     }
 
+    /// run.json's class × class means name their rows by the classes in alphabetical order,
+    /// not in the order the segments first show them: the first segment is the one "zebra".
+    #[test]
+    fn class_pairs_name_each_row_by_its_class() {
+        use crate::ldac::Document;
+        let mut prepared = method::toy_prepared();
+        prepared.segments[0].truth = Some("zebra".into());
+        // Segments 2 and 4 are balls, 1, 3 and 5 boxes.
+        let documents = [
+            Document::from_counts([(1, 1), (2, 1)]), // zebra
+            Document::from_counts([(2, 1)]),         // box
+            Document::from_counts([(1, 1)]),         // ball
+            Document::from_counts([(2, 1), (3, 1)]), // box
+            Document::from_counts([(1, 1)]),         // ball
+            Document::from_counts([(3, 1)]),         // box
+        ];
+        let classes = method::class_similarity(&prepared, &documents)
+            .unwrap()
+            .unwrap();
+        let pairs = class_pairs(&prepared, &classes);
+        assert_eq!(pairs.classes, ["ball", "box", "zebra"]);
+        let third = 1.0 / 3.0;
+        let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(a), Some(b)) => (a - b).abs() < 1e-12,
+            (a, b) => a == b,
+        };
+        let want = [
+            [Some(1.0), Some(0.0), Some(0.5)],
+            [Some(0.0), Some(third), Some(third)],
+            // One zebra: no pair of distinct zebras.
+            [Some(0.5), Some(third), None],
+        ];
+        for (a, row) in want.iter().enumerate() {
+            for (b, &v) in row.iter().enumerate() {
+                assert!(
+                    close(pairs.pairs[a][b], v),
+                    "{a} {b}: {:?}",
+                    pairs.pairs[a][b]
+                );
+            }
+        }
+        // The box's ratio against the zebra: (1/3) / (1/3).
+        assert!(close(pairs.ratio(1, 2), Some(1.0)));
+        assert_eq!(pairs.ratio(2, 0), None);
+        assert_eq!(pairs.class_ratio(0).map(|(b, _)| b), Some(2));
+    }
+
     #[test]
     fn labelled_ply_files_of_scans_of_one_name_get_names_of_their_own() {
         let tmp = tempfile::tempdir().unwrap();
@@ -1285,7 +1354,7 @@ mod tests {
             .map(|s| vec![Some(1); s.cloud.len()])
             .collect();
         let written = write_labelled_ply(tmp.path(), &prepared, &topics, &[5, 3]).unwrap();
-        let cloud = crate::io::read(&written[0]).unwrap().cloud;
+        let cloud = io::read(&written[0]).unwrap().cloud;
         assert_eq!(
             cloud.colours().unwrap()[0],
             crate::report::svg::category_rgb(3)

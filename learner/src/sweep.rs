@@ -2407,6 +2407,7 @@ mod tests {
             segments,
             similarity: vec![vec![1.0; 3]; 3],
             class_similarity: None,
+            class_pairs: None,
             accuracy: None,
             scenes: Vec::new(),
             damaged_scenes: Vec::new(),

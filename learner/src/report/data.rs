@@ -25,6 +25,10 @@ pub struct RunData {
     pub similarity: Vec<Vec<f64>>,
     /// Intra/inter-class similarity of the run; `None` without ground truth.
     pub class_similarity: Option<ClassSimilarityRow>,
+    /// The class × class intersections behind `class_similarity`; `None` without ground truth
+    /// or with fewer than two classes, and in runs written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class_pairs: Option<ClassPairs>,
     /// Accuracy of LDA and of each linkage; `None` without ground truth.
     pub accuracy: Option<Accuracy>,
     /// Each scene's points with their topic, for the per-scene images.
@@ -117,6 +121,51 @@ pub struct ClassSimilarityRow {
     pub inter: f64,
     /// `inter / intra` (lower is better separated).
     pub ratio: f64,
+}
+
+/// The mean histogram intersection of each pair of true classes (thesis figures 5.9 and
+/// 5.11–5.13), over the scored segments.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct ClassPairs {
+    /// The classes, in alphabetical order: the rows and columns of `pairs`.
+    pub classes: Vec<String>,
+    /// `pairs[a][b]`: the mean intersection of a segment of class `a` and one of class `b`
+    /// (symmetric); on the diagonal, class `a`'s intra-class similarity, the mean over its pairs
+    /// of distinct segments. `null` where undefined: the diagonal of a class of one segment.
+    pub pairs: Vec<Vec<Option<f64>>>,
+}
+
+impl ClassPairs {
+    /// The intra-class similarity of class `a` (an index into `classes`).
+    pub fn intra(&self, a: usize) -> Option<f64> {
+        self.pairs.get(a)?.get(a).copied().flatten()
+    }
+
+    /// The ratio of row class `a` against column class `b` (`a` ≠ `b`): their inter-class
+    /// similarity over `a`'s intra-class similarity. Above 1, `a`'s segments are more like
+    /// `b`'s than like each other. `None` on the diagonal, for a class of one segment, or where
+    /// `a`'s segments share no word.
+    pub fn ratio(&self, a: usize, b: usize) -> Option<f64> {
+        let intra = self.intra(a).filter(|&v| v > 0.0)?;
+        let inter = self.pairs.get(a)?.get(b).copied().flatten()?;
+        (a != b).then(|| inter / intra)
+    }
+
+    /// The ratio of class `a` against its most similar other class, and that class's index:
+    /// as the thesis reads its figures (lower is better separated; see
+    /// [`crate::similarity::ClassSimilarity::class_ratio`]).
+    pub fn class_ratio(&self, a: usize) -> Option<(usize, f64)> {
+        let intra = self.intra(a).filter(|&v| v > 0.0)?;
+        let (b, inter) = self
+            .pairs
+            .get(a)?
+            .iter()
+            .enumerate()
+            .filter(|&(b, _)| b != a)
+            .filter_map(|(b, v)| v.map(|v| (b, v)))
+            .max_by(|x, y| x.1.total_cmp(&y.1))?;
+        Some((b, inter / intra))
+    }
 }
 
 /// Accuracy after the best one-to-one matching of clusters to classes.

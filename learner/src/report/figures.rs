@@ -187,6 +187,215 @@ pub fn similarity(run: &RunData) -> Figure {
     }
 }
 
+/// The colour of a ratio of 1 or more in [`class_pairs`], as in the thesis's figures.
+pub const RATIO_ABOVE_ONE: &str = "#ff00ff";
+
+/// Figure 1b (thesis 5.9, 5.11–5.13): the mean histogram intersection of the true classes,
+/// three panels on one 0..1 colour scale: each class's intra-class similarity, the
+/// inter-class similarity of each pair, and each row class's ratio against each column class
+/// (their inter over the row class's intra), a ratio of 1 or more in magenta. Each cell is
+/// labelled with its value; grey where undefined. `None` without ground truth, with fewer
+/// than two classes, or for a run written before the means were recorded.
+pub fn class_pairs(run: &RunData) -> Option<Figure> {
+    let pairs = run.class_pairs.as_ref()?;
+    let k = pairs.classes.len();
+    if k < 2 || !run.segments.iter().any(|s| s.truth.is_some()) {
+        return None;
+    }
+    let at = |a: usize, b: usize| pairs.pairs.get(a).and_then(|r| r.get(b)).copied().flatten();
+    let widest = pairs
+        .classes
+        .iter()
+        .map(|c| text_width(c, 11.0))
+        .fold(0.0, f64::max);
+    let (cw, ch) = ((widest + 12.0).clamp(56.0, 96.0), 30.0);
+    let ph = ch * k as f64;
+    // Column names slant when wider than a cell.
+    let flat = widest + 6.0 <= cw;
+    let names_h = if flat { 20.0 } else { widest * 0.6 + 22.0 };
+    // Panels: title, what is better, columns (`None`: the one intra column) and each cell.
+    type Cell<'a> = Box<dyn Fn(usize, usize) -> Option<f64> + 'a>;
+    let panels: [(&str, &str, Option<usize>, Cell<'_>); 3] = [
+        (
+            "intra-class",
+            "higher is better",
+            None,
+            Box::new(|a, _| at(a, a)),
+        ),
+        (
+            "inter-class",
+            "lower is better",
+            Some(k),
+            Box::new(|a, b| if a == b { None } else { at(a, b) }),
+        ),
+        (
+            "ratio inter / intra of the row class",
+            "lower is better; ≥ 1 magenta",
+            Some(k),
+            Box::new(|a, b| pairs.ratio(a, b)),
+        ),
+    ];
+    let left = widest.max(text_width("row class", 12.0)) + 20.0;
+    let (top, gap) = (96.0, 28.0);
+    // Each panel's slot is as wide as its map or its titles, the map centred in it; the row
+    // names are left of the first slot.
+    let mut x = left;
+    let mut maps = Vec::new();
+    for (title, sub, cols, _) in &panels {
+        let pw = cw * cols.unwrap_or(1) as f64;
+        let slot = pw
+            .max(text_width(title, 13.0) * 1.1)
+            .max(text_width(sub, 11.0));
+        let x0 = x + (slot - pw) / 2.0;
+        maps.push((x0, pw, x0 + pw / 2.0));
+        x += slot + gap;
+    }
+    let bar_x = x;
+    let bar_h = ph.max(120.0);
+    let width = (bar_x + 14.0 + 64.0).ceil() as u32;
+    let height = (top + (ph + names_h + 30.0).max(bar_h + 40.0) + 8.0).ceil() as u32;
+    let mut svg = Svg::new(width, height);
+    svg.text_styled(
+        f64::from(width) / 2.0,
+        22.0,
+        14.0,
+        Anchor::Middle,
+        &format!("Class similarity — {}", run.corpus),
+        "#000000",
+        true,
+        0.0,
+    );
+    svg.text(
+        f64::from(width) / 2.0,
+        40.0,
+        11.0,
+        Anchor::Middle,
+        &settings_line(run),
+    );
+    for ((title, sub, cols, value), &(x0, pw, mid)) in panels.iter().zip(&maps) {
+        svg.text_styled(
+            mid,
+            top - 26.0,
+            13.0,
+            Anchor::Middle,
+            title,
+            "#000000",
+            true,
+            0.0,
+        );
+        svg.text(mid, top - 10.0, 11.0, Anchor::Middle, sub);
+        for a in 0..k {
+            for b in 0..cols.unwrap_or(1) {
+                let (cx, cy) = (x0 + b as f64 * cw, top + a as f64 * ch);
+                let Some(v) = value(a, b) else {
+                    svg.rect(cx, cy, cw, ch, "#eeeeee");
+                    continue;
+                };
+                let (fill, ink) = if v >= 1.0 {
+                    (RATIO_ABOVE_ONE.to_owned(), "#000000")
+                } else {
+                    let t = v.clamp(0.0, 1.0);
+                    let ink = if viridis_dark(t) {
+                        "#ffffff"
+                    } else {
+                        "#000000"
+                    };
+                    (viridis(t), ink)
+                };
+                svg.rect(cx, cy, cw, ch, &fill);
+                svg.text_styled(
+                    cx + cw / 2.0,
+                    cy + ch / 2.0 + 4.0,
+                    11.0,
+                    Anchor::Middle,
+                    &format!("{v:.2}"),
+                    ink,
+                    false,
+                    0.0,
+                );
+            }
+        }
+        svg.frame(x0, top, pw, ph, "#333333");
+        if cols.is_some() {
+            for (b, name) in pairs.classes.iter().enumerate() {
+                let cx = x0 + (b as f64 + 0.5) * cw;
+                if flat {
+                    svg.text(cx, top + ph + 16.0, 11.0, Anchor::Middle, name);
+                } else {
+                    svg.text_styled(
+                        cx + 4.0,
+                        top + ph + 12.0,
+                        11.0,
+                        Anchor::End,
+                        name,
+                        "#000000",
+                        false,
+                        -35.0,
+                    );
+                }
+            }
+            svg.text(
+                mid,
+                top + ph + names_h + 14.0,
+                12.0,
+                Anchor::Middle,
+                "column class",
+            );
+        }
+    }
+    let x0 = maps[0].0;
+    for (a, name) in pairs.classes.iter().enumerate() {
+        svg.text(
+            x0 - 6.0,
+            top + (a as f64 + 0.5) * ch + 4.0,
+            11.0,
+            Anchor::End,
+            name,
+        );
+    }
+    // Under the row names: the intra column has no column names below it.
+    svg.text(x0 - 6.0, top + ph + 16.0, 12.0, Anchor::End, "row class");
+    colour_bar(
+        &mut svg,
+        bar_x,
+        top,
+        14.0,
+        bar_h,
+        0.0,
+        1.0,
+        "intersection · ratio",
+    );
+    svg.rect(bar_x, top + bar_h + 8.0, 14.0, 14.0, RATIO_ABOVE_ONE);
+    svg.frame(bar_x, top + bar_h + 8.0, 14.0, 14.0, "#333333");
+    svg.text(bar_x + 20.0, top + bar_h + 19.0, 11.0, Anchor::Start, "≥ 1");
+    let worst = (0..k)
+        .filter_map(|a| pairs.class_ratio(a).map(|(b, r)| (a, b, r)))
+        .max_by(|x, y| x.2.total_cmp(&y.2));
+    let worst = worst.map_or_else(String::new, |(a, b, r)| {
+        format!(
+            " The least separated class is {}: ratio {r:.2} against {}.",
+            pairs.classes[a], pairs.classes[b]
+        )
+    });
+    Some(Figure {
+        name: "class_pairs".into(),
+        caption: format!(
+            "Mean histogram intersection of the true classes' segments (thesis figures 5.9 \
+             and 5.11–5.13), on one colour scale from 0 to 1. Left: each class's intra-class \
+             similarity, the mean over its pairs of distinct segments (higher is better). \
+             Centre: the inter-class similarity of each pair of classes, the mean over the \
+             pairs of a segment of each (lower is better). Right: the ratio of the row class \
+             against each column class, their inter-class similarity over the row class's \
+             intra-class similarity (lower is better separated; a row is not symmetric to its \
+             column). A ratio of 1 or more, the row class's segments more like the column \
+             class's than like each other, is magenta whatever its size; grey cells are \
+             undefined (a class of one segment has no intra-class value).{worst} {}.",
+            settings_line(run)
+        ),
+        svg,
+    })
+}
+
 /// Figure 5 (thesis A.1): each segment's topic distribution as a stacked bar, by class.
 pub fn topics(run: &RunData) -> Figure {
     let (order, groups, grouping) = stats::segment_order(run);
@@ -1281,6 +1490,7 @@ mod tests {
             segments,
             similarity,
             class_similarity: None,
+            class_pairs: None,
             accuracy: None,
             scenes: vec![],
             damaged_scenes: vec![],
@@ -1500,6 +1710,162 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A run of three classes whose class × class means are `pairs` (in the order of
+    /// `classes`), a segment of each class.
+    fn class_run(classes: &[&str], pairs: Vec<Vec<Option<f64>>>) -> RunData {
+        let segments = classes
+            .iter()
+            .enumerate()
+            .map(|(i, c)| SegmentRow {
+                scene: "a.scan".into(),
+                index: i,
+                points: 100,
+                truth: Some((*c).into()),
+                lda: 0,
+                theta: vec![1.0],
+                hclust: BTreeMap::new(),
+            })
+            .collect();
+        let n = classes.len();
+        RunData {
+            class_pairs: Some(crate::report::data::ClassPairs {
+                classes: classes.iter().map(|c| (*c).to_owned()).collect(),
+                pairs,
+            }),
+            ..run_data(1, segments, vec![vec![0.5; n]; n])
+        }
+    }
+
+    /// The swivel chair's segments are more like the humans' than like each other (0.45 over
+    /// 0.36): its ratio against the human, and only that one, is at least 1.
+    fn swivel_chair_run() -> RunData {
+        class_run(
+            &["box", "human", "swivel chair"],
+            vec![
+                vec![Some(0.8), Some(0.1), Some(0.2)],
+                vec![Some(0.1), Some(0.6), Some(0.45)],
+                vec![Some(0.2), Some(0.45), Some(0.36)],
+            ],
+        )
+    }
+
+    #[test]
+    fn run_json_reads_with_and_without_the_class_pairs() {
+        let run = swivel_chair_run();
+        let text = serde_json::to_string(&run).unwrap();
+        assert!(text.contains("\"class_pairs\""));
+        let back: RunData = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, run);
+        // A run written before them: the field is left out, and such a file reads.
+        let old = RunData {
+            class_pairs: None,
+            ..run.clone()
+        };
+        let text = serde_json::to_string(&old).unwrap();
+        assert!(!text.contains("class_pairs"));
+        let back: RunData = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.class_pairs, None);
+        assert_eq!(back, old);
+    }
+
+    /// The `(x, y, w, h)` of every rectangle filled with `fill`.
+    fn rects_of(svg: &str, fill: &str) -> Vec<[f64; 4]> {
+        svg.lines()
+            .filter(|l| l.starts_with("<rect") && l.contains(&format!("fill=\"{fill}\"")))
+            .map(|l| ["x", "y", "width", "height"].map(|a| attr(l, a).unwrap_or(f64::NAN)))
+            .collect()
+    }
+
+    /// The texts whose anchor lies inside `r`.
+    fn texts_in(svg: &str, r: [f64; 4]) -> Vec<String> {
+        svg.lines()
+            .filter(|l| l.starts_with("<text"))
+            .filter(|l| {
+                let (x, y) = (attr(l, "x").unwrap(), attr(l, "y").unwrap());
+                x > r[0] && x < r[0] + r[2] && y > r[1] && y < r[1] + r[3]
+            })
+            .map(|l| {
+                let start = l.find('>').unwrap() + 1;
+                l[start..l.rfind("</text>").unwrap()].to_owned()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn class_pairs_marks_a_ratio_of_one_or_more_magenta_and_nothing_else() {
+        let run = swivel_chair_run();
+        let figure = class_pairs(&run).unwrap();
+        assert_eq!(figure.name, "class_pairs");
+        let svg = figure.svg.finish();
+        for name in ["box", "human", "swivel chair"] {
+            assert!(svg.contains(&format!(">{name}</text>")), "{name}");
+        }
+        // Every labelled cell holds its value: 0.45 / 0.36 = 1.25 in the magenta one, and no
+        // other cell is magenta (0.45 / 0.6 = 0.75, the human against the swivel chair).
+        let magenta = rects_of(&svg, RATIO_ABOVE_ONE);
+        let labelled: Vec<Vec<String>> = magenta.iter().map(|&r| texts_in(&svg, r)).collect();
+        // The legend's swatch has no value in it.
+        assert_eq!(labelled, [vec!["1.25".to_owned()], vec![]], "{magenta:?}");
+        // It is the swivel chair's row (the third) of the right panel, the human's column.
+        let cell = magenta[0];
+        let rows: Vec<f64> = svg
+            .lines()
+            .filter(|l| l.starts_with("<text") && l.contains("text-anchor=\"end\""))
+            .filter(|l| l.ends_with(">swivel chair</text>"))
+            .filter_map(|l| attr(l, "y"))
+            .collect();
+        assert!(
+            rows.iter().any(|&y| y > cell[1] && y < cell[1] + cell[3]),
+            "{rows:?} {cell:?}"
+        );
+        // Right of it the swivel chair's own (grey) column, left of it the box's.
+        assert!(texts_in(&svg, [cell[0] + cell[2], cell[1], cell[2], cell[3]]).is_empty());
+        assert_eq!(
+            texts_in(&svg, [cell[0] - cell[2], cell[1], cell[2], cell[3]]),
+            ["0.56"]
+        );
+        assert!(
+            figure
+                .caption
+                .contains("swivel chair: ratio 1.25 against human")
+        );
+        for t in ["0.75", "0.36", "0.45", "0.80", "0.25"] {
+            assert!(svg.contains(&format!(">{t}</text>")), "{t}");
+        }
+        assert_laid_out(&figure, "three classes");
+    }
+
+    #[test]
+    fn class_pairs_of_long_names_and_of_two_classes_fit_their_canvas() {
+        let long = class_run(
+            &["a rather long class name", "box"],
+            vec![vec![Some(0.5), Some(0.2)], vec![Some(0.2), None]],
+        );
+        let figure = class_pairs(&long).unwrap();
+        assert_laid_out(&figure, "long names");
+        // The box, of one segment, has no intra value and no ratio: grey, unlabelled.
+        let svg = figure.svg.finish();
+        assert_eq!(rects_of(&svg, RATIO_ABOVE_ONE).len(), 1);
+        assert!(svg.contains(">0.40</text>"));
+    }
+
+    #[test]
+    fn no_class_pairs_without_truth_two_classes_or_the_field() {
+        let run = swivel_chair_run();
+        assert!(
+            class_pairs(&RunData {
+                class_pairs: None,
+                ..run.clone()
+            })
+            .is_none()
+        );
+        let mut untrue = run.clone();
+        untrue.segments.iter_mut().for_each(|s| s.truth = None);
+        assert!(class_pairs(&untrue).is_none());
+        let one = class_run(&["box"], vec![vec![Some(0.8)]]);
+        assert!(class_pairs(&one).is_none());
     }
 
     fn lda_rows(kinds: &[u8], alphas: &[f64], betas: &[f64]) -> Vec<SweepRow> {

@@ -339,6 +339,14 @@ pub fn page(
             for f in main {
                 figure(&mut out, f, false);
             }
+            if run.class_pairs.is_none() && run.class_similarity.is_some() {
+                out.push_str(
+                    "<p class=\"note\">No figure of the class × class similarity: this \
+                     run.json was written before it recorded the classes' means \
+                     (<code>class_pairs</code>); <code>tiltscan-learn run</code> again writes \
+                     them.</p>\n",
+                );
+            }
         }
         None => {
             let shard = inputs.grid.and_then(|g| g.shard);

@@ -330,6 +330,33 @@ fn check_run(run: &RunData, path: &Path) -> Result<(), ReportError> {
             ));
         }
     }
+    if let Some(c) = &run.class_pairs {
+        let k = c.classes.len();
+        if c.pairs.len() != k {
+            return Err(bad(
+                "class_pairs.pairs".into(),
+                format!("{} rows for {k} classes", c.pairs.len()),
+            ));
+        }
+        for (i, row) in c.pairs.iter().enumerate() {
+            if row.len() != k {
+                return Err(bad(
+                    format!("class_pairs.pairs[{i}]"),
+                    format!("{} values for {k} classes", row.len()),
+                ));
+            }
+            if let Some(v) = row
+                .iter()
+                .flatten()
+                .find(|v| !(0.0..=1.0 + 1e-9).contains(*v))
+            {
+                return Err(bad(
+                    format!("class_pairs.pairs[{i}]"),
+                    format!("{v} is not an intersection in 0..1"),
+                ));
+            }
+        }
+    }
     for (i, s) in run.segments.iter().enumerate() {
         if s.theta.len() != run.settings.topics {
             return Err(bad(
@@ -672,7 +699,12 @@ fn sweep_figures(rows: &[SweepRow], grid_runs: Option<usize>) -> Vec<Figure> {
 pub fn render(inputs: &Inputs) -> Result<Rendered, ReportError> {
     let run = inputs.run.as_ref();
     let main: Vec<Figure> = run
-        .map(|run| vec![figures::similarity(run), figures::topics(run)])
+        .map(|run| {
+            std::iter::once(figures::similarity(run))
+                .chain(figures::class_pairs(run))
+                .chain([figures::topics(run)])
+                .collect()
+        })
         .unwrap_or_default();
     let mut summary = summary(inputs);
     let sweep = inputs

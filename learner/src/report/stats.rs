@@ -611,6 +611,7 @@ mod tests {
             segments,
             similarity: vec![],
             class_similarity: None,
+            class_pairs: None,
             accuracy: None,
             scenes: vec![],
             damaged_scenes: vec![],
@@ -914,7 +915,7 @@ mod props {
                     truth: t.map(|c| format!("c{c}")), lda: 0, theta: vec![1.0],
                     hclust: BTreeMap::new(),
                 }).collect(),
-                similarity: vec![], class_similarity: None, accuracy: None, scenes: vec![],
+                similarity: vec![], class_similarity: None, class_pairs: None, accuracy: None, scenes: vec![],
                 damaged_scenes: vec![],
             };
             let (order, groups) = class_order(&run);

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use tiltscan_learner::report::data::{
-    Accuracy, ClassSimilarityRow, DamagedScene, RunData, RunSettings, ScenePoints, SegmentRow,
-    SweepRow,
+    Accuracy, ClassPairs, ClassSimilarityRow, DamagedScene, RunData, RunSettings, ScenePoints,
+    SegmentRow, SweepRow,
 };
 use tiltscan_learner::report::{self, PNG_SCALE, ReportError};
 use tiltscan_learner::sweep::{Grid, Shard, SweepSpec};
@@ -104,6 +104,10 @@ pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
             similarity[j][i] = v;
         }
     }
+    let class_pairs = truth.then(|| {
+        let classes: Vec<usize> = segments.iter().map(|(c, _)| *c).collect();
+        class_pairs_of(&classes, &similarity)
+    });
     RunData {
         corpus: "synthetic".into(),
         classes: CLASSES.len(),
@@ -128,6 +132,7 @@ pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
             inter: 0.21,
             ratio: 0.21 / 0.72,
         }),
+        class_pairs,
         accuracy: truth.then(|| Accuracy {
             lda: 0.875,
             hclust: LINKAGES
@@ -139,6 +144,33 @@ pub(crate) fn synthetic_run(scenes: usize, seed: u64, truth: bool) -> RunData {
         }),
         scenes: points_of,
         damaged_scenes: Vec::new(),
+    }
+}
+
+/// The class × class means of `similarity` (segments of class `classes[i]`, an index into
+/// [`CLASSES`]), as `run` records them: intra over pairs of distinct segments.
+fn class_pairs_of(classes: &[usize], similarity: &[Vec<f64>]) -> ClassPairs {
+    let k = CLASSES.len();
+    let pairs = (0..k)
+        .map(|a| {
+            (0..k)
+                .map(|b| {
+                    let mut values = Vec::new();
+                    for (i, &ci) in classes.iter().enumerate() {
+                        for (j, &cj) in classes.iter().enumerate() {
+                            if ci == a && cj == b && i != j {
+                                values.push(similarity[i][j]);
+                            }
+                        }
+                    }
+                    (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+                })
+                .collect()
+        })
+        .collect();
+    ClassPairs {
+        classes: CLASSES.iter().map(|c| c.to_string()).collect(),
+        pairs,
     }
 }
 
@@ -262,7 +294,7 @@ fn a_full_report_is_self_contained_and_every_figure_parses() {
     // Type 2's settings average about 0.8, type 1's about 0.6: the cut keeps some.
     let (kept, of) = kept_settings(&sweep);
     assert!(0 < kept && kept < of, "{kept} of {of}");
-    let mut names: Vec<String> = ["similarity", "topics"]
+    let mut names: Vec<String> = ["similarity", "class_pairs", "topics"]
         .iter()
         .chain(SWEEP_FIGURES.iter())
         .chain(&["alpha_beta_selected"])
@@ -497,6 +529,8 @@ fn without_a_sweep_or_truth_the_report_says_so() {
     let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
     assert_eq!(written.sweep_rows, None);
     assert_eq!(written.figures.len(), 2 + 2);
+    // No class × class figure without classes.
+    assert!(!tmp.path().join("r/class_pairs.svg").exists());
     let html = std::fs::read_to_string(&written.html).unwrap();
     assert!(html.contains("No sweep"));
     assert!(html.contains("no ground truth"));
@@ -510,6 +544,17 @@ fn without_a_sweep_or_truth_the_report_says_so() {
         assert!(v["hclust_accuracy"][l].is_null(), "{l}");
     }
     assert!(v["sweep"].is_null());
+
+    // Nor of a run.json written before the classes' means were: the page says why.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut old = synthetic_run(2, 5, true);
+    old.class_pairs = None;
+    write_inputs(tmp.path(), &old, None);
+    let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
+    assert_eq!(written.figures.len(), 2 + 2);
+    assert!(!tmp.path().join("r/class_pairs.svg").exists());
+    let page = std::fs::read_to_string(&written.html).unwrap();
+    assert!(page.contains("written before it recorded the classes"));
 }
 
 #[test]
@@ -566,6 +611,16 @@ fn bad_input_is_named_with_file_field_and_line() {
     run.scenes[1].topic.pop();
     write_inputs(tmp.path(), &run, None);
     assert!(error_of(tmp.path()).to_string().contains("scenes[1].topic"));
+    let mut run = synthetic_run(2, 1, true);
+    if let Some(c) = &mut run.class_pairs {
+        c.pairs[2].pop();
+    }
+    write_inputs(tmp.path(), &run, None);
+    let e = error_of(tmp.path()).to_string();
+    assert!(
+        e.contains("class_pairs.pairs[2]: 2 values for 3 classes"),
+        "{e}"
+    );
     let mut run = synthetic_run(2, 1, true);
     run.segments[0].lda = 3;
     write_inputs(tmp.path(), &run, None);
@@ -1149,7 +1204,8 @@ fn a_report_again_removes_the_figures_the_earlier_one_wrote_and_it_does_not() {
         .iter()
         .map(|f| f.as_str().unwrap())
         .collect();
-    assert_eq!(files.len(), 2 * 2 + 3 * 2, "{files:?}");
+    // similarity, class_pairs, topics and two scenes as SVG and PNG, and the scenes' PLYs.
+    assert_eq!(files.len(), 3 * 2 + 2 * 2 + 2, "{files:?}");
     assert!(files.contains(&"scene_000001.ply"), "{files:?}");
 
     // An edited summary.json naming files that are not the report's: none is removed.
