@@ -289,6 +289,13 @@ pub struct Summary {
     pub inter: Option<f64>,
     /// `inter / intra`; `None` without ground truth.
     pub ratio: Option<f64>,
+    /// Each class's own ratio ([`ClassPairs::class_ratio`]): its inter-class similarity with
+    /// its most similar other class over its intra-class similarity (above 1: its segments are
+    /// more like that class's than like each other). A class of one segment has none. Empty
+    /// (and left out) without ground truth, and for runs written before the class × class
+    /// means were recorded.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub class_ratios: BTreeMap<String, f64>,
     /// The run's parameters; `None` without a run.
     #[serde(default)]
     pub settings: Option<RunSettings>,

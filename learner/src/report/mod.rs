@@ -578,6 +578,14 @@ pub fn summary(inputs: &Inputs) -> Summary {
         intra: class_similarity.map(|c| c.intra),
         inter: class_similarity.map(|c| c.inter),
         ratio: class_similarity.map(|c| c.ratio),
+        class_ratios: run
+            .and_then(|r| r.class_pairs.as_ref())
+            .map(|c| {
+                (0..c.classes.len())
+                    .filter_map(|a| Some((c.classes[a].clone(), c.class_ratio(a)?.1)))
+                    .collect()
+            })
+            .unwrap_or_default(),
         settings: run.map(|r| r.settings.clone()),
         sweep_runs: inputs.sweep.as_ref().map(Vec::len),
         sweep_grid_runs: inputs.sweep.as_ref().and(inputs.grid).map(|g| g.runs),

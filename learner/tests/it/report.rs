@@ -446,12 +446,26 @@ fn a_class_keeps_its_point_cloud_colour_when_its_topic_changes() {
 #[test]
 fn summary_has_the_contract_fields() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = synthetic_run(3, 1, true);
+    let mut run = synthetic_run(3, 1, true);
+    // The chair's segments are more like the boxes' than like each other.
+    run.class_pairs = Some(ClassPairs {
+        classes: CLASSES.iter().map(|c| c.to_string()).collect(),
+        pairs: vec![
+            vec![Some(0.8), Some(0.1), Some(0.2)],
+            vec![Some(0.1), Some(0.6), Some(0.45)],
+            vec![Some(0.2), Some(0.45), Some(0.36)],
+        ],
+    });
     let sweep = synthetic_sweep(2);
     write_inputs(tmp.path(), &run, Some(&sweep));
     let written = report::write(tmp.path(), &tmp.path().join("r")).unwrap();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&written.summary).unwrap()).unwrap();
+    for (class, ratio) in [("balloon", 0.25), ("box", 0.75), ("chair", 1.25)] {
+        let got = v["class_ratios"][class].as_f64().unwrap();
+        assert!((got - ratio).abs() < 1e-12, "{class}: {got}");
+    }
+    assert_eq!(v["class_ratios"].as_object().unwrap().len(), 3);
     assert_eq!(v["corpus"], "synthetic");
     assert_eq!(v["segments"], run.segments.len());
     assert_eq!(v["classes"], 3);
@@ -540,6 +554,7 @@ fn without_a_sweep_or_truth_the_report_says_so() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&written.summary).unwrap()).unwrap();
     assert!(v["lda_accuracy"].is_null());
+    assert!(v.get("class_ratios").is_none(), "{v}");
     for l in LINKAGES {
         assert!(v["hclust_accuracy"][l].is_null(), "{l}");
     }
