@@ -1016,7 +1016,7 @@ pub(crate) fn runs(n: usize) -> String {
 }
 
 /// `n` with the singular or plural noun: "1 segment", "3 segments".
-fn count(n: usize, one: &str, many: &str) -> String {
+pub(crate) fn count(n: usize, one: &str, many: &str) -> String {
     if n == 1 {
         format!("1 {one}")
     } else {
@@ -2238,7 +2238,10 @@ mod tests {
                 assert!(!svg.contains(fraction), "{n} runs: a tick {fraction}");
             }
             // The axis ends at 5: bars of 1 run have room enough (it went to 6).
-            assert!(svg.contains(">5<") && !svg.contains(">6<"), "{n} runs: {svg}");
+            assert!(
+                svg.contains(">5<") && !svg.contains(">6<"),
+                "{n} runs: {svg}"
+            );
         }
     }
 

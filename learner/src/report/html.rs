@@ -154,15 +154,16 @@ fn sweep_progress(out: &mut String, inputs: &Inputs, rows: &[SweepRow]) {
     let Some(grid) = inputs.grid else {
         let _ = writeln!(
             out,
-            "<p>{n} runs (the folder has no sweep/sweep.json, so the size of the grid is not \
-             known).</p>"
+            "<p>{} (the folder has no sweep/sweep.json, so the size of the grid is not \
+             known).</p>",
+            super::figures::runs(n)
         );
         return;
     };
     let m = grid.runs;
     let of = match grid.shard {
-        Some(shard) => format!("{n} of the {m} runs of shard {shard}"),
-        None => format!("{n} of {m} runs"),
+        Some(shard) => format!("{n} of the {} of shard {shard}", super::figures::runs(m)),
+        None => format!("{n} of {}", super::figures::runs(m)),
     };
     if n < m {
         let _ = writeln!(
@@ -221,6 +222,8 @@ fn settings_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
         },
         if shown < by.len() {
             format!("the best {shown} of {} settings.", by.len())
+        } else if by.len() == 1 {
+            "its 1 setting.".to_owned()
         } else {
             format!("all {} settings.", by.len())
         }
@@ -267,11 +270,11 @@ fn settings_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
             let _ = writeln!(
                 out,
                 "<p>The thesis keeps the feature settings whose mean is {cut} or more (§5.3.2): \
-                 here {} of {}. Their {} runs average <b>{}</b> (best {}; {} at 90 % or more).\
+                 here {} of {}. Their {} average <b>{}</b> (best {}; {} at 90 % or more).\
                  </p>",
                 sel.settings,
                 sel.of,
-                sel.runs,
+                super::figures::runs(sel.runs),
                 pct(Some(mean)),
                 pct(Some(best)),
                 super::figures::runs(sel.runs_at_90)
@@ -281,8 +284,8 @@ fn settings_table(out: &mut String, s: &Summary, rows: &[SweepRow]) {
             let _ = writeln!(
                 out,
                 "<p>The thesis keeps the feature settings whose mean is {cut} or more (§5.3.2): \
-                 none of the {} settings here reaches it.</p>",
-                sel.of
+                 none of the {} here reaches it.</p>",
+                super::figures::count(sel.of, "setting", "settings")
             );
         }
     }

@@ -280,6 +280,29 @@ fn kept_settings(rows: &[SweepRow]) -> (usize, usize) {
     (kept, sums.len())
 }
 
+/// A sweep of one feature setting and one LDA run is reported in the singular ("its 1
+/// setting", "Their 1 run average"; it said "all 1 settings", "Their 1 runs").
+#[test]
+fn a_sweep_of_one_run_is_reported_in_the_singular() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = synthetic_run(6, 7, true);
+    let one: Vec<SweepRow> = synthetic_sweep(8)
+        .into_iter()
+        .filter(|r| r.method == "lda")
+        .take(1)
+        .map(|r| SweepRow { accuracy: 0.8, ..r })
+        .collect();
+    write_inputs(tmp.path(), &run, Some(&one));
+    let out = tmp.path().join("report");
+    report::write(tmp.path(), &out).unwrap();
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("its 1 setting."), "{html}");
+    assert!(html.contains("Their 1 run average"), "{html}");
+    for plural in ["1 runs", "1 settings"] {
+        assert!(!html.contains(plural), "{plural}: {html}");
+    }
+}
+
 #[test]
 fn a_full_report_is_self_contained_and_every_figure_parses() {
     let tmp = tempfile::tempdir().unwrap();
