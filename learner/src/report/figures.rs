@@ -26,6 +26,23 @@ fn text_width(text: &str, size: f64) -> f64 {
     text.chars().count() as f64 * size * 0.6
 }
 
+/// A run's figure's heading, centred on its `width`: `title — corpus` and the run's settings
+/// ([`settings_line`]) under it.
+fn heading(svg: &mut Svg, width: u32, title: &str, run: &RunData) {
+    let mid = f64::from(width) / 2.0;
+    svg.text_styled(
+        mid,
+        22.0,
+        14.0,
+        Anchor::Middle,
+        &format!("{title} — {}", run.corpus),
+        "#000000",
+        true,
+        0.0,
+    );
+    svg.text(mid, 40.0, 11.0, Anchor::Middle, &settings_line(run));
+}
+
 fn settings_line(run: &RunData) -> String {
     let s = &run.settings;
     format!(
@@ -87,23 +104,7 @@ pub fn similarity(run: &RunData) -> Figure {
     let width = (left + size + 110.0).ceil() as u32;
     let height = (top + size + below + 16.0).ceil() as u32;
     let mut svg = Svg::new(width, height);
-    svg.text_styled(
-        f64::from(width) / 2.0,
-        22.0,
-        14.0,
-        Anchor::Middle,
-        &format!("Document similarity — {}", run.corpus),
-        "#000000",
-        true,
-        0.0,
-    );
-    svg.text(
-        f64::from(width) / 2.0,
-        40.0,
-        11.0,
-        Anchor::Middle,
-        &settings_line(run),
-    );
+    heading(&mut svg, width, "Document similarity", run);
     // One path per colour step keeps the file small: cells of equal colour share a path.
     const LEVELS: usize = 64;
     let mut paths: BTreeMap<usize, String> = BTreeMap::new();
@@ -255,23 +256,7 @@ pub fn class_pairs(run: &RunData) -> Option<Figure> {
     let width = (bar_x + 14.0 + 64.0).ceil() as u32;
     let height = (top + (ph + names_h + 30.0).max(bar_h + 40.0) + 8.0).ceil() as u32;
     let mut svg = Svg::new(width, height);
-    svg.text_styled(
-        f64::from(width) / 2.0,
-        22.0,
-        14.0,
-        Anchor::Middle,
-        &format!("Class similarity — {}", run.corpus),
-        "#000000",
-        true,
-        0.0,
-    );
-    svg.text(
-        f64::from(width) / 2.0,
-        40.0,
-        11.0,
-        Anchor::Middle,
-        &settings_line(run),
-    );
+    heading(&mut svg, width, "Class similarity", run);
     for ((title, sub, cols, value), &(x0, pw, mid)) in panels.iter().zip(&maps) {
         svg.text_styled(
             mid,
