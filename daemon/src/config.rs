@@ -334,10 +334,7 @@ impl Config {
             .map_err(|e| invalid("capture", e.to_string()))?;
         parse_variant(&config.capture.variant)
             .map_err(|e| invalid("capture.variant", e.to_string()))?;
-        if !BaudRate::ALL
-            .iter()
-            .any(|b| b.bits_per_second() == config.lms.baud)
-        {
+        if BaudRate::from_bits_per_second(config.lms.baud).is_none() {
             return Err(invalid(
                 "lms.baud",
                 format!(

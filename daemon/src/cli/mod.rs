@@ -20,9 +20,7 @@ use tiltscan_protocol::sick::{BaudRate, Resolution, ScanAngle, Variant};
 
 /// The scanner's rate: one the LMS2xx has, or a clear error.
 pub fn baud_rate(bps: u32) -> anyhow::Result<BaudRate> {
-    BaudRate::ALL
-        .into_iter()
-        .find(|b| b.bits_per_second() == bps)
+    BaudRate::from_bits_per_second(bps)
         .with_context(|| format!("{bps} baud: the LMS2xx runs at 9600, 19200, 38400 or 500000"))
 }
 

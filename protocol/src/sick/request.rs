@@ -71,6 +71,12 @@ impl BaudRate {
         }
     }
 
+    /// The rate of exactly this many bit/s, if the LMS2xx has it.
+    #[must_use]
+    pub fn from_bits_per_second(bps: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|b| b.bits_per_second() == bps)
+    }
+
     /// The 20h sub-mode that selects this rate.
     #[must_use]
     pub fn mode_code(self) -> u8 {

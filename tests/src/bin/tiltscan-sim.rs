@@ -65,10 +65,7 @@ fn lms_baud(text: &str) -> Result<BaudRate, String> {
         .trim()
         .parse()
         .map_err(|_| format!("not a baud rate: {rates}"))?;
-    BaudRate::ALL
-        .into_iter()
-        .find(|r| r.bits_per_second() == bps)
-        .ok_or_else(|| rates.to_owned())
+    BaudRate::from_bits_per_second(bps).ok_or_else(|| rates.to_owned())
 }
 
 #[derive(clap::Args, Debug)]

@@ -310,10 +310,7 @@ impl<P: DevicePort> Sim<P> {
                 FaultKind::StuckBaud { baud } => {
                     self.stuck_baud = Some(baud);
                     self.dev.baud_stuck = true;
-                    if let Some(b) = BaudRate::ALL
-                        .into_iter()
-                        .find(|b| b.bits_per_second() == baud)
-                    {
+                    if let Some(b) = BaudRate::from_bits_per_second(baud) {
                         self.dev.baud = b;
                     }
                     self.pending_baud = None;
