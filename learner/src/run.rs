@@ -766,24 +766,11 @@ pub fn topic_colour(palette: &[usize], t: u16) -> [u8; 3] {
 /// among the classes in alphabetical order, and every other topic the next places, in topic
 /// order, so that it has a colour no class has. Without names, each topic its own index.
 pub fn class_palette(topics: usize, classes: &BTreeMap<usize, String>) -> Vec<usize> {
-    let mut names: Vec<&str> = classes.values().map(String::as_str).collect();
+    let mut names: Vec<String> = classes.values().cloned().collect();
     names.sort_unstable();
     names.dedup();
-    let mut spare = names.len();
-    (0..topics)
-        .map(|t| {
-            match classes
-                .get(&t)
-                .and_then(|c| names.iter().position(|n| n == c))
-            {
-                Some(k) => k,
-                None => {
-                    spare += 1;
-                    spare - 1
-                }
-            }
-        })
-        .collect()
+    let matched: Vec<Option<String>> = (0..topics).map(|t| classes.get(&t).cloned()).collect();
+    crate::report::stats::palette(&matched, &names)
 }
 
 /// What [`write()`] wrote.
@@ -1197,10 +1184,10 @@ pub fn accuracy_table(outcome: &RunOutcome) -> String {
 
 /// The accuracy table's last line: how many segments were scored, and how many were not.
 fn scored_line(scored: usize, background: usize) -> String {
-    let noun = if scored == 1 { "segment" } else { "segments" };
     let were = if background == 1 { "was" } else { "were" };
     format!(
-        "scored {scored} {noun} with an object class ({background} more {were} mostly background)"
+        "scored {} with an object class ({background} more {were} mostly background)",
+        crate::report::figures::count(scored, "segment", "segments")
     )
 }
 

@@ -144,6 +144,28 @@ pub struct TopicClasses {
     pub palette: Vec<usize>,
 }
 
+/// Each topic's place in the palette ([`TopicClasses::palette`]): a topic `matched` to a class
+/// takes that class's place in `classes` (sorted), and every other topic the next places, in
+/// topic order, so that it has a colour no class has.
+pub fn palette(matched: &[Option<String>], classes: &[String]) -> Vec<usize> {
+    let mut spare = classes.len();
+    matched
+        .iter()
+        .map(|class| {
+            match class
+                .as_deref()
+                .and_then(|c| classes.iter().position(|k| k == c))
+            {
+                Some(k) => k,
+                None => {
+                    spare += 1;
+                    spare - 1
+                }
+            }
+        })
+        .collect()
+}
+
 /// The classes and palette of the topics of `run` ([`TopicClasses`]).
 pub fn topic_classes(run: &RunData) -> TopicClasses {
     let topics = topic_count(run);
@@ -189,22 +211,7 @@ pub fn topic_classes(run: &RunData) -> TopicClasses {
             *slot = Some(class.clone());
         }
     }
-    let mut spare = score.classes.len();
-    let palette = matched
-        .iter()
-        .map(|class| {
-            match class
-                .as_deref()
-                .and_then(|c| score.classes.iter().position(|k| *k == c))
-            {
-                Some(k) => k,
-                None => {
-                    spare += 1;
-                    spare - 1
-                }
-            }
-        })
-        .collect();
+    let palette = palette(&matched, &score.classes);
     TopicClasses {
         matched,
         majority,
