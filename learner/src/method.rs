@@ -53,7 +53,7 @@ pub enum MethodError {
     #[error("{}: no such file or folder", .0.display())]
     NoCorpus(PathBuf),
     /// The path is not a corpus folder (a folder with `scenes/` in it).
-    #[error("{}: not a corpus folder (no scenes/ folder in it){}", .0.display(), crate::io::scene::corpus_hint(.0))]
+    #[error("{}", crate::io::scene::not_a_corpus(.0))]
     NotCorpus(PathBuf),
     /// A scene's truth does not fit its scene file.
     #[error("{}: {reason}", path.display())]

@@ -93,7 +93,7 @@ pub enum ReadError {
         path: PathBuf,
     },
     /// The folder read as a corpus has no `scenes/` folder in it.
-    #[error("{}: not a corpus folder (no scenes/ folder in it){}", path.display(), scene::corpus_hint(path))]
+    #[error("{}", scene::not_a_corpus(path))]
     NotCorpus {
         /// The folder.
         path: PathBuf,

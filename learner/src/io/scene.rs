@@ -428,10 +428,21 @@ pub fn corpus_scenes(dir: &Path) -> Result<CorpusScenes, ReadError> {
     Ok(found)
 }
 
+/// "`dir`: not a corpus folder", and what to give instead when it holds scene files (the
+/// corpus folder of a `scenes/` folder, or where a corpus keeps them): the message of every
+/// refusal of a folder as a corpus.
+pub fn not_a_corpus(dir: &Path) -> String {
+    format!(
+        "{}: not a corpus folder (no scenes/ folder in it){}",
+        dir.display(),
+        corpus_hint(dir)
+    )
+}
+
 /// What to add to "`dir`: not a corpus folder" when `dir` holds scene files itself (it is a
 /// corpus's `scenes/` folder, or a folder of scans): its corpus folder, or how to give its
 /// files. Empty otherwise.
-pub fn corpus_hint(dir: &Path) -> String {
+fn corpus_hint(dir: &Path) -> String {
     let holds_scenes = std::fs::read_dir(dir).is_ok_and(|entries| {
         entries.flatten().any(|e| {
             e.file_name()
